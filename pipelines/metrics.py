@@ -1,0 +1,149 @@
+"""Tracking and joint-angle metrics: pure, vectorised functions.
+
+Box convention everywhere: ``box_xywh`` = top-left ``x, y``, width ``w``, height ``h`` in pixels
+(GOT-10k). Arrays of boxes are ``(N, 4)``; a lost prediction is a row of NaN (or ``None`` in a list),
+which scores IoU 0 and an infinite centre error.
+
+Definitions (FACTS.md):
+- ``iou_mean`` (the fast-perception paper's IoU, the GOT-10k ``ao``): mean per-frame IoU.
+- ``iou_min``: the lowest per-frame IoU; over a scenario's runs take the minimum of the runs'.
+- ``precision`` (P) and ``sr50``: share of frames with IoU > 0.5.
+- ``ncle``: RMSE of the centre location error normalised per axis by the ground-truth box size,
+  ``sqrt(mean((dx / w_gt)^2 + (dy / h_gt)^2))`` over the frames with a prediction (lost frames are
+  already scored by IoU and P, and would make it infinite).
+- ``auc``: area under the success curve, mean over the 21 IoU thresholds ``0, 0.05, ..., 1`` of the
+  share of frames with IoU > threshold (got10k-toolkit).
+- ``prec20px``: share of frames with centre error <= 20 px.
+Frames where the object is absent (``absent[i]`` true, or a ground-truth row of NaN / zero size) are
+skipped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+SUCCESS_THRESHOLDS = np.linspace(0.0, 1.0, 21)
+
+
+def as_boxes(boxes: np.ndarray | Sequence[Sequence[float] | np.ndarray | None]) -> np.ndarray:
+    """``(N, 4)`` float64 array from an array or a list of boxes where ``None`` means "no box" (NaN row)."""
+    if isinstance(boxes, np.ndarray):
+        arr = np.asarray(boxes, dtype=np.float64)
+        return arr.reshape(1, 4) if arr.ndim == 1 else arr.reshape(-1, 4)
+    rows = [np.full(4, np.nan) if b is None else np.asarray(b, dtype=np.float64).reshape(4) for b in boxes]
+    return np.stack(rows) if rows else np.zeros((0, 4))
+
+
+def iou(a_xywh: np.ndarray, b_xywh: np.ndarray) -> np.ndarray:
+    """Intersection over union of two boxes or two ``(N, 4)`` arrays of boxes (broadcast); NaN boxes give 0."""
+    a = np.asarray(a_xywh, dtype=np.float64)
+    b = np.asarray(b_xywh, dtype=np.float64)
+    ax1, ay1 = a[..., 0], a[..., 1]
+    ax2, ay2 = ax1 + a[..., 2], ay1 + a[..., 3]
+    bx1, by1 = b[..., 0], b[..., 1]
+    bx2, by2 = bx1 + b[..., 2], by1 + b[..., 3]
+    iw = np.clip(np.minimum(ax2, bx2) - np.maximum(ax1, bx1), 0.0, None)
+    ih = np.clip(np.minimum(ay2, by2) - np.maximum(ay1, by1), 0.0, None)
+    inter = iw * ih
+    union = np.clip(a[..., 2], 0, None) * np.clip(a[..., 3], 0, None)
+    union = union + np.clip(b[..., 2], 0, None) * np.clip(b[..., 3], 0, None) - inter
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
+    return np.nan_to_num(out, nan=0.0)
+
+
+def center_error(a_xywh: np.ndarray, b_xywh: np.ndarray) -> np.ndarray:
+    """Euclidean distance in pixels between box centres (broadcast); ``inf`` where a box is NaN."""
+    a = np.asarray(a_xywh, dtype=np.float64)
+    b = np.asarray(b_xywh, dtype=np.float64)
+    d = (a[..., :2] + a[..., 2:4] / 2) - (b[..., :2] + b[..., 2:4] / 2)
+    e = np.sqrt(np.sum(d * d, axis=-1))
+    return np.where(np.isfinite(e), e, np.inf)
+
+
+def normalized_center_error(pred_xywh: np.ndarray, gt_xywh: np.ndarray) -> np.ndarray:
+    """Centre error normalised per axis by the ground-truth size: ``hypot(dx / w_gt, dy / h_gt)``; ``inf`` if lost."""
+    p = np.asarray(pred_xywh, dtype=np.float64)
+    g = np.asarray(gt_xywh, dtype=np.float64)
+    d = (p[..., :2] + p[..., 2:4] / 2) - (g[..., :2] + g[..., 2:4] / 2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = np.sqrt((d[..., 0] / g[..., 2]) ** 2 + (d[..., 1] / g[..., 3]) ** 2)
+    return np.where(np.isfinite(n), n, np.inf)
+
+
+def valid_gt_mask(gt_xywh: np.ndarray, absent: np.ndarray | Sequence[bool] | None = None) -> np.ndarray:
+    """Frames that count: the object is present and its ground-truth box is finite with positive size."""
+    g = as_boxes(gt_xywh)
+    ok = np.all(np.isfinite(g), axis=1) & (g[:, 2] > 0) & (g[:, 3] > 0)
+    if absent is not None:
+        ok &= ~np.asarray(absent, dtype=bool).reshape(-1)
+    return ok
+
+
+def tracking_metrics(
+    pred: np.ndarray | Sequence[Sequence[float] | np.ndarray | None],
+    gt: np.ndarray | Sequence[Sequence[float] | np.ndarray | None],
+    absent: np.ndarray | Sequence[bool] | None = None,
+) -> dict[str, float]:
+    """All tracking metrics of one run (see the module docstring); ``pred`` and ``gt`` are ``(N, 4)`` xywh.
+
+    Returns ``iou_mean, iou_min, precision, ncle, ao, sr50, auc, prec20px, n_frames, n_lost``
+    (``n_lost``: counted frames with no prediction). With no frame to count, every metric is NaN.
+    """
+    p = as_boxes(pred)
+    g = as_boxes(gt)
+    if p.shape != g.shape:
+        raise ValueError(f"pred has {len(p)} boxes, gt has {len(g)}; they must match frame for frame")
+    keep = valid_gt_mask(g, absent)
+    p, g = p[keep], g[keep]
+    n = len(g)
+    if n == 0:
+        nan = float("nan")
+        return dict(
+            iou_mean=nan,
+            iou_min=nan,
+            precision=nan,
+            ncle=nan,
+            ao=nan,
+            sr50=nan,
+            auc=nan,
+            prec20px=nan,
+            n_frames=0.0,
+            n_lost=0.0,
+        )
+    ious = iou(p, g)
+    ce = center_error(p, g)
+    nce = normalized_center_error(p, g)
+    lost = ~np.all(np.isfinite(p), axis=1)
+    success = (ious[:, None] > SUCCESS_THRESHOLDS[None, :]).mean(axis=0)
+    sr50 = float(np.mean(ious > 0.5))
+    return dict(
+        iou_mean=float(ious.mean()),
+        iou_min=float(ious.min()),
+        precision=sr50,
+        ncle=float(np.sqrt(np.mean(nce[~lost] ** 2))) if (~lost).any() else float("nan"),
+        ao=float(ious.mean()),
+        sr50=sr50,
+        auc=float(success.mean()),
+        prec20px=float(np.mean(ce <= 20.0)),
+        n_frames=float(n),
+        n_lost=float(lost.sum()),
+    )
+
+
+def joint_errors_deg(pred: np.ndarray, gt: np.ndarray) -> dict[str, float]:
+    """MAE and RMSE in degrees of joint angles: ``pred``, ``gt`` ``(N, J)`` (or ``(J,)``) in degrees.
+
+    Angle differences are wrapped to [-180, 180) so 179 vs -179 is 2 degrees. NaN entries are skipped.
+    """
+    p = np.asarray(pred, dtype=np.float64)
+    g = np.asarray(gt, dtype=np.float64)
+    if p.shape != g.shape:
+        raise ValueError(f"pred shape {p.shape} != gt shape {g.shape}")
+    d = (p - g + 180.0) % 360.0 - 180.0
+    d = d[np.isfinite(d)]
+    if d.size == 0:
+        return dict(mae_deg=float("nan"), rmse_deg=float("nan"))
+    return dict(mae_deg=float(np.mean(np.abs(d))), rmse_deg=float(np.sqrt(np.mean(d * d))))

@@ -1,0 +1,66 @@
+"""Metrics against hand-computed cases."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pipelines.metrics import center_error, iou, joint_errors_deg, tracking_metrics
+
+
+def test_iou_hand_cases() -> None:
+    a = np.array([0.0, 0.0, 10.0, 10.0])
+    assert iou(a, a) == pytest.approx(1.0)
+    assert iou(a, [5.0, 0.0, 10.0, 10.0]) == pytest.approx(50 / 150)
+    assert iou(a, [0.0, 0.0, 5.0, 5.0]) == pytest.approx(25 / 100)
+    assert iou(a, [20.0, 20.0, 5.0, 5.0]) == 0.0
+    assert iou(a, [10.0, 0.0, 10.0, 10.0]) == 0.0  # touching edges
+    assert iou(a, [np.nan] * 4) == 0.0
+    # vectorised, broadcast against one box
+    out = iou(np.array([[0, 0, 10, 10], [5, 5, 10, 10]], float), a)
+    np.testing.assert_allclose(out, [1.0, 25 / 175])
+
+
+def test_center_error() -> None:
+    assert center_error([0, 0, 10, 10], [3, 4, 10, 10]) == pytest.approx(5.0)
+    assert math.isinf(float(center_error([np.nan] * 4, [0, 0, 1, 1])))
+
+
+def test_tracking_metrics_hand_computed() -> None:
+    gt = np.array([[0, 0, 10, 10]] * 5, float)
+    pred = [
+        [0, 0, 10, 10],  # IoU 1, ce 0
+        [5, 0, 10, 10],  # IoU 1/3, ce 5, nce 0.5
+        None,  # lost: IoU 0
+        [0, 30, 10, 10],  # IoU 0, ce 30, nce 3
+        [50, 50, 10, 10],  # absent frame: skipped
+    ]
+    m = tracking_metrics(pred, gt, absent=[0, 0, 0, 0, 1])
+    assert m["n_frames"] == 4 and m["n_lost"] == 1
+    assert m["iou_mean"] == pytest.approx((1 + 1 / 3) / 4)
+    assert m["ao"] == m["iou_mean"]
+    assert m["iou_min"] == 0.0
+    assert m["precision"] == pytest.approx(1 / 4) and m["sr50"] == m["precision"]
+    assert m["prec20px"] == pytest.approx(2 / 4)
+    assert m["ncle"] == pytest.approx(math.sqrt((0 + 0.25 + 9) / 3))
+    # success curve: thresholds 0, .05, ..., 1; IoU 1 beats all but 1.0 (20/21), IoU 1/3 beats 0..0.3 (7/21)
+    assert m["auc"] == pytest.approx((20 + 7) / 21 / 4)
+
+
+def test_tracking_metrics_skips_invalid_gt_and_checks_lengths() -> None:
+    gt = np.array([[0, 0, 10, 10], [0, 0, 0, 0], [np.nan] * 4], float)
+    m = tracking_metrics(gt, gt)
+    assert m["n_frames"] == 1 and m["iou_mean"] == 1.0
+    with pytest.raises(ValueError):
+        tracking_metrics(gt[:2], gt)
+    assert math.isnan(tracking_metrics(gt[1:], gt[1:])["iou_mean"])
+
+
+def test_joint_errors_deg() -> None:
+    pred = np.array([[10.0, 179.0], [0.0, 0.0]])
+    gt = np.array([[0.0, -179.0], [0.0, 4.0]])
+    e = joint_errors_deg(pred, gt)
+    assert e["mae_deg"] == pytest.approx((10 + 2 + 0 + 4) / 4)
+    assert e["rmse_deg"] == pytest.approx(math.sqrt((100 + 4 + 0 + 16) / 4))
