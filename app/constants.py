@@ -53,3 +53,8 @@ META_SCENARIO = "handover_studio.scenario"  # attributes: participant, pose, obj
 # --- environment ----------------------------------------------------------------------------------
 ENV_MODELS_DIR = "HANDOVER_STUDIO_MODELS"
 ENV_STRICT = "HANDOVER_STUDIO_STRICT"
+
+# --- labels (app/labels) ---------------------------------------------------------------------------
+LABELS_DB_NAME = "handover_labels.sqlite"  # one per recordings folder, beside the recordings
+SCHEMA_IMAGE_ANNOTATIONS = "foxglove.ImageAnnotations"  # the MCAP label sidecar's schema (JSON)
+META_LABELS = "handover_studio.labels"  # sidecar metadata record: the keys of every track, as JSON

@@ -1,0 +1,657 @@
+"""The label store: one SQLite database per recordings folder, beside the recordings (never inside them).
+
+- WAL mode, so several tabs (threads) and processes read while one writes; ``busy_timeout`` makes a
+  writer wait for another instead of failing.
+- Every edit is one transaction (``BEGIN IMMEDIATE`` .. ``COMMIT``) that writes the changed rows and
+  one row of ``edits`` holding the author, the time, the operation and each row's before/after
+  image. Undo applies the before images of the latest live edit of a session, redo the after images;
+  both refuse (:class:`LabelConflictError`) when someone else changed the rows since.
+- ``PRAGMA user_version`` is the schema version; :data:`MIGRATIONS` bring an older file up to date.
+- A per-recording revision counter, bumped by every transaction, lets other tabs and processes see
+  that something changed (``revision()``); listeners in the same process are called after commit.
+
+Recordings are addressed by their path relative to the folder (``"sub/run1.mcap"``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import getpass
+import json
+import os
+import sqlite3
+import threading
+import time
+import uuid
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from app.constants import LABELS_DB_NAME
+from app.labels.boxes import BoxKey, FrameLabel, LabelError, quantize_box, resolve, resolve_frame
+
+SCHEMA_VERSION = 2
+
+
+class LabelConflictError(LabelError):
+    """Undo/redo of an edit whose rows someone else has changed since."""
+
+
+def _run_script(db: sqlite3.Connection, script: str) -> None:
+    # executescript() would COMMIT the migration's transaction halfway; run statement by statement.
+    for stmt in script.split(";"):
+        if stmt.strip():
+            db.execute(stmt)
+
+
+def _v1(db: sqlite3.Connection) -> None:
+    _run_script(
+        db,
+        """
+        CREATE TABLE tracks (
+            recording TEXT NOT NULL, track_id INTEGER NOT NULL, label TEXT NOT NULL DEFAULT 'object',
+            PRIMARY KEY (recording, track_id));
+        CREATE TABLE box_keys (
+            recording TEXT NOT NULL, track_id INTEGER NOT NULL, frame INTEGER NOT NULL,
+            x REAL, y REAL, w REAL, h REAL, absent INTEGER NOT NULL DEFAULT 0,
+            cover INTEGER NOT NULL DEFAULT 8, machine INTEGER NOT NULL DEFAULT 0,
+            author TEXT NOT NULL DEFAULT '', t_ns INTEGER NOT NULL DEFAULT 0,
+            PRIMARY KEY (recording, track_id, frame));
+        CREATE TABLE edits (
+            id INTEGER PRIMARY KEY AUTOINCREMENT, recording TEXT NOT NULL, author TEXT NOT NULL,
+            session TEXT NOT NULL, t_ns INTEGER NOT NULL, op TEXT NOT NULL, changes TEXT NOT NULL,
+            state INTEGER NOT NULL DEFAULT 0);
+        CREATE INDEX edits_by_session ON edits (recording, session, state, id);
+        CREATE TABLE revisions (recording TEXT PRIMARY KEY, rev INTEGER NOT NULL);
+        """,
+    )
+
+
+def _v2(db: sqlite3.Connection) -> None:
+    _run_script(
+        db,
+        """
+        CREATE TABLE scores (
+            recording TEXT NOT NULL, span_start INTEGER NOT NULL, span_end INTEGER NOT NULL,
+            rater TEXT NOT NULL, height REAL, depth REAL, object REAL, pose REAL,
+            note TEXT NOT NULL DEFAULT '', attr_pose TEXT NOT NULL DEFAULT '',
+            attr_object TEXT NOT NULL DEFAULT '', attr_height TEXT NOT NULL DEFAULT '',
+            attr_depth TEXT NOT NULL DEFAULT '', author TEXT NOT NULL DEFAULT '',
+            t_ns INTEGER NOT NULL DEFAULT 0,
+            PRIMARY KEY (recording, span_start, span_end, rater));
+        """,
+    )
+
+
+# MIGRATIONS[i] takes a database at version i to version i + 1.
+MIGRATIONS: tuple[Callable[[sqlite3.Connection], None], ...] = (_v1, _v2)
+
+# table -> (key columns, value columns): the rows edits log and undo restores.
+_TABLES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "tracks": (("recording", "track_id"), ("label",)),
+    "box_keys": (
+        ("recording", "track_id", "frame"),
+        ("x", "y", "w", "h", "absent", "cover", "machine", "author", "t_ns"),
+    ),
+    "scores": (
+        ("recording", "span_start", "span_end", "rater"),
+        (
+            "height",
+            "depth",
+            "object",
+            "pose",
+            "note",
+            "attr_pose",
+            "attr_object",
+            "attr_height",
+            "attr_depth",
+            "author",
+            "t_ns",
+        ),
+    ),
+}
+# Columns that say who and when, not what: ignored when undo checks for conflicting changes.
+_STAMP_COLUMNS = {"author", "t_ns"}
+
+
+@dataclass(frozen=True)
+class Track:
+    recording: str
+    track_id: int
+    label: str
+
+
+@dataclass(frozen=True)
+class Edit:
+    id: int
+    recording: str
+    author: str
+    session: str
+    t_ns: int
+    op: str
+    n_rows: int
+    state: str  # "live", "undone", "dead" (undone, then superseded by a new edit)
+
+
+_STATES = {0: "live", 1: "undone", 2: "dead"}
+
+
+def default_author() -> str:
+    try:
+        return getpass.getuser()
+    except Exception:  # noqa: BLE001 - no user database in some containers
+        return "operator"
+
+
+def db_path_for(folder: str | Path) -> Path:
+    return Path(folder) / LABELS_DB_NAME
+
+
+class _Tx:
+    """The open transaction of one edit: ``put`` rows; the edit row is written on exit."""
+
+    def __init__(self, store: LabelStore, db: sqlite3.Connection, recording: str) -> None:
+        self.store = store
+        self.db = db
+        self.recording = recording
+        self.changes: list[dict[str, Any]] = []
+        self.t_ns = time.time_ns()
+
+    def get(self, table: str, key: dict[str, Any]) -> dict[str, Any] | None:
+        return _get_row(self.db, table, key)
+
+    def put(self, table: str, key: dict[str, Any], values: dict[str, Any] | None) -> None:
+        """Write (or with ``None`` delete) one row, remembering its before image for undo."""
+        before = _get_row(self.db, table, key)
+        after = None
+        if values is not None:
+            after = {**values}
+            if "author" in _TABLES[table][1]:
+                after.setdefault("author", self.store.author)
+                after.setdefault("t_ns", self.t_ns)
+        if _strip(before) == _strip(after) and (before is None) == (after is None):
+            return
+        _set_row(self.db, table, key, after)
+        self.changes.append({"table": table, "key": key, "before": before, "after": after})
+
+
+def _strip(row: dict[str, Any] | None) -> dict[str, Any] | None:
+    return None if row is None else {k: v for k, v in row.items() if k not in _STAMP_COLUMNS}
+
+
+def _get_row(db: sqlite3.Connection, table: str, key: dict[str, Any]) -> dict[str, Any] | None:
+    kcols, vcols = _TABLES[table]
+    where = " AND ".join(f"{c} = ?" for c in kcols)
+    row = db.execute(
+        f"SELECT {', '.join(vcols)} FROM {table} WHERE {where}", [key[c] for c in kcols]
+    ).fetchone()
+    return None if row is None else dict(zip(vcols, row, strict=True))
+
+
+def _set_row(db: sqlite3.Connection, table: str, key: dict[str, Any], values: dict[str, Any] | None) -> None:
+    kcols, vcols = _TABLES[table]
+    if values is None:
+        where = " AND ".join(f"{c} = ?" for c in kcols)
+        db.execute(f"DELETE FROM {table} WHERE {where}", [key[c] for c in kcols])
+        return
+    cols = kcols + tuple(c for c in vcols if c in values)
+    db.execute(
+        f"INSERT OR REPLACE INTO {table} ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})",
+        [key[c] for c in kcols] + [values[c] for c in cols[len(kcols) :]],
+    )
+
+
+class LabelStore:
+    """Labels and scores of the recordings in one folder.
+
+    ``author`` is written on every edit; ``session`` scopes undo/redo (one per browser tab; by default
+    one per store object). Thread-safe: each thread gets its own SQLite connection.
+    """
+
+    def __init__(
+        self,
+        folder: str | Path,
+        *,
+        author: str | None = None,
+        session: str | None = None,
+        db_path: str | Path | None = None,
+    ) -> None:
+        self.folder = Path(folder).resolve()
+        if not self.folder.is_dir():
+            raise LabelError(f"recordings folder {self.folder} does not exist")
+        self.db_path = Path(db_path) if db_path is not None else db_path_for(self.folder)
+        self.author = author or default_author()
+        self.session = session or uuid.uuid4().hex[:12]
+        self._local = threading.local()
+        self._listeners: list[Callable[[str, int], None]] = []
+        self._lock = threading.Lock()
+        self._all_conns: list[sqlite3.Connection] = []
+        self._migrate()
+
+    # --- connections and schema -------------------------------------------------------------------
+    def _conn(self) -> sqlite3.Connection:
+        db = getattr(self._local, "db", None)
+        if db is None:
+            try:
+                db = sqlite3.connect(
+                    self.db_path, timeout=30.0, isolation_level=None, check_same_thread=False
+                )
+            except sqlite3.Error as e:
+                raise LabelError(f"cannot open label database {self.db_path}: {e}") from e
+            db.execute("PRAGMA busy_timeout = 30000")
+            db.execute("PRAGMA journal_mode = WAL")
+            # NORMAL in WAL: a committed transaction survives the process being killed.
+            db.execute("PRAGMA synchronous = NORMAL")
+            db.execute("PRAGMA foreign_keys = ON")
+            self._local.db = db
+            with self._lock:
+                self._all_conns.append(db)
+        return db
+
+    def _migrate(self) -> None:
+        db = self._conn()
+        try:
+            version = db.execute("PRAGMA user_version").fetchone()[0]
+        except sqlite3.DatabaseError as e:
+            raise LabelError(f"{self.db_path} is not a label database: {e}") from e
+        if version > SCHEMA_VERSION:
+            raise LabelError(
+                f"{self.db_path} has schema version {version}, newer than this program's {SCHEMA_VERSION}"
+            )
+        if version == SCHEMA_VERSION:
+            return
+        db.execute("BEGIN IMMEDIATE")
+        try:
+            version = db.execute("PRAGMA user_version").fetchone()[0]  # another process may have won
+            for v in range(version, SCHEMA_VERSION):
+                MIGRATIONS[v](db)
+                db.execute(f"PRAGMA user_version = {v + 1}")
+            db.execute("COMMIT")
+        except BaseException:
+            db.execute("ROLLBACK")
+            raise
+
+    def schema_version(self) -> int:
+        return int(self._conn().execute("PRAGMA user_version").fetchone()[0])
+
+    def close(self) -> None:
+        with self._lock:
+            for db in self._all_conns:
+                with contextlib.suppress(sqlite3.Error):
+                    db.close()
+            self._all_conns.clear()
+        self._local = threading.local()
+
+    def __enter__(self) -> LabelStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- recordings -------------------------------------------------------------------------------
+    def recording_key(self, path: str | Path) -> str:
+        """The name of a recording in this store: its path relative to the folder, with ``/``."""
+        p = Path(path)
+        if not p.is_absolute():
+            candidate = (self.folder / p).resolve()
+            p = candidate if candidate.exists() or not Path(path).exists() else Path(path).resolve()
+        p = p.resolve()
+        try:
+            return p.relative_to(self.folder).as_posix()
+        except ValueError:
+            raise LabelError(f"recording {path} is not under the labels folder {self.folder}") from None
+
+    def recordings(self) -> list[str]:
+        rows = (
+            self._conn()
+            .execute("SELECT recording FROM tracks UNION SELECT recording FROM scores ORDER BY 1")
+            .fetchall()
+        )
+        return [r[0] for r in rows]
+
+    # --- transactions -----------------------------------------------------------------------------
+    @contextlib.contextmanager
+    def edit(self, recording: str, op: str) -> Iterator[_Tx]:
+        """One edit: every ``put`` inside is one transaction and one undoable step."""
+        db = self._conn()
+        db.execute("BEGIN IMMEDIATE")
+        tx = _Tx(self, db, recording)
+        try:
+            yield tx
+            if tx.changes:
+                # A new edit ends this session's redo chain.
+                db.execute(
+                    "UPDATE edits SET state = 2 WHERE recording = ? AND session = ? AND state = 1",
+                    (recording, self.session),
+                )
+                db.execute(
+                    "INSERT INTO edits (recording, author, session, t_ns, op, changes) VALUES (?,?,?,?,?,?)",
+                    (recording, self.author, self.session, tx.t_ns, op, json.dumps(tx.changes)),
+                )
+                rev = self._bump(db, recording)
+            db.execute("COMMIT")
+        except BaseException:
+            db.execute("ROLLBACK")
+            raise
+        if tx.changes:
+            self._notify(recording, rev)
+
+    def _bump(self, db: sqlite3.Connection, recording: str) -> int:
+        db.execute(
+            "INSERT INTO revisions (recording, rev) VALUES (?, 1) "
+            "ON CONFLICT(recording) DO UPDATE SET rev = rev + 1",
+            (recording,),
+        )
+        return int(db.execute("SELECT rev FROM revisions WHERE recording = ?", (recording,)).fetchone()[0])
+
+    def revision(self, recording: str) -> int:
+        """A counter that every committed edit, undo or redo of ``recording`` increases (any process)."""
+        row = self._conn().execute("SELECT rev FROM revisions WHERE recording = ?", (recording,)).fetchone()
+        return int(row[0]) if row else 0
+
+    def subscribe(self, callback: Callable[[str, int], None]) -> Callable[[], None]:
+        """Call ``callback(recording, revision)`` after each commit made through this store object."""
+        with self._lock:
+            self._listeners.append(callback)
+
+        def unsubscribe() -> None:
+            with self._lock, contextlib.suppress(ValueError):
+                self._listeners.remove(callback)
+
+        return unsubscribe
+
+    def _notify(self, recording: str, rev: int) -> None:
+        with self._lock:
+            listeners = list(self._listeners)
+        for cb in listeners:
+            try:
+                cb(recording, rev)
+            except Exception:  # noqa: BLE001 - a dead tab must not break the edit of another
+                import logging
+
+                logging.getLogger(__name__).exception("label listener failed")
+
+    # --- undo / redo ------------------------------------------------------------------------------
+    def _apply(self, recording: str, *, undo: bool, session: str | None) -> Edit | None:
+        sess = session or self.session
+        db = self._conn()
+        db.execute("BEGIN IMMEDIATE")
+        try:
+            if undo:
+                row = db.execute(
+                    "SELECT id, changes FROM edits WHERE recording = ? AND session = ? AND state = 0 "
+                    "ORDER BY id DESC LIMIT 1",
+                    (recording, sess),
+                ).fetchone()
+            else:
+                row = db.execute(
+                    "SELECT id, changes FROM edits WHERE recording = ? AND session = ? AND state = 1 "
+                    "ORDER BY id ASC LIMIT 1",
+                    (recording, sess),
+                ).fetchone()
+            if row is None:
+                db.execute("ROLLBACK")
+                return None
+            edit_id, changes = int(row[0]), json.loads(row[1])
+            expect, target = ("after", "before") if undo else ("before", "after")
+            for ch in changes:
+                cur = _get_row(db, ch["table"], ch["key"])
+                if _strip(cur) != _strip(ch[expect]) or (cur is None) != (ch[expect] is None):
+                    raise LabelConflictError(
+                        f"cannot {'undo' if undo else 'redo'} edit {edit_id} of {recording}: "
+                        f"{ch['table']} {ch['key']} was changed since by someone else"
+                    )
+            for ch in reversed(changes) if undo else changes:
+                _set_row(db, ch["table"], ch["key"], ch[target])
+            db.execute("UPDATE edits SET state = ? WHERE id = ?", (1 if undo else 0, edit_id))
+            rev = self._bump(db, recording)
+            db.execute("COMMIT")
+        except BaseException:
+            with contextlib.suppress(sqlite3.Error):
+                db.execute("ROLLBACK")
+            raise
+        self._notify(recording, rev)
+        return self._edit(edit_id)
+
+    def undo(self, recording: str, *, session: str | None = None) -> Edit | None:
+        """Undo the latest live edit of ``session`` (default: this store's) on ``recording``; None if none."""
+        return self._apply(recording, undo=True, session=session)
+
+    def redo(self, recording: str, *, session: str | None = None) -> Edit | None:
+        """Redo the most recently undone edit of ``session``; None if there is none to redo."""
+        return self._apply(recording, undo=False, session=session)
+
+    def _edit(self, edit_id: int) -> Edit:
+        r = (
+            self._conn()
+            .execute(
+                "SELECT id, recording, author, session, t_ns, op, changes, state FROM edits WHERE id = ?",
+                (edit_id,),
+            )
+            .fetchone()
+        )
+        return Edit(r[0], r[1], r[2], r[3], r[4], r[5], len(json.loads(r[6])), _STATES[r[7]])
+
+    def history(self, recording: str, *, limit: int = 1000) -> list[Edit]:
+        """Edits of ``recording``, newest first."""
+        rows = (
+            self._conn()
+            .execute(
+                "SELECT id, recording, author, session, t_ns, op, changes, state FROM edits "
+                "WHERE recording = ? ORDER BY id DESC LIMIT ?",
+                (recording, limit),
+            )
+            .fetchall()
+        )
+        return [Edit(r[0], r[1], r[2], r[3], r[4], r[5], len(json.loads(r[6])), _STATES[r[7]]) for r in rows]
+
+    # --- tracks -----------------------------------------------------------------------------------
+    def tracks(self, recording: str) -> list[Track]:
+        rows = (
+            self._conn()
+            .execute("SELECT track_id, label FROM tracks WHERE recording = ? ORDER BY track_id", (recording,))
+            .fetchall()
+        )
+        return [Track(recording, int(r[0]), str(r[1])) for r in rows]
+
+    def add_track(self, recording: str, label: str = "object", *, track_id: int | None = None) -> int:
+        with self.edit(recording, "add track") as tx:
+            tid = track_id if track_id is not None else self._next_track_id(tx.db, recording)
+            tx.put("tracks", {"recording": recording, "track_id": tid}, {"label": label})
+        return tid
+
+    @staticmethod
+    def _next_track_id(db: sqlite3.Connection, recording: str) -> int:
+        row = db.execute("SELECT MAX(track_id) FROM tracks WHERE recording = ?", (recording,)).fetchone()
+        return 1 if row[0] is None else int(row[0]) + 1
+
+    def ensure_track(self, recording: str, track_id: int = 1, label: str = "object") -> int:
+        if not any(t.track_id == track_id for t in self.tracks(recording)):
+            self.add_track(recording, label, track_id=track_id)
+        return track_id
+
+    def delete_track(self, recording: str, track_id: int) -> None:
+        with self.edit(recording, "delete track") as tx:
+            for k in self.keys(recording, track_id, db=tx.db):
+                tx.put("box_keys", _key_id(recording, track_id, k.frame), None)
+            tx.put("tracks", {"recording": recording, "track_id": track_id}, None)
+
+    # --- box keys ---------------------------------------------------------------------------------
+    def keys(self, recording: str, track_id: int, *, db: sqlite3.Connection | None = None) -> list[BoxKey]:
+        rows = (
+            (db or self._conn())
+            .execute(
+                "SELECT frame, x, y, w, h, absent, cover, machine FROM box_keys "
+                "WHERE recording = ? AND track_id = ? ORDER BY frame",
+                (recording, track_id),
+            )
+            .fetchall()
+        )
+        return [
+            BoxKey(int(f), None if a else (x, y, w, h), bool(a), int(c), bool(m))
+            for f, x, y, w, h, a, c, m in rows
+        ]
+
+    def put_key(self, tx: _Tx, track_id: int, key: BoxKey) -> None:
+        """Inside an :meth:`edit`: set one key (the track is created when missing)."""
+        tkey = {"recording": tx.recording, "track_id": track_id}
+        if tx.get("tracks", tkey) is None:
+            tx.put("tracks", tkey, {"label": "object"})
+        tx.put("box_keys", _key_id(tx.recording, track_id, key.frame), _key_values(key))
+
+    def set_key(self, recording: str, track_id: int, key: BoxKey, *, op: str = "set key") -> None:
+        with self.edit(recording, op) as tx:
+            self.put_key(tx, track_id, key)
+
+    def set_box(
+        self,
+        recording: str,
+        track_id: int,
+        frame: int,
+        box_xywh: Sequence[float],
+        *,
+        cover: int | None = None,
+        machine: bool = False,
+        op: str = "draw box",
+    ) -> BoxKey:
+        """Make ``frame`` a keyframe with ``box_xywh`` (cover kept from the frame's label if not given)."""
+        if cover is None:
+            cur = self.label_at(recording, track_id, frame)
+            cover = cur.cover if cur is not None and not cur.absent else 8
+        key = BoxKey(frame, quantize_box(box_xywh), False, cover, machine)
+        self.set_key(recording, track_id, key, op=op)
+        return key
+
+    def set_keys(self, recording: str, track_id: int, keys: Sequence[BoxKey], *, op: str) -> None:
+        """Many keys in one edit (one undo step): propagation, import."""
+        with self.edit(recording, op) as tx:
+            for k in keys:
+                self.put_key(tx, track_id, k)
+
+    def replace_track(
+        self, recording: str, track_id: int, keys: Sequence[BoxKey], *, label: str, op: str
+    ) -> None:
+        """Replace all keys of a track in one edit (imports)."""
+        with self.edit(recording, op) as tx:
+            tx.put("tracks", {"recording": recording, "track_id": track_id}, {"label": label})
+            new = {k.frame for k in keys}
+            for old in self.keys(recording, track_id, db=tx.db):
+                if old.frame not in new:
+                    tx.put("box_keys", _key_id(recording, track_id, old.frame), None)
+            for k in keys:
+                tx.put("box_keys", _key_id(recording, track_id, k.frame), _key_values(k))
+
+    def delete_key(self, recording: str, track_id: int, frame: int) -> None:
+        with self.edit(recording, "delete key") as tx:
+            tx.put("box_keys", _key_id(recording, track_id, frame), None)
+
+    def mark_absent(self, recording: str, track_id: int, frame: int, absent: bool = True) -> None:
+        """Key ``frame`` as absent (outside the view), or back to present with the frame's held box."""
+        if absent:
+            self.set_key(recording, track_id, BoxKey(frame, None, True, 0, False), op="mark absent")
+            return
+        keys = self.keys(recording, track_id)
+        before = [k for k in keys if k.frame < frame and not k.absent]
+        if not before:
+            raise LabelError(f"frame {frame}: no earlier box to bring back; draw one instead")
+        src = before[-1]
+        self.set_key(recording, track_id, BoxKey(frame, src.box_xywh, False, 8, False), op="mark present")
+
+    def set_cover(self, recording: str, track_id: int, frame: int, cover: int) -> None:
+        """Key ``frame`` with its current box and ``cover`` visible eighths (8 = not occluded)."""
+        cur = self.label_at(recording, track_id, frame)
+        if cur is None or cur.absent:
+            raise LabelError(f"frame {frame} of {recording} has no box to mark occluded")
+        self.set_key(
+            recording, track_id, BoxKey(frame, cur.box_xywh, False, cover, cur.machine), op="set cover"
+        )
+
+    def make_keyframe(self, recording: str, track_id: int, frame: int) -> None:
+        """Turn an interpolated frame into a key with its current (interpolated) box."""
+        cur = self.label_at(recording, track_id, frame)
+        if cur is None:
+            raise LabelError(f"frame {frame} of {recording} has no label to key")
+        self.set_key(recording, track_id, cur.as_key(), op="keyframe")
+
+    def copy_forward(self, recording: str, track_id: int, frame: int, n: int = 1) -> list[BoxKey]:
+        """Copy the label of ``frame`` onto the next ``n`` frames as keys (one edit)."""
+        cur = self.label_at(recording, track_id, frame)
+        if cur is None:
+            raise LabelError(f"frame {frame} of {recording} has no label to copy")
+        keys = [BoxKey(frame + i, cur.box_xywh, cur.absent, cur.cover, False) for i in range(1, n + 1)]
+        self.set_keys(recording, track_id, keys, op="copy forward")
+        return keys
+
+    def accept(self, recording: str, track_id: int, frames: Sequence[int] | None = None) -> int:
+        """Clear the machine-made flag of keys (all, or those at ``frames``); returns how many."""
+        want = None if frames is None else set(frames)
+        todo = [k for k in self.keys(recording, track_id) if k.machine and (want is None or k.frame in want)]
+        if todo:
+            self.set_keys(
+                recording,
+                track_id,
+                [BoxKey(k.frame, k.box_xywh, k.absent, k.cover, False) for k in todo],
+                op="accept",
+            )
+        return len(todo)
+
+    def label_at(self, recording: str, track_id: int, frame: int) -> FrameLabel | None:
+        return resolve_frame(self.keys(recording, track_id), frame)
+
+    def resolve(self, recording: str, track_id: int, n_frames: int) -> list[FrameLabel | None]:
+        return resolve(self.keys(recording, track_id), n_frames)
+
+    # --- scores (rows of app.labels.scores.TrialScore) ---------------------------------------------
+    def put_score_row(
+        self, recording: str, key: dict[str, Any], values: dict[str, Any] | None, op: str
+    ) -> None:
+        with self.edit(recording, op) as tx:
+            tx.put("scores", {"recording": recording, **key}, values)
+
+    def score_rows(self, recording: str | None = None) -> list[dict[str, Any]]:
+        kcols, vcols = _TABLES["scores"]
+        cols = kcols + vcols
+        sql = f"SELECT {', '.join(cols)} FROM scores"
+        args: tuple[Any, ...] = ()
+        if recording is not None:
+            sql += " WHERE recording = ?"
+            args = (recording,)
+        rows = self._conn().execute(sql + " ORDER BY recording, span_start, span_end, rater", args).fetchall()
+        return [dict(zip(cols, r, strict=True)) for r in rows]
+
+
+def _key_id(recording: str, track_id: int, frame: int) -> dict[str, Any]:
+    return {"recording": recording, "track_id": int(track_id), "frame": int(frame)}
+
+
+def _key_values(k: BoxKey) -> dict[str, Any]:
+    x, y, w, h = k.box_xywh if k.box_xywh is not None else (None, None, None, None)
+    return {
+        "x": x,
+        "y": y,
+        "w": w,
+        "h": h,
+        "absent": int(k.absent),
+        "cover": int(k.cover),
+        "machine": int(k.machine),
+    }
+
+
+def open_store_for(recording_path: str | Path, **kwargs: Any) -> tuple[LabelStore, str]:
+    """The store of a recording's folder and the recording's key in it."""
+    p = Path(recording_path).resolve()
+    if not p.exists():
+        raise LabelError(f"recording {recording_path} not found")
+    folder = p.parent
+    # The dashboard keeps one database at the top of the folder it serves: use it when there is one.
+    for parent in list(p.parents)[:4]:
+        if db_path_for(parent).is_file():
+            folder = parent
+            break
+    store = LabelStore(folder, **kwargs)
+    return store, store.recording_key(p)
+
+
+def environment_author() -> str:
+    return os.environ.get("HANDOVER_STUDIO_AUTHOR") or default_author()
