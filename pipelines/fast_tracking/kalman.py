@@ -1,0 +1,300 @@
+"""Adaptive Kalman filter over a 2D box with delay compensation (fast-perception paper, section 3.2.4).
+
+State ``x = [cx, cy, vx, vy, w, h]`` (pixels, pixels per second), constant-velocity model (eq. 1). All
+measurements are ``y = [cx, cy, w, h]`` with the same ``H`` (``H1 = H2 = H3``).
+
+- eq. 2, augmented observation: the measurements that arrived at step k are stacked into one
+  update, ``H' = [H; H; ...]``, ``R' = diag(R_1, R_2, ...)`` (``filterpy.kalman.update`` does the
+  textbook part).
+- eqs. 3-6, delay compensation (Larsen et al. 1998): a measurement of step ``s = k - n`` is fused at
+  k with the gain ``K = M P_s H^T (H P_s H^T + R)^-1`` where
+  ``M = prod_{i=0}^{n-1} (I - K_{k-i} H'_{k-i}) A_{k-i-1}`` and the innovation ``y_s - H x_s`` (the
+  extrapolated measurement of eq. 4 minus ``H x_k``); ``P_k+ = P_k - K H P_s M^T``. The paper prints
+  eq. 6 without ``P_s``; with it the gain has the right units and reduces to the ordinary gain at n = 0.
+  ``x_s, P_s`` are the estimate and covariance kept for step s after its own update. The method
+  assumes late measurements do not overlap (the next one is taken at or after the step the previous
+  one was fused), which is how the asynchronous Siamese worker runs; an overlapping one would be
+  counted twice (``P_s`` does not know the later-arriving information) and is rejected.
+- eq. 7, measurement-noise adaptation per source with fading factor ``alpha``:
+  ``R_k = alpha R_{k-1} + (1 - alpha) R*_k``; the ``R*`` models are the functions at the bottom.
+- eqs. 8-10, process-noise adaptation with forgetting factor ``beta``: ``Q* = K E{eps eps^T} K^T`` of
+  the step's updates, ``Q_{k+1} = beta Q_k + (1 - beta) Q*`` (plus the constant model ``Q`` as a floor,
+  so the filter never freezes). ``E{eps eps^T}`` is taken as the sample ``eps eps^T`` of the actual
+  innovation, as in the paper's reference [2] (Akhlaghi et al. 2017); with its expectation ``S`` the
+  estimate would not depend on the data at all.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import predict as kf_predict
+from filterpy.kalman import update as kf_update
+
+H_BOX = np.array(
+    [
+        [1, 0, 0, 0, 0, 0],
+        [0, 1, 0, 0, 0, 0],
+        [0, 0, 0, 0, 1, 0],
+        [0, 0, 0, 0, 0, 1],
+    ],
+    dtype=np.float64,
+)
+CHI2_4DOF_999 = 18.47  # 99.9 % gate on a 4-dof innovation
+
+
+def transition(dt_s: float) -> np.ndarray:
+    """``A`` (6x6): constant velocity for the centre, constant size."""
+    A = np.eye(6)
+    A[0, 2] = A[1, 3] = dt_s
+    return A
+
+
+def process_noise(dt_s: float, accel_std_px_s2: float, size_std_px_s: float) -> np.ndarray:
+    """Model ``Q`` (6x6): white-noise acceleration on the centre (filterpy), random walk on the size."""
+    Q = np.zeros((6, 6))
+    q = Q_discrete_white_noise(dim=2, dt=dt_s, var=accel_std_px_s2**2)
+    for pos, vel in ((0, 2), (1, 3)):
+        Q[np.ix_([pos, vel], [pos, vel])] = q
+    Q[4, 4] = Q[5, 5] = (size_std_px_s**2) * dt_s
+    return Q
+
+
+def xywh_to_cxcywh(box_xywh: np.ndarray) -> np.ndarray:
+    b = np.asarray(box_xywh, dtype=np.float64)
+    return np.array([b[0] + b[2] / 2, b[1] + b[3] / 2, b[2], b[3]])
+
+
+def cxcywh_to_xywh(z: np.ndarray) -> np.ndarray:
+    z = np.asarray(z, dtype=np.float64)
+    return np.array([z[0] - z[2] / 2, z[1] - z[3] / 2, z[2], z[3]])
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One box measurement ``z = [cx, cy, w, h]`` with its noise ``R`` (4x4, px^2).
+
+    ``step`` is the filter step the measurement was taken at (None = now); ``R`` is the source's
+    *new* covariance ``R*`` before fading. ``gate``: reject it when the innovation fails a chi2 test.
+    """
+
+    source: str
+    z: np.ndarray
+    R: np.ndarray
+    step: int | None = None
+    gate: bool = False
+
+
+@dataclass
+class _History:
+    step: int
+    x: np.ndarray  # posterior after the step's updates
+    P: np.ndarray
+    T: np.ndarray  # (I - K' H') A_{k-1}: how the error at k-1 maps to the error at k
+
+
+@dataclass(frozen=True)
+class KalmanStepInfo:
+    """What the filter did at one step: which sources it fused, which it rejected, and the delay used."""
+
+    fused: tuple[str, ...] = ()
+    rejected: tuple[str, ...] = ()
+    delay_steps: dict[str, int] = field(default_factory=dict)
+
+
+class AdaptiveBoxKalman:
+    """The box filter. ``step(dt_s, measurements)`` = predict, fuse the current ones (eq. 2), fuse the
+    late ones (eqs. 3-6 when ``compensate_delay``, else as if they were current), adapt Q (eqs. 8-10).
+    """
+
+    def __init__(
+        self,
+        box_xywh: np.ndarray,
+        *,
+        dt_s: float = 1 / 30,
+        accel_std_px_s2: float = 800.0,
+        size_std_px_s: float = 40.0,
+        init_pos_std_px: float = 4.0,
+        init_vel_std_px_s: float = 200.0,
+        alpha: float = 0.7,
+        beta: float = 0.8,
+        compensate_delay: bool = True,
+        adapt_measurement_noise: bool = True,
+        adapt_process_noise: bool = True,
+        history: int = 120,
+    ) -> None:
+        z = xywh_to_cxcywh(box_xywh)
+        self.x = np.array([z[0], z[1], 0.0, 0.0, z[2], z[3]])
+        self.P = np.diag(
+            [init_pos_std_px**2] * 2 + [init_vel_std_px_s**2] * 2 + [init_pos_std_px**2] * 2
+        ).astype(np.float64)
+        self.dt_s = dt_s
+        self.accel_std_px_s2 = accel_std_px_s2
+        self.size_std_px_s = size_std_px_s
+        self.alpha = alpha
+        self.beta = beta
+        self.compensate_delay = compensate_delay
+        self.adapt_measurement_noise = adapt_measurement_noise
+        self.adapt_process_noise = adapt_process_noise
+        self.Q_adapt = np.zeros((6, 6))
+        self.R: dict[str, np.ndarray] = {}
+        self.k = 0
+        self._last_late_fused_step = -1
+        self._hist: deque[_History] = deque(maxlen=history)
+        self._hist.append(_History(0, self.x.copy(), self.P.copy(), np.eye(6)))
+
+    # --- pieces --------------------------------------------------------------------------------
+    def box_xywh(self) -> np.ndarray:
+        return cxcywh_to_xywh(self.x[[0, 1, 4, 5]])
+
+    def box_cov(self) -> np.ndarray:
+        """4x4 covariance of ``[cx, cy, w, h]``."""
+        return H_BOX @ self.P @ H_BOX.T
+
+    def _faded_R(self, m: Measurement) -> np.ndarray:
+        """eq. 7 for one source; without adaptation, the source's R* as given."""
+        R_star = np.asarray(m.R, dtype=np.float64)
+        if not self.adapt_measurement_noise:
+            return R_star
+        prev = self.R.get(m.source)
+        R = R_star if prev is None else self.alpha * prev + (1 - self.alpha) * R_star
+        self.R[m.source] = R
+        return R
+
+    def _gated(self, z: np.ndarray, R: np.ndarray, x: np.ndarray, P: np.ndarray) -> bool:
+        y = z - H_BOX @ x
+        S = H_BOX @ P @ H_BOX.T + R
+        return float(y @ np.linalg.solve(S, y)) > CHI2_4DOF_999
+
+    def _state_at(self, step: int) -> tuple[_History, list[_History]] | None:
+        """The kept entry of ``step`` and the later ones (oldest first), or None if it fell out."""
+        hist = list(self._hist)
+        for i, h in enumerate(hist):
+            if h.step == step:
+                return h, hist[i + 1 :]
+        return None
+
+    # --- one step ------------------------------------------------------------------------------
+    def step(self, measurements: list[Measurement], dt_s: float | None = None) -> KalmanStepInfo:
+        dt = self.dt_s if dt_s is None else float(dt_s)
+        A = transition(dt)
+        Q_model = process_noise(dt, self.accel_std_px_s2, self.size_std_px_s)
+        Q = Q_model + (self.Q_adapt if self.adapt_process_noise else 0.0)
+        x_prior, P_prior = kf_predict(self.x, self.P, F=A, Q=Q)
+        self.k += 1
+        fused: list[str] = []
+        rejected: list[str] = []
+        delays: dict[str, int] = {}
+
+        current = [m for m in measurements if m.step is None or m.step >= self.k]
+        late = [m for m in measurements if m.step is not None and m.step < self.k]
+        if not self.compensate_delay:  # "simple" filter: a late measurement is taken as current
+            for m in late:
+                delays[m.source] = self.k - int(m.step or 0)
+            current, late = current + late, []
+
+        # eq. 2: augmented observation of everything that is current
+        zs, Rs, names = [], [], []
+        for m in current:
+            R = self._faded_R(m)
+            if m.gate and self._gated(m.z, R, x_prior, P_prior):
+                rejected.append(m.source)
+                continue
+            zs.append(np.asarray(m.z, dtype=np.float64))
+            Rs.append(R)
+            names.append(m.source)
+        Q_star = np.zeros((6, 6))
+        if zs:
+            Hp = np.vstack([H_BOX] * len(zs))
+            Rp = np.zeros((4 * len(zs), 4 * len(zs)))
+            for i, R in enumerate(Rs):
+                Rp[4 * i : 4 * i + 4, 4 * i : 4 * i + 4] = R
+            x_post, P_post, eps, K, _S, _ll = kf_update(
+                x_prior, P_prior, np.concatenate(zs), Rp, Hp, return_all=True
+            )
+            T = (np.eye(6) - K @ Hp) @ A
+            dq = K @ eps  # eq. 8: q_k = K eps
+            Q_star += np.outer(dq, dq)  # eqs. 9-10
+            fused += names
+        else:
+            x_post, P_post, T = x_prior, P_prior, A
+        self.x, self.P = np.asarray(x_post, dtype=np.float64), np.asarray(P_post, dtype=np.float64)
+        self._hist.append(_History(self.k, self.x.copy(), self.P.copy(), T))
+
+        # eqs. 3-6: late measurements, extrapolated to now with the optimal gain
+        for m in late:
+            s = int(m.step or 0)
+            found = self._state_at(s)
+            if found is None:
+                rejected.append(m.source)
+                continue
+            hs, later = found
+            M = np.eye(6)
+            for h in later:  # M = T_k T_{k-1} ... T_{s+1}
+                M = h.T @ M
+            R = self._faded_R(m)
+            S = H_BOX @ hs.P @ H_BOX.T + R
+            innovation = np.asarray(m.z, dtype=np.float64) - H_BOX @ hs.x  # = y_exp - H x_k (eq. 4)
+            if m.gate and float(innovation @ np.linalg.solve(S, innovation)) > CHI2_4DOF_999:
+                rejected.append(m.source)
+                continue
+            if s < self._last_late_fused_step:  # overlaps the previous late measurement
+                rejected.append(m.source)
+                continue
+            K = M @ hs.P @ H_BOX.T @ np.linalg.inv(S)  # eq. 6
+            dq = K @ innovation
+            self.x = self.x + dq
+            self.P = self.P - K @ H_BOX @ hs.P @ M.T
+            self.P = 0.5 * (self.P + self.P.T)
+            self._last_late_fused_step = self.k
+            Q_star += np.outer(dq, dq)
+            fused.append(m.source)
+            delays[m.source] = self.k - s
+            self._hist[-1].x = self.x.copy()
+            self._hist[-1].P = self.P.copy()
+
+        if self.adapt_process_noise:  # eqs. 8-10 with forgetting factor beta
+            self.Q_adapt = self.beta * self.Q_adapt + (1 - self.beta) * Q_star
+        # sizes stay positive whatever the measurements did
+        self.x[4] = max(self.x[4], 2.0)
+        self.x[5] = max(self.x[5], 2.0)
+        return KalmanStepInfo(tuple(fused), tuple(rejected), delays)
+
+
+# --- measurement-noise models R* (eq. 7's "determined experimentally") -------------------------------
+def box_R(box_xywh: np.ndarray, center_frac: float, size_frac: float, scale: float = 1.0) -> np.ndarray:
+    """Diagonal R (4x4, px^2): standard deviations as fractions of the box's geometric-mean side."""
+    b = np.asarray(box_xywh, dtype=np.float64)
+    side = max(float(np.sqrt(max(b[2], 1.0) * max(b[3], 1.0))), 4.0)
+    sc, ss = center_frac * side, size_frac * side
+    return np.diag([sc**2, sc**2, ss**2, ss**2]) * scale
+
+
+def siamese_noise_scale(
+    speed_px_s: float, side_px: float, score: float, *, ref_speed_sides_s: float = 2.0
+) -> float:
+    """The Siamese tracker's confidence falls with the estimated image speed (in box sides a second)
+    and with a low matching score."""
+    v = speed_px_s / max(side_px, 1.0) / ref_speed_sides_s
+    return (1.0 + v * v) / max(score, 0.05)
+
+
+def depth_noise_scale(distance_m: float, *, ref_distance_m: float = 1.0) -> float:
+    """Depth segmentation is good close up and degrades with distance (depth noise grows ~ z^2)."""
+    d = max(distance_m, 0.05) / ref_distance_m
+    return 0.5 + d * d
+
+
+def flow_noise_scale(blur_var: float, *, sharp_var: float = 100.0) -> float:
+    """Optical flow degrades with blur: a low variance of the Laplacian raises R."""
+    return 1.0 + sharp_var / max(blur_var, 1.0)
+
+
+def laplacian_variance(gray: np.ndarray) -> float:
+    """The blur measure: variance of the Laplacian of a grey image (higher = sharper)."""
+    import cv2
+
+    return float(cv2.Laplacian(gray, cv2.CV_64F).var())

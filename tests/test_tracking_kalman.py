@@ -1,0 +1,169 @@
+"""The adaptive, delay-compensated box Kalman filter (pipelines/fast_tracking/kalman.py)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from pipelines.fast_tracking.kalman import (
+    H_BOX,
+    AdaptiveBoxKalman,
+    Measurement,
+    box_R,
+    flow_noise_scale,
+    laplacian_variance,
+    process_noise,
+    siamese_noise_scale,
+    transition,
+)
+
+DT = 1 / 30
+
+
+def _plain(box: np.ndarray, **kw: object) -> AdaptiveBoxKalman:
+    return AdaptiveBoxKalman(
+        box,
+        dt_s=DT,
+        adapt_measurement_noise=False,
+        adapt_process_noise=False,
+        **kw,  # type: ignore[arg-type]
+    )
+
+
+def test_matches_filterpy_reference() -> None:
+    rng = np.random.default_rng(0)
+    box = np.array([100.0, 80.0, 40.0, 30.0])
+    ours = _plain(box)
+    ref = KalmanFilter(dim_x=6, dim_z=4)
+    ref.x = ours.x.copy()
+    ref.P = ours.P.copy()
+    ref.F = transition(DT)
+    ref.Q = process_noise(DT, ours.accel_std_px_s2, ours.size_std_px_s)
+    ref.H = H_BOX.copy()
+    R = np.diag([4.0, 4.0, 9.0, 9.0])
+    ref.R = R
+    for k in range(40):
+        z = np.array([120 + 3 * k, 95 - k, 40, 30]) + rng.normal(0, 2, 4)
+        ours.step([Measurement("flow", z, R)])
+        ref.predict()
+        ref.update(z)
+        np.testing.assert_allclose(ours.x, ref.x, atol=1e-9)
+        np.testing.assert_allclose(ours.P, ref.P, atol=1e-9)
+
+
+def test_augmented_observation_equals_sequential_updates() -> None:
+    box = np.array([10.0, 10.0, 20.0, 20.0])
+    aug, seq = _plain(box), KalmanFilter(dim_x=6, dim_z=4)
+    seq.x, seq.P, seq.F, seq.H = aug.x.copy(), aug.P.copy(), transition(DT), H_BOX.copy()
+    seq.Q = process_noise(DT, aug.accel_std_px_s2, aug.size_std_px_s)
+    R1, R2 = np.diag([1.0, 2.0, 3.0, 4.0]), np.diag([5.0, 1.0, 2.0, 2.0])
+    z1, z2 = np.array([22.0, 19.0, 21.0, 19.0]), np.array([19.0, 21.0, 20.0, 22.0])
+    info = aug.step([Measurement("flow", z1, R1), Measurement("depth", z2, R2)])
+    assert info.fused == ("flow", "depth")
+    seq.predict()
+    seq.update(z1, R=R1)
+    seq.update(z2, R=R2)
+    np.testing.assert_allclose(aug.x, seq.x, atol=1e-8)
+    np.testing.assert_allclose(aug.P, seq.P, atol=1e-8)
+
+
+def _truth(n: int) -> np.ndarray:
+    """A curved approach path (px): constant speed in x, a slow sway in y."""
+    t = np.arange(n) * DT
+    cx = 300 + 300 * t
+    cy = 200 + 40 * np.sin(2 * np.pi * 0.4 * t)
+    return np.stack([cx, cy], axis=1)
+
+
+def _run_delayed(compensate: bool, delay: int = 5, every: int = 5) -> float:
+    n = 90
+    truth = _truth(n)
+    f = _plain(np.array([truth[0, 0] - 20, truth[0, 1] - 20, 40, 40]), compensate_delay=compensate)
+    R = np.diag([1.0, 1.0, 1.0, 1.0])
+    errs = []
+    for k in range(1, n):
+        ms = []
+        s = k - delay
+        # a perfect measurement of frame s arrives at frame k; like the async worker, the next one is
+        # taken when the previous one arrives
+        if s >= 0 and s % every == 0:
+            ms.append(Measurement("siamese", np.array([*truth[s], 40, 40]), R, step=s))
+        f.step(ms)
+        errs.append(np.hypot(*(f.x[:2] - truth[k])))
+    return float(np.sqrt(np.mean(np.square(errs[10:]))))
+
+
+def test_delay_compensation_tracks_a_late_perfect_measurement_better() -> None:
+    rmse_comp = _run_delayed(True)
+    rmse_simple = _run_delayed(False)
+    assert rmse_comp < 0.3 * rmse_simple, (rmse_comp, rmse_simple)
+    assert rmse_comp < 10.0
+
+
+def test_overlapping_late_measurement_is_rejected() -> None:
+    f = _plain(np.array([0.0, 0.0, 20.0, 20.0]))
+    R = np.eye(4)
+    for _ in range(6):
+        f.step([])
+    assert f.step([Measurement("siamese", np.array([10.0, 10, 20, 20]), R, step=3)]).fused == ("siamese",)
+    assert f.step([Measurement("siamese", np.array([10.0, 10, 20, 20]), R, step=5)]).rejected == ("siamese",)
+
+
+def test_zero_delay_compensation_is_the_ordinary_update() -> None:
+    box = np.array([50.0, 50.0, 20.0, 20.0])
+    a, b = _plain(box), _plain(box)
+    R = np.eye(4) * 3
+    for k in range(5):
+        z = np.array([60.0 + k, 60.0, 20.0, 20.0])
+        a.step([Measurement("siamese", z, R, step=a.k + 1)])  # arrives on time
+        b.step([Measurement("siamese", z, R)])
+    np.testing.assert_allclose(a.x, b.x)
+
+
+def test_measurement_noise_fades_towards_new_value() -> None:
+    f = AdaptiveBoxKalman(np.array([0.0, 0.0, 10.0, 10.0]), alpha=0.5, adapt_process_noise=False)
+    z = np.array([5.0, 5.0, 10.0, 10.0])
+    f.step([Measurement("flow", z, np.eye(4))])
+    f.step([Measurement("flow", z, 9 * np.eye(4))])
+    np.testing.assert_allclose(f.R["flow"], 5 * np.eye(4))  # 0.5 * 1 + 0.5 * 9
+    for _ in range(20):
+        f.step([Measurement("flow", z, 9 * np.eye(4))])
+    np.testing.assert_allclose(f.R["flow"], 9 * np.eye(4), rtol=1e-4)
+
+
+def test_noise_models_react_to_blur_and_speed() -> None:
+    rng = np.random.default_rng(1)
+    sharp = (rng.random((120, 160)) * 255).astype(np.uint8)
+    blurred = cv2.GaussianBlur(sharp, (0, 0), 3.0)
+    v_sharp, v_blur = laplacian_variance(sharp), laplacian_variance(blurred)
+    assert v_blur < 0.1 * v_sharp
+    assert flow_noise_scale(v_blur) > 2 * flow_noise_scale(v_sharp)
+    slow = siamese_noise_scale(speed_px_s=10.0, side_px=50.0, score=0.9)
+    fast = siamese_noise_scale(speed_px_s=500.0, side_px=50.0, score=0.9)
+    assert fast > 5 * slow
+    assert siamese_noise_scale(10.0, 50.0, 0.3) > slow  # a weak match is trusted less
+    R = box_R(np.array([0, 0, 100, 100]), 0.05, 0.1)
+    np.testing.assert_allclose(np.diag(R), [25, 25, 100, 100])
+
+
+def test_process_noise_grows_after_a_sudden_manoeuvre() -> None:
+    f = AdaptiveBoxKalman(np.array([0.0, 0.0, 20.0, 20.0]), dt_s=DT, beta=0.8)
+    R = np.eye(4)
+    x = 10.0
+    for _ in range(30):  # steady 3 px / frame
+        x += 3
+        f.step([Measurement("flow", np.array([x, 10, 20, 20]), R)])
+    q_steady = np.trace(f.Q_adapt)
+    for _ in range(3):  # reversal at 15 px / frame
+        x -= 15
+        f.step([Measurement("flow", np.array([x, 10, 20, 20]), R)])
+    assert np.trace(f.Q_adapt) > 5 * q_steady
+
+
+def test_gate_rejects_an_outlier() -> None:
+    f = _plain(np.array([0.0, 0.0, 20.0, 20.0]))
+    for _ in range(10):
+        f.step([Measurement("siamese", np.array([10.0, 10.0, 20.0, 20.0]), np.eye(4))])
+    info = f.step([Measurement("flow", np.array([300.0, 10.0, 20.0, 20.0]), np.eye(4), gate=True)])
+    assert info.rejected == ("flow",) and abs(f.x[0] - 10) < 1
