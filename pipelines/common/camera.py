@@ -1,0 +1,630 @@
+"""Camera geometry: projection, unprojection, de-fisheye, depth to points, ROS ``CameraInfo`` conversion.
+
+Models (``CameraModel.distortion_model``):
+
+- ``"none"``: ideal pinhole;
+- ``"plumb_bob"`` / ``"rational_polynomial"``: OpenCV radial-tangential, ``D = (k1, k2, p1, p2[, k3[, k4,
+  k5, k6[, s1, s2, s3, s4]]])`` exactly as ``cv2.projectPoints``;
+- ``"equidistant"``: Kannala-Brandt fisheye exactly as ``cv2.fisheye``, ``D = (k1, k2, k3, k4)``,
+  ``theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)``. The incidence angle is
+  computed with ``atan2``, so rays beyond 90 degrees (lenses wider than 180 degrees) project too.
+
+Pixel convention: ``K`` follows ROS / OpenCV, so the centre of the pixel in column ``j``, row ``i`` is at
+``(u, v) = (j, i)``. Camera frame: x right, y down, z forward (optical frame).
+
+The forward models are written in numpy (vectorised, tested against ``cv2.projectPoints`` and
+``cv2.fisheye.projectPoints``); the inverses are Newton iterations on those same forward models, so a
+round trip is exact to ~1e-9 px instead of the ~1e-3 px of OpenCV's five fixed-point iterations.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import cv2
+import numpy as np
+
+from pipelines.common.errors import HandoverStudioError
+from pipelines.common.types import CameraModel
+
+RADTAN_MODELS = ("plumb_bob", "rational_polynomial")
+FISHEYE_MODELS = ("equidistant",)
+# Spellings seen in the wild for the same models.
+_MODEL_ALIASES = {
+    "": "none",
+    "none": "none",
+    "pinhole": "none",
+    "plumb_bob": "plumb_bob",
+    "radtan": "plumb_bob",
+    "rational_polynomial": "rational_polynomial",
+    "equidistant": "equidistant",
+    "fisheye": "equidistant",
+    "kannala_brandt": "equidistant",
+    "kannala-brandt": "equidistant",
+}
+# A mild Kannala-Brandt lens (monotonic well past 100 degrees off-axis), the default of fisheye_camera().
+DEFAULT_FISHEYE_D: tuple[float, float, float, float] = (-0.02, 0.004, -0.0005, 0.0)
+
+
+class CameraError(HandoverStudioError):
+    """A camera model or camera message that cannot be used (the message says which field and why)."""
+
+
+# --------------------------------------------------------------------------------------------------
+# construction helpers
+
+
+def _normalise_model(name: str, D: np.ndarray) -> str:
+    key = str(name).strip().lower()
+    if key not in _MODEL_ALIASES:
+        raise CameraError(
+            f"unsupported distortion_model {name!r}; valid: plumb_bob, rational_polynomial, equidistant, none"
+        )
+    model = _MODEL_ALIASES[key]
+    if model == "none" and D.size and np.any(D != 0):
+        model = "plumb_bob" if D.size <= 5 else "rational_polynomial"
+    return model
+
+
+def make_camera(
+    width: int,
+    height: int,
+    K: np.ndarray | Sequence[float],
+    D: np.ndarray | Sequence[float] = (),
+    distortion_model: str = "none",
+    frame_id: str = "",
+) -> CameraModel:
+    """A validated :class:`CameraModel` (``K`` 3x3 or 9 values; ``D`` checked against the model)."""
+    K_arr = np.asarray(K, dtype=np.float64)
+    if K_arr.size != 9:
+        raise CameraError(f"camera K must have 9 values, got {K_arr.size}")
+    K_arr = K_arr.reshape(3, 3).copy()
+    D_arr = np.asarray(D, dtype=np.float64).reshape(-1).copy()
+    model = _normalise_model(distortion_model, D_arr)
+    if not (np.all(np.isfinite(K_arr)) and np.all(np.isfinite(D_arr))):
+        raise CameraError("camera K or D holds NaN or infinity")
+    if K_arr[0, 0] <= 0 or K_arr[1, 1] <= 0:
+        raise CameraError(
+            f"camera K has non-positive focal lengths fx={K_arr[0, 0]}, fy={K_arr[1, 1]} (uncalibrated?)"
+        )
+    if int(width) <= 0 or int(height) <= 0:
+        raise CameraError(f"camera size must be positive, got {width}x{height}")
+    if model in FISHEYE_MODELS:
+        if D_arr.size < 4:
+            D_arr = np.concatenate([D_arr, np.zeros(4 - D_arr.size)])
+        elif D_arr.size > 4:
+            if np.any(D_arr[4:] != 0):
+                raise CameraError(f"equidistant distortion takes 4 coefficients, got {D_arr.size}")
+            D_arr = D_arr[:4].copy()
+    elif model in RADTAN_MODELS:
+        if D_arr.size < 4 or D_arr.size not in (4, 5, 8, 12, 14):
+            raise CameraError(f"{model} distortion takes 4, 5, 8, 12 or 14 coefficients, got {D_arr.size}")
+        if D_arr.size == 14:
+            if np.any(D_arr[12:] != 0):
+                raise CameraError("tilted-sensor distortion (D[12:14] != 0) is not supported")
+            D_arr = D_arr[:12].copy()
+    else:
+        D_arr = np.zeros(0)
+    return CameraModel(
+        width=int(width),
+        height=int(height),
+        K=K_arr,
+        D=D_arr,
+        distortion_model=model,
+        frame_id=str(frame_id),
+    )
+
+
+def _checked(camera: CameraModel) -> CameraModel:
+    """``camera`` with its model name and ``D`` normalised (cheap when already normalised)."""
+    if (
+        camera.distortion_model in RADTAN_MODELS
+        and camera.D.size in (4, 5, 8, 12)
+        or camera.distortion_model in FISHEYE_MODELS
+        and camera.D.size == 4
+        or camera.distortion_model == "none"
+    ):
+        return camera
+    return make_camera(
+        camera.width, camera.height, camera.K, camera.D, camera.distortion_model, camera.frame_id
+    )
+
+
+def is_pinhole(camera: CameraModel) -> bool:
+    """True when ``camera`` has no distortion (model ``"none"``, or radial-tangential with all-zero ``D``)."""
+    return camera.distortion_model == "none" or (
+        camera.distortion_model in RADTAN_MODELS and not np.any(np.asarray(camera.D))
+    )
+
+
+def pinhole_camera(width: int, height: int, fov_deg: float, *, frame_id: str = "camera") -> CameraModel:
+    """An ideal pinhole camera with horizontal field of view ``fov_deg``, square pixels, centred principal point."""
+    if not 0.0 < fov_deg < 180.0:
+        raise CameraError(f"pinhole field of view must be in (0, 180) degrees, got {fov_deg}")
+    f = (width / 2.0) / math.tan(math.radians(fov_deg) / 2.0)
+    K = np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+    return make_camera(width, height, K, (), "none", frame_id)
+
+
+def fisheye_camera(
+    width: int,
+    height: int,
+    fov_deg: float,
+    D: Sequence[float] = DEFAULT_FISHEYE_D,
+    *,
+    frame_id: str = "camera",
+) -> CameraModel:
+    """A Kannala-Brandt (``cv2.fisheye``) camera whose horizontal field of view is ``fov_deg``.
+
+    The focal length is chosen so that the left and right image edges (through the principal point) see
+    rays at ``fov_deg / 2`` off-axis. Raises :class:`CameraError` if the lens polynomial folds back
+    (is not monotonic) anywhere inside the image, which would make unprojection ambiguous.
+    """
+    if not 0.0 < fov_deg < 330.0:
+        raise CameraError(f"fisheye field of view must be in (0, 330) degrees, got {fov_deg}")
+    D_arr = np.asarray(D, dtype=np.float64).reshape(-1)
+    if D_arr.size != 4:
+        raise CameraError(f"fisheye D takes 4 coefficients, got {D_arr.size}")
+    half = math.radians(fov_deg) / 2.0
+    f = (width / 2.0) / float(_theta_d(np.array([half]), D_arr)[0])
+    K = np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+    cam = make_camera(width, height, K, D_arr, "equidistant", frame_id)
+    # Monotonic up to the image corner: d theta_d / d theta > 0.
+    corner_td = math.hypot(width / 2.0, height / 2.0) / f
+    theta = np.linspace(0.0, max(corner_td, half) * 1.2, 2000)
+    if np.any(np.diff(_theta_d(theta, D_arr)) <= 0):
+        raise CameraError(
+            f"fisheye D={tuple(D_arr)} is not monotonic inside a {width}x{height} image at {fov_deg} deg"
+        )
+    return cam
+
+
+# --------------------------------------------------------------------------------------------------
+# forward models on normalised coordinates
+
+
+def _theta_d(theta: np.ndarray, D: np.ndarray) -> np.ndarray:
+    t2 = theta * theta
+    return theta * (1.0 + t2 * (D[0] + t2 * (D[1] + t2 * (D[2] + t2 * D[3]))))
+
+
+def _radtan(xy: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """OpenCV's distortion of normalised coordinates ``(N, 2)`` (same formula as ``cv2.projectPoints``)."""
+    d = np.zeros(12)
+    d[: D.size] = D
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = d
+    x, y = xy[:, 0], xy[:, 1]
+    r2 = x * x + y * y
+    r4 = r2 * r2
+    r6 = r4 * r2
+    radial = (1.0 + k1 * r2 + k2 * r4 + k3 * r6) / (1.0 + k4 * r2 + k5 * r4 + k6 * r6)
+    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x) + s1 * r2 + s2 * r4
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y + s3 * r2 + s4 * r4
+    return np.stack([xd, yd], axis=1)
+
+
+def _to_pixels(camera: CameraModel, xy: np.ndarray) -> np.ndarray:
+    K = camera.K
+    u = K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2]
+    v = K[1, 1] * xy[:, 1] + K[1, 2]
+    return np.stack([u, v], axis=1)
+
+
+def _from_pixels(camera: CameraModel, uv: np.ndarray) -> np.ndarray:
+    K = camera.K
+    y = (uv[:, 1] - K[1, 2]) / K[1, 1]
+    x = (uv[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    return np.stack([x, y], axis=1)
+
+
+def _as_points(points: np.ndarray, ncols: int, what: str) -> tuple[np.ndarray, tuple[int, ...]]:
+    arr = np.asarray(points, dtype=np.float64)
+    if arr.shape[-1:] != (ncols,):
+        raise CameraError(f"{what} must have shape (..., {ncols}), got {arr.shape}")
+    lead = arr.shape[:-1]
+    return arr.reshape(-1, ncols), lead
+
+
+def project(camera: CameraModel, points_cam: np.ndarray) -> np.ndarray:
+    """Pixels ``(N, 2)`` of 3D points ``(N, 3)`` in metres in the camera's optical frame, with distortion.
+
+    Points that the model cannot see (``z <= 0`` for pinhole and radial-tangential models, the optical
+    centre itself) come back as NaN. Any leading shape ``(..., 3)`` is kept: ``(..., 2)`` comes out.
+    """
+    camera = _checked(camera)
+    P, lead = _as_points(points_cam, 3, "points_cam")
+    x, y, z = P[:, 0], P[:, 1], P[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if camera.distortion_model in FISHEYE_MODELS:
+            rho = np.hypot(x, y)
+            theta = np.arctan2(rho, z)
+            td = _theta_d(theta, camera.D)
+            scale = np.where(rho > 0, td / np.where(rho > 0, rho, 1.0), 0.0)
+            xy = np.stack([x * scale, y * scale], axis=1)
+            xy[(rho == 0) & (z <= 0)] = np.nan
+        else:
+            xy = np.stack([x / z, y / z], axis=1)
+            xy[z <= 0] = np.nan
+            if camera.distortion_model in RADTAN_MODELS:
+                xy = _radtan(xy, camera.D)
+    return _to_pixels(camera, xy).reshape(*lead, 2)
+
+
+# --------------------------------------------------------------------------------------------------
+# inverse models
+
+
+def _undistort_radtan(xy_d: np.ndarray, D: np.ndarray, iterations: int = 30) -> tuple[np.ndarray, np.ndarray]:
+    """Solve ``_radtan(xy) = xy_d`` by Newton's method (numerical 2x2 Jacobian), damped on overshoot."""
+    xy = xy_d.copy()
+    h = 1e-7
+    ex = np.array([h, 0.0])
+    ey = np.array([0.0, h])
+    res = _radtan(xy, D) - xy_d
+    for _ in range(iterations):
+        err = np.abs(res).max(axis=1)
+        active = err > 1e-14
+        if not np.any(active):
+            break
+        a = xy[active]
+        r = res[active]
+        jx = (_radtan(a + ex, D) - _radtan(a - ex, D)) / (2 * h)
+        jy = (_radtan(a + ey, D) - _radtan(a - ey, D)) / (2 * h)
+        det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
+        det = np.where(np.abs(det) < 1e-12, 1e-12, det)
+        dx = (jy[:, 1] * r[:, 0] - jy[:, 0] * r[:, 1]) / det
+        dy = (-jx[:, 1] * r[:, 0] + jx[:, 0] * r[:, 1]) / det
+        step = np.stack([dx, dy], axis=1)
+        new = a - step
+        new_res = _radtan(new, D) - xy_d[active]
+        worse = np.abs(new_res).max(axis=1) > np.abs(r).max(axis=1)
+        if np.any(worse):  # halve the step where Newton overshot
+            new[worse] = a[worse] - 0.5 * step[worse]
+            new_res[worse] = _radtan(new[worse], D) - xy_d[active][worse]
+        xy[active] = new
+        res[active] = new_res
+    return xy, np.abs(res).max(axis=1)
+
+
+def _undistort_fisheye_theta(
+    theta_d: np.ndarray, D: np.ndarray, iterations: int = 30
+) -> tuple[np.ndarray, np.ndarray]:
+    """Solve ``_theta_d(theta) = theta_d`` for ``theta >= 0`` by Newton's method."""
+    theta = theta_d.copy()
+    for _ in range(iterations):
+        t2 = theta * theta
+        f = _theta_d(theta, D) - theta_d
+        if np.all(np.abs(f) < 1e-14):
+            break
+        df = 1.0 + t2 * (3 * D[0] + t2 * (5 * D[1] + t2 * (7 * D[2] + t2 * 9 * D[3])))
+        df = np.where(np.abs(df) < 1e-9, 1e-9, df)
+        theta = np.clip(theta - f / df, 0.0, math.pi * 1.5)
+    return theta, np.abs(_theta_d(theta, D) - theta_d)
+
+
+def pixel_rays(camera: CameraModel, uv: np.ndarray) -> np.ndarray:
+    """Unit-length viewing rays ``(N, 3)`` in the optical frame for pixels ``(N, 2)`` (distortion inverted).
+
+    Works for any incidence angle, including fisheye rays beyond 90 degrees (``z < 0``). Pixels where the
+    inverse does not converge to 1e-4 px (outside the lens polynomial's valid domain) are NaN.
+    """
+    camera = _checked(camera)
+    UV, lead = _as_points(uv, 2, "uv")
+    xy_d = _from_pixels(camera, UV)
+    f = max(camera.fx, camera.fy)
+    if camera.distortion_model in FISHEYE_MODELS:
+        theta_d = np.hypot(xy_d[:, 0], xy_d[:, 1])
+        theta, res = _undistort_fisheye_theta(theta_d, camera.D)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            direction = np.where(theta_d[:, None] > 0, xy_d / theta_d[:, None], 0.0)
+        s = np.sin(theta)
+        rays = np.stack([direction[:, 0] * s, direction[:, 1] * s, np.cos(theta)], axis=1)
+        bad = res * f > 1e-4
+    else:
+        if camera.distortion_model in RADTAN_MODELS:
+            xy, res = _undistort_radtan(xy_d, camera.D)
+            bad = res * f > 1e-4
+        else:
+            xy = xy_d
+            bad = np.zeros(len(xy), dtype=bool)
+        rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    rays[bad | ~np.all(np.isfinite(UV), axis=1)] = np.nan
+    return rays.reshape(*lead, 3)
+
+
+def unproject(camera: CameraModel, uv: np.ndarray, depth_m: np.ndarray | float = 1.0) -> np.ndarray:
+    """3D points ``(N, 3)`` in the optical frame of pixels ``(N, 2)`` at z-depth ``depth_m`` (scalar or ``(N,)``).
+
+    ``depth_m`` is the z coordinate (what a depth camera measures), not the distance along the ray.
+    Fisheye pixels whose ray looks sideways or backwards (90 degrees or more off-axis) have no z-depth
+    and come back NaN; use :func:`pixel_rays` for those.
+    """
+    rays = pixel_rays(camera, uv)
+    lead = rays.shape[:-1]
+    R = rays.reshape(-1, 3)
+    d = np.broadcast_to(np.asarray(depth_m, dtype=np.float64), lead).reshape(-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = R[:, 2]
+        pts = R * (d / np.where(z > 1e-12, z, np.nan))[:, None]
+    return pts.reshape(*lead, 3)
+
+
+# --------------------------------------------------------------------------------------------------
+# de-fisheye / undistortion
+
+
+def _new_camera_matrix(
+    camera: CameraModel, balance: float, fov_scale: float, out_size: tuple[int, int]
+) -> np.ndarray:
+    size = (camera.width, camera.height)
+    if camera.distortion_model in FISHEYE_MODELS:
+        P = cv2.fisheye.estimateNewCameraMatrixForUndistortRectify(
+            camera.K,
+            camera.D.reshape(4, 1),
+            size,
+            np.eye(3),
+            balance=float(balance),
+            new_size=out_size,
+            fov_scale=float(fov_scale),
+        )
+        return np.asarray(P, dtype=np.float64)
+    if camera.distortion_model in RADTAN_MODELS and not is_pinhole(camera):
+        P, _ = cv2.getOptimalNewCameraMatrix(camera.K, camera.D, size, float(balance), out_size)
+        P = np.asarray(P, dtype=np.float64)
+    else:
+        sx, sy = out_size[0] / camera.width, out_size[1] / camera.height
+        P = np.diag([sx, sy, 1.0]) @ camera.K
+    # Same meaning as cv2.fisheye's fov_scale: a divisor of the new focal length, about the centre.
+    c = np.array([(out_size[0] - 1) / 2.0, (out_size[1] - 1) / 2.0])
+    P[0, 0] /= fov_scale
+    P[1, 1] /= fov_scale
+    P[0, 1] /= fov_scale
+    P[:2, 2] = c + (P[:2, 2] - c) / fov_scale
+    return P
+
+
+class Undistorter:
+    """The de-fisheye remap of the occlusion paper: a distorted image in, a pinhole image out.
+
+    The remap tables are computed once here (from this module's own forward model, so they agree with
+    :func:`project` to the pixel) and reused by every call. ``balance`` in [0, 1] trades cropping for
+    black borders (0: only valid pixels, as ``cv2.fisheye``'s ``balance`` and ``cv2.getOptimalNewCameraMatrix``'s
+    ``alpha``); ``fov_scale`` > 1 widens the output field of view by dividing the new focal length.
+    ``camera_out`` is the pinhole :class:`CameraModel` of the output image. Use
+    ``interpolation=cv2.INTER_NEAREST`` for depth images.
+    """
+
+    def __init__(
+        self,
+        camera: CameraModel,
+        *,
+        balance: float = 0.0,
+        fov_scale: float = 1.0,
+        out_size: tuple[int, int] | None = None,
+        interpolation: int = cv2.INTER_LINEAR,
+    ) -> None:
+        if not 0.0 <= balance <= 1.0:
+            raise CameraError(f"balance must be in [0, 1], got {balance}")
+        if fov_scale <= 0:
+            raise CameraError(f"fov_scale must be positive, got {fov_scale}")
+        self.camera = _checked(camera)
+        self.balance = float(balance)
+        self.fov_scale = float(fov_scale)
+        w, h = out_size or (self.camera.width, self.camera.height)
+        self.interpolation = interpolation
+        P = _new_camera_matrix(self.camera, balance, fov_scale, (int(w), int(h)))
+        self.camera_out: CameraModel = make_camera(w, h, P, (), "none", self.camera.frame_id)
+        jj, ii = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        uv_out = np.stack([jj.ravel(), ii.ravel()], axis=1)
+        rays = pixel_rays(self.camera_out, uv_out)
+        src = project(self.camera, rays).astype(np.float32)
+        src[~np.all(np.isfinite(src), axis=1)] = -1.0e4  # outside the source: border value
+        map_x = np.ascontiguousarray(src[:, 0].reshape(h, w))
+        map_y = np.ascontiguousarray(src[:, 1].reshape(h, w))
+        self.map_x, self.map_y = map_x, map_y
+        # Fixed-point maps remap about twice as fast as float maps.
+        self._map1, self._map2 = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+
+    def __call__(self, image: np.ndarray) -> np.ndarray:
+        """The rectified image (``camera_out`` size), same dtype and channels as ``image``."""
+        if image.shape[:2] != (self.camera.height, self.camera.width):
+            raise CameraError(
+                f"image is {image.shape[1]}x{image.shape[0]} but the camera is {self.camera.width}x{self.camera.height}"
+            )
+        if is_pinhole(self.camera) and self.camera_out.K.tobytes() == self.camera.K.tobytes():
+            return image
+        if image.dtype == bool:  # masks: nearest neighbour on uint8
+            out = cv2.remap(image.astype(np.uint8), self._map1, self._map2, cv2.INTER_NEAREST)
+            return np.asarray(out).astype(bool)
+        out = cv2.remap(
+            image,
+            self._map1,
+            self._map2,
+            self.interpolation,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=(0.0, 0.0, 0.0, 0.0),
+        )
+        return np.asarray(out)
+
+    def undistort_points(self, uv: np.ndarray) -> np.ndarray:
+        """Source (distorted) pixels ``(N, 2)`` -> pixels of the rectified image."""
+        return project(self.camera_out, pixel_rays(self.camera, uv))
+
+    def distort_points(self, uv_out: np.ndarray) -> np.ndarray:
+        """Pixels of the rectified image ``(N, 2)`` -> source (distorted) pixels."""
+        return project(self.camera, pixel_rays(self.camera_out, uv_out))
+
+
+def _camera_key(camera: CameraModel) -> tuple[Any, ...]:
+    return (
+        camera.width,
+        camera.height,
+        camera.distortion_model,
+        np.asarray(camera.K, dtype=np.float64).tobytes(),
+        np.asarray(camera.D, dtype=np.float64).tobytes(),
+    )
+
+
+_UNDISTORTERS: OrderedDict[tuple[Any, ...], Undistorter] = OrderedDict()
+
+
+def cached_undistorter(camera: CameraModel, *, balance: float = 0.0, fov_scale: float = 1.0) -> Undistorter:
+    """An :class:`Undistorter` shared by every caller with the same camera and settings (8 kept, LRU)."""
+    key = (*_camera_key(camera), float(balance), float(fov_scale))
+    und = _UNDISTORTERS.get(key)
+    if und is None:
+        und = Undistorter(camera, balance=balance, fov_scale=fov_scale)
+        _UNDISTORTERS[key] = und
+        while len(_UNDISTORTERS) > 8:
+            _UNDISTORTERS.popitem(last=False)
+    else:
+        _UNDISTORTERS.move_to_end(key)
+    return und
+
+
+# --------------------------------------------------------------------------------------------------
+# depth images
+
+_RAY_GRIDS: OrderedDict[tuple[Any, ...], np.ndarray] = OrderedDict()
+
+
+def _ray_grid(camera: CameraModel, stride: int) -> np.ndarray:
+    """Per-pixel ``(h, w, 3)`` rays scaled to ``z = 1`` (NaN where there is no z-depth), cached."""
+    key = (*_camera_key(camera), stride)
+    grid = _RAY_GRIDS.get(key)
+    if grid is None:
+        cols = np.arange(0, camera.width, stride, dtype=np.float64)
+        rows = np.arange(0, camera.height, stride, dtype=np.float64)
+        jj, ii = np.meshgrid(cols, rows)
+        uv = np.stack([jj.ravel(), ii.ravel()], axis=1)
+        grid = unproject(camera, uv, 1.0).reshape(len(rows), len(cols), 3).astype(np.float32)
+        _RAY_GRIDS[key] = grid
+        while len(_RAY_GRIDS) > 8:
+            _RAY_GRIDS.popitem(last=False)
+    else:
+        _RAY_GRIDS.move_to_end(key)
+    return grid
+
+
+def depth_to_points(
+    depth_m: np.ndarray,
+    camera: CameraModel,
+    *,
+    stride: int = 1,
+    colors: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Point cloud of a depth image: ``(N, 3)`` float32 metres in the camera's optical frame.
+
+    ``depth_m`` is ``HxW`` z-depth in metres (0, negative or non-finite = no measurement); every
+    ``stride``-th row and column is used. ``colors`` (``HxWx3 uint8``, same size) gives the matching
+    ``(N, 3)`` colours, else ``None``. Distortion is inverted per pixel (the ray grid is cached per camera).
+    """
+    depth = np.asarray(depth_m)
+    if depth.ndim != 2:
+        raise CameraError(f"depth image must be HxW, got shape {depth.shape}")
+    if depth.shape != (camera.height, camera.width):
+        raise CameraError(
+            f"depth image is {depth.shape[1]}x{depth.shape[0]} but its camera is {camera.width}x{camera.height}"
+        )
+    if stride < 1:
+        raise CameraError(f"stride must be >= 1, got {stride}")
+    if colors is not None and (colors.shape[:2] != depth.shape or colors.ndim != 3 or colors.shape[2] < 3):
+        raise CameraError(f"colors must be HxWx3 of the depth image's size {depth.shape}, got {colors.shape}")
+    camera = _checked(camera)
+    d = depth[::stride, ::stride].astype(np.float32, copy=False)
+    if is_pinhole(camera):
+        u = np.arange(0, camera.width, stride, dtype=np.float32)
+        v = np.arange(0, camera.height, stride, dtype=np.float32)
+        valid = np.isfinite(d) & (d > 0)
+        ii, jj = np.nonzero(valid)
+        z = d[ii, jj]
+        y = (v[ii] - camera.cy) / camera.fy
+        x = (u[jj] - camera.cx - camera.K[0, 1] * y) / camera.fx
+        pts = np.stack([x * z, y * z, z], axis=1).astype(np.float32)
+    else:
+        grid = _ray_grid(camera, stride)
+        valid = np.isfinite(d) & (d > 0) & np.isfinite(grid[..., 2])
+        ii, jj = np.nonzero(valid)
+        pts = (grid[ii, jj] * d[ii, jj, None]).astype(np.float32)
+    cols = None
+    if colors is not None:
+        cols = np.ascontiguousarray(colors[::stride, ::stride, :3][ii, jj]).astype(np.uint8, copy=False)
+    return pts, cols
+
+
+# --------------------------------------------------------------------------------------------------
+# ROS CameraInfo
+
+
+def _field(msg: Any, *names: str) -> Any:
+    for name in names:
+        if isinstance(msg, Mapping):
+            if name in msg:
+                return msg[name]
+        elif hasattr(msg, name):
+            return getattr(msg, name)
+    return None
+
+
+def camera_from_ros(msg: Any) -> CameraModel:
+    """A :class:`CameraModel` from a decoded ``sensor_msgs/CameraInfo`` (ROS 2 lowercase or ROS 1 uppercase
+    fields), a Foxglove ``CameraCalibration``, or a dict with the same keys.
+
+    Uses ``k`` (3x3 row-major), ``d``, ``distortion_model``, ``width``, ``height`` and ``header.frame_id``
+    (or a top-level ``frame_id``). An all-zero ``K`` (an uncalibrated camera) raises :class:`CameraError`.
+    """
+    K = _field(msg, "k", "K")
+    if K is None:
+        raise CameraError(f"CameraInfo has no K/k field ({type(msg).__name__})")
+    K_arr = np.asarray(list(K) if not isinstance(K, np.ndarray) else K, dtype=np.float64)
+    if K_arr.size == 9 and not np.any(K_arr):
+        raise CameraError("CameraInfo K is all zeros (uncalibrated camera)")
+    D = _field(msg, "d", "D")
+    D_arr = np.asarray([] if D is None else list(D) if not isinstance(D, np.ndarray) else D, dtype=np.float64)
+    model = _field(msg, "distortion_model") or ""
+    width, height = _field(msg, "width"), _field(msg, "height")
+    if width is None or height is None:
+        raise CameraError("CameraInfo has no width/height")
+    header = _field(msg, "header")
+    frame_id = _field(header, "frame_id") if header is not None else None
+    if frame_id is None:
+        frame_id = _field(msg, "frame_id") or ""
+    try:
+        return make_camera(int(width), int(height), K_arr, D_arr, str(model), str(frame_id))
+    except CameraError as e:
+        raise CameraError(f"CameraInfo (frame {frame_id!r}): {e}") from None
+
+
+def camera_to_ros_fields(camera: CameraModel) -> dict[str, Any]:
+    """The fields of a ROS 2 ``sensor_msgs/msg/CameraInfo`` for ``camera`` (lowercase names, lists of floats).
+
+    ``header`` carries ``frame_id`` and a zero stamp (writers set the stamp); ``r`` is identity and
+    ``p`` is ``[K | 0]`` (a monocular camera).
+    """
+    camera = _checked(camera)
+    K = np.asarray(camera.K, dtype=np.float64).reshape(3, 3)
+    P = np.concatenate([K, np.zeros((3, 1))], axis=1)
+    return {
+        "header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": camera.frame_id},
+        "height": int(camera.height),
+        "width": int(camera.width),
+        "distortion_model": "plumb_bob" if camera.distortion_model == "none" else camera.distortion_model,
+        "d": [float(x) for x in camera.D] if camera.distortion_model != "none" else [0.0] * 5,
+        "k": [float(x) for x in K.ravel()],
+        "r": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        "p": [float(x) for x in P.ravel()],
+        "binning_x": 0,
+        "binning_y": 0,
+        "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0, "do_rectify": False},
+    }
+
+
+def horizontal_fov_deg(camera: CameraModel) -> float:
+    """The angle between the rays of the left and right image edges through the principal point, in degrees."""
+    rays = pixel_rays(camera, np.array([[-0.5, camera.cy], [camera.width - 0.5, camera.cy]]))
+    # Sum of the two off-axis angles, so that fields of view beyond 180 degrees come out right.
+    return float(np.degrees(np.sum(np.arccos(np.clip(rays[:, 2], -1.0, 1.0)))))
