@@ -1,0 +1,187 @@
+"""Pyramidal Lucas-Kanade box tracker (fast-perception paper, section 3.2.1).
+
+Good features inside the box, spread over the object by adaptive non-maximal suppression (ANMS, the
+paper's reference [4]); tracked forward and backward with pyramidal LK and scored by the
+forward-backward error; bad features are re-seeded; a RANSAC homography between old and new good
+features moves the previous box. On anomalies (too few features, a degenerate homography) the
+measurement is withheld and the features are re-seeded on the filter's estimate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+LK_WIN = (15, 15)
+LK_LEVELS = 3
+LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+
+
+def anms(points: np.ndarray, responses: np.ndarray, n: int, robustness: float = 0.9) -> np.ndarray:
+    """Adaptive non-maximal suppression: the ``n`` points with the largest suppression radius.
+
+    A point's radius is its distance to the nearest point whose response beats its own by the
+    ``robustness`` factor, so the kept points are strong *and* spread out. ``points`` ``(N, 2)``.
+    Returns indices into ``points``.
+    """
+    m = len(points)
+    if m <= n:
+        return np.arange(m)
+    d2 = np.sum((points[:, None, :] - points[None, :, :]) ** 2, axis=-1)
+    stronger = responses[None, :] * robustness > responses[:, None]
+    d2 = np.where(stronger, d2, np.inf)
+    radius = d2.min(axis=1)
+    return np.argsort(-radius, kind="stable")[:n]
+
+
+def select_features(
+    gray: np.ndarray, box_xywh: np.ndarray, n: int = 40, *, quality: float = 0.01, min_distance: float = 3.0
+) -> np.ndarray:
+    """Up to ``n`` good features (Shi-Tomasi) inside ``box_xywh``, spread by ANMS: ``(K, 2)`` float32 px."""
+    h, w = gray.shape[:2]
+    x0, y0 = int(max(np.floor(box_xywh[0]), 0)), int(max(np.floor(box_xywh[1]), 0))
+    x1 = int(min(np.ceil(box_xywh[0] + box_xywh[2]), w))
+    y1 = int(min(np.ceil(box_xywh[1] + box_xywh[3]), h))
+    if x1 - x0 < 4 or y1 - y0 < 4:
+        return np.zeros((0, 2), np.float32)
+    roi = gray[y0:y1, x0:x1]
+    pts = cv2.goodFeaturesToTrack(roi, maxCorners=4 * n, qualityLevel=quality, minDistance=min_distance)
+    if pts is None:
+        return np.zeros((0, 2), np.float32)
+    pts = pts.reshape(-1, 2)
+    eig = cv2.cornerMinEigenVal(roi, 3)
+    resp = eig[
+        pts[:, 1].astype(int).clip(0, roi.shape[0] - 1), pts[:, 0].astype(int).clip(0, roi.shape[1] - 1)
+    ]
+    keep = anms(pts, resp, n)
+    return (pts[keep] + np.array([x0, y0], np.float32)).astype(np.float32)
+
+
+def track_features(
+    prev_gray: np.ndarray, gray: np.ndarray, pts: np.ndarray, *, max_fb_error_px: float = 1.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """LK forward and backward: new positions ``(K, 2)``, ``good`` mask ``(K,)``, forward-backward error."""
+    if len(pts) == 0:
+        return pts, np.zeros(0, bool), np.zeros(0)
+    p0 = pts.reshape(-1, 1, 2).astype(np.float32)
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(
+        prev_gray, gray, p0, None, winSize=LK_WIN, maxLevel=LK_LEVELS, criteria=LK_CRITERIA
+    )
+    p0b, st2, _ = cv2.calcOpticalFlowPyrLK(
+        gray, prev_gray, p1, None, winSize=LK_WIN, maxLevel=LK_LEVELS, criteria=LK_CRITERIA
+    )
+    fb = np.linalg.norm((p0b - p0).reshape(-1, 2), axis=1)
+    good = (st1.reshape(-1) == 1) & (st2.reshape(-1) == 1) & (fb < max_fb_error_px)
+    return p1.reshape(-1, 2), good, fb
+
+
+def warp_box(H: np.ndarray, box_xywh: np.ndarray) -> np.ndarray:
+    """The axis-aligned box around the four corners of ``box_xywh`` moved by the homography ``H``."""
+    x, y, w, h = box_xywh
+    corners = np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]], np.float64).reshape(-1, 1, 2)
+    c = cv2.perspectiveTransform(corners, H).reshape(-1, 2)
+    lo, hi = c.min(axis=0), c.max(axis=0)
+    return np.array([lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1]])
+
+
+def box_motion(
+    old_pts: np.ndarray, new_pts: np.ndarray, box_xywh: np.ndarray, *, max_scale_change: float = 1.3
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """The previous box moved by the RANSAC homography of the point pairs, or None on an anomaly.
+
+    Returns ``(box | None, inlier mask)``. Anomalies: fewer than 5 pairs, no homography, a box whose
+    area changes by more than ``max_scale_change`` squared, or a strongly non-affine homography.
+    """
+    n = len(old_pts)
+    if n < 5:
+        return None, np.zeros(n, bool)
+    H, inl = cv2.findHomography(old_pts, new_pts, cv2.RANSAC, 2.0)
+    if H is None or abs(H[2, 2]) < 1e-9:
+        return None, np.zeros(n, bool)
+    H = H / H[2, 2]
+    inliers = inl.reshape(-1).astype(bool)
+    if inliers.sum() < 4 or np.abs(H[2, :2]).max() * max(box_xywh[2], box_xywh[3]) > 0.1:
+        # too perspective for a small box over one frame: fall back to a similarity of the inliers
+        A, inl2 = cv2.estimateAffinePartial2D(old_pts, new_pts, method=cv2.RANSAC, ransacReprojThreshold=2.0)
+        if A is None:
+            return None, np.zeros(n, bool)
+        H = np.vstack([A, [0, 0, 1]])
+        inliers = inl2.reshape(-1).astype(bool)
+    box = warp_box(H, box_xywh)
+    ratio = (box[2] * box[3]) / max(box_xywh[2] * box_xywh[3], 1e-6)
+    if not np.all(np.isfinite(box)) or not (1 / max_scale_change**2 <= ratio <= max_scale_change**2):
+        return None, inliers
+    return box, inliers
+
+
+@dataclass(frozen=True)
+class FlowResult:
+    """One flow measurement: the moved box (None on an anomaly), the tracked points and why."""
+
+    box_xywh: np.ndarray | None
+    points: np.ndarray
+    n_good: int
+    reason: str = ""
+
+
+class FlowTracker:
+    """The stateful wrapper: keeps the previous grey image, the features and the flow's own box."""
+
+    def __init__(self, *, n_features: int = 40, min_good: int = 8, max_fb_error_px: float = 1.0) -> None:
+        self.n_features = n_features
+        self.min_good = min_good
+        self.max_fb_error_px = max_fb_error_px
+        self._prev: np.ndarray | None = None
+        self._pts = np.zeros((0, 2), np.float32)
+        self.box_xywh: np.ndarray | None = None
+
+    def reset(self, gray: np.ndarray, box_xywh: np.ndarray) -> None:
+        self._prev = gray
+        self.box_xywh = np.asarray(box_xywh, np.float64).copy()
+        self._pts = select_features(gray, self.box_xywh, self.n_features)
+
+    def step(self, gray: np.ndarray, filter_box_xywh: np.ndarray) -> FlowResult:
+        """Track from the previous image to ``gray``; on an anomaly re-seed on ``filter_box_xywh``."""
+        if self._prev is None or self.box_xywh is None:
+            self.reset(gray, filter_box_xywh)
+            return FlowResult(None, self._pts, 0, "initialised")
+        new, good, _fb = track_features(self._prev, gray, self._pts, max_fb_error_px=self.max_fb_error_px)
+        box: np.ndarray | None = None
+        reason = ""
+        if good.sum() < self.min_good:
+            reason = f"{int(good.sum())} good features"
+        else:
+            box, inl = box_motion(self._pts[good], new[good], self.box_xywh)
+            if box is None:
+                reason = "degenerate motion"
+            else:
+                idx = np.flatnonzero(good)
+                good = np.zeros_like(good)
+                good[idx[inl]] = True
+        if box is None:
+            self.reset(gray, filter_box_xywh)
+            return FlowResult(None, self._pts, 0, reason)
+        self.box_xywh = box
+        kept = new[good]
+        inside = (
+            (kept[:, 0] >= box[0])
+            & (kept[:, 0] <= box[0] + box[2])
+            & (kept[:, 1] >= box[1])
+            & (kept[:, 1] <= box[1] + box[3])
+        )
+        kept = kept[inside]
+        if len(kept) < self.n_features:  # re-seed the features that scored badly
+            fresh = select_features(gray, box, self.n_features)
+            if len(kept) and len(fresh):
+                d = np.min(np.linalg.norm(fresh[:, None] - kept[None], axis=-1), axis=1)
+                fresh = fresh[d > 3.0]
+            kept = np.vstack([kept, fresh[: self.n_features - len(kept)]]).astype(np.float32)
+        self._pts = kept
+        self._prev = gray
+        return FlowResult(box, new[good], int(good.sum()), reason)
+
+    def resync(self, box_xywh: np.ndarray) -> None:
+        """Move the flow's own box to the filter estimate (it drifts between Siamese corrections)."""
+        self.box_xywh = np.asarray(box_xywh, np.float64).copy()
