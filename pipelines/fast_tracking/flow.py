@@ -66,10 +66,10 @@ def track_features(
     if len(pts) == 0:
         return pts, np.zeros(0, bool), np.zeros(0)
     p0 = pts.reshape(-1, 1, 2).astype(np.float32)
-    p1, st1, _ = cv2.calcOpticalFlowPyrLK(
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(  # type: ignore[call-overload]
         prev_gray, gray, p0, None, winSize=LK_WIN, maxLevel=LK_LEVELS, criteria=LK_CRITERIA
     )
-    p0b, st2, _ = cv2.calcOpticalFlowPyrLK(
+    p0b, st2, _ = cv2.calcOpticalFlowPyrLK(  # type: ignore[call-overload]
         gray, prev_gray, p1, None, winSize=LK_WIN, maxLevel=LK_LEVELS, criteria=LK_CRITERIA
     )
     fb = np.linalg.norm((p0b - p0).reshape(-1, 2), axis=1)
