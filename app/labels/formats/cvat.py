@@ -1,0 +1,137 @@
+"""CVAT "for video 1.1" XML: ``<track id label source><box frame keyframe outside occluded xtl ytl xbr
+ybr z_order>`` with per-box ``<attribute name="cover">`` (visible eighths) and ``machine``.
+
+Each track lists every frame from its first key to the end of the recording, as CVAT's own export
+does: keyframes flagged, interpolated frames written out, absent frames ``outside="1"`` (with the last
+box seen). Files from CVAT without the ``cover`` attribute read ``occluded="1"`` as 4/8 visible.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from pathlib import Path
+
+from app.labels.boxes import FrameLabel, LabelError, format_number, keys_from_labels, quantize, quantize_box
+from app.labels.formats import RecordingInfo, TrackLabels, check_frame
+
+OCCLUDED_DEFAULT_COVER = 4
+
+
+def export_cvat(tracks: Sequence[TrackLabels], info: RecordingInfo, out: Path) -> list[Path]:
+    path = out if out.suffix == ".xml" else out / f"{Path(info.name).stem}.cvat.xml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    root = ET.Element("annotations")
+    ET.SubElement(root, "version").text = "1.1"
+    meta = ET.SubElement(root, "meta")
+    task = ET.SubElement(meta, "task")
+    for tag, text in (
+        ("id", "0"),
+        ("name", info.name),
+        ("size", str(info.n_frames)),
+        ("mode", "interpolation"),
+        ("overlap", "0"),
+        ("start_frame", "0"),
+        ("stop_frame", str(max(info.n_frames - 1, 0))),
+        ("frame_filter", ""),
+    ):
+        ET.SubElement(task, tag).text = text
+    labels_el = ET.SubElement(task, "labels")
+    for name in sorted({t.label for t in tracks}) or ["object"]:
+        lab_el = ET.SubElement(labels_el, "label")
+        ET.SubElement(lab_el, "name").text = name
+        ET.SubElement(lab_el, "type").text = "rectangle"
+        attrs = ET.SubElement(lab_el, "attributes")
+        for aname, itype, default, values in (
+            ("cover", "number", "8", "0\n8\n1"),
+            ("machine", "checkbox", "false", "false"),
+        ):
+            a = ET.SubElement(attrs, "attribute")
+            for tag, text in (
+                ("name", aname),
+                ("mutable", "True"),
+                ("input_type", itype),
+                ("default_value", default),
+                ("values", values),
+            ):
+                ET.SubElement(a, tag).text = text
+    size = ET.SubElement(task, "original_size")
+    ET.SubElement(size, "width").text = str(info.width)
+    ET.SubElement(size, "height").text = str(info.height)
+    for t in tracks:
+        tr = ET.SubElement(root, "track", id=str(t.track_id), label=t.label, source="manual")
+        last_box: tuple[float, float, float, float] | None = None
+        for lab in t.frames(info.n_frames):
+            if lab is None:
+                continue
+            box = lab.box_xywh if lab.box_xywh is not None else last_box or (0.0, 0.0, 1.0, 1.0)
+            last_box = box
+            x, y, w, h = box
+            el = ET.SubElement(
+                tr,
+                "box",
+                frame=str(lab.frame),
+                keyframe=str(int(lab.keyframe)),
+                outside=str(int(lab.absent)),
+                occluded=str(int(lab.occluded)),
+                xtl=format_number(x),
+                ytl=format_number(y),
+                xbr=format_number(x + w),
+                ybr=format_number(y + h),
+                z_order="0",
+            )
+            ET.SubElement(el, "attribute", name="cover").text = str(lab.cover)
+            ET.SubElement(el, "attribute", name="machine").text = "true" if lab.machine else "false"
+    ET.indent(root)
+    path.write_bytes(ET.tostring(root, encoding="utf-8", xml_declaration=True) + b"\n")
+    return [path]
+
+
+def import_cvat(path: Path, info: RecordingInfo) -> list[TrackLabels]:
+    try:
+        root = ET.parse(path).getroot()
+    except (OSError, ET.ParseError) as e:
+        raise LabelError(f"{path}: not a CVAT XML file: {e}") from e
+    if root.tag != "annotations":
+        raise LabelError(f"{path}: root element is <{root.tag}>, CVAT video XML has <annotations>")
+    if root.find("track") is None and root.find("image") is not None:
+        raise LabelError(f"{path}: a CVAT *images* export; export the task as 'CVAT for video 1.1'")
+    out = []
+    for tr in root.iter("track"):
+        tid = int(tr.get("id", "0"))
+        labels: list[FrameLabel | None] = [None] * info.n_frames
+        keyframes: set[int] = set()
+        for el in tr.iter("box"):
+            where = f"{path}: track {tid} box"
+            try:
+                frame = int(el.get("frame", ""))
+                xtl, ytl, xbr, ybr = (float(el.get(k, "")) for k in ("xtl", "ytl", "xbr", "ybr"))
+            except ValueError:
+                raise LabelError(f"{where}: missing or bad frame/xtl/ytl/xbr/ybr") from None
+            check_frame(frame, info, where)
+            attrs = {a.get("name"): (a.text or "").strip() for a in el.iter("attribute")}
+            occluded = el.get("occluded", "0") == "1"
+            cover = int(attrs.get("cover", OCCLUDED_DEFAULT_COVER if occluded else 8))
+            machine = attrs.get("machine", "false").lower() == "true"
+            if el.get("keyframe", "0") == "1":
+                keyframes.add(frame)
+            if el.get("outside", "0") == "1":
+                labels[frame] = FrameLabel(frame, None, True, cover, False, machine)
+            else:
+                xtl, ytl = quantize(xtl), quantize(ytl)
+                box = quantize_box((xtl, ytl, quantize(xbr) - xtl, quantize(ybr) - ytl))
+                labels[frame] = FrameLabel(frame, box, False, cover, False, machine)
+        # CVAT may leave out frames after an outside key, or write only keyframes: fill them as CVAT would
+        keyed = [lab for lab in labels if lab is not None]
+        if not keyed:
+            continue
+        if len(keyed) < info.n_frames - keyed[0].frame:
+            from app.labels.boxes import resolve
+
+            sparse = [lab.as_key() for lab in keyed if lab.frame in keyframes] or [
+                lab.as_key() for lab in keyed
+            ]
+            filled = resolve(sparse, info.n_frames)
+            labels = [lab if lab is not None else filled[f] for f, lab in enumerate(labels)]
+        out.append(TrackLabels(tid, tr.get("label", "object"), keys_from_labels(labels, keyframes=keyframes)))
+    return out
