@@ -1,0 +1,174 @@
+"""Branch 2 of the occlusion paper (section III-B): the refined mask of the held object.
+
+1. the upper-body polygon P and its binary mask M (pixels inside P are 1);
+2. the lower-chest point L, eq. (11): midpoint of one shoulder and the opposite arm's elbow;
+3. candidate segments from a segmenter; those overlapping the person significantly are discarded
+   (IoU with the torso polygon or with the arm capsules, or their share inside a person mask such as
+   mediapipe's), the nearest remaining segment to L is the object;
+4. the chosen mask is dilated by a border, cropped to its bounding box and resized.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from pipelines.common.segmenters.base import SegmentSet
+
+#: Vertex order of the upper-body polygon P (its convex hull is filled).
+UPPER_BODY_KEYPOINTS: tuple[str, ...] = (
+    "left_shoulder",
+    "left_elbow",
+    "left_hip",
+    "right_hip",
+    "right_elbow",
+    "right_shoulder",
+)
+
+
+def upper_body_polygon(points: dict[str, np.ndarray]) -> np.ndarray:
+    """The polygon P: convex hull of shoulders, elbows and hips, ``(K, 2)`` float pixels (K <= 6)."""
+    pts = np.array([points[n] for n in UPPER_BODY_KEYPOINTS if n in points], dtype=np.float32)
+    hull = cv2.convexHull(pts.reshape(-1, 1, 2))
+    return hull.reshape(-1, 2).astype(np.float64)
+
+
+def polygon_mask(polygon_xy: np.ndarray, shape: tuple[int, int], scale: float = 1.0) -> np.ndarray:
+    """M(x, y) = 1 inside P, else 0: ``shape`` bool, polygon given in image pixels times ``scale``."""
+    m = np.zeros(shape, np.uint8)
+    if polygon_xy is not None and len(polygon_xy) >= 3:
+        cv2.fillPoly(m, [np.round(np.asarray(polygon_xy) * scale).astype(np.int32).reshape(-1, 1, 2)], (1,))
+    return m.astype(bool)
+
+
+def limbs_mask(
+    points: dict[str, np.ndarray], shape: tuple[int, int], scale: float = 1.0, width_frac: float = 0.22
+) -> np.ndarray:
+    """Arm capsules (shoulder-elbow-wrist lines, thickness ``width_frac`` x shoulder width) as a bool mask."""
+    m = np.zeros(shape, np.uint8)
+    sw = float(np.linalg.norm(np.asarray(points["left_shoulder"]) - np.asarray(points["right_shoulder"])))
+    thick = max(1, int(round(width_frac * sw * scale)))
+    for side in ("left", "right"):
+        chain = [points.get(f"{side}_{j}") for j in ("shoulder", "elbow", "wrist")]
+        for a, b in zip(chain[:-1], chain[1:], strict=True):
+            if a is None or b is None:
+                continue
+            pa = (int(round(float(a[0]) * scale)), int(round(float(a[1]) * scale)))
+            pb = (int(round(float(b[0]) * scale)), int(round(float(b[1]) * scale)))
+            cv2.line(m, pa, pb, (1,), thick)
+    return m.astype(bool)
+
+
+def lower_chest_point(points: dict[str, np.ndarray], side: str = "mean") -> np.ndarray:
+    """Eq. (11): ``L = ((x1 + x2) / 2, (y1 + y2) / 2)`` of a shoulder and the opposite elbow.
+
+    ``side="left"``: left shoulder with right elbow; ``"right"``: right shoulder with left elbow;
+    ``"mean"``: the mean of the two (symmetric, less sensitive to one noisy elbow).
+    """
+
+    def eq11(shoulder: str, elbow: str) -> np.ndarray:
+        p1, p2 = np.asarray(points[shoulder], float), np.asarray(points[elbow], float)
+        return np.array([(p1[0] + p2[0]) / 2.0, (p1[1] + p2[1]) / 2.0])
+
+    if side == "left":
+        return eq11("left_shoulder", "right_elbow")
+    if side == "right":
+        return eq11("right_shoulder", "left_elbow")
+    if side == "mean":
+        return (eq11("left_shoulder", "right_elbow") + eq11("right_shoulder", "left_elbow")) / 2.0
+    raise ValueError(f"lower_chest_point side must be left, right or mean, got {side!r}")
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    inter = float(np.count_nonzero(a & b))
+    union = float(np.count_nonzero(a | b))
+    return inter / union if union > 0 else 0.0
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Which candidate became the object mask, and why the others were dropped."""
+
+    index: int | None
+    distance_px: float
+    discarded_person: tuple[int, ...]
+    n_candidates: int
+
+
+def select_object_segment(
+    segments: SegmentSet,
+    *,
+    chest_xy: np.ndarray,
+    torso_mask: np.ndarray,
+    limb_mask: np.ndarray | None = None,
+    person_mask: np.ndarray | None = None,
+    max_iou: float = 0.5,
+    max_person_share: float = 0.6,
+) -> Selection:
+    """III-B.3: drop person-like segments, return the one nearest to the lower-chest point.
+
+    ``torso_mask``, ``limb_mask`` and ``person_mask`` are bool at ``segments.shape``; ``chest_xy`` is in
+    image pixels. A segment is person-like when its IoU with the torso polygon or the arm capsules exceeds
+    ``max_iou``, or more than ``max_person_share`` of it lies inside ``person_mask``. Distance is from L to
+    the segment's nearest pixel (0 when L is inside it); ties go to the nearer centroid.
+    """
+    l_xy = np.asarray(chest_xy, float) * segments.scale
+    discarded: list[int] = []
+    best: tuple[float, float, int] | None = None
+    for i, seg in enumerate(segments.masks):
+        area = np.count_nonzero(seg)
+        if area == 0:
+            continue
+        person_like = iou(seg, torso_mask) > max_iou
+        if limb_mask is not None and not person_like:
+            person_like = iou(seg, limb_mask) > max_iou
+        if person_mask is not None and not person_like:
+            person_like = np.count_nonzero(seg & person_mask) / area > max_person_share
+        if person_like:
+            discarded.append(i)
+            continue
+        ys, xs = np.nonzero(seg)
+        d2 = (xs - l_xy[0]) ** 2 + (ys - l_xy[1]) ** 2
+        dmin = float(np.sqrt(d2.min()))
+        dc = float(np.hypot(xs.mean() - l_xy[0], ys.mean() - l_xy[1]))
+        key = (dmin, dc, i)
+        if best is None or key < best:
+            best = key
+    if best is None:
+        return Selection(None, float("inf"), tuple(discarded), len(segments))
+    return Selection(best[2], best[0] / segments.scale, tuple(discarded), len(segments))
+
+
+def upsample_mask(mask: np.ndarray, image_shape: tuple[int, int]) -> np.ndarray:
+    """A working-resolution bool mask at image resolution (linear, thresholded: smooth edges)."""
+    h, w = image_shape
+    if mask.shape == (h, w):
+        return mask.astype(bool)
+    return cv2.resize(mask.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR) > 0.5
+
+
+@dataclass(frozen=True)
+class FinalMask:
+    """III-B.4 output: the ``size x size`` float crop and its box in image pixels."""
+
+    crop: np.ndarray
+    box_xywh: np.ndarray
+    mask: np.ndarray
+
+
+def finalize_mask(mask: np.ndarray, *, border_px: int = 5, size: int = 48) -> FinalMask | None:
+    """Dilate ``mask`` by ``border_px``, crop to the non-zero bounding box, resize to ``size x size``.
+
+    Returns ``None`` for an empty mask. ``crop`` is float32 in 0..1.
+    """
+    m: np.ndarray = mask.astype(np.uint8)
+    if border_px > 0:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * border_px + 1, 2 * border_px + 1))
+        m = cv2.dilate(m, k)
+    x, y, w, h = cv2.boundingRect(m)
+    if w == 0 or h == 0:
+        return None
+    crop = cv2.resize(m[y : y + h, x : x + w].astype(np.float32), (size, size), interpolation=cv2.INTER_AREA)
+    return FinalMask(crop.astype(np.float32), np.array([x, y, w, h], np.float64), m.astype(bool))

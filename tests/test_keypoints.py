@@ -1,0 +1,127 @@
+"""Keypoint backends: registry, topic, COCO mapping, ONNX decoders on synthetic tensors, mediapipe on a real frame."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from pipelines.common.errors import MissingDependencyError, UnknownBackendError
+from pipelines.common.keypoints import COCO_17, KEYPOINT_BACKENDS, coco17_to_blazepose
+from pipelines.common.keypoints.onnx_pose import box_affine, decode_simcc, decode_yolo_pose, letterbox
+from pipelines.common.types import BLAZEPOSE_33, Frame, Keypoints
+
+
+def test_registry_names_and_wrong_name() -> None:
+    assert {"mediapipe", "topic", "onnx-pose", "ultralytics"} <= set(KEYPOINT_BACKENDS.names())
+    with pytest.raises(UnknownBackendError, match="valid: .*mediapipe"):
+        KEYPOINT_BACKENDS.create("openpose")
+
+
+def test_topic_backend() -> None:
+    kp = Keypoints(names=("left_shoulder",), xy=np.array([[1.0, 2.0]]), confidence=np.array([0.9]))
+    backend = KEYPOINT_BACKENDS.create("topic")
+    rgb = np.zeros((4, 4, 3), np.uint8)
+    assert backend(rgb, Frame(index=0, t_ns=0, keypoints=kp)) is kp
+    assert backend(rgb, Frame(index=0, t_ns=0)) is None
+    assert backend(rgb, None) is None
+
+
+def test_coco17_mapping() -> None:
+    xy = np.arange(34, dtype=float).reshape(17, 2)
+    conf = np.linspace(0.1, 0.9, 17)
+    kp = coco17_to_blazepose(xy, conf)
+    assert kp.names == BLAZEPOSE_33
+    np.testing.assert_allclose(kp.get("left_shoulder"), xy[5])
+    np.testing.assert_allclose(kp.get("right_wrist"), xy[10])
+    assert kp.confidence[kp.index("right_hip")] == pytest.approx(conf[12])
+    assert kp.get("left_pinky") is None  # not in COCO: NaN, confidence 0
+    assert len(COCO_17) == 17
+    with pytest.raises(ValueError):
+        coco17_to_blazepose(np.zeros((16, 2)), np.zeros(16))
+
+
+def test_letterbox_and_yolo_decode_round_trip() -> None:
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    img, s, pad = letterbox(rgb, (640, 640))
+    assert img.shape == (640, 640, 3) and s == pytest.approx(1.0) and pad == (0.0, 80.0)
+    # a synthetic YOLO-pose output: 3 anchors, the second is the person
+    n = 3
+    out = np.zeros((1, 56, n), np.float32)
+    out[0, 4] = [0.1, 0.9, 0.3]
+    out[0, :4, 1] = [320, 320, 100, 200]  # cx, cy, w, h in letterboxed px
+    kp_img = np.stack([np.linspace(100, 500, 17), np.linspace(50, 400, 17)], axis=1)
+    kp_in = kp_img * s + np.array(pad)
+    out[0, 5:, 1] = np.column_stack([kp_in, np.full(17, 0.8)]).ravel()
+    dec = decode_yolo_pose(out, scale=s, pad=pad)
+    assert dec is not None
+    xy, conf, box, score = dec
+    np.testing.assert_allclose(xy, kp_img, atol=1e-3)
+    np.testing.assert_allclose(conf, 0.8, atol=1e-6)
+    np.testing.assert_allclose(box, [270, 140, 370, 340], atol=1e-3)
+    assert score == pytest.approx(0.9)
+    # transposed layout (1, N, 56) decodes the same; below min_score gives None
+    dec_t = decode_yolo_pose(out.transpose(0, 2, 1), scale=s, pad=pad)
+    assert dec_t is not None
+    np.testing.assert_allclose(dec_t[0], kp_img, atol=1e-3)
+    assert decode_yolo_pose(out, scale=s, pad=pad, min_score=0.95) is None
+
+
+def test_simcc_decode_and_affine() -> None:
+    k, wx, hy = 17, 384, 512
+    sx = np.zeros((1, k, wx), np.float32)
+    sy = np.zeros((1, k, hy), np.float32)
+    for i in range(k):
+        sx[0, i, 10 + 20 * i] = 0.9
+        sy[0, i, 500 - 25 * i] = 0.7
+    xy, conf = decode_simcc(sx, sy, split_ratio=2.0)
+    np.testing.assert_allclose(xy[3], [(10 + 60) / 2, (500 - 75) / 2])
+    np.testing.assert_allclose(conf, 0.7, atol=1e-6)
+    a = box_affine(np.array([100, 100, 292, 356]), (192, 256), padding=1.0)
+    np.testing.assert_allclose(a @ np.array([196, 228, 1.0]), [96, 128])  # box centre -> input centre
+
+
+def test_user_weight_backends_say_how_to_supply_weights(tmp_path: Path) -> None:
+    with pytest.raises(MissingDependencyError, match="weights=PATH"):
+        KEYPOINT_BACKENDS.create("onnx-pose")
+    with pytest.raises(MissingDependencyError, match="nothing is downloaded"):
+        KEYPOINT_BACKENDS.create("onnx-pose", weights=tmp_path / "missing.onnx")
+    with pytest.raises(MissingDependencyError, match="YOLO-pose"):
+        KEYPOINT_BACKENDS.create("ultralytics", weights=tmp_path / "missing.pt")
+
+
+@pytest.mark.shared
+def test_mediapipe_on_real_corsmal_frame(shared_dir: Path) -> None:
+    cap = cv2.VideoCapture(str(shared_dir / "data" / "corsmal" / "handover_c1.mp4"))
+    for _ in range(56):  # the handover starts at frame 56
+        ok, bgr = cap.read()
+        assert ok
+    cap.release()
+    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    backend = KEYPOINT_BACKENDS.create("mediapipe", static_image_mode=True)
+    kp = backend(rgb, None)
+    assert kp is not None and kp.names == BLAZEPOSE_33
+    h, w = rgb.shape[:2]
+    for name in ("left_shoulder", "right_shoulder", "left_elbow", "right_elbow"):
+        p = kp.get(name, min_confidence=0.5)
+        assert p is not None, name
+        assert 0 <= p[0] < w and 0 <= p[1] < h
+    # the person sits right of centre (x 0.40..0.60 of the width), shoulders at ~0.53 of the height
+    ls, rs = kp.get("left_shoulder"), kp.get("right_shoulder")
+    assert ls is not None and rs is not None
+    assert 0.35 * w < rs[0] < ls[0] < 0.65 * w  # image-left is the person's right shoulder
+    assert abs(ls[1] - rs[1]) < 0.05 * h
+    mask = backend.last_person_mask
+    assert mask is not None and mask.shape == (h, w)
+    mid = ((ls + rs) / 2).astype(int)
+    assert mask[mid[1] + 40, mid[0]] > 0.5  # chest pixel is person
+    assert mask[20, 20] < 0.5  # top-left wall is not
+
+
+def test_mediapipe_rejects_downloading_complexities() -> None:
+    from pipelines.common.errors import HandoverStudioError
+
+    with pytest.raises(HandoverStudioError, match="download"):
+        KEYPOINT_BACKENDS.create("mediapipe", model_complexity=2)
