@@ -1,0 +1,183 @@
+"""Geometric depth segmentation inside an ROI (fast-perception paper, section 3.2.2).
+
+As in the paper's reference [12] (Furrer et al.), a pixel is a segment boundary where the depth jumps
+(a discontinuity relative to its depth) or where the surface folds inwards (a concave edge: the normals
+of neighbours diverge and the neighbour lies in front of the pixel's tangent plane). The connected
+regions between boundaries are the segments; the object's segment is the one that best overlaps the
+filter's predicted box. Its minimum oriented box (``cv2.minAreaRect``) and tight axis-aligned box are
+the measurement, and its pixels back-projected give the object's point cloud for grasping.
+
+The ROI is the previous depth box padded by the largest image displacement a 1 m/s relative motion can
+cause in one frame at the object's distance; it is reset to the filter estimate when the two diverge.
+Points use the pinhole ``K`` of the depth camera (the ROI is small; distortion is neglected there).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from pipelines.common.types import CameraModel
+from pipelines.metrics import iou
+
+
+@dataclass(frozen=True)
+class DepthSegment:
+    """The object's segment: boxes in full-image pixels, its mask inside ``roi_xywh`` and its points."""
+
+    box_xywh: np.ndarray
+    oriented_box: tuple[
+        tuple[float, float], tuple[float, float], float
+    ]  # cv2.minAreaRect: centre, size, angle
+    roi_xywh: np.ndarray
+    mask_roi: np.ndarray  # bool, ROI-sized
+    points_m: np.ndarray  # (N, 3) camera frame
+    distance_m: float  # median depth of the segment
+
+
+def roi_padding_px(fx: float, distance_m: float, dt_s: float, *, max_speed_m_s: float = 1.0) -> float:
+    """Image displacement (px) of a point at ``distance_m`` moving ``max_speed_m_s`` sideways for ``dt_s``."""
+    return fx * max_speed_m_s * dt_s / max(distance_m, 0.1)
+
+
+def _pad_box(box_xywh: np.ndarray, pad: float, width: int, height: int) -> np.ndarray:
+    x0 = max(0, int(np.floor(box_xywh[0] - pad)))
+    y0 = max(0, int(np.floor(box_xywh[1] - pad)))
+    x1 = min(width, int(np.ceil(box_xywh[0] + box_xywh[2] + pad)))
+    y1 = min(height, int(np.ceil(box_xywh[1] + box_xywh[3] + pad)))
+    return np.array([x0, y0, max(x1 - x0, 0), max(y1 - y0, 0)], dtype=np.float64)
+
+
+def boundary_mask(
+    depth_m: np.ndarray,
+    K: np.ndarray,
+    offset_xy: tuple[int, int] = (0, 0),
+    *,
+    jump_rel: float = 0.04,
+    jump_abs_m: float = 0.015,
+    concave_cos: float = 0.9,
+) -> np.ndarray:
+    """Boundary pixels of a depth patch (``HxW`` metres): depth discontinuities and concave edges.
+
+    ``K`` is the pinhole matrix of the full image and ``offset_xy`` the patch's top-left corner in it.
+    Invalid depth (0) counts as boundary.
+    """
+    z = depth_m.astype(np.float32)
+    valid = np.isfinite(z) & (z > 0)
+    z = np.where(valid, z, 0).astype(np.float32)
+    zf = cv2.medianBlur(z, 5)
+    h, w = z.shape
+    u = np.arange(w, dtype=np.float32)[None, :] + offset_xy[0]
+    v = np.arange(h, dtype=np.float32)[:, None] + offset_xy[1]
+    X = (u - K[0, 2]) * zf / K[0, 0]
+    Y = (v - K[1, 2]) * zf / K[1, 1]
+    P = np.stack([X, Y, zf], axis=-1)
+    edge = ~valid | (zf <= 0)
+    # discontinuities to the right and below neighbours
+    thr = np.maximum(jump_abs_m, jump_rel * zf)
+    dzx = np.abs(np.diff(zf, axis=1))
+    dzy = np.abs(np.diff(zf, axis=0))
+    jx = dzx > thr[:, :-1]
+    jy = dzy > thr[:-1, :]
+    edge[:, :-1] |= jx
+    edge[:, 1:] |= jx
+    edge[:-1, :] |= jy
+    edge[1:, :] |= jy
+    # normals from the point grid (cross product of central differences), pointing at the camera
+    dPx = np.zeros_like(P)
+    dPy = np.zeros_like(P)
+    dPx[:, 1:-1] = P[:, 2:] - P[:, :-2]
+    dPy[1:-1, :] = P[2:, :] - P[:-2, :]
+    n = np.cross(dPx, dPy)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True) + 1e-12
+    n *= np.where(n[..., 2:3] > 0, -1.0, 1.0)
+    # concave: neighbour normals diverge and the neighbour is in front of this pixel's tangent plane
+    s = 2  # compare at a 2-pixel stride, steadier on noisy depth
+    for axis in (0, 1):
+        sl_a = (slice(None, -s), slice(None)) if axis == 0 else (slice(None), slice(None, -s))
+        sl_b = (slice(s, None), slice(None)) if axis == 0 else (slice(None), slice(s, None))
+        na, nb = n[sl_a], n[sl_b]
+        d = P[sl_b] - P[sl_a]
+        cosang = np.sum(na * nb, axis=-1)
+        concave = (cosang < concave_cos) & (np.sum(d * na, axis=-1) > 0) & (np.sum(-d * nb, axis=-1) > 0)
+        edge[sl_a] |= concave
+        edge[sl_b] |= concave
+    return edge
+
+
+def segment_object(
+    depth_m: np.ndarray,
+    camera: CameraModel,
+    roi_xywh: np.ndarray,
+    predicted_box_xywh: np.ndarray,
+    *,
+    min_pixels: int = 30,
+) -> DepthSegment | None:
+    """Segment the ROI and return the segment that best overlaps ``predicted_box_xywh`` (None if none)."""
+    x0, y0, w, h = (int(v) for v in roi_xywh)
+    if w < 4 or h < 4:
+        return None
+    patch = depth_m[y0 : y0 + h, x0 : x0 + w]
+    edge = boundary_mask(patch, camera.K, (x0, y0))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats((~edge).astype(np.uint8), connectivity=4)
+    best, best_score = -1, 0.0
+    for j in range(1, n):
+        if stats[j, cv2.CC_STAT_AREA] < min_pixels:
+            continue
+        bx, by, bw, bh = stats[j, :4]
+        score = float(iou(np.array([bx + x0, by + y0, bw, bh], float), predicted_box_xywh))
+        if score > best_score:
+            best, best_score = j, score
+    if best < 0:
+        return None
+    mask = labels == best
+    # the boundary ring eaten by the edge test belongs to the segment: grow it back by one pixel
+    mask = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & (patch > 0)
+    ys, xs = np.nonzero(mask)
+    box = np.array([xs.min() + x0, ys.min() + y0, xs.max() - xs.min() + 1, ys.max() - ys.min() + 1], float)
+    rect = cv2.minAreaRect(np.stack([xs + x0, ys + y0], axis=1).astype(np.float32))
+    z = patch[ys, xs].astype(np.float64)
+    K = camera.K
+    pts = np.stack([(xs + x0 - K[0, 2]) * z / K[0, 0], (ys + y0 - K[1, 2]) * z / K[1, 1], z], axis=1)
+    oriented = (
+        (float(rect[0][0]), float(rect[0][1])),
+        (float(rect[1][0]), float(rect[1][1])),
+        float(rect[2]),
+    )
+    return DepthSegment(box, oriented, np.asarray(roi_xywh, float), mask, pts, float(np.median(z)))
+
+
+class DepthSegmenter:
+    """The stateful wrapper: keeps the ROI (previous depth box) and resets it on divergence."""
+
+    def __init__(self, *, max_speed_m_s: float = 1.0, margin_px: float = 8.0, reset_iou: float = 0.2) -> None:
+        self.max_speed_m_s = max_speed_m_s
+        self.margin_px = margin_px
+        self.reset_iou = reset_iou
+        self.box_xywh: np.ndarray | None = None
+        self.distance_m = 1.0
+        self.resets = 0
+
+    def reset(self, box_xywh: np.ndarray | None) -> None:
+        self.box_xywh = None if box_xywh is None else np.asarray(box_xywh, float).copy()
+
+    def step(
+        self, depth_m: np.ndarray, camera: CameraModel, filter_box_xywh: np.ndarray, dt_s: float
+    ) -> DepthSegment | None:
+        if self.box_xywh is None or float(iou(self.box_xywh, filter_box_xywh)) < self.reset_iou:
+            if self.box_xywh is not None:
+                self.resets += 1
+            self.box_xywh = np.asarray(filter_box_xywh, float).copy()
+        pad = (
+            roi_padding_px(camera.fx, self.distance_m, dt_s, max_speed_m_s=self.max_speed_m_s)
+            + self.margin_px
+        )
+        H, W = depth_m.shape
+        roi = _pad_box(self.box_xywh, pad, W, H)
+        seg = segment_object(depth_m, camera, roi, filter_box_xywh)
+        if seg is not None:
+            self.box_xywh = seg.box_xywh
+            self.distance_m = seg.distance_m
+        return seg

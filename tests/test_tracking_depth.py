@@ -1,0 +1,74 @@
+"""Geometric depth segmentation (pipelines/fast_tracking/depth_segmentation.py) on generated depth."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipelines.common.types import CameraModel
+from pipelines.fast_tracking.depth_segmentation import DepthSegmenter, boundary_mask, roi_padding_px
+from pipelines.metrics import iou
+
+W, H = 320, 240
+K = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])
+CAM = CameraModel(W, H, K)
+
+
+def _scene(obj_xywh: tuple[int, int, int, int], rng: np.random.Generator) -> np.ndarray:
+    """A tilted wall at ~1.5 m, a forearm (a half-cylinder) reaching in behind the held box, and the
+    box's front face at 0.6 m, slightly slanted, with 2 mm depth noise."""
+    v, u = np.mgrid[0:H, 0:W].astype(np.float32)
+    depth = 1.5 + 0.001 * (v - 120)
+    x, y, w, h = obj_xywh
+    # forearm: a half-cylinder along x (axis at 0.70 m, radius 6 cm) ending at the box's left side
+    arm_rows = (v >= y + h * 0.3) & (v < y + h * 0.7) & (u < x) & (u > x - 90)
+    r_px = h * 0.2
+    dy = (v - (y + h * 0.5)) / r_px
+    arm_z = 0.70 - 0.06 * np.sqrt(np.clip(1 - dy**2, 0, 1))
+    depth = np.where(arm_rows, np.minimum(depth, arm_z), depth)
+    # the box: a front face at 0.6 m, slightly slanted
+    box = (u >= x) & (u < x + w) & (v >= y) & (v < y + h)
+    depth = np.where(box, 0.6 + 0.0005 * (u - x), depth)
+    depth = depth + rng.normal(0, 0.002, depth.shape)
+    return depth.astype(np.float32)
+
+
+def test_depth_segmentation_finds_the_object_box() -> None:
+    rng = np.random.default_rng(0)
+    seg = DepthSegmenter()
+    truth = (150, 90, 50, 70)
+    depth = _scene(truth, rng)
+    noisy_prior = np.array([158.0, 84.0, 46.0, 66.0])  # the filter's estimate, a little off
+    out = seg.step(depth, CAM, noisy_prior, 1 / 30)
+    assert out is not None
+    assert float(iou(out.box_xywh, np.array(truth, float))) > 0.8
+    assert abs(out.distance_m - 0.61) < 0.03
+    assert out.points_m.shape[1] == 3 and len(out.points_m) > 0.8 * 50 * 70
+    # next frame: the object moved; the ROI (previous box + padding) still holds it
+    truth2 = (160, 95, 50, 70)
+    out2 = seg.step(_scene(truth2, rng), CAM, np.array([155.0, 92, 50, 70]), 1 / 30)
+    assert out2 is not None and float(iou(out2.box_xywh, np.array(truth2, float))) > 0.8
+
+
+def test_roi_resets_when_it_diverges_from_the_filter() -> None:
+    rng = np.random.default_rng(1)
+    seg = DepthSegmenter()
+    seg.reset(np.array([0.0, 0.0, 20.0, 20.0]))  # stale ROI far from the object
+    out = seg.step(_scene((150, 90, 50, 70), rng), CAM, np.array([150.0, 90, 50, 70]), 1 / 30)
+    assert seg.resets == 1 and out is not None
+    assert float(iou(out.box_xywh, np.array([150.0, 90, 50, 70]))) > 0.8
+
+
+def test_boundaries_and_padding() -> None:
+    flat = np.full((40, 40), 1.0, np.float32)
+    assert not boundary_mask(flat, K, (140, 100))[5:-5, 5:-5].any()
+    step = flat.copy()
+    step[:, 20:] = 0.5
+    e = boundary_mask(step, K, (140, 100))
+    assert e[:, 19:21].all() and not e[5:-5, 5:15].any()
+    assert roi_padding_px(600.0, 0.5, 1 / 30) == 40.0
+    # a valley (concave fold, no depth jump) is a boundary; a ridge (convex fold) is not
+    u = np.arange(40, dtype=np.float32)[None, :].repeat(40, axis=0)
+    valley = (1.0 - 0.01 * np.abs(u - 20)).astype(np.float32)
+    ridge = (0.8 + 0.01 * np.abs(u - 20)).astype(np.float32)
+    assert boundary_mask(valley, K, (140, 100))[5:-5, 19:22].any(axis=1).all()
+    assert not boundary_mask(ridge, K, (140, 100))[5:-5, 8:32].any()
