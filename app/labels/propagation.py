@@ -191,19 +191,69 @@ def track_span(
     propagator.init(frame_at(start), box_xywh)
     keys: list[BoxKey] = []
     reason = "done"
-    for i, f in enumerate(range(start + step, stop + step, step)):
-        if stop_before and f in stop_before:
-            reason = "manual key"
-            break
-        box, score = propagator.update(frame_at(f))
-        if box is None or score < min_score:
-            reason = "lost"
-            break
-        keys.append(BoxKey(f, box, False, cover, True))
-        if progress is not None and progress(i + 1, total) is False:
-            reason = "cancelled"
-            break
+    span = list(range(start + step, stop + step, step))
+    if stop_before:
+        cut = next((i for i, f in enumerate(span) if f in stop_before), None)
+        if cut is not None:
+            span, reason = span[:cut], "manual key"
+    frames = _prefetch(frame_at, span)
+    try:
+        for i, (f, frame) in enumerate(zip(span, frames, strict=False)):
+            box, score = propagator.update(frame)
+            if box is None or score < min_score:
+                reason = "lost"
+                break
+            keys.append(BoxKey(f, box, False, cover, True))
+            if progress is not None and progress(i + 1, total) is False:
+                reason = "cancelled"
+                break
+    finally:
+        frames.close()
     return keys, reason
+
+
+def _prefetch(frame_at: Callable[[int], Frame], span: list[int], depth: int = 4) -> Any:
+    """Decode the frames of ``span`` in a background thread, ``depth`` ahead of the tracker.
+
+    JPEG decoding releases the GIL, so on two cores it hides behind tracking. Only this thread calls
+    ``frame_at`` while the generator runs; closing the generator stops it.
+    """
+    import queue
+    import threading
+
+    q: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+
+    def work() -> None:
+        try:
+            for f in span:
+                if stop.is_set():
+                    return
+                item = ("ok", frame_at(f))
+                while not stop.is_set():
+                    try:
+                        q.put(item, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+        except BaseException as e:  # noqa: BLE001 - handed to the consumer
+            q.put(("error", e))
+
+    thread = threading.Thread(target=work, name="propagation-prefetch", daemon=True)
+    thread.start()
+
+    def gen() -> Any:
+        try:
+            for _ in span:
+                kind, value = q.get()
+                if kind == "error":
+                    raise value
+                yield value
+        finally:
+            stop.set()
+            thread.join(timeout=5)
+
+    return gen()
 
 
 def propagate(

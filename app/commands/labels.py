@@ -1,0 +1,153 @@
+"""``handover-studio labels export|import|show|propagate``: ground-truth boxes of a recording.
+
+Labels live in the recordings folder's database (``handover_labels.sqlite``); recordings are never
+modified. Exports write every frame (interpolated ones included).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+FORMATS = ("got10k", "mot", "coco", "cvat", "mcap")
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "labels",
+        help="export, import, show or propagate a recording's ground-truth boxes",
+        description="Ground-truth boxes of a recording, kept in the recordings folder's label database.",
+    )
+    lsub = p.add_subparsers(dest="labels_command", metavar="ACTION", required=True)
+
+    e = lsub.add_parser(
+        "export", help="write the labels as GOT-10k, MOT, COCO, CVAT video 1.1 or an MCAP sidecar"
+    )
+    e.add_argument("recording", help="the .mcap recording")
+    e.add_argument("--format", required=True, choices=FORMATS)
+    e.add_argument(
+        "--out", required=True, help="folder (got10k, mot) or file (coco .json, cvat .xml, mcap .mcap)"
+    )
+    e.add_argument("--track", type=int, default=None, help="got10k: which track (default: the first)")
+    e.set_defaults(func=run_export)
+
+    i = lsub.add_parser(
+        "import", help="read labels into the database (replaces the tracks with the same ids)"
+    )
+    i.add_argument("recording")
+    i.add_argument("--format", required=True, choices=FORMATS)
+    i.add_argument(
+        "path", help="a GOT-10k folder or groundtruth.txt, a MOT gt.txt, a COCO .json, a CVAT .xml"
+    )
+    i.add_argument(
+        "--author",
+        default=None,
+        help="written in the edit history (default: $HANDOVER_STUDIO_AUTHOR or the user)",
+    )
+    i.set_defaults(func=run_import)
+
+    s = lsub.add_parser("show", help="list the tracks and keys of a recording")
+    s.add_argument("recording")
+    s.set_defaults(func=run_show)
+
+    g = lsub.add_parser("propagate", help="track a labelled box over a span of frames (machine-made keys)")
+    g.add_argument("recording")
+    g.add_argument("--track", type=int, default=1)
+    g.add_argument("--from", dest="start", type=int, required=True, help="a frame with a box")
+    g.add_argument(
+        "--to", dest="stop", type=int, required=True, help="last frame (smaller than --from: backward)"
+    )
+    g.add_argument("--backend", default="nanotrack", help="fast, nanotrack, csrt or kcf")
+    g.add_argument(
+        "--models-dir", default=None, help="folder of the ONNX weights (default $HANDOVER_STUDIO_MODELS)"
+    )
+    g.add_argument("--author", default=None)
+    g.set_defaults(func=run_propagate)
+
+
+def _open(recording: str, author: str | None = None) -> tuple[Any, str, Any]:
+    from app.labels.io import recording_info
+    from app.labels.store import environment_author, open_store_for
+
+    store, key = open_store_for(recording, author=author or environment_author())
+    return store, key, recording_info(recording)
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from app.labels.formats import export_labels
+    from app.labels.formats.got10k import export_got10k
+    from app.labels.io import tracks_from_store
+    from app.labels.store import LabelError
+
+    store, key, info = _open(args.recording)
+    tracks = tracks_from_store(store, key)
+    if not tracks:
+        raise LabelError(f"no labels for {key} in {store.db_path}")
+    from pathlib import Path
+
+    if args.format == "got10k" and args.track is not None:
+        paths = export_got10k(tracks, info, Path(args.out), track_id=args.track)
+    else:
+        paths = export_labels(args.format, tracks, info, args.out)
+    for p in paths:
+        print(p)
+    return 0
+
+
+def run_import(args: argparse.Namespace) -> int:
+    from app.labels.io import import_recording
+
+    store, key, info = _open(args.recording, args.author)
+    tracks = import_recording(store, key, info, args.format, args.path)
+    for t in tracks:
+        print(f"track {t.track_id} ({t.label}): {len(t.keys)} keys")
+    print(f"into {store.db_path}")
+    return 0
+
+
+def run_show(args: argparse.Namespace) -> int:
+    from app.labels.io import tracks_from_store
+
+    store, key, info = _open(args.recording)
+    print(f"{key}: {info.n_frames} frames {info.width}x{info.height}, database {store.db_path}")
+    for t in tracks_from_store(store, key):
+        labels = t.frames(info.n_frames)
+        present = sum(1 for lab in labels if lab is not None and not lab.absent)
+        machine = sum(1 for lab in labels if lab is not None and lab.machine)
+        print(
+            f"track {t.track_id} ({t.label}): {len(t.keys)} keys, {present} frames with a box, {machine} machine-made"
+        )
+        for k in t.keys:
+            box = "absent" if k.absent else ",".join(f"{v:g}" for v in k.box_xywh or ())
+            print(f"  {k.frame:6d} {box} cover {k.cover}/8{' machine' if k.machine else ''}")
+    return 0
+
+
+def run_propagate(args: argparse.Namespace) -> int:
+    from app.labels.propagation import propagate
+    from app.recording.reader import Recording
+
+    store, key, _info = _open(args.recording, args.author)
+    with Recording.open(args.recording) as rec:
+
+        def progress(done: int, total: int) -> None:
+            if done % 25 == 0 or done == total:
+                print(f"\r{done}/{total}", end="", file=sys.stderr, flush=True)
+
+        res = propagate(
+            store,
+            key,
+            args.track,
+            rec.frame,
+            args.start,
+            args.stop,
+            backend=args.backend,
+            progress=progress,
+            models_dir_path=args.models_dir,
+        )
+    print(file=sys.stderr)
+    print(
+        f"{len(res.keys)} frames propagated ({res.reason}) to frame {res.reached} in {res.seconds:.2f} s ({res.fps:.1f} fps)"
+    )
+    return 0

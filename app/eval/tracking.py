@@ -1,0 +1,208 @@
+"""Tracker results against ground truth: the fast-perception paper's Tables 1 and 2.
+
+Per run (a recording tracked by one method): IoU (mean), P (share of frames with IoU > 0.5) and nCLE
+from :func:`pipelines.metrics.tracking_metrics`. Per scenario and method the table reports the mean
+of the runs' IoU, P and nCLE, and min IoU = the lowest per-frame IoU over all of the scenario's runs
+(the paper's definition); IoU, min IoU and P in %.
+
+Ground truth comes from the label store when the recording has labels there, else from the
+generator's ``NAME.gt/groundtruth.txt`` (+ ``absence.label``), else from the recording's gt_box topic.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.constants import META_SCENARIO, ROLE_GT_BOX
+from app.labels.boxes import LabelError
+from pipelines.metrics import iou, tracking_metrics
+
+TABLE_COLUMNS = ("scenario", "method", "runs", "IoU", "min IoU", "P", "nCLE")
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    boxes: np.ndarray  # (N, 4) xywh, NaN where unlabelled
+    absent: np.ndarray  # (N,) bool
+    source: str
+
+
+@dataclass(frozen=True)
+class Run:
+    recording: str
+    scenario: str
+    method: str
+    metrics: dict[str, float]
+    ious: np.ndarray  # per counted frame
+
+
+def gt_from_labels(rec_path: Path, n_frames: int, track_id: int | None = None) -> GroundTruth | None:
+    from app.labels.store import db_path_for, open_store_for
+
+    if not any(db_path_for(p).is_file() for p in list(rec_path.resolve().parents)[:4]):
+        return None
+    store, key = open_store_for(rec_path)
+    tracks = store.tracks(key)
+    if not tracks:
+        return None
+    tid = track_id if track_id is not None else tracks[0].track_id
+    labels = store.resolve(key, tid, n_frames)
+    boxes = np.array([lab.box_xywh if lab is not None and lab.box_xywh else (np.nan,) * 4 for lab in labels])
+    absent = np.array([lab is None or lab.absent for lab in labels])
+    return GroundTruth(boxes.reshape(-1, 4), absent, f"labels {store.db_path.name} track {tid}")
+
+
+def gt_from_got10k(folder: Path, n_frames: int) -> GroundTruth | None:
+    gt = folder / "groundtruth.txt"
+    if not gt.is_file():
+        return None
+    boxes = np.loadtxt(gt, delimiter=",", ndmin=2).reshape(-1, 4)
+    absent = np.zeros(len(boxes), bool)
+    if (folder / "absence.label").is_file():
+        absent = np.loadtxt(folder / "absence.label", ndmin=1).astype(bool)
+    if len(boxes) != n_frames:
+        raise LabelError(f"{gt} has {len(boxes)} boxes, the recording has {n_frames} frames")
+    return GroundTruth(boxes, absent, str(gt))
+
+
+def gt_from_topic(rec: Any) -> GroundTruth | None:
+    if ROLE_GT_BOX not in rec.roles:
+        return None
+    n = len(rec)
+    boxes = np.full((n, 4), np.nan)
+    absent = np.ones(n, bool)
+    times = np.asarray(rec.timeline_ns)
+    for t_ns, payload in rec.messages(ROLE_GT_BOX):
+        i = int(np.searchsorted(times, t_ns, side="right")) - 1
+        j = i if i >= 0 and times[i] == t_ns else int(np.searchsorted(times, t_ns))
+        if 0 <= j < n and payload.get("box_xywh") is not None:
+            boxes[j] = payload["box_xywh"]
+            absent[j] = bool(payload.get("absent", False))
+    return GroundTruth(boxes, absent, f"topic {rec.roles[ROLE_GT_BOX]}")
+
+
+def ground_truth(rec_path: Path, rec: Any) -> GroundTruth:
+    n = len(rec)
+    for gt in (
+        gt_from_labels(rec_path, n),
+        gt_from_got10k(rec_path.with_suffix(".gt"), n),
+        gt_from_topic(rec),
+    ):
+        if gt is not None:
+            return gt
+    raise LabelError(
+        f"{rec_path}: no ground truth (no labels, no {rec_path.with_suffix('.gt')}/groundtruth.txt, no gt_box topic)"
+    )
+
+
+def predictions_from_file(path: Path, n_frames: int) -> np.ndarray:
+    """A GOT-10k-style result file: one ``x,y,w,h`` line per frame (NaN or 0-size = lost)."""
+    if not path.is_file():
+        raise LabelError(f"tracker results {path} not found")
+    rows = []
+    for i, line in enumerate(path.read_text().splitlines()):
+        if not line.strip():
+            continue
+        parts = [p for p in line.replace("\t", ",").replace(" ", ",").split(",") if p]
+        try:
+            vals = [float(p) for p in parts[:4]]
+        except ValueError:
+            raise LabelError(f"{path}:{i + 1}: not numbers: {line!r}") from None
+        if len(vals) != 4:
+            raise LabelError(f"{path}:{i + 1}: expected x,y,w,h")
+        rows.append(vals if vals[2] > 0 and vals[3] > 0 else [np.nan] * 4)
+    arr = np.asarray(rows, dtype=float).reshape(-1, 4)
+    if len(arr) != n_frames:
+        raise LabelError(f"{path} has {len(arr)} boxes, the recording has {n_frames} frames")
+    return arr
+
+
+def run_fast_tracker(
+    rec: Any, gt: GroundTruth, *, ablation: str = "full", models_dir: Path | None = None
+) -> np.ndarray:
+    """Track a recording with the fast tracker (``TrackerConfig(ablation=...)``), initialised on the first GT box."""
+    from pipelines.fast_tracking.runner import FastTracker, TrackerConfig
+
+    first = next(
+        (i for i in range(len(gt.boxes)) if not gt.absent[i] and np.all(np.isfinite(gt.boxes[i]))), None
+    )
+    if first is None:
+        raise LabelError(f"{rec.path}: no ground-truth box to initialise the tracker on")
+    tracker = FastTracker(TrackerConfig(ablation=ablation), models_dir=models_dir)
+    out = np.full((len(rec), 4), np.nan)
+    try:
+        tracker.reset(tuple(float(v) for v in gt.boxes[first]))
+        for i in range(first, len(rec)):
+            res = tracker.step(rec.frame(i))
+            if res.box_xywh is not None:
+                out[i] = res.box_xywh
+    finally:
+        tracker.close()
+    return out
+
+
+def evaluate_run(recording: str, scenario: str, method: str, pred: np.ndarray, gt: GroundTruth) -> Run:
+    from pipelines.metrics import valid_gt_mask
+
+    m = tracking_metrics(pred, gt.boxes, gt.absent)
+    keep = valid_gt_mask(gt.boxes, gt.absent)
+    return Run(recording, scenario, method, m, iou(pred[keep], gt.boxes[keep]))
+
+
+def scenario_of(rec: Any) -> str:
+    return str(rec.metadata.get(META_SCENARIO, {}).get("scenario", "")) or "all"
+
+
+def table_rows(runs: Sequence[Run]) -> list[dict[str, Any]]:
+    """Rows of Table 1 / 2: per scenario and method, IoU, min IoU, P in % and nCLE."""
+    rows = []
+    keys = sorted({(r.scenario, r.method) for r in runs}, key=lambda k: (k[0], k[1]))
+    for scenario, method in keys:
+        rs = [r for r in runs if r.scenario == scenario and r.method == method]
+        ious = np.concatenate([r.ious for r in rs]) if rs else np.zeros(0)
+
+        def mean(name: str, rs: list[Run] = rs) -> float:
+            vals = [r.metrics[name] for r in rs if not math.isnan(r.metrics[name])]
+            return float(np.mean(vals)) if vals else float("nan")
+
+        rows.append(
+            {
+                "scenario": scenario,
+                "method": method,
+                "runs": len(rs),
+                "IoU": 100 * mean("iou_mean"),
+                "min IoU": 100 * float(ious.min()) if ious.size else float("nan"),
+                "P": 100 * mean("precision"),
+                "nCLE": mean("ncle"),
+            }
+        )
+    return rows
+
+
+def plot_rows(rows: Sequence[dict[str, Any]], out_dir: Path, stem: str = "tracking") -> list[Path]:
+    from app.eval.tables import bar_plot
+
+    scenarios = sorted({r["scenario"] for r in rows})
+    methods = sorted({r["method"] for r in rows})
+    paths = []
+    for metric, ylim in (("IoU", (0, 100)), ("P", (0, 100)), ("min IoU", (0, 100)), ("nCLE", None)):
+        series = {
+            m: [
+                next((r[metric] for r in rows if r["scenario"] == s and r["method"] == m), float("nan"))
+                for s in scenarios
+            ]
+            for m in methods
+        }
+        name = metric.replace(" ", "_").lower()
+        paths.append(
+            bar_plot(
+                scenarios, series, out_dir / f"{stem}_{name}.png", title=metric, ylabel=metric, ylim=ylim
+            )
+        )
+    return paths
