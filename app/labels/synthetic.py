@@ -29,10 +29,11 @@ def scene_frames(n_frames: int = 300, width: int = 640, height: int = 480, seed:
     import cv2
 
     rng = np.random.default_rng(seed)
-    bg = cv2.GaussianBlur((rng.random((height, width, 3)) * 255).astype(np.uint8), (0, 0), 3)
-    bg = (bg * 0.5 + 40).astype(np.uint8)
-    tex = (rng.random((64, 64, 3)) * 255).astype(np.uint8)
-    tex = cv2.GaussianBlur(tex, (0, 0), 1.2)
+    noise = cv2.GaussianBlur((rng.random((height, width, 3)) * 255).astype(np.uint8), (0, 0), 3)
+    bg = (noise * 0.5 + 40).astype(np.uint8)
+    tex = np.asarray(
+        cv2.GaussianBlur((rng.random((64, 64, 3)) * 255).astype(np.uint8), (0, 0), 1.2), np.uint8
+    )
     tex[:, :, 0] = np.clip(tex[:, :, 0].astype(int) + 90, 0, 255).astype(np.uint8)
     for box in scene_truth(n_frames, width, height):
         x, y, w, h = box
