@@ -9,7 +9,9 @@ from pipelines.occlusion_pose.mask_refinement import (
     finalize_mask,
     limbs_mask,
     lower_chest_point,
+    person_colors,
     polygon_mask,
+    rgb_to_lab,
     select_object_segment,
     upper_body_polygon,
 )
@@ -78,6 +80,31 @@ def test_selection_at_working_scale() -> None:
     sel = select_object_segment(half, chest_xy=chest, torso_mask=torso[::2, ::2])
     assert sel.index == 2
     assert abs(sel.distance_px - 25.0) <= 2.0
+
+
+def test_over_segmented_person_dropped_by_colour() -> None:
+    """A weights-free segmenter splits the shirt; pieces with the shirt's or the skin's colour go."""
+    rgb = np.full((H, W, 3), 220, np.uint8)
+    torso = polygon_mask(upper_body_polygon(PTS), (H, W))
+    rgb[torso] = (30, 40, 120)  # blue shirt
+    pts = dict(PTS, nose=np.array([160.0, 30.0]))
+    rgb[20:40, 150:170] = (200, 150, 120)  # face
+    hand = _box(150, 140, 170, 160)
+    rgb[hand] = (205, 152, 118)  # a hand (skin) right at the chest point's height
+    held = _box(140, 100, 180, 135)
+    rgb[held] = (200, 30, 30)  # red box held in front of the chest
+    shirt_a, shirt_b = torso & _box(0, 0, W, 100), torso & _box(0, 165, W, H)  # shirt in two pieces
+    segs = SegmentSet(np.stack([shirt_a, hand, held, shirt_b]), 1.0, (H, W))
+    lab = rgb_to_lab(rgb)
+    colors = person_colors(lab, pts)
+    assert colors.shape == (2, 3)
+    chest = np.array([160.0, 150.0])  # inside the hand: without colours the hand would win
+    kw = dict(chest_xy=chest, torso_mask=torso, limb_mask=limbs_mask(pts, (H, W)))
+    plain = select_object_segment(segs, **kw)
+    assert plain.index == 1  # nothing tells the hand from an object
+    sel = select_object_segment(segs, **kw, image_lab=lab, person_lab=colors)
+    assert set(sel.discarded_person) == {0, 1, 3}
+    assert sel.index == 2
 
 
 def test_no_candidate_left() -> None:

@@ -2,9 +2,13 @@
 
 1. the upper-body polygon P and its binary mask M (pixels inside P are 1);
 2. the lower-chest point L, eq. (11): midpoint of one shoulder and the opposite arm's elbow;
-3. candidate segments from a segmenter; those overlapping the person significantly are discarded
-   (IoU with the torso polygon or with the arm capsules, or their share inside a person mask such as
-   mediapipe's), the nearest remaining segment to L is the object;
+3. candidate segments from a segmenter; those overlapping the person significantly are discarded, and
+   the nearest remaining segment to L is the object. FastSAM (the paper's segmenter) returns the person
+   as one segment, which IoU with the polygon catches. A weights-free segmenter over-segments the
+   person into pieces (shirt folds, hands), and a held object lies inside the polygon too, so a piece is
+   also person-like when it lies mostly inside the person region (polygon, arm capsules, an optional
+   person mask such as mediapipe's) *and* has the person's colour (clothing sampled just below the
+   shoulders, skin around the nose). mediapipe's mask alone is not enough: it includes held objects;
 4. the chosen mask is dilated by a border, cropped to its bounding box and resized.
 """
 
@@ -81,6 +85,52 @@ def lower_chest_point(points: dict[str, np.ndarray], side: str = "mean") -> np.n
     raise ValueError(f"lower_chest_point side must be left, right or mean, got {side!r}")
 
 
+def rgb_to_lab(rgb: np.ndarray) -> np.ndarray:
+    """CIE Lab (L 0..100, a/b about -128..127) of a uint8 RGB image, float32."""
+    return np.asarray(cv2.cvtColor(rgb.astype(np.float32) / 255.0, cv2.COLOR_RGB2LAB))
+
+
+def person_colors(image_lab: np.ndarray, points: dict[str, np.ndarray], scale: float = 1.0) -> np.ndarray:
+    """``(K, 3)`` Lab colours of the person: clothing just below the shoulders, skin around the nose.
+
+    The clothing patch is the band from the shoulder line down 30% of the way to the hips, inset 20%
+    from each shoulder (a held object rarely covers it); the skin patch is a disk of 8% of the shoulder
+    width at the nose, when there is a nose keypoint. ``points`` are image pixels; ``image_lab`` is at
+    ``scale``.
+    """
+    h, w = image_lab.shape[:2]
+    ls, rs = np.asarray(points["left_shoulder"]) * scale, np.asarray(points["right_shoulder"]) * scale
+    lh = np.asarray(points.get("left_hip", points["left_shoulder"])) * scale
+    rh = np.asarray(points.get("right_hip", points["right_shoulder"])) * scale
+    a, b = ls + 0.2 * (rs - ls), rs + 0.2 * (ls - rs)
+    c, d = b + 0.3 * (rh - rs), a + 0.3 * (lh - ls)
+    band = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(band, [np.round(np.array([a, b, c, d])).astype(np.int32).reshape(-1, 1, 2)], (1,))
+    out = []
+    if band.any():
+        out.append(np.median(image_lab[band.astype(bool)], axis=0))
+    nose = points.get("nose")
+    if nose is not None:
+        sw = float(np.linalg.norm(ls - rs))
+        disk = np.zeros((h, w), np.uint8)
+        n = np.asarray(nose) * scale
+        cv2.circle(disk, (int(round(n[0])), int(round(n[1]))), max(1, int(round(0.08 * sw))), (1,), -1)
+        if disk.any():
+            out.append(np.median(image_lab[disk.astype(bool)], axis=0))
+    return np.array(out, np.float32).reshape(-1, 3)
+
+
+def head_mask(points: dict[str, np.ndarray], shape: tuple[int, int], scale: float = 1.0) -> np.ndarray:
+    """A disk of 0.45 shoulder widths around the nose (when there is one): face and hair."""
+    m = np.zeros(shape, np.uint8)
+    nose = points.get("nose")
+    if nose is not None:
+        sw = float(np.linalg.norm(np.asarray(points["left_shoulder"]) - np.asarray(points["right_shoulder"])))
+        c = (int(round(float(nose[0]) * scale)), int(round(float(nose[1]) * scale)))
+        cv2.circle(m, c, max(1, int(round(0.45 * sw * scale))), (1,), -1)
+    return m.astype(bool)
+
+
 def iou(a: np.ndarray, b: np.ndarray) -> float:
     inter = float(np.count_nonzero(a & b))
     union = float(np.count_nonzero(a | b))
@@ -104,27 +154,53 @@ def select_object_segment(
     torso_mask: np.ndarray,
     limb_mask: np.ndarray | None = None,
     person_mask: np.ndarray | None = None,
+    image_lab: np.ndarray | None = None,
+    person_lab: np.ndarray | None = None,
     max_iou: float = 0.5,
     max_person_share: float = 0.6,
+    max_color_distance: float = 14.0,
+    head_mask: np.ndarray | None = None,
+    min_area_px: float = 0.0,
+    wrists_xy: np.ndarray | None = None,
+    max_wrist_distance_px: float = float("inf"),
 ) -> Selection:
     """III-B.3: drop person-like segments, return the one nearest to the lower-chest point.
 
-    ``torso_mask``, ``limb_mask`` and ``person_mask`` are bool at ``segments.shape``; ``chest_xy`` is in
-    image pixels. A segment is person-like when its IoU with the torso polygon or the arm capsules exceeds
-    ``max_iou``, or more than ``max_person_share`` of it lies inside ``person_mask``. Distance is from L to
-    the segment's nearest pixel (0 when L is inside it); ties go to the nearer centroid.
+    ``torso_mask``, ``limb_mask``, ``person_mask`` and ``image_lab`` are at ``segments.shape``;
+    ``chest_xy`` is in image pixels. A segment is person-like when its IoU with the torso polygon or the
+    arm capsules exceeds ``max_iou``, or when more than ``max_person_share`` of it lies inside the person
+    region (torso | limbs | person mask) and its mean Lab colour is within ``max_color_distance`` of one
+    of ``person_lab``. Without colours, the share inside ``person_mask`` alone decides. Distance is from L to the segment's
+    nearest pixel (0 when L is inside it); ties go to the nearer centroid. Segments mostly inside
+    ``head_mask`` (face, hair) are person-like too, and segments smaller than ``min_area_px`` (image
+    pixels) are not candidates: a held object is not a badge or a button. With ``wrists_xy`` (``(K, 2)``
+    image pixels), segments within ``max_wrist_distance_px`` of a wrist (the object is held) are ranked
+    first; the others only when no segment is that close.
     """
     l_xy = np.asarray(chest_xy, float) * segments.scale
+    region = torso_mask.copy()
+    if limb_mask is not None:
+        region |= limb_mask
+    if person_mask is not None:
+        region |= person_mask
+    use_color = image_lab is not None and person_lab is not None and len(person_lab) > 0
     discarded: list[int] = []
-    best: tuple[float, float, int] | None = None
+    best: tuple[float, float, float, int] | None = None
+    min_area = min_area_px * segments.scale**2
     for i, seg in enumerate(segments.masks):
         area = np.count_nonzero(seg)
-        if area == 0:
+        if area == 0 or area < min_area:
             continue
         person_like = iou(seg, torso_mask) > max_iou
+        if head_mask is not None and not person_like:
+            person_like = np.count_nonzero(seg & head_mask) / area > max_person_share
         if limb_mask is not None and not person_like:
             person_like = iou(seg, limb_mask) > max_iou
-        if person_mask is not None and not person_like:
+        if not person_like and use_color and np.count_nonzero(seg & region) / area > max_person_share:
+            assert image_lab is not None and person_lab is not None
+            mean = image_lab[seg].mean(axis=0)
+            person_like = float(np.linalg.norm(person_lab - mean, axis=1).min()) < max_color_distance
+        elif not person_like and person_mask is not None:
             person_like = np.count_nonzero(seg & person_mask) / area > max_person_share
         if person_like:
             discarded.append(i)
@@ -133,12 +209,17 @@ def select_object_segment(
         d2 = (xs - l_xy[0]) ** 2 + (ys - l_xy[1]) ** 2
         dmin = float(np.sqrt(d2.min()))
         dc = float(np.hypot(xs.mean() - l_xy[0], ys.mean() - l_xy[1]))
-        key = (dmin, dc, i)
+        far = 0.0
+        if wrists_xy is not None and len(wrists_xy):
+            w_xy = np.asarray(wrists_xy, float) * segments.scale
+            dw = min(float(np.sqrt(((xs - wx) ** 2 + (ys - wy) ** 2).min())) for wx, wy in w_xy)
+            far = 0.0 if dw <= max_wrist_distance_px * segments.scale else 1.0
+        key = (far, dmin, dc, i)
         if best is None or key < best:
             best = key
     if best is None:
         return Selection(None, float("inf"), tuple(discarded), len(segments))
-    return Selection(best[2], best[0] / segments.scale, tuple(discarded), len(segments))
+    return Selection(best[3], best[1] / segments.scale, tuple(discarded), len(segments))
 
 
 def upsample_mask(mask: np.ndarray, image_shape: tuple[int, int]) -> np.ndarray:

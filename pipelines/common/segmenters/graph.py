@@ -22,7 +22,7 @@ class GraphSegmenter:
     def __init__(
         self,
         *,
-        work_width: int = 256,
+        work_width: int = 160,
         sigma: float = 0.5,
         k: float = 150.0,
         min_size: int = 30,

@@ -1,0 +1,406 @@
+"""``PosePipeline``: the occlusion paper's whole pipeline, one frame at a time.
+
+de-fisheye -> keypoints -> arm correction + angles (branch 1) -> object mask refinement (branch 2) ->
+Fourier descriptor + pose vector (branch 3) -> the three-branch DNN -> 14 joint angles.
+
+Every geometric output of :class:`PoseResult` is in the frame's own pixels (the de-fisheye is undone), so
+the dashboard can draw it over the recorded image. ``features`` holds the model inputs (in the rectified
+image), which is what training caches. ``step`` is safe to call from a worker thread (one lock).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from pipelines.common.errors import HandoverStudioError, warn_or_raise
+from pipelines.common.keypoints import KEYPOINT_BACKENDS, KeypointBackend
+from pipelines.common.segmenters import SEGMENTERS, Segmenter
+from pipelines.common.types import Frame, Keypoints
+from pipelines.occlusion_pose.arm_correction import ANGLE_NAMES, arm_angles, correct_arm
+from pipelines.occlusion_pose.defisheye import DeFisheye
+from pipelines.occlusion_pose.descriptors import (
+    POSE_VECTOR_KEYPOINTS,
+    combined_descriptor,
+    fourier_descriptor,
+    mask_contour,
+    pose_vector,
+)
+from pipelines.occlusion_pose.mask_refinement import (
+    finalize_mask,
+    head_mask,
+    limbs_mask,
+    lower_chest_point,
+    person_colors,
+    polygon_mask,
+    rgb_to_lab,
+    select_object_segment,
+    upper_body_polygon,
+    upsample_mask,
+)
+from pipelines.occlusion_pose.model import PoseModel
+
+DEFAULT_MODEL_PATH = Path(__file__).resolve().parent / "weights" / "default.pt"
+
+#: The keypoints the pipeline needs (a neck is the mid-shoulder point; BlazePose has none).
+REQUIRED_KEYPOINTS: tuple[str, ...] = (
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+    "left_hip",
+    "right_hip",
+)
+
+
+@dataclass(frozen=True)
+class PoseConfig:
+    """Settings of the pose pipeline (field comments are the CLI help)."""
+
+    keypoints: str = "mediapipe"  # keypoint backend: mediapipe, topic, onnx-pose, ultralytics
+    keypoint_weights: str | None = None  # weights path for onnx-pose / ultralytics
+    segmenter: str = "default"  # segmentation backend: default, fastsam
+    segmenter_weights: str | None = None  # weights path for fastsam
+    tolerance: float = 0.05  # eq. (3) tolerance as a fraction of the rectified image width
+    min_confidence: float = 0.3  # a keypoint below this confidence counts as not found
+    min_found: int = 6  # frames with fewer of the 8 required keypoints found are filtered
+    chest_side: str = "mean"  # eq. (11) pairing: left, right or mean
+    max_person_iou: float = 0.5  # a segment with a larger IoU with the torso / arms is the person
+    max_person_share: float = 0.6  # ... or with more of it inside the person region
+    max_color_distance: float = 14.0  # ... and a mean Lab colour this close to the clothing / skin
+    min_object_area: float = 0.1  # smallest object segment, in squared shoulder widths
+    max_wrist_distance: float = 0.3  # segments this close to a wrist (x shoulder width) rank first
+    border_px: int = 5  # border dilation of the final mask
+    mask_size: int = 48  # side of the resized mask crop
+    contour_points: int = 64  # contour resampling for the Fourier descriptor
+    fd_coefficients: int = 8  # kept frequencies each side (descriptor = 4 x this, real-valued)
+    roi_margin: float = 0.6  # segment only the upper-body box grown by this share of its size
+    refine: bool = True  # the segmenter's refinement (GrabCut for default) of the chosen mask
+    defisheye: bool = True
+    balance: float = 0.0  # de-fisheye balance (0: valid pixels only, 1: whole fisheye view)
+    fov_scale: float = 1.0
+    static_image_mode: bool = False  # mediapipe: detect on every frame instead of tracking
+
+    @property
+    def descriptor_dim(self) -> int:
+        return 4 * self.fd_coefficients + len(POSE_VECTOR_KEYPOINTS)
+
+
+@dataclass(frozen=True)
+class PoseFeatures:
+    """The model inputs of one frame: ``angles (4,)`` deg, ``mask (S, S)`` 0..1, ``descriptor (D,)``."""
+
+    angles: np.ndarray
+    mask: np.ndarray
+    descriptor: np.ndarray
+    mask_found: bool
+
+
+@dataclass(frozen=True)
+class PoseResult:
+    """Per-frame output of :class:`PosePipeline` (geometry in frame pixels)."""
+
+    index: int
+    t_ns: int
+    keypoints_raw: Keypoints | None
+    keypoints_corrected: Keypoints | None
+    correction_applied: dict[str, bool]
+    angles_deg: dict[str, float]
+    upper_body_polygon: np.ndarray | None
+    chest_point_xy: np.ndarray | None
+    mask: np.ndarray | None
+    mask_box_xywh: np.ndarray | None
+    joints_deg: dict[str, float] | None
+    filtered: bool
+    reason: str
+    latency_ms: dict[str, float]
+    keypoints_found: int = 0
+    features: PoseFeatures | None = None
+    defisheye_applied: bool = False
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+def _points_from(kp: Keypoints, min_conf: float) -> tuple[dict[str, np.ndarray], int, list[str]]:
+    """The required keypoints as a dict, how many were found, and which were imputed.
+
+    A keypoint below ``min_conf`` keeps its (low-confidence) position when it has one; a missing elbow
+    becomes the shoulder-wrist midpoint (eq. 4), a missing wrist continues the upper arm, a missing hip
+    drops straight below its shoulder by 1.5 shoulder widths.
+    """
+    pts: dict[str, np.ndarray] = {}
+    found = 0
+    for n in REQUIRED_KEYPOINTS:
+        p = kp.get(n)
+        if p is not None:
+            pts[n] = np.asarray(p, np.float64)
+            if float(kp.confidence[kp.index(n)]) >= min_conf:
+                found += 1
+    imputed: list[str] = []
+    if "left_shoulder" not in pts or "right_shoulder" not in pts:
+        return pts, found, imputed
+    sw = float(np.linalg.norm(pts["left_shoulder"] - pts["right_shoulder"]))
+    for side in ("left", "right"):
+        s, e, w = f"{side}_shoulder", f"{side}_elbow", f"{side}_wrist"
+        if e not in pts and w in pts:
+            pts[e] = (pts[s] + pts[w]) / 2.0
+            imputed.append(e)
+        if e not in pts:
+            pts[e] = pts[s] + np.array([0.0, 0.8 * sw])
+            imputed.append(e)
+        if w not in pts:
+            pts[w] = pts[e] + (pts[e] - pts[s])
+            imputed.append(w)
+        h = f"{side}_hip"
+        if h not in pts:
+            pts[h] = pts[s] + np.array([0.0, 1.5 * sw])
+            imputed.append(h)
+    return pts, found, imputed
+
+
+def _with_points(kp: Keypoints, pts: dict[str, np.ndarray], map_xy: Any) -> Keypoints:
+    xy = np.array(kp.xy, dtype=np.float64, copy=True)
+    for n, p in pts.items():
+        if n in kp.names:
+            xy[kp.index(n)] = p
+    ok = np.all(np.isfinite(xy), axis=1)
+    if ok.any():
+        xy[ok] = map_xy(xy[ok])
+    return Keypoints(names=kp.names, xy=xy, confidence=kp.confidence, xyz_m=kp.xyz_m, xyz_frame=kp.xyz_frame)
+
+
+class PosePipeline:
+    """The occlusion-robust handover pose predictor; ``step(frame) -> PoseResult``.
+
+    ``model_path=None`` loads the project's default model when it exists (``load_model=False``: features
+    only, as training needs). ``keypoint_backend`` / ``segmenter`` override the ones named in the config.
+    """
+
+    def __init__(
+        self,
+        config: PoseConfig = PoseConfig(),
+        *,
+        model_path: Path | None = None,
+        load_model: bool = True,
+        keypoint_backend: KeypointBackend | None = None,
+        segmenter: Segmenter | None = None,
+    ) -> None:
+        self.config = config
+        if keypoint_backend is None:
+            kw: dict[str, Any] = {}
+            if config.keypoints == "mediapipe":
+                kw["static_image_mode"] = config.static_image_mode
+            elif config.keypoints in ("onnx-pose", "ultralytics"):
+                kw["weights"] = config.keypoint_weights
+            keypoint_backend = KEYPOINT_BACKENDS.create(config.keypoints, **kw)
+        self.keypoints = keypoint_backend
+        if segmenter is None:
+            skw: dict[str, Any] = (
+                {"weights": config.segmenter_weights} if config.segmenter == "fastsam" else {}
+            )
+            segmenter = SEGMENTERS.create(config.segmenter, **skw)
+        self.segmenter = segmenter
+        self.defisheye = DeFisheye(
+            balance=config.balance, fov_scale=config.fov_scale, enabled=config.defisheye
+        )
+        self.model: PoseModel | None = None
+        if load_model:
+            path = Path(model_path) if model_path is not None else DEFAULT_MODEL_PATH
+            if path.is_file() or model_path is not None:
+                self.model = PoseModel.load(path)
+                if (
+                    self.model.spec.mask_size != config.mask_size
+                    or self.model.spec.descriptor_dim != config.descriptor_dim
+                ):
+                    raise HandoverStudioError(
+                        f"pose model {path} expects mask_size={self.model.spec.mask_size}, descriptor "
+                        f"{self.model.spec.descriptor_dim}; the config gives {config.mask_size}, {config.descriptor_dim}"
+                    )
+            else:
+                warn_or_raise(HandoverStudioError(f"no default pose model at {path}: predictions are off"))
+        self._lock = threading.Lock()
+        # topic keypoints are in the recorded (distorted) image; image backends run on the rectified one
+        self._kp_in_frame_pixels = config.keypoints == "topic"
+
+    def step(self, frame: Frame) -> PoseResult:
+        with self._lock:
+            return self._step(frame)
+
+    def _step(self, frame: Frame) -> PoseResult:
+        cfg = self.config
+        lat: dict[str, float] = {}
+        t_start = time.perf_counter()
+
+        def tick(name: str, t0: float) -> float:
+            t1 = time.perf_counter()
+            lat[name] = (t1 - t0) * 1000.0
+            return t1
+
+        def done(reason: str, **kw: Any) -> PoseResult:
+            lat["total"] = (time.perf_counter() - t_start) * 1000.0
+            base: dict[str, Any] = dict(
+                index=frame.index, t_ns=frame.t_ns, keypoints_raw=None, keypoints_corrected=None,
+                correction_applied={}, angles_deg={}, upper_body_polygon=None, chest_point_xy=None,
+                mask=None, mask_box_xywh=None, joints_deg=None, filtered=True, reason=reason, latency_ms=lat,
+            )  # fmt: skip
+            base.update(kw)
+            return PoseResult(**base)
+
+        if frame.color is None:
+            return done("no colour image")
+        cam = frame.camera
+        if cam is not None and (cam.width, cam.height) != (frame.color.shape[1], frame.color.shape[0]):
+            cam = None  # a camera_info that does not describe this image: skip the de-fisheye
+        t = time.perf_counter()
+        rect = self.defisheye.rectify(frame.color, frame.depth_m, cam)
+        t = tick("defisheye", t)
+        kp = self.keypoints(rect.rgb, frame)
+        if kp is not None and self._kp_in_frame_pixels and rect.applied:
+            ok = np.all(np.isfinite(kp.xy), axis=1)
+            xy = np.full_like(np.asarray(kp.xy, float), np.nan)
+            xy[ok] = self.defisheye.to_rectified(cam, kp.xy[ok])
+            kp = Keypoints(kp.names, xy, kp.confidence, kp.xyz_m, kp.xyz_frame)
+        t = tick("keypoints", t)
+
+        def to_frame(xy: np.ndarray) -> np.ndarray:
+            return self.defisheye.to_frame(cam, xy)
+
+        if kp is None:
+            return done("no person detected", defisheye_applied=rect.applied)
+        pts, found, imputed = _points_from(kp, cfg.min_confidence)
+        kp_raw_frame = _with_points(kp, {}, to_frame)
+        if "left_shoulder" not in pts or "right_shoulder" not in pts or found < cfg.min_found:
+            return done(
+                f"keypoints failed: {found}/{len(REQUIRED_KEYPOINTS)} found",
+                keypoints_raw=kp_raw_frame, keypoints_found=found, defisheye_applied=rect.applied,
+            )  # fmt: skip
+
+        # branch 1: arm correction (eqs. 1-4) and the four angles (eqs. 5-10)
+        tol = cfg.tolerance * rect.rgb.shape[1]
+        applied: dict[str, bool] = {}
+        for side in ("left", "right"):
+            c = correct_arm(pts[f"{side}_shoulder"], pts[f"{side}_elbow"], pts[f"{side}_wrist"], tol)
+            pts[f"{side}_elbow"] = c.elbow_xy
+            applied[side] = c.applied
+        angles = arm_angles(pts)
+        t = tick("angles", t)
+
+        # branch 2: object mask (III-B) on an ROI around the upper body
+        h, w = rect.rgb.shape[:2]
+        body = np.array([pts[n] for n in REQUIRED_KEYPOINTS])
+        lo, hi = body.min(axis=0), body.max(axis=0)
+        grow = cfg.roi_margin * (hi - lo)
+        x0, y0 = (int(max(0, np.floor(v))) for v in lo - grow)
+        x1, y1 = int(min(w, np.ceil(hi[0] + grow[0]))), int(min(h, np.ceil(hi[1] + grow[1])))
+        polygon = upper_body_polygon(pts)
+        chest = lower_chest_point(pts, cfg.chest_side)
+        full_mask: np.ndarray | None = None
+        final = None
+        if x1 - x0 >= 8 and y1 - y0 >= 8:
+            off = np.array([x0, y0], float)
+            roi_rgb = np.ascontiguousarray(rect.rgb[y0:y1, x0:x1])
+            roi_depth = None if rect.depth_m is None else rect.depth_m[y0:y1, x0:x1]
+            person = getattr(self.keypoints, "last_person_mask", None)
+            person_roi = None
+            if person is not None and person.shape == (h, w):
+                person_roi = person[y0:y1, x0:x1] > 0.5
+            segs = self.segmenter(roi_rgb, depth_m=roi_depth, person_mask=person_roi)
+            t = tick("segmentation", t)
+            shape = segs.shape
+            roi_pts = {k: v - off for k, v in pts.items()}
+            torso = polygon_mask(polygon - off, shape, segs.scale)
+            limbs = limbs_mask(roi_pts, shape, segs.scale)
+            pm = None
+            if person_roi is not None:
+                pm = (
+                    cv2.resize(
+                        person_roi.astype(np.uint8), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST
+                    )
+                    > 0
+                )
+            small = (
+                roi_rgb
+                if shape == roi_rgb.shape[:2]
+                else cv2.resize(roi_rgb, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
+            )
+            lab = rgb_to_lab(small)
+            nose = kp.get("nose", cfg.min_confidence)
+            shoulder_width = float(np.linalg.norm(pts["left_shoulder"] - pts["right_shoulder"]))
+            color_pts = dict(roi_pts, **({"nose": nose - off} if nose is not None else {}))
+            sel = select_object_segment(
+                segs, chest_xy=chest - off, torso_mask=torso, limb_mask=limbs, person_mask=pm,
+                image_lab=lab, person_lab=person_colors(lab, color_pts, segs.scale),
+                max_iou=cfg.max_person_iou, max_person_share=cfg.max_person_share,
+                max_color_distance=cfg.max_color_distance,
+                head_mask=head_mask(color_pts, shape, segs.scale),
+                min_area_px=cfg.min_object_area * shoulder_width**2,
+                wrists_xy=np.array([roi_pts["left_wrist"], roi_pts["right_wrist"]]),
+                max_wrist_distance_px=cfg.max_wrist_distance * shoulder_width,
+            )  # fmt: skip
+            if sel.index is not None:
+                roi_mask = upsample_mask(segs.masks[sel.index], (y1 - y0, x1 - x0))
+                if cfg.refine:
+                    roi_mask = self.segmenter.refine(roi_rgb, roi_mask)
+                full_mask = np.zeros((h, w), bool)
+                full_mask[y0:y1, x0:x1] = roi_mask
+                final = finalize_mask(full_mask, border_px=cfg.border_px, size=cfg.mask_size)
+            t = tick("mask", t)
+        else:
+            lat["segmentation"] = 0.0
+            t = tick("mask", t)
+
+        # branch 3: Fourier descriptor (eq. 12) of the final mask + pose vector (eq. 13)
+        crop = final.crop if final is not None else np.zeros((cfg.mask_size, cfg.mask_size), np.float32)
+        fd = fourier_descriptor(
+            mask_contour(crop > 0.5) if final is not None else None,
+            n_points=cfg.contour_points, n_coefficients=cfg.fd_coefficients,
+        )  # fmt: skip
+        pv = pose_vector(np.array([pts[n] for n in POSE_VECTOR_KEYPOINTS]))
+        descriptor = combined_descriptor(fd, pv)
+        features = PoseFeatures(
+            angles=np.array([angles[n] for n in ANGLE_NAMES], np.float32), mask=crop, descriptor=descriptor,
+            mask_found=final is not None,
+        )  # fmt: skip
+        t = tick("descriptor", t)
+
+        joints: dict[str, float] | None = None
+        if self.model is not None:
+            y = self.model.predict(features.angles[None], features.mask[None], features.descriptor[None])[0]
+            joints = {n: float(v) for n, v in zip(self.model.joint_names, y, strict=True)}
+        t = tick("dnn", t)
+
+        mask_frame = None
+        box = None
+        if full_mask is not None:
+            mask_frame = self.defisheye.mask_to_frame(cam, full_mask)
+            bx, by, bw, bh = cv2.boundingRect(mask_frame.astype(np.uint8))
+            box = np.array([bx, by, bw, bh], np.float64) if bw > 0 and bh > 0 else None
+        result = PoseResult(
+            index=frame.index,
+            t_ns=frame.t_ns,
+            keypoints_raw=kp_raw_frame,
+            keypoints_corrected=_with_points(kp, pts, to_frame),
+            correction_applied=applied,
+            angles_deg=angles,
+            upper_body_polygon=to_frame(polygon),
+            chest_point_xy=to_frame(chest[None])[0],
+            mask=mask_frame,
+            mask_box_xywh=box,
+            joints_deg=joints,
+            filtered=False,
+            reason="ok" if not imputed else "imputed " + ",".join(imputed),
+            latency_ms=lat,
+            keypoints_found=found,
+            features=features,
+            defisheye_applied=rect.applied,
+        )
+        tick("map_back", t)
+        lat["total"] = (time.perf_counter() - t_start) * 1000.0
+        return result
