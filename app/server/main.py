@@ -1,0 +1,325 @@
+"""Wiring of the dashboard: the viser server, the shared state, one set of panels and a player per tab.
+
+Extension points for other slices (labels, scores)::
+
+    from app.server.main import register_panel, register_frame_listener
+    register_panel("Labels", build_labels_panel, icon=viser.Icon.TAG, order=40)
+    # build_labels_panel(client, app_state, client_state) adds widgets; it runs inside its own tab.
+    register_frame_listener(lambda cs, frame: ...)   # after each frame a tab shows
+    from app.server.scene.image2d import register_overlay   # draw onto the 2D image
+    cs.extras["view2d"]  # View2D: .plane (on_click / on_drag), .root, pixel <-> world mappings
+
+Panels register when their module is imported; :data:`EXTRA_PANEL_MODULES` are imported on start
+when present (``app.server.panels.labels``, ``app.server.panels.scores``).
+"""
+
+from __future__ import annotations
+
+import base64
+import importlib
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import viser
+
+from app.server.panels import overlays as overlays_panel
+from app.server.panels import pipelines as pipelines_panel
+from app.server.panels import playback as playback_panel
+from app.server.panels import recordings as recordings_panel
+from app.server.player import Player, on_result
+from app.server.scene.image2d import View2D
+from app.server.state import (
+    VIEW_2D,
+    AppState,
+    ClientState,
+    PanelBuilder,
+    RecordingLibrary,
+    ResultCache,
+    ServerConfig,
+)
+from app.server.workers import WorkerPool
+
+__all__ = ["Dashboard", "ServerConfig", "register_frame_listener", "register_panel"]
+
+log = logging.getLogger("handover_studio.server")
+
+STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
+BRAND_RGB = (31, 119, 180)
+EXTRA_PANEL_MODULES: tuple[str, ...] = ("app.server.panels.labels", "app.server.panels.scores")
+
+
+@dataclass(frozen=True)
+class PanelRegistration:
+    title: str
+    builder: PanelBuilder
+    icon: Any = None
+    order: float = 100.0
+
+
+_PANELS: list[PanelRegistration] = []
+_FRAME_LISTENERS: list[Callable[[ClientState, Any], None]] = []
+_REG_LOCK = threading.Lock()
+
+
+def register_panel(title: str, builder: PanelBuilder, *, icon: Any = None, order: float = 100.0) -> None:
+    """Add a tab to every browser tab's control panel (built per client with ``(client, app, cs)``).
+
+    Built-in tabs have orders 10 (Recording), 20 (View), 30 (Pipelines) and 90 (Help). Registering
+    a title again replaces it.
+    """
+    with _REG_LOCK:
+        _PANELS[:] = [p for p in _PANELS if p.title != title]
+        _PANELS.append(PanelRegistration(title, builder, icon, order))
+
+
+def register_frame_listener(fn: Callable[[ClientState, Any], None]) -> None:
+    """Call ``fn(client_state, frame)`` after each frame a tab shows."""
+    with _REG_LOCK:
+        if fn not in _FRAME_LISTENERS:
+            _FRAME_LISTENERS.append(fn)
+
+
+def _help_panel(client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
+    path = STATIC_DIR / "help.md"
+    text = path.read_text(encoding="utf-8") if path.is_file() else "Handover Studio dashboard."
+    client.gui.add_markdown(text)
+
+
+register_panel("Recording", recordings_panel.build_recordings_panel, icon=viser.Icon.MOVIE, order=10)
+register_panel("View", overlays_panel.build_overlays_panel, icon=viser.Icon.LAYERS_INTERSECT, order=20)
+register_panel("Pipelines", pipelines_panel.build_pipelines_panel, icon=viser.Icon.CPU, order=30)
+register_panel("Help", _help_panel, icon=viser.Icon.KEYBOARD, order=90)
+
+
+def _logo_data_url() -> str | None:
+    path = STATIC_DIR / "logo.svg"
+    if not path.is_file():
+        return None
+    return "data:image/svg+xml;base64," + base64.b64encode(path.read_bytes()).decode("ascii")
+
+
+class Dashboard:
+    """The running dashboard. ``Dashboard(config).start()``; ``url``; ``stop()``."""
+
+    def __init__(self, config: ServerConfig) -> None:
+        self.config = config
+        cache = ResultCache(config.result_cache_bytes)
+        library = RecordingLibrary(
+            config.recordings_dir,
+            frame_cache_bytes=config.frame_cache_bytes,
+            recording_cache_bytes=config.recording_cache_bytes,
+        )
+        self.app = AppState(config=config, library=library, cache=cache)
+        self.app.workers = WorkerPool(
+            cache,
+            models_dir=config.models_dir,
+            on_result=lambda w, i, r: on_result(self.app, w, i),
+            on_error=self._on_worker_error,
+        )
+        self.server: viser.ViserServer | None = None
+        self._players: dict[int, Player] = {}
+
+    # ---- lifecycle ---------------------------------------------------------------------------
+    def start(self) -> Dashboard:
+        for mod in EXTRA_PANEL_MODULES:
+            try:
+                importlib.import_module(mod)
+            except ModuleNotFoundError as e:
+                if e.name != mod:
+                    log.warning("panel module %s failed to import: %s", mod, e)
+            except Exception as e:
+                log.warning("panel module %s failed to import: %s", mod, e)
+        self.app.workers.warm_up()
+        server = viser.ViserServer(host=self.config.host, port=self.config.port, verbose=False)
+        self.server = server
+        self.app.server = server
+        self._configure_theme(server)
+        server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(self._on_disconnect)
+        return self
+
+    @property
+    def port(self) -> int:
+        assert self.server is not None
+        return int(self.server.get_port())
+
+    @property
+    def url(self) -> str:
+        assert self.server is not None
+        host = self.config.host
+        shown = "localhost" if host in ("127.0.0.1", "localhost", "::1") else host
+        if host in ("0.0.0.0", "::"):
+            shown = "localhost"
+        return f"http://{shown}:{self.port}"
+
+    def stop(self) -> None:
+        for cs in list(self.app.client_states()):
+            cs.closed = True
+            cs.dirty.set()
+        for p in list(self._players.values()):
+            p.join(2.0)
+        self.app.workers.stop_all()
+        if self.server is not None:
+            self.server.stop()
+        self.app.library.close_all()
+
+    def serve_forever(self) -> None:
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.stop()
+
+    # ---- theme -------------------------------------------------------------------------------
+    def _configure_theme(self, server: viser.ViserServer) -> None:
+        logo = _logo_data_url()
+        titlebar: Any = {
+            "buttons": ({"text": "Help", "icon": "Description", "href": None},),
+            "image": (
+                {
+                    "image_url_light": logo,
+                    "image_url_dark": logo,
+                    "image_alt": "Handover Studio",
+                    "href": None,
+                }
+                if logo
+                else None
+            ),
+        }
+        server.gui.configure_theme(
+            titlebar_content=titlebar,
+            dark_mode=True,
+            show_logo=False,
+            show_share_button=False,
+            brand_color=BRAND_RGB,
+            control_width="large",
+        )
+        server.gui.main_panel.dock_right()
+        server.gui.set_panel_label("Handover Studio")
+        server.scene.set_up_direction("+z")
+
+    # ---- per tab -------------------------------------------------------------------------------
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        app = self.app
+        cs = ClientState(client_id=client.client_id, client=client)
+        cs.extras["app"] = app
+        with app.lock:
+            app.clients[client.client_id] = cs
+        try:
+            self._build_client(client, cs)
+        except Exception as e:
+            log.exception("building the GUI of client %s failed", client.client_id)
+            app.report_error("Dashboard", e, cs)
+        player = Player(app, cs)
+        self._players[client.client_id] = player
+        player.start()
+
+    def _build_client(self, client: viser.ClientHandle, cs: ClientState) -> None:
+        app = self.app
+        app.frame_listeners = list(_FRAME_LISTENERS)
+        view2d = View2D(client, jpeg_quality=self.config.jpeg_quality)
+        cs.extras["view2d"] = view2d
+        cs.extras["scene3d"] = self._make_scene3d(client, cs)
+        cs.extras["apply_view"] = lambda: self._apply_view(cs)
+        cs.extras["reset_camera"] = lambda: self._reset_camera(cs)
+        cs.extras["fitted_aspect"] = None
+
+        @client.camera.on_update
+        def _(camera: viser.CameraHandle) -> None:
+            aspect = round(float(camera.aspect), 3)
+            if cs.view == VIEW_2D and aspect != cs.extras.get("fitted_aspect"):
+                cs.extras["fitted_aspect"] = aspect
+                view2d.fit_camera(aspect)
+
+        with client.gui.add_folder("Playback", expand_by_default=True):
+            playback_panel.build_playback_panel(client, app, cs)
+        tabs = client.gui.add_tab_group()
+        with _REG_LOCK:
+            panels = sorted(_PANELS, key=lambda p: p.order)
+        for reg in panels:
+            with tabs.add_tab(reg.title, reg.icon):
+                try:
+                    reg.builder(client, app, cs)
+                except Exception as e:
+                    log.exception("panel %s failed", reg.title)
+                    client.gui.add_markdown(f"_{reg.title} panel failed: {type(e).__name__}: {e}_")
+        self._apply_view(cs)
+        first = self._initial_recording()
+        if first is not None:
+            recordings_panel.open_recording(app, cs, first)
+
+    def _initial_recording(self) -> str | None:
+        if self.config.initial_recording:
+            return self.config.initial_recording
+        entries = self.app.library.list()
+        return entries[0].name if entries else None
+
+    def _make_scene3d(self, client: viser.ClientHandle, cs: ClientState) -> Any:
+        try:
+            from app.server.scene.scene3d import Scene3D
+        except ImportError:
+            return None
+        return Scene3D(client, self.app, cs)
+
+    def _apply_view(self, cs: ClientState) -> None:
+        view2d: View2D = cs.extras["view2d"]
+        scene3d = cs.extras.get("scene3d")
+        is2d = cs.view == VIEW_2D
+        with cs.client.atomic():
+            view2d.visible = is2d
+            if scene3d is not None:
+                scene3d.visible = not is2d
+        self._reset_camera(cs)
+        vd = cs.handles.get("view")
+        if vd is not None and vd.value != cs.view:
+            with cs.gui_writes():
+                vd.value = cs.view
+
+    def _reset_camera(self, cs: ClientState) -> None:
+        if cs.view == VIEW_2D:
+            cs.extras["view2d"].fit_camera()
+        else:
+            scene3d = cs.extras.get("scene3d")
+            if scene3d is not None:
+                scene3d.reset_camera()
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        app = self.app
+        with app.lock:
+            cs = app.clients.pop(client.client_id, None)
+        if cs is None:
+            return
+        cs.closed = True
+        cs.dirty.set()
+        player = self._players.pop(client.client_id, None)
+        if player is not None:
+            player.join(2.0)
+        pipelines_panel.unsubscribe_all(app, cs)
+        app.library.release(cs.recording)
+        cs.recording = None
+
+    def _on_worker_error(self, worker: Any, error: BaseException) -> None:
+        msg = worker.errors[-1] if worker.errors else str(error)
+        self.app.errors.append(msg)
+        for cs in self.app.client_states():
+            if worker in pipelines_panel.active_workers(cs).values():
+                cs.notify(f"{worker.spec.title} error", msg)
+
+
+@recordings_panel.on_recording_opened
+def _after_open(cs: ClientState) -> None:
+    """A tab switched recordings: playback ranges, pipelines and the 3D scene follow."""
+    app: AppState | None = cs.extras.get("app")
+    playback_panel.refresh_ranges(cs)
+    scene3d = cs.extras.get("scene3d")
+    if scene3d is not None:
+        scene3d.set_recording(cs.recording)
+    if app is not None:
+        pipelines_panel.subscribe_pipelines(app, cs)

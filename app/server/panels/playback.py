@@ -1,0 +1,233 @@
+"""The playback panel: play/pause, step ±1/±10, scrubber, speed, jump to time, loop; and the hotkeys.
+
+The actions (:func:`toggle_play`, :func:`step`, :func:`seek`, :func:`seek_time`) are plain
+functions of a :class:`ClientState`, used by the buttons, the hotkeys, tests and other panels.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import viser
+
+from app.server.state import SPEED_MAX, SPEED_MIN, AppState, ClientState
+
+if TYPE_CHECKING:
+    pass
+
+STEP_OPTIONS = ("−10", "−1", "Play", "+1", "+10")
+STEP_OPTIONS_PLAYING = ("−10", "−1", "Pause", "+1", "+10")
+_DELTAS = {"−10": -10, "−1": -1, "+1": 1, "+10": 10}
+
+
+def toggle_play(cs: ClientState) -> None:
+    with cs.lock:
+        if cs.playback is None:
+            return
+        cs.playback.toggle()
+        playing = cs.playback.playing
+    _sync_play_button(cs, playing)
+    cs.request_render()
+
+
+def set_playing(cs: ClientState, playing: bool) -> None:
+    with cs.lock:
+        if cs.playback is None:
+            return
+        if playing and not cs.playback.playing:
+            cs.playback.play()
+        elif not playing:
+            cs.playback.pause()
+    _sync_play_button(cs, playing)
+    cs.request_render()
+
+
+def step(cs: ClientState, delta: int) -> None:
+    with cs.lock:
+        if cs.playback is None:
+            return
+        cs.playback.step(delta)
+    _sync_play_button(cs, False)
+    cs.request_render()
+
+
+def seek(cs: ClientState, index: int) -> None:
+    with cs.lock:
+        if cs.playback is None:
+            return
+        cs.playback.seek(index)
+    cs.request_render()
+
+
+def seek_time(cs: ClientState, t_s: float) -> None:
+    with cs.lock:
+        if cs.playback is None:
+            return
+        cs.playback.seek_time(t_s)
+    cs.request_render()
+
+
+def _sync_play_button(cs: ClientState, playing: bool) -> None:
+    group = cs.handles.get("transport")
+    if group is not None:
+        group.options = STEP_OPTIONS_PLAYING if playing else STEP_OPTIONS
+
+
+def status_markdown(cs: ClientState) -> str:
+    pb = cs.playback
+    if pb is None or cs.recording is None:
+        return "**No recording open.** Pick one in the *Recording* tab."
+    state = "▶ playing" if pb.playing else "❚❚ paused"
+    speed = f" · {pb.speed:g}×" if abs(pb.speed - 1.0) > 1e-9 else ""
+    return (
+        f"**Frame {cs.shown_index if cs.shown_index >= 0 else pb.index} / {pb.n_frames - 1}**"
+        f" &nbsp;·&nbsp; **{_t_of(cs):.3f} s** / {pb.duration_s:.3f} s"
+        f" &nbsp;·&nbsp; {state}{speed}"
+    )
+
+
+def _t_of(cs: ClientState) -> float:
+    pb = cs.playback
+    assert pb is not None
+    i = cs.shown_index if 0 <= cs.shown_index < pb.n_frames else pb.index
+    return (int(pb.timeline_ns[i]) - pb.start_ns) / 1e9
+
+
+def build_playback_panel(client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
+    """Transport controls; the status line and scrubber are updated by the player on each frame."""
+    gui = client.gui
+    cs.handles["status"] = gui.add_markdown(status_markdown(cs))
+    transport = gui.add_button_group("Transport", STEP_OPTIONS, hint="Space play/pause · D/F ±1 · C/V ±10")
+    cs.handles["transport"] = transport
+
+    @transport.on_click
+    def _(event: viser.GuiEvent) -> None:
+        value = event.target.value
+        if value in ("Play", "Pause"):
+            toggle_play(cs)
+        elif value in _DELTAS:
+            step(cs, _DELTAS[value])
+
+    scrub = gui.add_slider("Frame", min=0, max=1, step=1, initial_value=0, hint="Scrub through the recording")
+    cs.handles["scrubber"] = scrub
+
+    @scrub.on_update
+    def _(event: viser.GuiEvent) -> None:
+        if cs.updating_gui:
+            return
+        seek(cs, int(scrub.value))
+
+    with gui.add_folder("Speed · jump · loop", expand_by_default=False):
+        speed = gui.add_slider(
+            "Speed ×",
+            min=SPEED_MIN,
+            max=SPEED_MAX,
+            step=0.1,
+            initial_value=1.0,
+            marks=((0.1, "0.1"), (1.0, "1"), (2.0, "2"), (5.0, "5")),
+        )
+        cs.handles["speed"] = speed
+
+        @speed.on_update
+        def _(event: viser.GuiEvent) -> None:
+            with cs.lock:
+                if cs.playback is not None:
+                    cs.playback.set_speed(float(speed.value))
+            cs.request_render()
+
+        jump = gui.add_number(
+            "Jump to time (s)", initial_value=0.0, min=0.0, step=0.001, hint="Enter to jump"
+        )
+        cs.handles["jump_time"] = jump
+
+        @jump.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if cs.updating_gui:
+                return
+            seek_time(cs, float(jump.value))
+
+        jump_frame = gui.add_number("Jump to frame", initial_value=0, min=0, step=1, hint="Enter to jump")
+        cs.handles["jump_frame"] = jump_frame
+
+        @jump_frame.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if cs.updating_gui:
+                return
+            seek(cs, int(jump_frame.value))
+
+        loop = gui.add_checkbox("Loop", initial_value=True)
+        cs.handles["loop"] = loop
+
+        @loop.on_update
+        def _(event: viser.GuiEvent) -> None:
+            with cs.lock:
+                if cs.playback is not None:
+                    cs.playback.loop = bool(loop.value)
+
+    add_hotkeys(client, cs)
+
+
+def add_hotkeys(client: viser.ClientHandle, cs: ClientState) -> None:
+    """Keyboard: Space play/pause, D/F and ←/→ previous/next frame, C/V ±10 frames."""
+    gui = client.gui
+    bindings: list[tuple[str, str, str, int | None]] = [
+        ("Play / pause", "Toggle playback", "space", None),
+        ("Previous frame", "Step back one frame", "D", -1),
+        ("Next frame", "Step forward one frame", "F", 1),
+        ("Previous frame (arrow)", "Step back one frame", "arrowleft", -1),
+        ("Next frame (arrow)", "Step forward one frame", "arrowright", 1),
+        ("Back 10 frames", "Step back ten frames", "C", -10),
+        ("Forward 10 frames", "Step forward ten frames", "V", 10),
+    ]
+    commands = {}
+    for label, desc, key, delta in bindings:
+        cmd = gui.add_command(label, description=desc, hotkey=key)  # type: ignore[arg-type]
+        commands[label] = cmd
+        cmd.on_trigger(_command_action(cs, delta))
+    cs.handles["commands"] = commands
+
+
+def _command_action(cs: ClientState, delta: int | None) -> Callable[[viser.CommandEvent], None]:
+    def run(_event: viser.CommandEvent) -> None:
+        if delta is None:
+            toggle_play(cs)
+        else:
+            step(cs, delta)
+
+    return run
+
+
+def refresh_ranges(cs: ClientState) -> None:
+    """After a recording is opened: scrubber range and jump limits."""
+    pb = cs.playback
+    with cs.gui_writes():
+        scrub = cs.handles.get("scrubber")
+        if scrub is not None and pb is not None:
+            scrub.max = max(pb.n_frames - 1, 1)
+            scrub.value = pb.index
+            scrub.disabled = pb.n_frames <= 1
+        jf = cs.handles.get("jump_frame")
+        if jf is not None and pb is not None:
+            jf.max = max(pb.n_frames - 1, 0)
+        jt = cs.handles.get("jump_time")
+        if jt is not None and pb is not None:
+            jt.max = max(pb.duration_s, 0.0)
+        loop = cs.handles.get("loop")
+        if loop is not None and pb is not None:
+            pb.loop = bool(loop.value)
+        speed = cs.handles.get("speed")
+        if speed is not None and pb is not None:
+            pb.speed = float(speed.value)
+    _sync_play_button(cs, bool(pb and pb.playing))
+
+
+def update_status(cs: ClientState) -> None:
+    """Called by the player for every frame shown (inside the frame's atomic block)."""
+    with cs.gui_writes():
+        st = cs.handles.get("status")
+        if st is not None:
+            st.content = status_markdown(cs)
+        scrub = cs.handles.get("scrubber")
+        if scrub is not None and cs.shown_index >= 0:
+            scrub.value = cs.shown_index

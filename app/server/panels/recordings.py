@@ -1,0 +1,197 @@
+"""The recordings panel: pick a recording of the folder, open a path under it, override stream roles.
+
+Opening happens in :func:`open_recording` (also used by ``main`` for a tab's first recording and by
+tests). Anything wrong with what the GUI asked for (a corrupt file, a path outside the folder, a
+recording without images) becomes a notification in that tab; other tabs are not affected.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import viser
+
+from app.constants import ROLES
+from app.server.state import AppState, ClientState, DashboardError, Playback, RecordingEntry
+
+log = logging.getLogger("handover_studio.server")
+
+AUTO = "(auto)"
+NONE_PICKED = "—"
+
+# Called after a tab switched recordings (main wires the scene and the pipelines to it).
+OnOpened = Callable[[ClientState], None]
+_on_opened: list[OnOpened] = []
+_summary_cache: dict[tuple[str, float], str] = {}
+_summary_lock = threading.Lock()
+
+
+def on_recording_opened(fn: OnOpened) -> OnOpened:
+    _on_opened.append(fn)
+    return fn
+
+
+def entry_summary(app: AppState, entry: RecordingEntry) -> str:
+    """``name — 12.3 s · 640x480 · 7 streams`` (read from the recording's index, cached by mtime)."""
+    key = (str(entry.path), entry.mtime)
+    with _summary_lock:
+        if key in _summary_cache:
+            return _summary_cache[key]
+    try:
+        shared = app.library.acquire(entry.name)
+        try:
+            rec = shared.recording
+            n_streams = sum(1 for t in rec.topics if getattr(t, "role", None))
+            text = (
+                f"{entry.name} — {shared.duration_s:.1f} s · {shared.n_frames} frames · {n_streams} streams"
+            )
+        finally:
+            app.library.release(shared)
+    except Exception as e:
+        text = f"{entry.name} — unreadable ({type(e).__name__})"
+    with _summary_lock:
+        _summary_cache[key] = text
+    return text
+
+
+def streams_markdown(cs: ClientState) -> str:
+    if cs.recording is None:
+        return "_No recording open._"
+    rec = cs.recording.recording
+    size_mb = cs.recording.path.stat().st_size / 1e6 if cs.recording.path.exists() else 0.0
+    lines = [
+        f"**{cs.recording.name}** · {cs.recording.duration_s:.2f} s · {cs.recording.n_frames} frames · {size_mb:.1f} MB",
+        "",
+        "| topic | role | msgs | Hz |",
+        "|---|---|---:|---:|",
+    ]
+    for t in rec.topics:
+        role = getattr(t, "role", None) or ("_skipped_" if getattr(t, "skip_reason", None) else "")
+        rate = getattr(t, "rate_hz", None)
+        rate_s = f"{rate:.1f}" if isinstance(rate, int | float) and rate else ""
+        lines.append(f"| `{t.name}` | {role} | {getattr(t, 'message_count', '')} | {rate_s} |")
+    meta = getattr(rec, "metadata", {}) or {}
+    for name, attrs in meta.items():
+        if attrs:
+            lines += ["", f"**{name}**: " + ", ".join(f"{k}={v}" for k, v in list(attrs.items())[:12])]
+    return "\n".join(lines)
+
+
+def open_recording(
+    app: AppState, cs: ClientState, name: str | Path, roles: dict[str, str] | None = None
+) -> bool:
+    """Open ``name`` (relative to the recordings folder) in this tab; ``False`` and a notification on error."""
+    try:
+        shared = app.library.acquire(name, roles)
+    except DashboardError as e:
+        cs.notify("Cannot open recording", str(e))
+        app.errors.append(str(e))
+        return False
+    except Exception as e:
+        cs.notify("Cannot open recording", f"{name}: {type(e).__name__}: {e}")
+        app.errors.append(f"{name}: {e}")
+        return False
+    with cs.lock:
+        old = cs.recording
+        cs.recording = shared
+        cs.playback = Playback(shared.timeline_ns)
+        cs.shown_index = -1
+        cs.extras["roles_override"] = dict(roles or {})
+    app.library.release(old)
+    for fn in list(_on_opened):
+        try:
+            fn(cs)
+        except Exception as e:
+            app.report_error("Opening the recording", e, cs)
+    _refresh_roles(cs)
+    md = cs.handles.get("streams")
+    if md is not None:
+        md.content = streams_markdown(cs)
+    picker = cs.handles.get("picker")
+    if picker is not None:
+        label = cs.extras.get("label_of", {}).get(str(shared.path))
+        if label is not None and label in picker.options:
+            with cs.gui_writes():
+                picker.value = label  # type: ignore[misc]
+    cs.request_render()
+    return True
+
+
+def _refresh_roles(cs: ClientState) -> None:
+    dropdowns: dict[str, Any] = cs.handles.get("roles", {})
+    if cs.recording is None:
+        return
+    rec = cs.recording.recording
+    topics = tuple(t.name for t in rec.topics)
+    override = cs.extras.get("roles_override", {})
+    with cs.gui_writes():
+        for role, dd in dropdowns.items():
+            dd.options = (AUTO, *topics)
+            dd.value = override.get(role, AUTO)
+            detected = rec.roles.get(role)
+            dd.hint = f"detected: {detected}" if detected else "not detected"
+
+
+def build_recordings_panel(client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
+    gui = client.gui
+    entries = app.library.list()
+    labels = [entry_summary(app, e) for e in entries]
+    label_of = {str(e.path.resolve()): lab for e, lab in zip(entries, labels, strict=True)}
+    name_of = {lab: e.name for e, lab in zip(entries, labels, strict=True)}
+    cs.extras["label_of"] = label_of
+    cs.extras["name_of"] = name_of
+    options = tuple(labels) or (NONE_PICKED,)
+    picker = gui.add_dropdown("Recording", options, initial_value=options[0], hint=str(app.library.root))
+    cs.handles["picker"] = picker
+
+    @picker.on_update
+    def _(event: viser.GuiEvent) -> None:
+        if cs.updating_gui:
+            return
+        name = cs.extras.get("name_of", {}).get(picker.value)
+        if name is not None:
+            open_recording(app, cs, name)
+
+    path_text = gui.add_text("Open path", initial_value="", hint=f"a file under {app.library.root}")
+    cs.handles["open_path"] = path_text
+    open_btn = gui.add_button("Open", icon=viser.Icon.FOLDER_OPEN)
+    cs.handles["open_button"] = open_btn
+
+    @open_btn.on_click
+    def _(event: viser.GuiEvent) -> None:
+        open_recording(app, cs, path_text.value)
+
+    refresh = gui.add_button("Rescan folder", icon=viser.Icon.REFRESH, color="gray")
+
+    @refresh.on_click
+    def _(event: viser.GuiEvent) -> None:
+        ents = app.library.list()
+        labs = [entry_summary(app, e) for e in ents]
+        cs.extras["label_of"] = {str(e.path.resolve()): lab for e, lab in zip(ents, labs, strict=True)}
+        cs.extras["name_of"] = {lab: e.name for e, lab in zip(ents, labs, strict=True)}
+        with cs.gui_writes():
+            picker.options = tuple(labs) or (NONE_PICKED,)
+            if cs.recording is not None:
+                lab = cs.extras["label_of"].get(str(cs.recording.path))
+                if lab is not None:
+                    picker.value = lab  # type: ignore[misc]
+
+    cs.handles["streams"] = gui.add_markdown(streams_markdown(cs))
+    with gui.add_folder("Stream roles", expand_by_default=False):
+        dropdowns = {}
+        for role in ROLES:
+            dropdowns[role] = gui.add_dropdown(role, (AUTO,), initial_value=AUTO)
+        cs.handles["roles"] = dropdowns
+        apply = gui.add_button("Apply roles", icon=viser.Icon.CHECK)
+        cs.handles["apply_roles"] = apply
+
+        @apply.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if cs.recording is None:
+                return
+            roles = {r: dd.value for r, dd in dropdowns.items() if dd.value != AUTO}
+            open_recording(app, cs, cs.recording.path, roles)

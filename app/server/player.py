@@ -1,0 +1,168 @@
+"""The per-tab player: a thread that follows the tab's playback clock and sends what the tab shows.
+
+Each tab renders on its own thread, so a slow tab never slows another. The clock decides the frame;
+a frame that is due while the previous one is still being sent is skipped (and viser's outgoing
+buffer keeps only the newest image per node), so a browser that falls behind drops frames instead
+of queueing them.
+
+With pipelines on and playing, the tab shows the newest frame whose results are all ready (playback
+then runs at the pipelines' own rate); paused or seeking, the frame shows at once and its overlays
+follow when computed.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any
+
+from app.server.panels import overlays as overlays_panel
+from app.server.panels import pipelines as pipelines_panel
+from app.server.panels import playback as playback_panel
+from app.server.scene.image2d import present_overlays, render_2d
+from app.server.state import VIEW_2D, AppState, ClientState
+
+log = logging.getLogger("handover_studio.server.player")
+
+
+def results_for(cs: ClientState, index: int) -> tuple[dict[str, Any], list[str]]:
+    """Cached results of the tab's active pipelines at ``index``, and the names still missing."""
+    out: dict[str, Any] = {}
+    missing: list[str] = []
+    for name, w in pipelines_panel.active_workers(cs).items():
+        r = w.cached(index)
+        if r is None:
+            missing.append(name)
+        else:
+            out[name] = r
+    return out, missing
+
+
+def request_results(cs: ClientState, index: int) -> None:
+    for w in pipelines_panel.active_workers(cs).values():
+        w.request(cs.client_id, index)
+
+
+def render(app: AppState, cs: ClientState, index: int) -> None:
+    """Send frame ``index`` of the tab's recording with everything the tab has switched on."""
+    rec = cs.recording
+    if rec is None:
+        return
+    t0 = time.perf_counter()
+    frame = rec.frame(index)
+    t_decode = time.perf_counter()
+    results, _ = results_for(cs, index)
+    enabled = overlays_panel.effective_overlays(cs)
+    view2d = cs.extras.get("view2d")
+    scene3d = cs.extras.get("scene3d")
+    client = cs.client
+    timings: dict[str, float] = {"decode": (t_decode - t0) * 1e3}
+    with client.atomic():
+        if frame.color is None:
+            cs.notify("No image", f"{rec.name}: frame {index} has no colour image", color="yellow", seconds=4)
+        else:
+            disp = render_2d(frame, results, enabled, undistort=cs.undistort, extras=cs.extras)
+            timings["draw"] = (time.perf_counter() - t_decode) * 1e3
+            if disp is not None and view2d is not None and cs.view == VIEW_2D:
+                view2d.show(disp)
+            if scene3d is not None and cs.view != VIEW_2D:
+                scene3d.update(frame, results, cs.extras.get("layers3d", {}), disp)
+        cs.shown_index = index
+        playback_panel.update_status(cs)
+        pipelines_panel.update_pipeline_status(app, cs, index)
+        if enabled:
+            overlays_panel.update_legend(cs, present_overlays(frame, results))
+        pipelines_panel.update_latency_plot(app, cs)
+        for listener in list(app.frame_listeners):
+            try:
+                listener(cs, frame)
+            except Exception as e:
+                app.report_error("Frame listener", e, cs)
+    timings["total"] = (time.perf_counter() - t0) * 1e3
+    cs.last_render_ms = timings
+    cs.rendered_frames += 1
+
+
+class Player:
+    """The render thread of one tab."""
+
+    def __init__(self, app: AppState, cs: ClientState) -> None:
+        self.app = app
+        self.cs = cs
+        self._thread = threading.Thread(target=self._run, name=f"player-{cs.client_id}", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def join(self, timeout: float | None = None) -> None:
+        self._thread.join(timeout)
+
+    def _choose(self) -> int | None:
+        """The frame to show now, or ``None`` to keep the current one."""
+        cs = self.cs
+        with cs.lock:
+            pb = cs.playback
+            if pb is None or cs.recording is None:
+                return None
+            target = pb.tick()
+            playing = pb.playing
+        workers = pipelines_panel.active_workers(cs)
+        if not workers:
+            return target
+        _, missing = results_for(cs, target)
+        if missing:
+            request_results(cs, target)
+        if playing and missing:
+            # Show the newest frame that is complete (set by the result listener), not a bare one.
+            ready = cs.extras.pop("ready_index", None)
+            if ready is not None and ready != cs.shown_index:
+                return int(ready)
+            return None if cs.shown_index >= 0 else target
+        return target
+
+    def _run(self) -> None:
+        cs, app = self.cs, self.app
+        min_interval = 1.0 / max(app.config.max_fps, 1.0)
+        last = 0.0
+        while not cs.closed:
+            try:
+                forced = cs.dirty.is_set()
+                cs.dirty.clear()
+                index = self._choose()
+                if index is not None and (forced or index != cs.shown_index):
+                    wait = min_interval - (time.monotonic() - last)
+                    if wait > 0:
+                        time.sleep(wait)
+                    last = time.monotonic()
+                    render(app, cs, index)
+            except Exception as e:  # a bad frame must not stop the tab
+                app.report_error("Playback", e, cs)
+                with cs.lock:
+                    if cs.playback is not None:
+                        cs.playback.pause()
+                time.sleep(0.2)
+            with cs.lock:
+                pb = cs.playback
+                timeout = pb.next_due_s() if pb is not None and pb.playing else 0.25
+            if timeout > 0:
+                cs.dirty.wait(min(timeout, 0.25))
+
+
+def on_result(app: AppState, worker: Any, index: int) -> None:
+    """A worker finished ``index``: redraw the tabs that show it (or wait for it while playing)."""
+    for cs in app.client_states():
+        workers = pipelines_panel.active_workers(cs)
+        if worker not in workers.values():
+            continue
+        pb = cs.playback
+        if pb is None:
+            continue
+        _, missing = results_for(cs, index)
+        if missing:
+            continue
+        if pb.playing:
+            cs.extras["ready_index"] = index
+            cs.request_render()
+        elif index == pb.index:
+            cs.request_render()
