@@ -17,6 +17,11 @@ COMMANDS: tuple[str, ...] = (
     "convert",
     "import_video",
     "bench_recording",
+    "serve",
+    "labels",
+    "scores",
+    "eval",
+    "bench_labels",
 )
 
 
