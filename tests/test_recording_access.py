@@ -151,9 +151,9 @@ def test_cache_is_bounded_in_bytes(tmp_path: Path) -> None:
     with Recording.open(p, cache_bytes=budget) as r:
         for i in range(40):
             r.frame(i)
-            assert r.cache_nbytes <= budget - budget // 4
+            assert r.cache_nbytes <= budget - budget // 8
         assert r._cache.nbytes > 0 and len(r._cache) < 40
-        assert r._index._chunk_cache.nbytes <= budget // 4
+        assert r._index._chunk_cache.nbytes <= budget // 8
         a = r.frame(39).color
         assert r.frame(39).color is a  # a hit returns the cached array
 

@@ -21,7 +21,12 @@ def register(sub: Any) -> None:
         "--dir", type=Path, default=None, help="scratch folder (default /tmp/handover-studio-bench)"
     )
     p.add_argument("--seeks", type=int, default=300, help="random frames to seek and decode (default 300)")
-    p.add_argument("--cache-mb", type=int, default=256, help="Recording cache_bytes in MB (default 256)")
+    p.add_argument(
+        "--cache-mb",
+        type=int,
+        default=128,
+        help="Recording cache_bytes in MB (default 128, as Recording.open)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--delete", action="store_true", help="delete the generated recording afterwards")
     p.add_argument("--json", action="store_true", help="print raw results as JSON")

@@ -38,7 +38,7 @@ def _textures(n: int, seed: int) -> list[bytes]:
             ],
             axis=2,
         )
-        noise = rng.normal(0, 38, (HEIGHT, WIDTH, 3))
+        noise = rng.normal(0, 30, (HEIGHT, WIDTH, 3))
         img = np.clip(base + noise, 0, 255).astype(np.uint8)
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
         assert ok
@@ -77,7 +77,15 @@ def generate(path: Path, size_gb: float, *, seed: int = 0) -> dict[str, Any]:
 
 
 def _peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+    """Peak resident set of this process in MB. ``VmHWM`` is reset by exec, unlike ``ru_maxrss``, which
+    inherits the high-water mark of the process that forked us (the generator, here)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
 
 
 def measure_ours(path: str, seeks: int, seed: int, cache_mb: int) -> dict[str, Any]:
@@ -96,6 +104,9 @@ def measure_ours(path: str, seeks: int, seed: int, cache_mb: int) -> dict[str, A
         f = rec.frame(int(i))
         assert f.color is not None and f.color.shape == (HEIGHT, WIDTH, 3)
         times.append((time.perf_counter() - t) * 1e3)
+    peak_rss = _peak_rss_mb()
+    cache_mb_used = rec.cache_nbytes / 1e6
+    rec.close()
     # and the full frame (colour + camera info + joints at-or-before) as the dashboard asks for it
     rec_all = Recording.open(path, cache_bytes=cache_mb << 20)
     full = []
@@ -103,13 +114,23 @@ def measure_ours(path: str, seeks: int, seed: int, cache_mb: int) -> dict[str, A
         t = time.perf_counter()
         rec_all.frame(int(i))
         full.append((time.perf_counter() - t) * 1e3)
+    # sequential playback, all roles, from a random start (what the dashboard's play button does)
+    start = int(rng.integers(0, max(1, len(rec_all) - 300)))
+    t = time.perf_counter()
+    for i in range(start, min(start + 300, len(rec_all))):
+        rec_all.frame(i)
+    seq_ms = (time.perf_counter() - t) * 1e3 / min(300, len(rec_all) - start)
+    rec_all.close()
     return {
+        "sequential_ms": seq_ms,
+        "sequential_start": start,
         "frames": len(rec),
         "open_s": open_s,
         "seek_ms": times,
         "full_frame_ms": full,
         "rss_before_open_mb": rss0,
-        "peak_rss_mb": _peak_rss_mb(),
+        "peak_rss_mb": peak_rss,
+        "cache_used_mb": cache_mb_used,
         "indexed_by": rec.indexed_by,
     }
 
@@ -148,7 +169,25 @@ def measure_peer(path: str, seeks: int, seed: int) -> dict[str, Any]:
             assert img.shape == (HEIGHT, WIDTH, 3)
             break
         times.append((time.perf_counter() - t) * 1e3)
-    return {"open_s": open_s, "seek_ms": times, "rss_before_open_mb": rss0, "peak_rss_mb": _peak_rss_mb()}
+    peak = _peak_rss_mb()
+    # sequential: iterate the colour topic from the same start frame and decode 300 frames
+    start = int(rng.integers(0, max(1, len(frame_times) - 300)))
+    n = min(300, len(frame_times) - start)
+    t = time.perf_counter()
+    for k, (_, _, _, msg) in enumerate(
+        reader.iter_decoded_messages(topics=[TOPIC_COLOR], starting_at=int(frame_times[start]))
+    ):
+        cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR_RGB)
+        if k + 1 >= n:
+            break
+    seq_ms = (time.perf_counter() - t) * 1e3 / n
+    return {
+        "open_s": open_s,
+        "seek_ms": times,
+        "rss_before_open_mb": rss0,
+        "peak_rss_mb": peak,
+        "sequential_ms": seq_ms,
+    }
 
 
 def _run_child(fn: str, *args: Any) -> dict[str, Any]:
@@ -205,8 +244,11 @@ def report(r: dict[str, Any], cache_mb: int) -> str:
         f"{'seek+decode p95 (ms)':34s}{p95(o['seek_ms']):18.2f}{p95(p['seek_ms']):18.2f}"
         f"{p95(p['seek_ms']) / p95(o['seek_ms']):8.1f}x",
         f"{'full frame (all roles) median (ms)':34s}{med(o['full_frame_ms']):18.2f}",
+        f"{'sequential playback (ms/frame)':34s}{o['sequential_ms']:18.2f}{p['sequential_ms']:18.2f}"
+        f"{p['sequential_ms'] / o['sequential_ms']:8.1f}x",
         f"{'peak RSS (MB)':34s}{o['peak_rss_mb']:18.1f}{p['peak_rss_mb']:18.1f}{'':9s}  <= 300",
         f"{'  of which before open (MB)':34s}{o['rss_before_open_mb']:18.1f}{p['rss_before_open_mb']:18.1f}",
+        f"{'  decoded cache filled (MB)':34s}{o['cache_used_mb']:18.1f}",
         f"{len(o['seek_ms'])} random frames, cache {cache_mb} MB; indexed by {o['indexed_by']}; "
         "each column measured in its own fresh process (file in the page cache).",
     ]

@@ -68,6 +68,10 @@ from pipelines.common.types import Frame
 
 log = logging.getLogger(__name__)
 
+# 128 MiB keeps a process that has filled its cache under ~250 MB resident (numpy + OpenCV + mcap take ~60 MB);
+# INTERFACES.md first said 256 MiB, which measured 351 MB peak RSS in bench-recording.
+DEFAULT_CACHE_BYTES = 128 << 20
+
 # which decoder kinds can play which role
 ROLE_KINDS: dict[str, tuple[str, ...]] = {
     ROLE_COLOR: (KIND_IMAGE,),
@@ -133,7 +137,7 @@ class Recording:
     """An opened recording; see the module docstring. Use :meth:`open` (also a context manager)."""
 
     def __init__(
-        self, index: McapIndex, *, roles: dict[str, str] | None = None, cache_bytes: int = 256 << 20
+        self, index: McapIndex, *, roles: dict[str, str] | None = None, cache_bytes: int = DEFAULT_CACHE_BYTES
     ) -> None:
         self._index = index
         self.path: Path = index.path
@@ -196,15 +200,15 @@ class Recording:
     # --- opening ------------------------------------------------------------------------------------
     @classmethod
     def open(
-        cls, path: str | Path, *, roles: dict[str, str] | None = None, cache_bytes: int = 256 << 20
+        cls, path: str | Path, *, roles: dict[str, str] | None = None, cache_bytes: int = DEFAULT_CACHE_BYTES
     ) -> Recording:
         """Open and index ``path``. ``roles`` maps role -> topic to override auto-detection (``""`` drops a role).
 
-        ``cache_bytes`` bounds all caching: a quarter (at most 64 MiB) holds decompressed chunks, the rest
-        decoded messages. Raises :class:`RecordingError` for a missing, unreadable or non-MCAP file; a truncated
+        ``cache_bytes`` bounds all caching: an eighth (at most 16 MiB, plenty for sequential playback, where
+        every stream reads from the same few chunks) holds decompressed chunks, the rest decoded messages. Raises :class:`RecordingError` for a missing, unreadable or non-MCAP file; a truncated
         or partly corrupt file opens with what is readable (see :attr:`problems`).
         """
-        chunk_bytes = min(cache_bytes // 4, 64 << 20)
+        chunk_bytes = min(cache_bytes // 8, 16 << 20)
         index = McapIndex(path, chunk_cache_bytes=chunk_bytes)
         try:
             rec = cls(index, roles=roles, cache_bytes=cache_bytes - chunk_bytes)
@@ -493,7 +497,7 @@ class Recording:
 
     @property
     def cache_nbytes(self) -> int:
-        """Bytes held by the decoded-message cache (the chunk cache holds at most a quarter more)."""
+        """Bytes held by the decoded-message cache (the chunk cache holds at most an eighth of cache_bytes more)."""
         return self._cache.nbytes
 
     @property

@@ -69,11 +69,33 @@ def raw_to_array(
     return arr[:, :, 0].copy()
 
 
-def _imdecode(data: bytes | np.ndarray, what: str) -> np.ndarray:
+_SOF_MARKERS = frozenset((0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF))
+
+
+def jpeg_components(data: bytes) -> int | None:
+    """Number of colour components in a JPEG's frame header (1 = grey, 3 = colour), ``None`` if not found."""
+    pos, n = 2, len(data)
+    if data[:2] != b"\xff\xd8":
+        return None
+    for _ in range(64):  # the frame header comes after a few APPn / DQT / COM segments
+        if pos + 4 > n or data[pos] != 0xFF:
+            return None
+        marker = data[pos + 1]
+        if marker == 0xFF:  # fill byte
+            pos += 1
+            continue
+        length = int.from_bytes(data[pos + 2 : pos + 4], "big")
+        if marker in _SOF_MARKERS:
+            return data[pos + 9] if pos + 10 <= n else None
+        pos += 2 + length
+    return None
+
+
+def _imdecode(data: bytes | np.ndarray, what: str, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
     buf = np.frombuffer(data, np.uint8) if not isinstance(data, np.ndarray) else data
     if buf.size == 0:
         raise DecodeError(f"{what} image has no data")
-    img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    img = cv2.imdecode(buf, flags)
     if img is None:
         raise DecodeError(f"cannot decode {what} image ({buf.size} bytes are not a valid {what} stream)")
     return img
@@ -85,6 +107,8 @@ def compressed_to_array(fmt: str, data: bytes) -> np.ndarray:
     if "compresseddepth" in f:
         return _compressed_depth(fmt, data)
     what = "png" if "png" in f else ("jpeg" if ("jpeg" in f or "jpg" in f) else (f.strip() or "compressed"))
+    if what == "jpeg" and jpeg_components(data) == 3:
+        return _imdecode(data, what, cv2.IMREAD_COLOR_RGB)  # straight to RGB, no BGR->RGB pass
     img = _imdecode(data, what)
     if img.ndim == 3 and img.shape[2] == 3:
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
