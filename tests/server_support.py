@@ -241,7 +241,10 @@ class ViserTestClient:
     def set_value(self, label: str, value: Any, type_name: str | None = None) -> None:
         from viser import _messages
 
-        self._send(_messages.GuiUpdateMessage(self.find(label, type_name), {"value": value}))
+        uuid = self.find(label, type_name)
+        with self._lock:
+            self.gui[uuid]["value"] = value  # a browser shows what it sent; the server does not echo it
+        self._send(_messages.GuiUpdateMessage(uuid, {"value": value}))
 
     def click(self, label: str, value: Any = True) -> None:
         """Press a button (or a button group's option ``value``)."""

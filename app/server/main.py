@@ -106,7 +106,7 @@ def _logo_data_url() -> str | None:
 class Dashboard:
     """The running dashboard. ``Dashboard(config).start()``; ``url``; ``stop()``."""
 
-    def __init__(self, config: ServerConfig) -> None:
+    def __init__(self, config: ServerConfig, *, pipelines: dict[str, Any] | None = None) -> None:
         self.config = config
         cache = ResultCache(config.result_cache_bytes)
         library = RecordingLibrary(
@@ -118,6 +118,7 @@ class Dashboard:
         self.app.workers = WorkerPool(
             cache,
             models_dir=config.models_dir,
+            specs=pipelines,
             on_result=lambda w, i, r: on_result(self.app, w, i),
             on_error=self._on_worker_error,
         )

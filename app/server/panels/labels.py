@@ -1,0 +1,688 @@
+"""The Labels panel: draw, edit, propagate and export ground-truth boxes in the 2D view.
+
+- Shift-drag on the image draws a box on the current frame (a live rubber band while dragging; press
+  N first and a plain drag draws a new track). Corner handles resize, the centre handle moves.
+- Every edit is saved at once in the recordings folder's label database (one transaction each) and
+  shows in every other tab on the same recording.
+- Keyframes interpolate linearly; K keys the current frame, O toggles absent, the cover slider sets
+  the visible eighths, copy forward, propagate with the fast tracker (or NanoTrack/CSRT) with a
+  progress bar, accept machine-made boxes, undo/redo (Ctrl+Z / Ctrl+Shift+Z), export as a download.
+
+Boxes are scene nodes under the 2D view's root (plane-local coordinates), so drawing one does not wait
+for a new JPEG of the frame. Pointer positions become image pixels through a ray cast onto the image
+plane (:mod:`app.labels.geometry`), exact at any window size.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import threading
+import time
+import uuid
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import viser
+
+from app.labels.boxes import BoxKey, FrameLabel, LabelError
+from app.labels.geometry import box_from_corners, drag_handle, handle_points, intersect_plane
+from app.labels.store import LabelStore, default_author
+from app.server.main import register_frame_listener, register_panel
+from app.server.state import AppState, ClientState
+
+log = logging.getLogger("handover_studio.labels")
+
+C_KEY = (40, 230, 90)  # an operator's keyframe
+C_INTERP = (250, 220, 40)  # interpolated between keys
+C_MACHINE = (255, 140, 0)  # propagated, not yet accepted
+C_OTHER = (150, 150, 150)  # other tracks
+C_RUBBER = (255, 255, 255)
+HANDLE_PX = 9.0  # handle size in image pixels
+LIFT = -0.002  # plane-local z of the label nodes: a hair in front of the image, towards the camera
+PROPAGATORS = ("fast", "nanotrack", "csrt", "kcf")
+EXPORT_FORMATS = ("got10k", "mot", "coco", "cvat", "mcap")
+
+SHORTCUTS = """
+| key | action |
+|---|---|
+| Shift + drag | draw a box on this frame |
+| N | new track (then drag to draw it) |
+| K | make this frame a keyframe |
+| O | absent (outside the view) on / off |
+| Delete | delete this frame's key |
+| D / F | previous / next frame |
+| C / V | back / forward 10 frames |
+| P | propagate over the span |
+| A | accept machine-made boxes of this track |
+| Ctrl+Z / Ctrl+Shift+Z | undo / redo |
+"""
+
+_STORES: dict[str, LabelStore] = {}
+_STORES_LOCK = threading.Lock()
+
+
+def store_for(app: AppState, cs: ClientState) -> LabelStore:
+    """This tab's store (its own author and undo session) on the recordings folder's database."""
+    st: LabelStore | None = cs.extras.get("label_store")
+    if st is None:
+        folder = Path(app.config.recordings_dir)
+        st = LabelStore(
+            folder,
+            author=f"{default_author()}@tab{cs.client_id}",
+            session=f"tab{cs.client_id}-{uuid.uuid4().hex[:6]}",
+        )
+        cs.extras["label_store"] = st
+    return st
+
+
+def recording_key(app: AppState, cs: ClientState) -> str | None:
+    rec = cs.recording
+    if rec is None:
+        return None
+    try:
+        return Path(rec.path).resolve().relative_to(Path(app.config.recordings_dir).resolve()).as_posix()
+    except ValueError:
+        return Path(rec.path).name
+
+
+def _colors(segments: np.ndarray, rgb: tuple[int, int, int]) -> np.ndarray:
+    return np.broadcast_to(np.asarray(rgb, dtype=np.uint8), segments.shape).copy()
+
+
+class LabelTab:
+    """The labelling state of one browser tab."""
+
+    def __init__(self, client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
+        self.client = client
+        self.app = app
+        self.cs = cs
+        self.store = store_for(app, cs)
+        self.track_id = 1
+        self.armed_new = False  # N pressed: the next plain drag draws a new track
+        self.drag: dict[str, Any] = {}
+        self.handles: dict[str, Any] = {}
+        self.box_node: Any = None
+        self.others_node: Any = None
+        self.rubber: Any = None
+        self.gui: dict[str, Any] = {}
+        self.busy = threading.Lock()
+        self.shown: tuple[Any, ...] = ()
+        self.last_rev = -1
+        self.drawn_at: list[float] = []  # perf_counter of each box drawn (tests, latency figures)
+        self._unsub = self.store.subscribe(self._on_store_change)
+
+    # --- state --------------------------------------------------------------------------------------
+    @property
+    def view2d(self) -> Any:
+        return self.cs.extras.get("view2d")
+
+    @property
+    def rec(self) -> str | None:
+        return recording_key(self.app, self.cs)
+
+    @property
+    def frame(self) -> int:
+        if self.cs.shown_index >= 0:
+            return int(self.cs.shown_index)
+        pb = self.cs.playback
+        return int(pb.index) if pb is not None else 0
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        v = self.view2d
+        disp = getattr(v, "display", None)
+        if disp is not None and disp.camera is not None and not disp.undistorted:
+            return (int(disp.camera.width), int(disp.camera.height))
+        if disp is not None:
+            h, w = disp.image.shape[:2]
+            return (int(w), int(h))
+        return tuple(v.size) if v is not None else (0, 0)  # type: ignore[return-value]
+
+    def label(self) -> FrameLabel | None:
+        rec = self.rec
+        return None if rec is None else self.store.label_at(rec, self.track_id, self.frame)
+
+    # --- mapping ------------------------------------------------------------------------------------
+    def _plane(self) -> tuple[np.ndarray, np.ndarray]:
+        v = self.view2d
+        p = v.pixel_to_world(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]))
+        return p[0], np.cross(p[1] - p[0], p[2] - p[0])
+
+    def world_to_pixel(self, xyz: Any) -> np.ndarray:
+        """A drag position (world) to a frame pixel, re-cast from the camera onto the image plane."""
+        p = np.asarray(xyz, dtype=np.float64).reshape(3)
+        try:
+            cam = np.asarray(self.client.camera.position, dtype=np.float64)
+            origin, normal = self._plane()
+            d = p - cam
+            hit = intersect_plane(cam, d / np.linalg.norm(d), origin, normal)
+            if hit is not None:
+                p = hit
+        except Exception:  # noqa: BLE001 - no camera yet: the point is on the plane already
+            pass
+        return self.view2d.world_to_frame_pixel(p)[0]
+
+    def pixel_to_local(self, uv: np.ndarray) -> np.ndarray:
+        v = self.view2d
+        uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+        disp = v.display.to_display(uv) if v.display is not None else uv
+        out = v.pixel_to_local(disp)
+        out[:, 2] = LIFT
+        return out
+
+    def _segments(self, box: tuple[float, ...]) -> np.ndarray:
+        x, y, w, h = box
+        n = 8 if self.view2d.display is not None and self.view2d.display.undistorted else 1
+        t = np.linspace(0.0, 1.0, n + 1)
+        edges = [
+            np.stack([x + t * w, np.full_like(t, y)], 1),
+            np.stack([np.full_like(t, x + w), y + t * h], 1),
+            np.stack([x + w - t * w, np.full_like(t, y + h)], 1),
+            np.stack([np.full_like(t, x), y + h - t * h], 1),
+        ]
+        pts = self.pixel_to_local(np.concatenate(edges))
+        per_edge = n + 1
+        segs = []
+        for e in range(4):
+            seg = pts[e * per_edge : (e + 1) * per_edge]
+            segs.append(np.stack([seg[:-1], seg[1:]], 1))
+        return np.concatenate(segs)
+
+    # --- drawing the nodes ----------------------------------------------------------------------------
+    def _ensure_nodes(self) -> bool:
+        v = self.view2d
+        if v is None or v.plane is None or v.size == (0, 0):
+            return False
+        if self.box_node is None:
+            sc = self.client.scene
+            root = "/view2d/labels"
+            zero = np.zeros((1, 2, 3))
+            self.box_node = sc.add_line_segments(
+                f"{root}/box", zero, C_KEY, thickness=3.0, thickness_units="screen", visible=False
+            )
+            self.others_node = sc.add_line_segments(
+                f"{root}/others", zero, C_OTHER, thickness=2.0, thickness_units="screen", visible=False
+            )
+            self.rubber = sc.add_line_segments(
+                f"{root}/rubber", zero, C_RUBBER, thickness=2.0, thickness_units="screen", visible=False
+            )
+            size = HANDLE_PX / max(v.size[1], 1)
+            for name in ("tl", "tr", "br", "bl", "center"):
+                h = sc.add_box(
+                    f"{root}/handle_{name}",
+                    color=(255, 255, 255) if name != "center" else (90, 160, 255),
+                    dimensions=(size, size, size * 0.3),
+                    cast_shadow=False,
+                    receive_shadow=False,
+                    visible=False,
+                )
+                self._bind_handle(h, name)
+                self.handles[name] = h
+        return True
+
+    def refresh(self, *, force: bool = False) -> None:
+        """Draw this frame's boxes (current track with handles, other tracks grey) and the status."""
+        rec = self.rec
+        if rec is None or not self._ensure_nodes():
+            self._status()
+            return
+        frame = self.frame
+        rev = self.store.revision(rec)
+        tracks = self.store.tracks(rec)
+        labels = {t.track_id: self.store.label_at(rec, t.track_id, frame) for t in tracks}
+        cur = labels.get(self.track_id)
+        sig = (
+            rec,
+            frame,
+            rev,
+            self.track_id,
+            self.view2d.size,
+            tuple(sorted(labels.items(), key=lambda kv: kv[0])),
+        )
+        if sig == self.shown and not force:
+            return
+        self.shown = sig
+        with self.client.atomic():
+            if cur is not None and cur.box_xywh is not None and not self.drag:
+                color = C_MACHINE if cur.machine else (C_KEY if cur.keyframe else C_INTERP)
+                segs = self._segments(cur.box_xywh)
+                self.box_node.points = segs
+                self.box_node.colors = _colors(segs, color)
+                self.box_node.visible = True
+                for name, (px, py) in handle_points(cur.box_xywh).items():
+                    self.handles[name].position = tuple(self.pixel_to_local(np.array([[px, py]]))[0])
+                    self.handles[name].visible = True
+            elif not self.drag:
+                self.box_node.visible = False
+                for h in self.handles.values():
+                    h.visible = False
+            others = [
+                lab.box_xywh for tid, lab in labels.items() if tid != self.track_id and lab and lab.box_xywh
+            ]
+            if others:
+                segs = np.concatenate([self._segments(b) for b in others])
+                self.others_node.points = segs
+                self.others_node.colors = _colors(segs, C_OTHER)
+                self.others_node.visible = True
+            else:
+                self.others_node.visible = False
+        if cur is not None and cur.box_xywh is not None:
+            self.drawn_at.append(time.perf_counter())
+        self.last_rev = rev
+        self._status()
+
+    def _status(self) -> None:
+        md = self.gui.get("status")
+        if md is None:
+            return
+        rec = self.rec
+        if rec is None:
+            md.content = "_Open a recording to label it._"
+            return
+        lab = self.label()
+        if lab is None:
+            state = "no box (shift-drag on the image to draw one)"
+        elif lab.absent:
+            state = "**absent**" + (" (key)" if lab.keyframe else "")
+        else:
+            x, y, w, h = lab.box_xywh or (0, 0, 0, 0)
+            kind = "keyframe" if lab.keyframe else "interpolated"
+            state = f"{kind}{', machine-made' if lab.machine else ''}, {lab.cover}/8 visible · `{x:g}, {y:g}, {w:g}, {h:g}`"
+        tracks = self.store.tracks(rec)
+        md.content = f"Frame **{self.frame}** · track **{self.track_id}** of {len(tracks)} · {state}"
+        self._sync_gui(lab, tracks)
+
+    def _sync_gui(self, lab: FrameLabel | None, tracks: list[Any]) -> None:
+        with self.cs.gui_writes():
+            tr = self.gui.get("track")
+            opts = tuple(str(t.track_id) for t in tracks) or ("1",)
+            if tr is not None:
+                if tuple(tr.options) != opts:
+                    tr.options = opts
+                if tr.value != str(self.track_id) and str(self.track_id) in opts:
+                    tr.value = str(self.track_id)
+            cover = self.gui.get("cover")
+            if cover is not None and lab is not None and not lab.absent and cover.value != lab.cover:
+                cover.value = lab.cover
+            absent = self.gui.get("absent")
+            if absent is not None:
+                absent.value = bool(lab is not None and lab.absent)
+
+    # --- store events ----------------------------------------------------------------------------
+    def _on_store_change(self, recording: str, rev: int) -> None:
+        if self.cs.closed:
+            self._unsub()
+            return
+        if recording == self.rec:
+            try:
+                self.refresh()
+            except Exception as e:  # noqa: BLE001 - a tab that went away
+                log.debug("label refresh failed: %s", e)
+
+    # --- edits -------------------------------------------------------------------------------------
+    def _edit(self, what: str, fn: Any) -> Any:
+        rec = self.rec
+        if rec is None:
+            self.cs.notify("Labels", "open a recording first", color="yellow")
+            return None
+        try:
+            out = fn(rec)
+        except LabelError as e:
+            self.cs.notify(f"Labels: {what}", str(e), color="yellow")
+            return None
+        except Exception as e:
+            self.app.report_error(f"Labels: {what}", e, self.cs)
+            return None
+        self.refresh()
+        return out
+
+    def set_box(self, box: tuple[float, float, float, float], *, new_track: bool = False) -> None:
+        def do(rec: str) -> None:
+            if new_track:
+                self.track_id = self.store.add_track(rec, "object")
+            self.store.set_box(rec, self.track_id, self.frame, box)
+
+        self._edit("draw box", do)
+
+    def keyframe(self) -> None:
+        self._edit("keyframe", lambda rec: self.store.make_keyframe(rec, self.track_id, self.frame))
+
+    def toggle_absent(self) -> None:
+        lab = self.label()
+        absent = not (lab is not None and lab.absent)
+        self._edit("absent", lambda rec: self.store.mark_absent(rec, self.track_id, self.frame, absent))
+
+    def set_cover(self, cover: int) -> None:
+        lab = self.label()
+        if lab is None or lab.absent or lab.cover == cover:
+            return
+        self._edit("occluded", lambda rec: self.store.set_cover(rec, self.track_id, self.frame, cover))
+
+    def delete_key(self) -> None:
+        self._edit("delete", lambda rec: self.store.delete_key(rec, self.track_id, self.frame))
+
+    def delete_track(self) -> None:
+        self._edit("delete track", lambda rec: self.store.delete_track(rec, self.track_id))
+
+    def copy_forward(self, n: int) -> None:
+        self._edit("copy forward", lambda rec: self.store.copy_forward(rec, self.track_id, self.frame, n))
+
+    def accept(self) -> None:
+        n = self._edit("accept", lambda rec: self.store.accept(rec, self.track_id))
+        if n is not None:
+            self.cs.notify("Labels", f"accepted {n} machine-made keys", color="green", seconds=3)
+
+    def undo(self) -> None:
+        if self._edit("undo", lambda rec: self.store.undo(rec)) is None:
+            self.refresh()
+
+    def redo(self) -> None:
+        self._edit("redo", lambda rec: self.store.redo(rec))
+
+    def new_track(self) -> None:
+        self.armed_new = True
+        self.cs.notify("Labels", "drag on the image to draw the new track's box", color="blue", seconds=3)
+
+    # --- propagation ------------------------------------------------------------------------------
+    def propagate(self) -> None:
+        rec, shared = self.rec, self.cs.recording
+        if rec is None or shared is None:
+            return
+        if not self.busy.acquire(blocking=False):
+            self.cs.notify("Labels", "a propagation is already running in this tab", color="yellow")
+            return
+        span = int(self.gui["span"].value)
+        backward = self.gui["direction"].value == "backward"
+        start = self.frame
+        stop = max(start - span, 0) if backward else min(start + span, shared.n_frames - 1)
+        backend = str(self.gui["backend"].value)
+        bar = self.gui["progress"]
+        bar.visible = True
+        bar.value = 0.0
+
+        def run() -> None:
+            from app.labels.propagation import propagate
+
+            try:
+                last = [0.0]
+
+                def progress(done: int, total: int) -> bool:
+                    now = time.perf_counter()
+                    if now - last[0] > 0.1 or done == total:
+                        last[0] = now
+                        bar.value = 100.0 * done / max(total, 1)
+                    return not self.cs.closed
+
+                res = propagate(
+                    self.store,
+                    rec,
+                    self.track_id,
+                    shared.frame,
+                    start,
+                    stop,
+                    backend=backend,
+                    progress=progress,
+                    models_dir_path=self.app.config.models_dir
+                    if hasattr(self.app.config, "models_dir")
+                    else None,
+                )
+                self.cs.notify(
+                    "Propagation",
+                    f"{len(res.keys)} frames ({res.reason}) to frame {res.reached} in {res.seconds:.1f} s ({res.fps:.0f} fps)",
+                    color="green" if res.reason == "done" else "yellow",
+                    seconds=5,
+                )
+            except LabelError as e:
+                self.cs.notify("Propagation", str(e), color="yellow")
+            except Exception as e:
+                self.app.report_error("Propagation", e, self.cs)
+            finally:
+                bar.visible = False
+                self.busy.release()
+                self.refresh()
+
+        threading.Thread(target=run, name=f"propagate-tab{self.cs.client_id}", daemon=True).start()
+
+    # --- export -------------------------------------------------------------------------------------
+    def export_bytes(self, fmt: str) -> tuple[str, bytes]:
+        import tempfile
+
+        from app.labels.formats import RecordingInfo, export_labels
+        from app.labels.io import tracks_from_store
+
+        rec, shared = self.rec, self.cs.recording
+        if rec is None or shared is None:
+            raise LabelError("open a recording first")
+        tracks = tracks_from_store(self.store, rec)
+        if not tracks:
+            raise LabelError(f"no labels for {rec} yet")
+        w, h = self.image_size
+        info = RecordingInfo(Path(rec).name, shared.n_frames, w, h, shared.timeline_ns)
+        stem = Path(rec).stem
+        with tempfile.TemporaryDirectory() as tmp:
+            target = {
+                "coco": Path(tmp) / f"{stem}.coco.json",
+                "cvat": Path(tmp) / f"{stem}.cvat.xml",
+                "mcap": Path(tmp) / f"{stem}.labels.mcap",
+            }.get(fmt, Path(tmp) / f"{stem}_{fmt}")
+            paths = export_labels(fmt, tracks, info, target)
+            if len(paths) == 1:
+                return paths[0].name, paths[0].read_bytes()
+            buf = io.BytesIO()
+            with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+                for p in paths:
+                    z.write(p, f"{stem}/{p.name}")
+            return f"{stem}_{fmt}.zip", buf.getvalue()
+
+    # --- pointer -------------------------------------------------------------------------------------
+    def bind_plane(self, plane: Any) -> None:
+        """Drawing on the image plane: shift-drag always, a plain drag after N."""
+
+        async def draw(event: Any) -> None:
+            self._draw_event(event, new_track=False)
+
+        async def draw_plain(event: Any) -> None:
+            if self.armed_new or self.drag.get("kind") == "draw":
+                self._draw_event(event, new_track=True)
+
+        plane.on_drag("left", modifier="shift")(draw)
+        plane.on_drag("left")(draw_plain)
+        self.shown = ()
+
+    def _draw_event(self, event: Any, *, new_track: bool) -> None:
+        if event.phase == "start":
+            self.drag = {"kind": "draw", "p0": self.world_to_pixel(event.start_position), "new": new_track}
+            return
+        if self.drag.get("kind") != "draw":
+            return
+        p1 = self.world_to_pixel(event.end_position)
+        box = box_from_corners(self.drag["p0"], p1, self.image_size)
+        if event.phase == "update":
+            if box is not None and self.rubber is not None:
+                segs = self._segments(box)
+                self.rubber.points = segs
+                self.rubber.colors = _colors(segs, C_RUBBER)
+                self.rubber.visible = True
+            return
+        # end
+        new = bool(self.drag.get("new"))
+        self.drag = {}
+        self.armed_new = False
+        if self.rubber is not None:
+            self.rubber.visible = False
+        if box is not None:
+            self.set_box(box, new_track=new)
+
+    def _bind_handle(self, handle: Any, name: str) -> None:
+        async def on_drag(event: Any) -> None:
+            lab = self.label()
+            if event.phase == "start":
+                if lab is None or lab.box_xywh is None:
+                    return
+                p = self.world_to_pixel(event.start_position)
+                corner = handle_points(lab.box_xywh)[name]
+                self.drag = {
+                    "kind": "handle",
+                    "box": lab.box_xywh,
+                    "offset": (p[0] - corner[0], p[1] - corner[1]),
+                }
+                return
+            if self.drag.get("kind") != "handle":
+                return
+            p1 = self.world_to_pixel(event.end_position)
+            box = drag_handle(self.drag["box"], name, p1, self.image_size, grab_offset=self.drag["offset"])
+            if event.phase == "update":
+                if box is not None:
+                    segs = self._segments(box)
+                    self.box_node.points = segs
+                    self.box_node.colors = _colors(segs, C_KEY)
+                    for hn, (px, py) in handle_points(box).items():
+                        self.handles[hn].position = tuple(self.pixel_to_local(np.array([[px, py]]))[0])
+                return
+            self.drag = {}
+            if box is not None:
+                self.set_box(box)
+            else:
+                self.refresh(force=True)
+
+        handle.on_drag("left")(on_drag)
+
+
+def build_labels_panel(client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
+    tab = LabelTab(client, app, cs)
+    cs.extras["labels"] = tab
+    gui = client.gui
+    tab.gui["status"] = gui.add_markdown("_Open a recording to label it._")
+    track = gui.add_dropdown("Track", ("1",), initial_value="1", hint="the object being labelled")
+    tab.gui["track"] = track
+
+    @track.on_update
+    def _(_: viser.GuiEvent) -> None:
+        if not cs.updating_gui:
+            tab.track_id = int(track.value)
+            tab.refresh(force=True)
+
+    edit = gui.add_button_group("Edit", ("New (N)", "Key (K)", "Delete"))
+
+    @edit.on_click
+    def _(e: viser.GuiEvent) -> None:
+        {"New (N)": tab.new_track, "Key (K)": tab.keyframe, "Delete": tab.delete_key}[edit.value]()
+
+    absent = gui.add_checkbox("Absent (O)", False, hint="the object is outside the view on this frame")
+    tab.gui["absent"] = absent
+
+    @absent.on_update
+    def _(_: viser.GuiEvent) -> None:
+        if not cs.updating_gui:
+            lab = tab.label()
+            if bool(absent.value) != bool(lab is not None and lab.absent):
+                tab.toggle_absent()
+
+    cover = gui.add_slider(
+        "Visible eighths", 0, 8, 1, 8, hint="GOT-10k cover: 8 = fully visible, less = occluded"
+    )
+    tab.gui["cover"] = cover
+
+    @cover.on_update
+    def _(_: viser.GuiEvent) -> None:
+        if not cs.updating_gui:
+            tab.set_cover(int(cover.value))
+
+    n_copy = gui.add_number("Copy forward frames", 1, min=1, max=1000, step=1)
+    history = gui.add_button_group("History", ("Undo", "Redo", "Copy fwd", "Accept (A)"))
+
+    @history.on_click
+    def _(_: viser.GuiEvent) -> None:
+        v = history.value
+        if v == "Undo":
+            tab.undo()
+        elif v == "Redo":
+            tab.redo()
+        elif v == "Copy fwd":
+            tab.copy_forward(int(n_copy.value))
+        else:
+            tab.accept()
+
+    with gui.add_folder("Propagate", expand_by_default=True):
+        tab.gui["backend"] = gui.add_dropdown("Tracker", PROPAGATORS, initial_value="nanotrack")
+        tab.gui["direction"] = gui.add_dropdown("Direction", ("forward", "backward"), initial_value="forward")
+        tab.gui["span"] = gui.add_number("Frames", 100, min=1, max=100000, step=1)
+        run = gui.add_button("Propagate (P)")
+        tab.gui["progress"] = gui.add_progress_bar(0.0, visible=False, animated=True)
+        run.on_click(lambda _e: tab.propagate())
+
+    with gui.add_folder("Export", expand_by_default=False):
+        fmt = gui.add_dropdown("Format", EXPORT_FORMATS, initial_value="got10k")
+        dl = gui.add_button("Download", icon=viser.Icon.DOWNLOAD)
+
+        @dl.on_click
+        def _(_: viser.GuiEvent) -> None:
+            try:
+                name, data = tab.export_bytes(str(fmt.value))
+            except LabelError as e:
+                cs.notify("Export", str(e), color="yellow")
+                return
+            client.send_file_download(name, data)
+
+        delete_track = gui.add_button("Delete this track", color="red")
+        delete_track.on_click(lambda _e: tab.delete_track())
+
+    with gui.add_folder("Shortcuts", expand_by_default=False):
+        gui.add_markdown(SHORTCUTS)
+
+    commands = [
+        ("New box", "N", None, tab.new_track),
+        ("Keyframe", "K", None, tab.keyframe),
+        ("Absent on/off", "O", None, tab.toggle_absent),
+        ("Delete key", "delete", None, tab.delete_key),
+        ("Propagate", "P", None, tab.propagate),
+        ("Accept machine boxes", "A", None, tab.accept),
+        ("Undo", "Z", "cmd/ctrl", tab.undo),
+        ("Redo", "Z", "cmd/ctrl+shift", tab.redo),
+    ]
+    for label, key, mod, fn in commands:
+        try:
+            cmd = gui.add_command(f"Labels: {label}", hotkey=key, modifier=mod)  # type: ignore[arg-type]
+        except Exception as e:  # noqa: BLE001 - a hotkey taken by another panel: keep the rest
+            log.warning("hotkey %s for %s not added: %s", key, label, e)
+            continue
+        _bind_command(cmd, fn)
+
+    view2d = cs.extras.get("view2d")
+    if view2d is not None:
+        view2d.on_plane_created.append(tab.bind_plane)
+        if view2d.plane is not None:
+            tab.bind_plane(view2d.plane)
+
+
+def _bind_command(cmd: Any, fn: Any) -> None:
+    def trigger(_event: Any) -> None:
+        fn()
+
+    cmd.on_trigger(trigger)
+
+
+def _on_frame(cs: ClientState, frame: Any) -> None:
+    tab: LabelTab | None = cs.extras.get("labels")
+    if tab is not None:
+        tab.refresh()
+
+
+register_panel("Labels", build_labels_panel, icon=viser.Icon.TAG, order=40)
+register_frame_listener(_on_frame)
+
+
+def label_summary(store: LabelStore, recording: str, n_frames: int) -> dict[str, int]:
+    """Counts for tests and the status: keys, frames with a box, machine-made frames."""
+    out = {"keys": 0, "boxes": 0, "machine": 0}
+    for t in store.tracks(recording):
+        keys: list[BoxKey] = store.keys(recording, t.track_id)
+        out["keys"] += len(keys)
+        for lab in store.resolve(recording, t.track_id, n_frames):
+            if lab is not None and not lab.absent:
+                out["boxes"] += 1
+                out["machine"] += int(lab.machine)
+    return out
