@@ -142,7 +142,7 @@ def test_two_clients_concurrently_see_each_others_edits(folder: Path) -> None:
     assert not errors
     assert len(a.keys(REC, 2)) == 60 and len(b.keys(REC, 1)) == 60
     assert a.revision(REC) == b.revision(REC) == 120
-    assert len(seen) == 60 and seen == sorted(seen)
+    assert sorted(seen) == list(range(1, 121))  # every commit of both stores, once
     assert {e.author for e in a.history(REC)} == {"ana", "ben"}
 
 

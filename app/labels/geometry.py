@@ -16,6 +16,8 @@ import numpy as np
 
 from app.labels.boxes import BoxXYWH
 
+Vec = Sequence[float] | np.ndarray
+
 
 def _unit(v: np.ndarray) -> np.ndarray:
     n = float(np.linalg.norm(v))
@@ -24,7 +26,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / n
 
 
-def camera_basis(position: Sequence[float], look_at: Sequence[float], up: Sequence[float]) -> np.ndarray:
+def camera_basis(position: Vec, look_at: Vec, up: Vec) -> np.ndarray:
     """Rows ``right, up, forward`` (3x3) of a look-at camera in world coordinates."""
     p, t, u = (np.asarray(a, dtype=np.float64) for a in (position, look_at, up))
     forward = _unit(t - p)
@@ -34,11 +36,11 @@ def camera_basis(position: Sequence[float], look_at: Sequence[float], up: Sequen
 
 
 def screen_ray(
-    screen_xy: Sequence[float],
+    screen_xy: Vec,
     *,
-    position: Sequence[float],
-    look_at: Sequence[float],
-    up: Sequence[float],
+    position: Vec,
+    look_at: Vec,
+    up: Vec,
     fov_y_rad: float,
     aspect: float,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -56,7 +58,7 @@ def screen_ray(
 
 
 def intersect_plane(
-    origin: np.ndarray, direction: np.ndarray, plane_point: Sequence[float], plane_normal: Sequence[float]
+    origin: np.ndarray, direction: np.ndarray, plane_point: Vec, plane_normal: Vec
 ) -> np.ndarray | None:
     """Where a ray meets a plane; ``None`` when parallel or behind the camera."""
     n = np.asarray(plane_normal, dtype=np.float64)
@@ -70,11 +72,11 @@ def intersect_plane(
 
 
 def world_to_screen(
-    point: Sequence[float],
+    point: Vec,
     *,
-    position: Sequence[float],
-    look_at: Sequence[float],
-    up: Sequence[float],
+    position: Vec,
+    look_at: Vec,
+    up: Vec,
     fov_y_rad: float,
     aspect: float,
 ) -> np.ndarray:
@@ -89,7 +91,7 @@ def world_to_screen(
     return np.array([(ndc_x + 1.0) / 2.0, (1.0 - ndc_y) / 2.0])
 
 
-def box_from_corners(p0: Sequence[float], p1: Sequence[float], image_size: tuple[int, int]) -> BoxXYWH | None:
+def box_from_corners(p0: Vec, p1: Vec, image_size: tuple[int, int]) -> BoxXYWH | None:
     """The ``box_xywh`` spanned by two pixel points, clipped to the image; ``None`` if under 2 px."""
     w, h = image_size
     x0, x1 = sorted((float(p0[0]), float(p1[0])))
@@ -104,7 +106,7 @@ def box_from_corners(p0: Sequence[float], p1: Sequence[float], image_size: tuple
 HANDLES = ("tl", "tr", "br", "bl", "center")
 
 
-def handle_points(box: Sequence[float]) -> dict[str, tuple[float, float]]:
+def handle_points(box: Vec) -> dict[str, tuple[float, float]]:
     x, y, w, h = (float(v) for v in box)
     return {
         "tl": (x, y),
@@ -116,12 +118,12 @@ def handle_points(box: Sequence[float]) -> dict[str, tuple[float, float]]:
 
 
 def drag_handle(
-    box: Sequence[float],
+    box: Vec,
     handle: str,
-    to_px: Sequence[float],
+    to_px: Vec,
     image_size: tuple[int, int],
     *,
-    grab_offset: Sequence[float] = (0.0, 0.0),
+    grab_offset: Vec = (0.0, 0.0),
 ) -> BoxXYWH | None:
     """The box after dragging ``handle`` (a corner resizes, the centre moves) to pixel ``to_px``.
 

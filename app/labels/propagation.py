@@ -140,7 +140,8 @@ class FastTrackerPropagator:
         self._tracker = FastTracker(TrackerConfig(**config), models_dir=models_dir(models_dir_path))
 
     def init(self, frame: Frame, box_xywh: BoxXYWH) -> None:
-        self._tracker.reset(tuple(box_xywh))
+        x, y, w, h = (float(v) for v in box_xywh)
+        self._tracker.reset((x, y, w, h))
         self._tracker.step(frame)
 
     def update(self, frame: Frame) -> tuple[BoxXYWH | None, float]:

@@ -34,6 +34,10 @@ from app.labels.boxes import BoxKey, FrameLabel, LabelError, quantize_box, resol
 SCHEMA_VERSION = 2
 
 
+_LISTENERS: dict[str, list[Callable[[str, int], None]]] = {}
+_LISTENERS_LOCK = threading.Lock()
+
+
 class LabelConflictError(LabelError):
     """Undo/redo of an edit whose rows someone else has changed since."""
 
@@ -224,7 +228,6 @@ class LabelStore:
         self.author = author or default_author()
         self.session = session or uuid.uuid4().hex[:12]
         self._local = threading.local()
-        self._listeners: list[Callable[[str, int], None]] = []
         self._lock = threading.Lock()
         self._all_conns: list[sqlite3.Connection] = []
         self._migrate()
@@ -351,19 +354,24 @@ class LabelStore:
         return int(row[0]) if row else 0
 
     def subscribe(self, callback: Callable[[str, int], None]) -> Callable[[], None]:
-        """Call ``callback(recording, revision)`` after each commit made through this store object."""
-        with self._lock:
-            self._listeners.append(callback)
+        """Call ``callback(recording, revision)`` after each commit to this database file made by any
+        store object of this process (every tab of the dashboard); returns the unsubscribe function.
+
+        Other processes' edits show in :meth:`revision`, which callers poll.
+        """
+        key = str(self.db_path.resolve())
+        with _LISTENERS_LOCK:
+            _LISTENERS.setdefault(key, []).append(callback)
 
         def unsubscribe() -> None:
-            with self._lock, contextlib.suppress(ValueError):
-                self._listeners.remove(callback)
+            with _LISTENERS_LOCK, contextlib.suppress(ValueError):
+                _LISTENERS.get(key, []).remove(callback)
 
         return unsubscribe
 
     def _notify(self, recording: str, rev: int) -> None:
-        with self._lock:
-            listeners = list(self._listeners)
+        with _LISTENERS_LOCK:
+            listeners = list(_LISTENERS.get(str(self.db_path.resolve()), []))
         for cb in listeners:
             try:
                 cb(recording, rev)

@@ -1,0 +1,151 @@
+"""The Labels panel inside a running dashboard: two tabs on one recording see each other's edits.
+
+Drags are fed to the panel as viser's drag events (world points on the image plane, made with the
+view's own pixel -> world mapping); what each tab receives is read back over its websocket.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("websockets")
+
+from tests.server_support import ViserTestClient, write_recording  # noqa: E402
+
+
+@pytest.fixture()
+def dashboard(tmp_path: Path) -> Any:
+    from app.server.main import Dashboard
+    from app.server.state import ServerConfig
+
+    write_recording(tmp_path / "scene.mcap", frames=20, width=320, height=240)
+    d = Dashboard(ServerConfig(recordings_dir=tmp_path, port=0, initial_recording="scene.mcap")).start()
+    yield d
+    d.stop()
+
+
+def _tab(d: Any, client: ViserTestClient, n: int) -> Any:
+    def ready() -> Any:
+        states = list(d.app.client_states())
+        if len(states) < n:
+            return None
+        cs = sorted(states, key=lambda c: c.client_id)[n - 1]
+        tab = cs.extras.get("labels")
+        return tab if tab is not None and tab.view2d is not None and tab.view2d.plane is not None else None
+
+    return client.wait_for(ready, what=f"tab {n} with its labels panel and image")
+
+
+def _drag(tab: Any, p0: tuple[float, float], p1: tuple[float, float]) -> None:
+    w0 = tab.view2d.frame_pixel_to_world(np.array([p0]))[0]
+    w1 = tab.view2d.frame_pixel_to_world(np.array([p1]))[0]
+    for phase, end in (("start", w0), ("update", (w0 + w1) / 2), ("end", w1)):
+        tab._draw_event(
+            SimpleNamespace(phase=phase, start_position=tuple(w0), end_position=tuple(end)), new_track=False
+        )
+
+
+def _segments(client: ViserTestClient, name: str) -> np.ndarray | None:
+    pts = None
+    with client._lock:
+        for _t, m in client.messages:
+            if m.get("name") != name:
+                continue
+            props = m.get("props") or m.get("updates") or {}
+            if "points" in props and props["points"] is not None:
+                pts = props["points"]
+    if pts is None:
+        return None
+    return np.frombuffer(pts, dtype=np.float32).reshape(-1, 3) if isinstance(pts, bytes) else np.asarray(pts)
+
+
+def test_draw_edit_and_live_sync_between_tabs(dashboard: Any) -> None:
+    a = ViserTestClient(dashboard.port)
+    tab_a = _tab(dashboard, a, 1)
+    b = ViserTestClient(dashboard.port)
+    tab_b = _tab(dashboard, b, 2)
+    try:
+        _drag(tab_a, (40.0, 30.0), (120.5, 90.25))
+        rec = tab_a.rec
+        assert rec == "scene.mcap"
+        assert tab_a.store.keys(rec, 1)[0].box_xywh == pytest.approx((40.0, 30.0, 80.5, 60.25), abs=1e-3)
+
+        # tab B (same frame 0) is sent the box without doing anything
+        def b_has_box() -> Any:
+            pts = _segments(b, "/view2d/labels/box")
+            return pts is not None and pts.size > 0 and np.ptp(pts[:, 0]) > 0
+
+        b.wait_for(b_has_box, what="tab B to receive tab A's box")
+        pts = _segments(b, "/view2d/labels/box")
+        assert pts is not None
+        px = tab_b.view2d.local_to_pixel(pts.reshape(-1, 3))  # the nodes hang in plane-local coordinates
+        assert px[:, 0].min() == pytest.approx(40.0, abs=0.01) and px[:, 0].max() == pytest.approx(
+            120.5, abs=0.01
+        )
+        assert px[:, 1].min() == pytest.approx(30.0, abs=0.01) and px[:, 1].max() == pytest.approx(
+            90.25, abs=0.01
+        )
+        # B resizes it with a corner handle; A sees B's edit in the store and on its screen
+        w_br = tab_b.view2d.frame_pixel_to_world(np.array([[120.5, 90.25]]))[0]
+        w_to = tab_b.view2d.frame_pixel_to_world(np.array([[150.0, 100.0]]))[0]
+        handler = tab_b.handles["br"]._impl.drag_cb[0].callback
+        import asyncio
+
+        for phase, end in (("start", w_br), ("update", w_to), ("end", w_to)):
+            asyncio.run(
+                handler(SimpleNamespace(phase=phase, start_position=tuple(w_br), end_position=tuple(end)))
+            )
+        assert tab_a.store.keys(rec, 1)[0].box_xywh == pytest.approx((40.0, 30.0, 110.0, 70.0), abs=1e-3)
+        a.wait_for(
+            lambda: tab_a.shown and tab_a.shown[2] == tab_a.store.revision(rec), what="tab A refreshed"
+        )
+        # keyframe, absent, cover, undo from tab B only undo B's own edits
+        tab_b.toggle_absent()
+        assert tab_a.label().absent
+        tab_b.undo()
+        tab_b.undo()
+        assert tab_a.store.keys(rec, 1)[0].box_xywh == pytest.approx((40.0, 30.0, 80.5, 60.25), abs=1e-3)
+        assert tab_b.store.undo(rec) is None  # B has nothing left; A's draw is A's to undo
+        tab_a.undo()
+        assert tab_a.store.keys(rec, 1) == []
+        tab_a.redo()
+        tab_a.set_cover(5)
+        assert tab_b.label().cover == 5 and tab_b.label().occluded
+        # export as a download
+        name, data = tab_a.export_bytes("cvat")
+        assert name == "scene.cvat.xml" and b'occluded="1"' in data
+        name, data = tab_a.export_bytes("got10k")
+        assert name.endswith(".zip") and data[:2] == b"PK"
+        assert not dashboard.app.errors, dashboard.app.errors
+    finally:
+        a.close()
+        b.close()
+
+
+def test_propagation_from_the_panel(dashboard: Any) -> None:
+    a = ViserTestClient(dashboard.port)
+    tab = _tab(dashboard, a, 1)
+    try:
+        _drag(tab, (30.0, 95.0), (95.0, 145.0))
+        tab.gui["backend"].value = "csrt"
+        tab.gui["span"].value = 10
+        tab.propagate()
+        a.wait_for(
+            lambda: not tab.busy.locked() and len(tab.store.keys(tab.rec, 1)) > 1,
+            timeout=30,
+            what="propagation",
+        )
+        keys = tab.store.keys(tab.rec, 1)
+        assert [k.frame for k in keys] == list(range(0, 11)) and all(k.machine for k in keys[1:])
+        tab.accept()
+        assert not any(k.machine for k in tab.store.keys(tab.rec, 1))
+        time.sleep(0.1)
+        assert not dashboard.app.errors, dashboard.app.errors
+    finally:
+        a.close()
