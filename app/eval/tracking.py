@@ -137,7 +137,8 @@ def run_fast_tracker(
     tracker = FastTracker(TrackerConfig(ablation=ablation), models_dir=models_dir)
     out = np.full((len(rec), 4), np.nan)
     try:
-        tracker.reset(tuple(float(v) for v in gt.boxes[first]))
+        x, y, w, h = (float(v) for v in gt.boxes[first])
+        tracker.reset((x, y, w, h))
         for i in range(first, len(rec)):
             res = tracker.step(rec.frame(i))
             if res.box_xywh is not None:
