@@ -98,7 +98,11 @@ def format_table(info: dict[str, Any]) -> str:
     if info["roles"]:
         lines += ["", "  roles: " + ", ".join(f"{k}={v}" for k, v in info["roles"].items())]
     for name, md in info["metadata"].items():
-        lines.append(f"  metadata {name}: " + ", ".join(f"{k}={v}" for k, v in md.items()))
+        items = []
+        for k, v in md.items():
+            first = v.splitlines()[0] if v else ""
+            items.append(f"{k}={first[:60]}" + ("..." if len(first) > 60 or "\n" in v else ""))
+        lines.append(f"  metadata {name}: " + ", ".join(items))
     for p in info["problems"]:
         lines.append(f"  problem: {p}")
     return "\n".join(lines)

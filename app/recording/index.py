@@ -157,12 +157,20 @@ class McapIndex:
         if not p.exists():
             raise RecordingError(p, "no such file")
         if p.is_dir():
-            hint = (
-                " (a ROS 2 bag folder? run `handover-studio convert` first)"
-                if (p / "metadata.yaml").exists()
-                else ""
-            )
-            raise RecordingError(p, f"is a directory, not an MCAP file{hint}")
+            mcaps = sorted(p.glob("*.mcap"))
+            if (p / "metadata.yaml").exists() and len(mcaps) == 1:
+                self.path = p = mcaps[
+                    0
+                ]  # a ROS 2 bag folder with MCAP storage: its one file is the recording
+            else:
+                hint = ""
+                if (p / "metadata.yaml").exists():
+                    hint = (
+                        f" (a ROS 2 bag folder with {len(mcaps)} .mcap files: open one of them)"
+                        if mcaps
+                        else " (a ROS 2 bag folder: run `handover-studio convert` first)"
+                    )
+                raise RecordingError(p, f"is a directory, not an MCAP file{hint}")
         try:
             return os.open(p, os.O_RDONLY)
         except PermissionError:
