@@ -1,0 +1,1 @@
+"""Scenario families: the occlusion paper's grid and the tracking paper's approaches."""

@@ -1,0 +1,447 @@
+"""Scenario family 2, the tracking paper's approaches: a legged manipulator walks up to a person and reaches.
+
+World frame: the person stands at the origin facing -x; the robot (``legged_manipulator``: ANYmal B +
+Kinova arm, camera on the arm's last link) starts 1.6-3.1 m away on the -x side, trots towards the
+person (bob, roll, pitch and yaw shake the camera), stops, and the arm reaches towards the object with
+the camera looking at it. The person lifts the object from a hold pose to a hand-over pose:
+
+- ``simple``: peak object speed up to 0.62 m/s, hand on top of the object (minimal occlusion);
+- ``fast``: up to 1.06 m/s, moved late and far, into the end effector;
+- ``occlusion``: the hand holds the object on its robot-facing side, covering part of it;
+- ``adversarial``: once the object is within 30 cm of the gripper, the person moves and turns it
+  suddenly (0.35-0.45 s), forcing the robot to adjust.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from app.constants import META_SCENARIO
+from app.generate.camera_rays import pinhole_camera, project_points
+from app.generate.keypoints import noisy_keypoints, true_keypoints
+from app.generate.noise import Sensor, SensorParams, blur_entity, blur_frame
+from app.generate.objects import APPROACH_OBJECTS, make_object
+from app.generate.output import T0_NS, SequenceOutput, gt_box_from_mask, quat_xyzw, transform
+from app.generate.people import (
+    blazepose_points,
+    hand_frame,
+    person_primitives,
+    pose_person,
+    rot_z,
+    sample_participant,
+)
+from app.generate.renderer import ENTITY_OBJECT, ENTITY_PERSON, ENTITY_ROBOT, Primitive, Renderer
+from app.generate.scenes.room import make_room
+from pipelines.common.errors import HandoverStudioError
+from pipelines.common.types import JointState
+
+log = logging.getLogger(__name__)
+
+SCENARIOS: tuple[str, ...] = ("simple", "fast", "occlusion", "adversarial")
+PEAK_SPEED_MPS = {"simple": 0.62, "fast": 1.06, "occlusion": 0.62, "adversarial": 0.62}
+PROFILE = "legged_manipulator"
+
+
+@dataclass(frozen=True)
+class ApproachConfig:
+    """Every knob of an approach recording (the CLI exposes the common ones)."""
+
+    scenario: str = "simple"
+    seconds: float = 8.0
+    fps: float = 30.0
+    width: int = 640
+    height: int = 480
+    hfov_deg: float = 69.0  # a RealSense-like colour camera
+    object_name: str | None = None  # default: drawn from the four objects
+    start_distance_m: tuple[float, float] = (1.6, 3.1)
+    stop_distance_m: float = 0.95  # base origin to the person when the robot stands
+    walk_speed_mps: float = 0.7
+    camera_stop_m: float = 0.26  # closest camera-object distance the arm reaches
+    arm_speed_mps: float = 0.45
+    adversarial_trigger_m: float = 0.30
+    background_scale: int = 2  # the moving room is rendered at 1/scale resolution and upsampled
+    sensor: SensorParams = field(default_factory=SensorParams)
+
+
+def min_jerk(tau: np.ndarray | float) -> np.ndarray:
+    """Minimum-jerk blend 0 -> 1 over tau in [0, 1]; its peak speed is 1.875 / duration."""
+    t = np.clip(tau, 0.0, 1.0)
+    return np.asarray(t**3 * (10 - 15 * t + 6 * t * t))
+
+
+@dataclass
+class Plan:
+    """Per-frame trajectories (world frame) of one approach."""
+
+    t_s: np.ndarray
+    T_world_base: np.ndarray  # (N, 4, 4)
+    palm: np.ndarray  # (N, 3) person's right palm
+    R_obj: np.ndarray  # (N, 3, 3)
+    p_obj: np.ndarray  # (N, 3)
+    cam_target: np.ndarray  # (N, 3) where the camera wants to be
+    look_at: np.ndarray  # (N, 3)
+    reaching: np.ndarray  # (N,) bool
+    gait: np.ndarray  # (N,) 0..1 trot amplitude
+    phase: np.ndarray  # (N,) gait phase (rad)
+    adversarial_frame: int = -1
+
+
+def _rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
+
+
+def _look_rotation(forward: np.ndarray) -> np.ndarray:
+    """``R_world_cam`` of an optical frame looking along ``forward`` with the image's up towards +z."""
+    z = forward / np.linalg.norm(forward)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+def _grasp(scenario: str, size: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Palm position and ``R_hand`` in the object frame (x width, y towards the robot, z up)."""
+    w, d, h = size
+    if scenario == "occlusion":
+        off_z = float(rng.choice([-1.0, 1.0])) * h * rng.uniform(0.1, 0.28)
+        return np.array([rng.uniform(-0.3, 0.3) * w, d / 2 + 0.017, off_z]), hand_frame(
+            np.array([-1.0, 0.0, 0.15]), np.array([0.0, -1.0, 0.0])
+        )
+    return np.array([0.0, -0.1 * d, h / 2 + 0.017]), hand_frame(
+        np.array([0.0, 1.0, -0.2]), np.array([0.0, 0.0, -1.0])
+    )
+
+
+def plan_approach(
+    cfg: ApproachConfig, rng: np.random.Generator, participant_height: float, palm_obj: np.ndarray
+) -> Plan:
+    """Trajectories for one approach; ``palm_obj`` is the grasp (the palm centre in the object frame)."""
+    n = max(2, int(round(cfg.seconds * cfg.fps)))
+    t = np.arange(n) / cfg.fps
+    H = participant_height
+    d0 = float(rng.uniform(*cfg.start_distance_m))
+    walk = d0 - cfg.stop_distance_m
+    t_walk0 = 0.3
+    t_walk = min(1.875 * walk / cfg.walk_speed_mps, 0.5 * cfg.seconds)
+    s = min_jerk((t - t_walk0) / t_walk)
+    speed = np.gradient(s, t) * walk
+    gait = np.clip(speed / max(1e-6, speed.max()), 0.0, 1.0) if walk > 0 else np.zeros(n)
+    y0 = float(rng.uniform(-0.25, 0.25))
+    f_gait = float(rng.uniform(1.3, 1.7))
+    phase = 2 * np.pi * f_gait * t
+    T_wb = np.tile(np.eye(4), (n, 1, 1))
+    ph = rng.uniform(0, 2 * np.pi, 4)
+    for k in range(n):
+        g = gait[k]
+        x = -d0 + walk * s[k]
+        y = y0 * (1.0 - s[k])
+        yaw = -math.atan2(y0, d0) * (1 - s[k]) + math.radians(1.2) * g * math.sin(phase[k] + ph[0])
+        roll = math.radians(1.8) * g * math.sin(phase[k] + ph[1])
+        pitch = math.radians(1.0) * g * math.sin(2 * phase[k] + ph[2])
+        bob = 0.012 * g * math.sin(2 * phase[k] + ph[3])
+        T_wb[k, :3, :3] = rot_z(yaw) @ _rot_y(pitch) @ _rot_x(roll)
+        T_wb[k, :3, 3] = (x, y, 0.487 + bob)
+    t_stop = t_walk0 + t_walk
+    # the person's right palm: hold -> hand-over (person-local x forward, y left, z up; person faces -x)
+    Rp = rot_z(math.pi)
+    fast = cfg.scenario == "fast"
+    hold = np.array([0.22 if fast else 0.27, -0.17, 0.56 * H])
+    give = np.array([0.47 if fast else 0.43, -0.09, 0.62 * H]) + rng.uniform(-0.03, 0.03, 3)
+    v_peak = PEAK_SPEED_MPS[cfg.scenario] * rng.uniform(0.85, 0.98)
+    dur = 1.875 * float(np.linalg.norm(give - hold)) / v_peak
+    t_give = t_stop + (0.5 if fast else -0.6) + rng.uniform(-0.2, 0.2)
+    sway_f = rng.uniform(0.25, 0.5, 3)
+    sway_p = rng.uniform(0, 2 * np.pi, 3)
+    yaw_obj0 = math.radians(rng.uniform(-35, 35))
+    tilt = math.radians(rng.uniform(-8, 8))
+    palm = np.zeros((n, 3))
+    R_obj = np.zeros((n, 3, 3))
+    for k in range(n):
+        b = float(min_jerk((t[k] - t_give) / dur))
+        local = hold + (give - hold) * b + 0.008 * np.sin(2 * np.pi * sway_f * t[k] + sway_p)
+        palm[k] = Rp @ local
+        R_obj[k] = rot_z(math.pi / 2 + yaw_obj0) @ _rot_x(tilt)  # object y (depth) towards the robot (-x)
+    # camera: carried ahead of the base while walking, then reaching towards the object
+    carry = np.array([0.32, 0.0, 0.52])
+    cam_target = np.zeros((n, 3))
+    look = np.zeros((n, 3))
+    reaching = t >= t_stop + 0.15
+    cam = T_wb[0, :3, :3] @ carry + T_wb[0, :3, 3]
+    adv_frame = -1
+    adv_shift = np.zeros(3)
+    adv_yaw = 0.0
+    t_adv = np.inf
+    adv_dur = float(rng.uniform(0.35, 0.45))
+    palm_out = palm.copy()
+    for k in range(n):
+        if np.isfinite(t_adv):
+            b = float(min_jerk((t[k] - t_adv) / adv_dur))
+            palm_out[k] = palm[k] + Rp @ (adv_shift * b)
+            R_obj[k] = rot_z(adv_yaw * b) @ R_obj[k]
+        obj_c = palm_out[k] - R_obj[k] @ palm_obj
+        carry_w = T_wb[k, :3, :3] @ carry + T_wb[k, :3, 3]
+        if reaching[k]:
+            to_obj = obj_c - cam
+            dist = float(np.linalg.norm(to_obj))
+            goal = obj_c - to_obj / max(dist, 1e-6) * cfg.camera_stop_m
+            step = goal - cam
+            ls = float(np.linalg.norm(step))
+            max_step = cfg.arm_speed_mps / cfg.fps
+            cam = cam + (step if ls <= max_step else step * (max_step / ls)) * 0.6
+            if cfg.scenario == "adversarial" and adv_frame < 0 and dist - 0.1 < cfg.adversarial_trigger_m:
+                adv_frame = k
+                t_adv = t[k]
+                choices = [
+                    np.array([0.0, 0.16, 0.05]),
+                    np.array([0.0, -0.16, 0.05]),
+                    np.array([0.0, 0.0, 0.14]),
+                    np.array([0.02, 0.12, -0.1]),
+                ]
+                adv_shift = choices[int(rng.integers(len(choices)))]
+                adv_yaw = math.radians(float(rng.choice([-1.0, 1.0])) * rng.uniform(35, 60))
+        else:
+            cam = carry_w
+        cam_target[k] = cam
+        look[k] = obj_c if reaching[k] else carry_w + T_wb[k, :3, :3] @ np.array([2.0, 0.0, 0.12])
+    # the object pose follows the (possibly displaced) palm
+    p_obj = np.stack([palm_out[k] - R_obj[k] @ palm_obj for k in range(n)])
+    return Plan(t, T_wb, palm_out, R_obj, p_obj, cam_target, look, reaching, gait, phase, adv_frame)
+
+
+def _leg_joints(profile_ref: dict[str, float], gait: float, phase: float) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for leg, off in (("LF", 0.0), ("RH", 0.0), ("RF", math.pi), ("LH", math.pi)):
+        sgn = 1.0 if leg in ("LF", "RF") else -1.0
+        ph = phase + off
+        out[f"{leg}_HAA"] = profile_ref.get(f"{leg}_HAA", 0.0) + 0.03 * gait * math.sin(ph)
+        out[f"{leg}_HFE"] = profile_ref.get(f"{leg}_HFE", 0.4 * sgn) + sgn * 0.25 * gait * math.sin(ph)
+        out[f"{leg}_KFE"] = profile_ref.get(f"{leg}_KFE", -0.8 * sgn) - sgn * 0.45 * gait * max(
+            0.0, math.sin(ph)
+        )
+    return out
+
+
+def _gripper_primitives(T_world_cam: np.ndarray) -> list[Primitive]:
+    """The two gripper fingers the arm camera sees at the bottom of its image."""
+    out = []
+    R = T_world_cam[:3, :3]
+    for sx in (-1.0, 1.0):
+        c = T_world_cam[:3, :3] @ np.array([sx * 0.045, 0.085, 0.11]) + T_world_cam[:3, 3]
+        out.append(
+            Primitive(
+                "box",
+                np.array([0.18, 0.18, 0.2], np.float32),
+                center=c,
+                R=R,
+                size=np.array([0.009, 0.012, 0.045]),
+                entity=ENTITY_ROBOT,
+                specular=0.3,
+            )
+        )
+    return out
+
+
+def generate_approach(
+    out: str | Path,
+    *,
+    scenario: str = "simple",
+    seed: int = 0,
+    seconds: float = 8.0,
+    object_name: str | None = None,
+    config: ApproachConfig | None = None,
+) -> Path:
+    """Render one approach recording to ``out`` (``NAME.mcap``, plus ``NAME.gt/``); returns the path."""
+    import cv2
+
+    from robots.kinematics import ArmKinematics
+    from robots.profiles import get_profile
+    from robots.urdf import T_base_camera
+
+    cv2.setNumThreads(1)
+    if scenario not in SCENARIOS:
+        raise HandoverStudioError(f"unknown approach scenario {scenario!r}; valid: {', '.join(SCENARIOS)}")
+    cfg = config or ApproachConfig()
+    cfg = ApproachConfig(
+        **{
+            **cfg.__dict__,
+            "scenario": scenario,
+            "seconds": float(seconds),
+            "object_name": object_name or cfg.object_name,
+        }
+    )
+    if cfg.seconds <= 0:
+        raise HandoverStudioError(f"approach: --seconds must be positive, got {cfg.seconds}")
+    if cfg.object_name is not None and cfg.object_name not in APPROACH_OBJECTS:
+        raise HandoverStudioError(
+            f"approach: unknown object {cfg.object_name!r}; valid: {', '.join(APPROACH_OBJECTS)}"
+        )
+    out = Path(out)
+    rng = np.random.default_rng([seed, SCENARIOS.index(scenario)])
+    participant = sample_participant(rng, int(rng.integers(0, 100)))
+    obj_name = cfg.object_name or str(APPROACH_OBJECTS[int(rng.integers(len(APPROACH_OBJECTS)))])
+    obj = make_object(obj_name, rng)
+    palm_obj, R_hand_obj = _grasp(scenario, obj.size_m, rng)
+    plan = plan_approach(cfg, rng, participant.height_m, palm_obj)
+    n = len(plan.t_s)
+    p_obj = plan.p_obj
+    room, light = make_room(rng, x_min=-cfg.start_distance_m[1] - 1.6, x_max=1.7)
+    camera = pinhole_camera(cfg.width, cfg.height, cfg.hfov_deg, frame_id="camera_color_optical_frame")
+    bg_camera = pinhole_camera(
+        cfg.width // cfg.background_scale, cfg.height // cfg.background_scale, cfg.hfov_deg, frame_id="bg"
+    )
+    renderer = Renderer(camera, light=light)
+    bg_renderer = Renderer(bg_camera, light=light)
+    sensor = Sensor(cfg.width, cfg.height, seed, cfg.sensor)
+
+    # --- the arm: IK for the camera poses of the reach, one batch --------------------------------------
+    profile = get_profile(PROFILE)
+    arm = ArmKinematics(profile, "arm")
+    q_home = dict(zip(arm.joint_names, arm.home, strict=True))
+    T_cam_ee = np.linalg.inv(T_base_camera(profile, q_home)) @ arm.fk(arm.home)
+    T_wc_goal = np.tile(np.eye(4), (n, 1, 1))
+    for k in range(n):
+        T_wc_goal[k, :3, :3] = _look_rotation(plan.look_at[k] - plan.cam_target[k])
+        T_wc_goal[k, :3, 3] = plan.cam_target[k]
+    T_be_goal = np.linalg.inv(plan.T_world_base) @ T_wc_goal @ T_cam_ee
+    walk_idx = np.flatnonzero(~plan.reaching)
+    q_carry, _ = arm.ik(
+        T_be_goal[walk_idx[0] if len(walk_idx) else 0, :3, 3],
+        arm.home,
+        target_rotation=T_be_goal[walk_idx[0] if len(walk_idx) else 0, :3, :3],
+        tol_m=0.005,
+        tol_rad=0.05,
+        restarts=8,
+    )
+    Q = np.tile(q_carry, (n, 1))
+    reach_idx = np.flatnonzero(plan.reaching)
+    if len(reach_idx):
+        Qr, _ = arm.ik_batch(
+            T_be_goal[reach_idx, :3, 3],
+            q_carry,
+            target_rotations=T_be_goal[reach_idx, :3, :3],
+            tol_m=0.003,
+            tol_rad=0.03,
+            restarts=2,
+            max_iterations=30,
+        )
+        Q[reach_idx] = Qr
+    T_be = arm.fk_batch(Q)
+    T_world_cam = plan.T_world_base @ T_be @ np.linalg.inv(T_cam_ee)  # what the camera really does (FK)
+    leg_names = [f"{leg}_{j}" for leg in ("LF", "RF", "LH", "RH") for j in ("HAA", "HFE", "KFE")]
+    joint_names = tuple(leg_names) + tuple(arm.joint_names)
+
+    # --- render -------------------------------------------------------------------------------------
+    meta = {
+        "family": "approach",
+        "scenario": scenario,
+        "object": obj_name,
+        "seed": str(seed),
+        "seconds": f"{cfg.seconds:g}",
+        "fps": f"{cfg.fps:g}",
+        "start_distance_m": f"{-plan.T_world_base[0, 0, 3]:.3f}",
+        "peak_object_speed_mps": f"{float(np.max(np.linalg.norm(np.diff(p_obj, axis=0), axis=1)) * cfg.fps):.3f}",
+        "adversarial_frame": str(plan.adversarial_frame),
+        "robot_profile": PROFILE,
+        **participant.as_metadata(),
+    }
+    prev_uv: dict[str, np.ndarray] = {}
+    with SequenceOutput(out, camera) as seq:
+        seq.metadata(META_SCENARIO, meta)
+        for k in range(n):
+            t_ns = T0_NS + int(round(plan.t_s[k] * 1e9))
+            Twc = T_world_cam[k]
+            Tcw = np.linalg.inv(Twc)
+            R_palm = plan.R_obj[k] @ R_hand_obj
+            left_palm = np.array([0.02, -0.2, 0.5 * participant.height_m])  # left arm hangs (person faces -x)
+            targets = {
+                "right": (plan.palm[k], R_palm),
+                "left": (
+                    rot_z(math.pi) @ left_palm,
+                    hand_frame(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0])),
+                ),
+            }
+            pose = pose_person(participant, np.zeros(3), math.pi, targets, head_pitch_rad=0.1)
+            prims = (
+                person_primitives(participant, pose)
+                + obj.primitives(plan.R_obj[k], p_obj[k])
+                + _gripper_primitives(Twc)
+            )
+            bg_small = bg_renderer.render(room, Tcw)
+            bg = renderer.empty_layer()
+            bg.color[:] = cv2.resize(bg_small.color, (cfg.width, cfg.height), interpolation=cv2.INTER_LINEAR)
+            bg.depth[:] = cv2.resize(bg_small.depth, (cfg.width, cfg.height), interpolation=cv2.INTER_NEAREST)
+            bg.dist[:] = cv2.resize(
+                np.where(np.isfinite(bg_small.dist), bg_small.dist, 1e6).astype(np.float32),
+                (cfg.width, cfg.height),
+                interpolation=cv2.INTER_NEAREST,
+            )
+            # camera-motion blur of the background: image motion of the scene point at the centre
+            centre_w = Twc[:3, :3] @ np.array([0.0, 0.0, 3.0]) + Twc[:3, 3]
+            uv_c = project_points(camera, (Tcw[:3, :3] @ centre_w + Tcw[:3, 3])[None])[0]
+            if k > 0:
+                Tcw_prev = np.linalg.inv(T_world_cam[k - 1])
+                uv_p = project_points(camera, (Tcw_prev[:3, :3] @ centre_w + Tcw_prev[:3, 3])[None])[0]
+                dv = (uv_c - uv_p) * cfg.sensor.exposure_fraction
+                bg.color[:] = blur_frame(bg.color, float(dv[0]), float(dv[1]))
+            behind = bg.color.copy()
+            layer = renderer.render(prims, Tcw, bg, silhouette_entities=(ENTITY_OBJECT,))
+            # entity motion blur: image-space motion of each entity's centre since the previous frame
+            for name, ent, pw in (
+                ("object", ENTITY_OBJECT, p_obj[k]),
+                ("person", ENTITY_PERSON, pose.joints["chest"]),
+            ):
+                uv = project_points(camera, (Tcw[:3, :3] @ pw + Tcw[:3, 3])[None])[0]
+                if name in prev_uv and np.all(np.isfinite(uv)):
+                    dv = (uv - prev_uv[name]) * cfg.sensor.exposure_fraction
+                    blur_entity(layer.color, layer.entity == ent, behind, float(dv[0]), float(dv[1]))
+                prev_uv[name] = uv
+            rgb = sensor.color(layer.color, k)
+            depth = sensor.depth(layer.depth, k)
+            box = gt_box_from_mask(layer.entity == ENTITY_OBJECT, layer.silhouettes[ENTITY_OBJECT])
+            p_cam = Tcw[:3, :3] @ p_obj[k] + Tcw[:3, 3]
+            gt_obj = {
+                "frame_id": camera.frame_id,
+                "position_m": [round(float(v), 5) for v in p_cam],
+                "rotation_xyzw": [round(float(v), 6) for v in quat_xyzw(Tcw[:3, :3] @ plan.R_obj[k])],
+                "size_m": [round(float(v), 4) for v in obj.size_m],
+                "name": obj_name,
+                "position_world_m": [round(float(v), 5) for v in p_obj[k]],
+            }
+            truth = true_keypoints(camera, layer, blazepose_points(participant, pose), Tcw)
+            centre = (
+                None
+                if box["absent"]
+                else np.array(
+                    [box["box_xywh"][0] + box["box_xywh"][2] / 2, box["box_xywh"][1] + box["box_xywh"][3] / 2]
+                )
+            )
+            kp = noisy_keypoints(truth, rng, object_center_px=centre)
+            legs = _leg_joints(dict(profile.reference_q), float(plan.gait[k]), float(plan.phase[k]))
+            q = np.array([legs[j] for j in leg_names] + list(Q[k]))
+            T_base_cam = T_be[k] @ np.linalg.inv(T_cam_ee)
+            tfs = [
+                transform("world", "base", plan.T_world_base[k]),
+                transform("base", camera.frame_id, T_base_cam),
+            ]
+            seq.frame(
+                t_ns,
+                jpeg=sensor.jpeg(rgb),
+                depth_m=depth,
+                gt_box=box,
+                gt_object=gt_obj,
+                transforms=tfs,
+                joints=JointState(joint_names, q),
+                keypoints=kp,
+            )
+    log.info("wrote %s (%d frames, %s, %s)", out, n, scenario, obj_name)
+    return out
