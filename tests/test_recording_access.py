@@ -204,3 +204,28 @@ def test_unchunked_file(tmp_path: Path) -> None:
         assert len(r) == 5
         assert [m["box_xywh"][0] for _, m in r.messages("gt_box")] == [0, 1, 2, 3, 4]
         assert r.at(T0 + 2).extras["gt_box"]["box_xywh"][0] == 2
+
+
+@pytest.mark.parametrize("variant", ["no_message_index", "no_repeated_channels", "no_repeated_schemas"])
+def test_sparse_summaries(tmp_path: Path, variant: str) -> None:
+    """Writers may leave message indexes, channels or schemas out of the summary; the chunks have them."""
+    from mcap.writer import IndexType, Writer
+
+    p = tmp_path / f"{variant}.mcap"
+    kwargs = {
+        "no_message_index": {"index_types": IndexType.CHUNK},
+        "no_repeated_channels": {"repeat_channels": False},
+        "no_repeated_schemas": {"repeat_schemas": False},
+    }[variant]
+    with open(p, "wb") as f:
+        w = Writer(f, chunk_size=256, **kwargs)
+        w.start()
+        sid = w.register_schema("handover_studio.ObjectBox", "jsonschema", b"{}")
+        cid = w.register_channel("/handover/gt/object_box", "json", sid)
+        for i in range(30):
+            w.add_message(cid, T0 + i, b'{"box_xywh": [%d, 0, 1, 1], "pad": "%s"}' % (i, b"x" * 40), T0 + i)
+        w.finish()
+    with Recording.open(p) as r:
+        assert r.indexed_by == "summary" and len(r._index.chunks) > 3
+        assert r.topic("/handover/gt/object_box").schema == "handover_studio.ObjectBox"
+        assert [m["box_xywh"][0] for _, m in r.messages("gt_box")] == list(range(30))

@@ -248,6 +248,18 @@ class McapIndex:
                     continue
             # no (or broken) message indexes for this chunk: read the chunk itself
             self._index_chunk_records(chunk_id, collector)
+        # a summary may leave schemas out (repeat_schemas=False): they are in the chunks, read them from there
+        missing = {
+            c.schema_id for c in self.channels.values() if c.schema_id and c.schema_id not in self.schemas
+        }
+        for chunk_id in range(len(self.chunks)):
+            if not missing:
+                break
+            try:
+                self._walk_chunk(self.chunk_data(chunk_id), chunk_id, None)
+            except RecordingError as e:
+                self.problems.append(e.problem)
+            missing -= set(self.schemas)
         self.indexed_by = "summary"
         return True
 
@@ -269,9 +281,10 @@ class McapIndex:
                 pos = body + length
         except (ValueError, struct.error):
             return False
+        if any(cid not in self.channels for cid, _ in blocks):
+            return False  # the summary does not repeat this chunk's channels: read them from the chunk
         for channel_id, pairs in blocks:
-            if channel_id in self.channels:
-                collector.add_block(channel_id, chunk_id, pairs)
+            collector.add_block(channel_id, chunk_id, pairs)
         return True
 
     def _index_chunk_records(self, chunk_id: int, collector: _Collector) -> None:
@@ -282,7 +295,8 @@ class McapIndex:
             return
         self._walk_chunk(data, chunk_id, collector)
 
-    def _walk_chunk(self, data: bytes, chunk_id: int, collector: _Collector) -> None:
+    def _walk_chunk(self, data: bytes, chunk_id: int, collector: _Collector | None) -> None:
+        """Read a chunk's records: schemas and channels always, messages into ``collector`` if given."""
         pos = 0
         n = len(data)
         while pos + _RECORD_HEADER <= n:
@@ -293,8 +307,9 @@ class McapIndex:
                 self.problems.append(f"chunk {chunk_id}: record at offset {pos} runs past the chunk end")
                 return
             if opcode == Opcode.MESSAGE:
-                channel_id, _, log_time, _ = _MSG_HEADER.unpack_from(data, body)
-                collector.add(channel_id, chunk_id, log_time, pos)
+                if collector is not None:
+                    channel_id, _, log_time, _ = _MSG_HEADER.unpack_from(data, body)
+                    collector.add(channel_id, chunk_id, log_time, pos)
             elif opcode == Opcode.SCHEMA:
                 schema = Schema.read(ReadDataStream(io.BytesIO(data[body : body + length])))
                 self.schemas.setdefault(schema.id, schema)
