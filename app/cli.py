@@ -18,10 +18,15 @@ COMMANDS: tuple[str, ...] = (
     "import_video",
     "bench_recording",
     "serve",
+    "bench_dashboard",
     "labels",
     "scores",
     "eval",
     "bench_labels",
+    "pose",
+    "train_pose",
+    "bench_pose",
+    "generate",
 )
 
 

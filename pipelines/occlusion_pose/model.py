@@ -62,7 +62,7 @@ class ModelSpec:
 
     branches: tuple[str, ...] = BRANCHES
     n_angles: int = 4
-    mask_size: int = 48
+    mask_size: int = 32
     descriptor_dim: int = 38
     n_joints: int = 14
     hidden: int = 64

@@ -79,7 +79,7 @@ class PoseConfig:
     min_object_area: float = 0.1  # smallest object segment, in squared shoulder widths
     max_wrist_distance: float = 0.3  # segments this close to a wrist (x shoulder width) rank first
     border_px: int = 5  # border dilation of the final mask
-    mask_size: int = 48  # side of the resized mask crop
+    mask_size: int = 32  # side of the resized mask crop
     contour_points: int = 64  # contour resampling for the Fourier descriptor
     fd_coefficients: int = 8  # kept frequencies each side (descriptor = 4 x this, real-valued)
     roi_margin: float = 0.6  # segment only the upper-body box grown by this share of its size

@@ -1,0 +1,152 @@
+"""Recordings -> pose features (shared by ``pose``, ``train-pose`` and ``bench-pose``).
+
+Feature extraction (de-fisheye, keypoints, segmentation, descriptors) is the slow part; it runs once per
+recording and configuration and is cached as ``.npz`` under the cache folder, keyed by the recording's
+path, size and modification time and the pipeline settings.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.constants import META_SCENARIO, ROLE_GT_JOINTS
+from pipelines.common.errors import HandoverStudioError
+from pipelines.common.types import Frame, JointState
+from pipelines.occlusion_pose.model import default_joint_names
+from pipelines.occlusion_pose.runner import PoseConfig, PosePipeline, PoseResult
+from pipelines.occlusion_pose.train import ATTRIBUTES, FeatureSet
+
+FEATURE_VERSION = 3  # bump when feature extraction changes meaning
+DEFAULT_CACHE = Path.home() / ".cache" / "handover-studio" / "pose-features"
+
+
+def expand_recordings(items: list[str]) -> list[Path]:
+    """Files as given, folders as their ``*.mcap`` (recursively, sorted); errors name what is missing."""
+    out: list[Path] = []
+    for it in items:
+        p = Path(it)
+        if p.is_dir():
+            found = sorted(p.rglob("*.mcap"))
+            if not found:
+                raise HandoverStudioError(f"{p}: folder holds no .mcap recordings")
+            out += found
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise HandoverStudioError(f"{p}: no such recording or folder")
+    return out
+
+
+def gt_degrees(frame: Frame, joint_names: tuple[str, ...]) -> np.ndarray:
+    """The 14 ground-truth joint angles of ``frame`` in degrees (NaN where absent)."""
+    gt = frame.extras.get(ROLE_GT_JOINTS)
+    out = np.full(len(joint_names), np.nan, np.float32)
+    if isinstance(gt, JointState):
+        d = gt.as_dict()
+        for i, n in enumerate(joint_names):
+            if n in d:
+                out[i] = np.degrees(d[n])
+    return out
+
+
+def scenario_attrs(metadata: dict[str, dict[str, str]], frame: Frame | None = None) -> dict[str, str]:
+    """participant/pose/object/height/depth from the recording's scenario metadata (or a per-frame topic)."""
+    meta = dict(metadata.get(META_SCENARIO, {}))
+    if frame is not None:
+        per_frame = frame.extras.get("scenario")
+        if isinstance(per_frame, dict):
+            meta.update({k: str(v) for k, v in per_frame.items()})
+    return {k: str(meta.get(k, "")) for k in ATTRIBUTES}
+
+
+def cache_key(path: Path, config: PoseConfig) -> str:
+    st = path.stat()
+    payload = json.dumps(
+        {"v": FEATURE_VERSION, "path": str(path.resolve()), "size": st.st_size, "mtime": st.st_mtime_ns,
+         "config": asdict(config)}, sort_keys=True, default=str,
+    )  # fmt: skip
+    return hashlib.sha1(payload.encode()).hexdigest()[:16]
+
+
+def features_of(results: list[PoseResult], gts: list[np.ndarray], attrs: list[dict[str, str]], name: str,
+                config: PoseConfig, joint_names: tuple[str, ...]) -> FeatureSet:  # fmt: skip
+    n = len(results)
+    s, dim = config.mask_size, config.descriptor_dim
+    angles = np.zeros((n, 4), np.float32)
+    masks = np.zeros((n, s, s), np.uint8)
+    desc = np.zeros((n, dim), np.float32)
+    found = np.zeros(n, bool)
+    for i, r in enumerate(results):
+        if r.features is not None:
+            angles[i] = r.features.angles
+            masks[i] = np.round(np.clip(r.features.mask, 0, 1) * 255).astype(np.uint8)
+            desc[i] = r.features.descriptor
+            found[i] = r.features.mask_found
+    return FeatureSet(
+        angles=angles, masks=masks, descriptor=desc,
+        target=np.stack(gts).astype(np.float32) if gts else np.zeros((0, len(joint_names)), np.float32),
+        filtered=np.array([r.filtered or r.features is None for r in results], bool), mask_found=found,
+        index=np.array([r.index for r in results], np.int64), t_ns=np.array([r.t_ns for r in results], np.int64),
+        recording=np.full(n, name), attrs={k: np.array([a[k] for a in attrs]) for k in ATTRIBUTES},
+        joint_names=joint_names,
+    )  # fmt: skip
+
+
+def run_recording(
+    path: Path, pipeline: PosePipeline, *, every: int = 1, on_result: Any = None
+) -> tuple[list[PoseResult], list[np.ndarray], list[dict[str, str]]]:
+    """Step ``pipeline`` through every ``every``-th frame of ``path``."""
+    from app.recording.reader import Recording
+
+    joint_names = pipeline.model.joint_names if pipeline.model is not None else default_joint_names()
+    results: list[PoseResult] = []
+    gts: list[np.ndarray] = []
+    attrs: list[dict[str, str]] = []
+    with Recording.open(path) as rec:
+        if len(rec) == 0:
+            raise HandoverStudioError(f"{path}: recording has no colour frames")
+        for i in range(0, len(rec), every):
+            frame = rec.frame(i)
+            r = pipeline.step(frame)
+            results.append(r)
+            gts.append(gt_degrees(frame, joint_names))
+            attrs.append(scenario_attrs(rec.metadata, frame))
+            if on_result is not None:
+                on_result(r)
+    return results, gts, attrs
+
+
+def extract_features(
+    paths: list[Path], config: PoseConfig, *, cache_dir: Path | None = DEFAULT_CACHE, progress: Any = None,
+    pipeline: PosePipeline | None = None,
+) -> FeatureSet:  # fmt: skip
+    """Features of every frame of ``paths`` (cached per recording); ``progress(n_frames)`` after each frame."""
+    joint_names = default_joint_names()
+    sets: list[FeatureSet] = []
+    for p in paths:
+        cached = None
+        if cache_dir is not None:
+            cache_dir.mkdir(parents=True, exist_ok=True)
+            cached = cache_dir / f"{p.stem}.{cache_key(p, config)}.npz"
+            if cached.is_file():
+                fs = FeatureSet.load(cached)
+                if progress is not None:
+                    progress(len(fs))
+                sets.append(fs)
+                continue
+        if pipeline is None:
+            pipeline = PosePipeline(config, load_model=False)
+        results, gts, attrs = run_recording(
+            p, pipeline, on_result=(lambda _r: progress(1)) if progress else None
+        )
+        fs = features_of(results, gts, attrs, p.stem, config, joint_names)
+        if cached is not None:
+            fs.save(cached)
+        sets.append(fs)
+    return FeatureSet.concat(sets)

@@ -1,0 +1,105 @@
+"""``handover-studio train-pose --train REC... --out MODEL.pt``: train the occlusion-pose DNN from recordings
+with joint ground truth (the paper's settings: 100 epochs, Adam, lr 0.001, batch 16, MSE; seeded)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+
+def add_pipeline_args(p: argparse.ArgumentParser, *, default_keypoints: str = "mediapipe") -> None:
+    """Options that choose the pipeline's backends (shared by pose, train-pose, bench-pose)."""
+    p.add_argument(
+        "--keypoints",
+        default=default_keypoints,
+        help="keypoint backend: mediapipe, topic, onnx-pose, ultralytics",
+    )
+    p.add_argument(
+        "--keypoint-weights", default=None, metavar="PATH", help="weights for onnx-pose / ultralytics"
+    )
+    p.add_argument("--segmenter", default="default", help="segmentation backend: default, fastsam")
+    p.add_argument(
+        "--segmenter-weights", default=None, metavar="PATH", help="FastSAM weights for --segmenter fastsam"
+    )
+    p.add_argument("--no-defisheye", action="store_true", help="skip the de-fisheye step")
+    p.add_argument(
+        "--tolerance", type=float, default=None, help="eq. (3) tolerance, fraction of the image width"
+    )
+
+
+def pipeline_config(args: argparse.Namespace, **overrides: Any) -> Any:
+    from pipelines.occlusion_pose.runner import PoseConfig
+
+    kw: dict[str, Any] = dict(
+        keypoints=args.keypoints, keypoint_weights=args.keypoint_weights, segmenter=args.segmenter,
+        segmenter_weights=args.segmenter_weights, defisheye=not args.no_defisheye,
+    )  # fmt: skip
+    if args.tolerance is not None:
+        kw["tolerance"] = args.tolerance
+    kw.update(overrides)
+    return PoseConfig(**kw)
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "train-pose",
+        help="train the occlusion-pose DNN from recordings with joint ground truth",
+        description="Extract features from the recordings (cached), then train the three-branch model "
+        "(100 epochs, Adam, lr 0.001, batch 16, MSE) and save it.",
+    )
+    p.add_argument("--train", nargs="+", required=True, metavar="REC", help=".mcap files or folders of them")
+    p.add_argument("--out", required=True, metavar="MODEL.pt", help="where to write the model")
+    p.add_argument(
+        "--branches",
+        default="angles,mask,descriptor",
+        help="comma-separated subset of angles,mask,descriptor",
+    )
+    p.add_argument("--epochs", type=int, default=100)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--cache", default=None, metavar="DIR", help="feature cache folder (default ~/.cache/handover-studio)"
+    )
+    p.add_argument("--no-cache", action="store_true", help="do not read or write the feature cache")
+    add_pipeline_args(p, default_keypoints="topic")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    from tqdm import tqdm
+
+    from app.commands._pose_data import DEFAULT_CACHE, expand_recordings, extract_features
+    from pipelines.occlusion_pose.model import parse_branches
+    from pipelines.occlusion_pose.train import TrainConfig, train_model
+
+    branches = parse_branches(args.branches)
+    paths = expand_recordings(args.train)
+    config = pipeline_config(args)
+    cache = None if args.no_cache else Path(args.cache) if args.cache else DEFAULT_CACHE
+    t0 = time.perf_counter()
+    with tqdm(desc="features", unit="frame") as bar:
+        data = extract_features(paths, config, cache_dir=cache, progress=bar.update)
+    t_feat = time.perf_counter() - t0
+    usable = int(data.usable().sum())
+    print(f"{len(data)} frames from {len(paths)} recordings, {int(data.filtered.sum())} filtered "
+          f"(keypoints failed), {usable} used; features {t_feat:.1f} s")  # fmt: skip
+    tc = TrainConfig(epochs=args.epochs, lr=args.lr, batch_size=args.batch_size, seed=args.seed)
+    t1 = time.perf_counter()
+    with tqdm(total=args.epochs, desc=f"train {','.join(branches)}", unit="epoch") as bar:
+
+        def step(epoch: int, loss: float) -> None:
+            bar.set_postfix(mse=f"{loss:.4f}")
+            bar.update(1)
+
+        model, history = train_model(data, branches, tc, progress=step)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    model.save(out, extra={"train_frames": usable, "epochs": args.epochs, "seed": args.seed,
+                           "final_mse": history[-1], "keypoints": config.keypoints})  # fmt: skip
+    print(f"trained in {time.perf_counter() - t1:.1f} s, final MSE {history[-1]:.4f} -> {out} "
+          f"({out.stat().st_size / 1024:.0f} KiB)")  # fmt: skip
+    return 0
