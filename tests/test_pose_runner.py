@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -46,7 +48,7 @@ def draw_scene() -> np.ndarray:
     return np.clip(img.astype(int) + rng.integers(-5, 6, img.shape), 0, 255).astype(np.uint8)
 
 
-def keypoints(points: dict[str, tuple[float, float]], conf: float = 0.9) -> Keypoints:
+def keypoints(points: Mapping[str, Any], conf: float = 0.9) -> Keypoints:
     xy = np.full((33, 2), np.nan)
     c = np.zeros(33)
     for n, p in points.items():
@@ -102,8 +104,8 @@ def test_elbow_correction_fires_on_a_misdetected_elbow() -> None:
     r = pipe.step(Frame(index=0, t_ns=0, color=draw_scene(), keypoints=keypoints(pts)))
     assert r.correction_applied == {"left": True, "right": False}
     assert r.keypoints_corrected is not None
-    np.testing.assert_allclose(r.keypoints_corrected.get("left_elbow"), [365.0, 230.0])  # eq. (4)
-    np.testing.assert_allclose(r.keypoints_raw.get("left_elbow"), [352.0, 298.0])  # type: ignore[union-attr]
+    np.testing.assert_allclose(r.keypoints_corrected.get("left_elbow"), [365.0, 230.0])  # type: ignore[arg-type]
+    np.testing.assert_allclose(r.keypoints_raw.get("left_elbow"), [352.0, 298.0])  # type: ignore[union-attr,arg-type]
 
 
 def test_failed_keypoints_are_filtered_and_counted() -> None:
@@ -154,4 +156,4 @@ def test_pipeline_undoes_the_fisheye() -> None:
     assert r.mask is not None
     inter, union = (r.mask & obj_fish).sum(), (r.mask | obj_fish).sum()
     assert inter / union > 0.6  # the mask lands on the object in the recorded (fisheye) image
-    np.testing.assert_allclose(r.keypoints_raw.get("left_wrist"), fish_pts["left_wrist"], atol=0.5)  # type: ignore[union-attr]
+    np.testing.assert_allclose(r.keypoints_raw.get("left_wrist"), fish_pts["left_wrist"], atol=0.5)  # type: ignore[union-attr,arg-type]
