@@ -149,3 +149,56 @@ def test_propagation_from_the_panel(dashboard: Any) -> None:
         assert not dashboard.app.errors, dashboard.app.errors
     finally:
         a.close()
+
+
+def test_scores_panel_saves_and_summarises(tmp_path: Path) -> None:
+    from app.constants import META_SCENARIO
+    from app.labels.scores import load_scores
+    from app.recording.writer import RecordingWriter
+    from app.server.main import Dashboard
+    from app.server.state import ServerConfig
+
+    path = write_recording(tmp_path / "trial.mcap", frames=5, width=160, height=120)
+    # a copy with scenario metadata, as the generator writes it
+    meta_path = tmp_path / "trial_meta.mcap"
+    with RecordingWriter(meta_path) as w:
+        from tests.server_support import frame_image
+
+        for i in range(5):
+            w.write_compressed_image(
+                "/camera/color/image_raw/compressed", i * 33_000_000, frame_image(i, 160, 120)
+            )
+        w.add_metadata(META_SCENARIO, {"pose": "sides", "object": "basket", "height": "high", "depth": "far"})
+    del path
+    d = Dashboard(ServerConfig(recordings_dir=tmp_path, port=0, initial_recording="trial_meta.mcap")).start()
+    c = ViserTestClient(d.port)
+    try:
+        tab = c.wait_for(
+            lambda: next(
+                (
+                    cs.extras.get("scores")
+                    for cs in d.app.client_states()
+                    if cs.extras.get("scores") and cs.extras["scores"].rec
+                ),
+                None,
+            ),
+            what="scores tab on the recording",
+        )
+        assert tab.gui["attr_pose"].value == "sides" and tab.gui["attr_object"].value == "basket"
+        c.set_value("Rater", "ana")
+        c.set_value("Height score", "0.75 one minor deviation")
+        c.set_value("Pose score", "0 wrong")
+        c.wait_for(
+            lambda: load_scores(tab.store) and load_scores(tab.store)[0].pose == 0.0, what="the score saved"
+        )
+        (s,) = load_scores(tab.store)
+        assert (s.rater, s.height, s.depth, s.pose) == ("ana", 0.75, None, 0.0)
+        assert s.attributes["object"] == "basket"
+        c.wait_for(
+            lambda: "| all | all | 1 | 75.0 | - | - | 0.0 | 37.5 |" in tab.gui["summary"].content,
+            what="summary",
+        )
+        c.wait_for(lambda: tab.gui["plot"].visible, what="the plot")
+    finally:
+        c.close()
+        d.stop()
