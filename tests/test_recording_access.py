@@ -229,3 +229,16 @@ def test_sparse_summaries(tmp_path: Path, variant: str) -> None:
         assert r.indexed_by == "summary" and len(r._index.chunks) > 3
         assert r.topic("/handover/gt/object_box").schema == "handover_studio.ObjectBox"
         assert [m["box_xywh"][0] for _, m in r.messages("gt_box")] == list(range(30))
+
+
+def test_index_reads_no_chunk_and_stays_small(tmp_path: Path) -> None:
+    """Indexing uses the summary and the message indexes only: no chunk is decompressed, and the index
+    costs 20 bytes a message (time, chunk, offset) whatever the message size."""
+    p = _write(tmp_path / "idx.mcap", chunk_size=512)
+    idx = McapIndex(p)
+    assert idx.indexed_by == "summary" and len(idx.chunks) > 5
+    assert len(idx._chunk_cache) == 0 and idx._chunk_cache.misses == 0
+    n = sum(len(ci) for ci in idx.index.values())
+    nbytes = sum(ci.log_time_ns.nbytes + ci.chunk.nbytes + ci.offset.nbytes for ci in idx.index.values())
+    assert nbytes == 20 * n
+    idx.close()
