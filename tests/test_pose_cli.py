@@ -1,0 +1,73 @@
+"""pose / train-pose on tiny MCAPs written with the real writer (drawn scenes, topic keypoints, joint truth)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.constants import META_SCENARIO, TOPIC_COLOR, TOPIC_GT_JOINTS, TOPIC_KEYPOINTS
+from pipelines.common.types import JointState
+from pipelines.occlusion_pose.model import default_joint_names
+from tests.test_pose_runner import PTS, draw_scene, keypoints
+
+
+def write_recording(path: Path, n: int, participant: str, seed: int) -> None:
+    from app.recording.writer import RecordingWriter
+
+    rng = np.random.default_rng(seed)
+    names = default_joint_names()
+    with RecordingWriter(path) as w:
+        w.add_metadata(META_SCENARIO, {"participant": participant, "pose": "down", "object": "box",
+                                       "height": "low", "depth": "near"})  # fmt: skip
+        for i in range(n):
+            t = 1_000_000_000 + i * 100_000_000
+            shift = rng.uniform(-15, 15, 2)
+            pts = {k: (v[0] + shift[0], v[1] + shift[1]) for k, v in PTS.items()}
+            img = np.roll(draw_scene(), (int(round(shift[1])), int(round(shift[0]))), axis=(0, 1))
+            w.write_compressed_image(TOPIC_COLOR, t, img)
+            w.write_keypoints(TOPIC_KEYPOINTS, t, keypoints(pts))
+            q = np.radians(10.0 * np.arange(14) + shift[0])
+            w.write_joint_state(TOPIC_GT_JOINTS, t, JointState(names, q))
+
+
+@pytest.mark.slow
+def test_train_pose_then_pose(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    recs = [tmp_path / "p1.mcap", tmp_path / "p2.mcap"]
+    write_recording(recs[0], 4, "1", 0)
+    write_recording(recs[1], 3, "2", 1)
+    model = tmp_path / "m.pt"
+    cache = tmp_path / "cache"
+    rc = main(["train-pose", "--train", str(tmp_path), "--out", str(model), "--epochs", "2",
+               "--keypoints", "topic", "--cache", str(cache)])  # fmt: skip
+    assert rc == 0 and model.is_file()
+    assert len(list(cache.glob("*.npz"))) == 2  # one feature cache per recording
+    out = capsys.readouterr().out
+    assert "7 frames from 2 recordings, 0 filtered" in out
+
+    rc = main(
+        ["pose", str(recs[0]), "--out", str(tmp_path / "out"), "--model", str(model), "--keypoints", "topic"]
+    )
+    assert rc == 0
+    rows = list(csv.DictReader((tmp_path / "out" / "predictions.csv").read_text().splitlines()))
+    assert len(rows) == 4
+    assert list(rows[0])[:3] == ["frame", "log_time_ns", "arm_left_1_joint"] and len(rows[0]) == 16
+    assert int(rows[1]["log_time_ns"]) == 1_100_000_000
+    stages = list(csv.DictReader((tmp_path / "out" / "stages.csv").read_text().splitlines()))
+    assert stages[0]["keypoints_found"] == "8" and stages[0]["mask_found"] == "1"
+    x, y, w, h = (float(stages[0][k]) for k in ("mask_x", "mask_y", "mask_w", "mask_h"))
+    assert 250 < x + w / 2 < 390 and 240 < y + h / 2 < 350  # the held box's centre, +-15 px shift
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert set(metrics) >= {"mae_deg", "rmse_deg", "rt_s_median", "filtered_frames"}
+    assert metrics["filtered_frames"] == 0 and metrics["rmse_deg"] >= metrics["mae_deg"] > 0
+
+
+def test_cli_errors_name_the_problem(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["train-pose", "--train", str(tmp_path / "nope"), "--out", str(tmp_path / "m.pt")]) == 2
+    assert "nope: no such recording" in capsys.readouterr().err
+    assert main(["train-pose", "--train", str(tmp_path), "--out", "m.pt", "--branches", "angles,x"]) == 2
+    assert "subset of angles,mask,descriptor" in capsys.readouterr().err
