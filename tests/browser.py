@@ -1,81 +1,22 @@
-"""A real headless Chromium for the browser tests and the dashboard benchmark (Debian's chromium,
-driven by Playwright; see ../shared/docs/FACTS.md). ``playwright install`` cannot download browsers
-here, so this uses ``/usr/bin/chromium`` and installs it with apt when it is missing."""
+"""The browser tests' Chromium (Debian's ``/usr/bin/chromium`` driven by Playwright, installed with apt
+when missing); the launcher lives in :mod:`app.server.browser` because ``bench-dashboard`` uses it too."""
 
 from __future__ import annotations
 
-import os
-import shutil
-import subprocess
-from collections.abc import Iterator
-from contextlib import contextmanager
-from typing import Any
+from app.server.browser import (
+    CHROMIUM,
+    CHROMIUM_ARGS,
+    BrowserUnavailable,
+    canvas_stats,
+    chromium_page,
+    ensure_chromium,
+)
 
-CHROMIUM = os.environ.get("HANDOVER_STUDIO_CHROMIUM", "/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--enable-unsafe-swiftshader",
-    "--use-angle=swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    # A tab in the background must keep rendering at full rate (benchmarks, screenshots).
-    "--disable-background-timer-throttling",
-    "--disable-renderer-backgrounding",
-    "--disable-backgrounding-occluded-windows",
+__all__ = [
+    "CHROMIUM",
+    "CHROMIUM_ARGS",
+    "BrowserUnavailable",
+    "canvas_stats",
+    "chromium_page",
+    "ensure_chromium",
 ]
-
-
-class BrowserUnavailable(RuntimeError):
-    """Chromium or Playwright cannot be had on this machine."""
-
-
-def ensure_chromium() -> str:
-    """Path of a Chromium binary; installs Debian's ``chromium`` with apt when missing (root only)."""
-    if os.path.exists(CHROMIUM):
-        return CHROMIUM
-    found = shutil.which("chromium") or shutil.which("chromium-browser")
-    if found:
-        return found
-    if shutil.which("apt-get") and os.geteuid() == 0:
-        env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
-        subprocess.run(["apt-get", "update", "-qq"], check=False, env=env, capture_output=True)
-        subprocess.run(
-            ["apt-get", "install", "-y", "-qq", "chromium"], check=False, env=env, capture_output=True
-        )
-    found = CHROMIUM if os.path.exists(CHROMIUM) else shutil.which("chromium")
-    if not found:
-        raise BrowserUnavailable("chromium not found and `apt-get install -y chromium` did not provide it")
-    return found
-
-
-@contextmanager
-def chromium_page(width: int = 1400, height: int = 860) -> Iterator[tuple[Any, Any]]:
-    """``(browser, page)`` of a headless Chromium with a ``width`` x ``height`` viewport."""
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError as e:
-        raise BrowserUnavailable("playwright is not installed (pip install playwright)") from e
-    exe = ensure_chromium()
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=exe, headless=True, args=CHROMIUM_ARGS)
-        try:
-            context = browser.new_context(viewport={"width": width, "height": height}, device_scale_factor=1)
-            page = context.new_page()
-            yield browser, page
-        finally:
-            browser.close()
-
-
-def canvas_stats(png_bytes: bytes) -> dict[str, float]:
-    """Mean, standard deviation and number of distinct colours of a screenshot (blank-canvas check)."""
-    import cv2
-    import numpy as np
-
-    img = cv2.imdecode(np.frombuffer(png_bytes, np.uint8), cv2.IMREAD_COLOR)
-    if img is None:
-        return {"mean": 0.0, "std": 0.0, "colors": 0.0}
-    small = img[::4, ::4].reshape(-1, 3)
-    colors = len(np.unique(small // 8, axis=0))
-    return {"mean": float(img.mean()), "std": float(img.std()), "colors": float(colors)}

@@ -16,9 +16,9 @@ import msgspec
 import numpy as np
 import viser
 import websockets
-import zstandard
 
 from app import constants as C
+from app.server.browser import decode_window
 from pipelines.common.types import BLAZEPOSE_33, CameraModel, JointState, Keypoints
 
 
@@ -90,32 +90,6 @@ def write_recording(
 # --------------------------------------------------------------------------------------------------
 # A minimal viser client
 # --------------------------------------------------------------------------------------------------
-
-
-def decode_window(payload: bytes) -> list[dict[str, Any]]:
-    """One websocket message from a viser server -> its list of message dicts (binary buffers inlined)."""
-    n_inner = int.from_bytes(payload[0:8], "little")
-    n_comp = int.from_bytes(payload[8:16], "little")
-    inner = zstandard.ZstdDecompressor().decompress(payload[16 : 16 + n_comp], max_output_size=n_inner)
-    data = msgspec.msgpack.decode(inner)
-    buffers: list[memoryview] = []
-    offset = 16 + n_comp
-    view = memoryview(payload)
-    for length in data.get("binaryBufferLengths", ()):
-        offset += (8 - offset % 8) % 8
-        buffers.append(view[offset : offset + length])
-        offset += length
-
-    def fix(v: Any) -> Any:
-        if isinstance(v, dict):
-            if "__binary_index" in v and "dtype" in v:
-                return bytes(buffers[v["__binary_index"]])
-            return {k: fix(x) for k, x in v.items()}
-        if isinstance(v, list):
-            return [fix(x) for x in v]
-        return v
-
-    return [fix(m) for m in data["messages"]]
 
 
 class ViserTestClient:

@@ -36,6 +36,9 @@ def register(sub: Any) -> None:
         default=192,
         help="memory for cached per-frame pipeline results (default 192)",
     )
+    p.add_argument(
+        "--overlays", choices=("on", "off"), default="on", help="overlays in new tabs (default on)"
+    )
     p.set_defaults(func=run)
 
 
@@ -52,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
         port=args.port,
         initial_recording=args.initial,
         models_dir=args.models_dir,
+        overlays_on=args.overlays == "on",
         result_cache_bytes=int(args.result_cache_mb) << 20,
     )
     dash = Dashboard(config).start()

@@ -22,6 +22,7 @@ from app.server.panels import pipelines as pipelines_panel
 from app.server.panels import playback as playback_panel
 from app.server.scene.image2d import present_overlays, render_2d
 from app.server.state import VIEW_2D, AppState, ClientState
+from pipelines.common.types import Frame
 
 log = logging.getLogger("handover_studio.server.player")
 
@@ -50,16 +51,27 @@ def render(app: AppState, cs: ClientState, index: int) -> None:
     if rec is None:
         return
     t0 = time.perf_counter()
-    frame = rec.frame(index)
-    t_decode = time.perf_counter()
     results, _ = results_for(cs, index)
     enabled = overlays_panel.effective_overlays(cs)
     view2d = cs.extras.get("view2d")
     scene3d = cs.extras.get("scene3d")
     client = cs.client
+    # Fast path: the bare raw frame in the 2D view is the recorded JPEG, sent without re-encoding.
+    jpeg = None
+    if view2d is not None and cs.view == VIEW_2D and not enabled and not cs.undistort:
+        jpeg = rec.encoded_color(index)
+    if jpeg is not None and view2d is not None and view2d.size == jpeg[1] and view2d.plane is not None:
+        frame = Frame(index=index, t_ns=int(rec.timeline_ns[index]))
+    else:
+        jpeg = None
+        frame = rec.frame(index)
+    t_decode = time.perf_counter()
     timings: dict[str, float] = {"decode": (t_decode - t0) * 1e3}
     with client.atomic():
-        if frame.color is None:
+        if jpeg is not None:
+            assert view2d is not None
+            view2d.show_jpeg(*jpeg)
+        elif frame.color is None:
             cs.notify("No image", f"{rec.name}: frame {index} has no colour image", color="yellow", seconds=4)
         else:
             disp = render_2d(frame, results, enabled, undistort=cs.undistort, extras=cs.extras)
@@ -79,6 +91,7 @@ def render(app: AppState, cs: ClientState, index: int) -> None:
                 listener(cs, frame)
             except Exception as e:
                 app.report_error("Frame listener", e, cs)
+    client.flush()  # send now rather than at the end of viser's 16 ms batching window
     timings["total"] = (time.perf_counter() - t0) * 1e3
     cs.last_render_ms = timings
     cs.rendered_frames += 1

@@ -56,6 +56,7 @@ class ServerConfig:
     jpeg_quality: int = 80
     max_fps: float = 60.0  # upper bound of a tab's render rate
     models_dir: Path | None = None
+    overlays_on: bool = True  # the "All overlays" switch of new tabs
     verbose: bool = False
 
 
@@ -309,6 +310,27 @@ class RecordingLike(Protocol):
     def close(self) -> None: ...
 
 
+def _jpeg_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a JPEG's SOF marker, without decoding it."""
+    i = 2
+    n = len(data)
+    while i + 9 < n:
+        if data[i] != 0xFF:
+            i += 1
+            continue
+        marker = data[i + 1]
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+            i += 2
+            continue
+        seg = int.from_bytes(data[i + 2 : i + 4], "big")
+        if marker in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
+            h = int.from_bytes(data[i + 5 : i + 7], "big")
+            w = int.from_bytes(data[i + 7 : i + 9], "big")
+            return (w, h) if w and h else None
+        i += 2 + seg
+    return None
+
+
 def _frame_nbytes(frame: Frame) -> int:
     n = 512
     for arr in (frame.color, frame.depth_m):
@@ -350,6 +372,8 @@ class SharedRecording:
         self._cache_lock = threading.Lock()
         self.refcount = 0
         self.decode_ms: float = 0.0
+        self._passthrough: bool | None = None
+        self._jpeg_size: tuple[int, int] | None = None
 
     @property
     def path(self) -> Path:
@@ -380,6 +404,42 @@ class SharedRecording:
                 _, old = self._frames.popitem(last=False)
                 self._frames_bytes -= _frame_nbytes(old)
         return fr
+
+    def encoded_color(self, index: int) -> tuple[bytes, tuple[int, int]] | None:
+        """The colour frame's JPEG exactly as recorded, and its (width, height), when it can be sent
+        to the browser as is (a ``CompressedImage`` JPEG colour stream); else ``None``.
+
+        Sending the recorded JPEG skips a decode and a re-encode per frame (about 15 ms at 640x480 on
+        a loaded core), which is what lets bare playback keep up with 30 fps.
+        """
+        if self._passthrough is False:
+            return None
+        try:
+            rec: Any = self.recording
+            topic = rec.roles.get("color")
+            if self._passthrough is None:
+                info = next(t for t in rec.topics if t.name == topic)
+                ok = "CompressedImage" in info.schema and getattr(rec, "timeline_topic", topic) == topic
+                self._passthrough = bool(ok and hasattr(rec, "_index") and hasattr(rec, "_channel_of"))
+                if not self._passthrough:
+                    return None
+            with self._read_lock:
+                _, payload = rec._index.message_data(rec._channel_of[topic], index)
+            payload = bytes(payload)
+            # CDR CompressedImage: header, format, then data as a uint32 length + bytes (the last field).
+            start = payload.find(b"\xff\xd8\xff")
+            if start < 4 or int.from_bytes(payload[start - 4 : start], "little") != len(payload) - start:
+                return None
+            data = payload[start:]
+            size = self._jpeg_size or _jpeg_size(data)
+            if size is None:
+                return None
+            self._jpeg_size = size
+            return data, size
+        except Exception:
+            log.debug("JPEG passthrough unavailable for %s", self.path, exc_info=True)
+            self._passthrough = False
+            return None
 
     def close(self) -> None:
         with self._read_lock:

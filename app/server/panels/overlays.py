@@ -78,7 +78,9 @@ def build_overlays_panel(client: viser.ClientHandle, app: AppState, cs: ClientSt
     for spec in all_overlays():
         groups.setdefault(spec.group, []).append(spec)
         cs.overlays.setdefault(spec.key, spec.default)
-    all_on = gui.add_checkbox("All overlays", initial_value=True, hint="off: the bare frame (fastest)")
+    master = bool(app.config.overlays_on)
+    cs.extras["overlays_master"] = master
+    all_on = gui.add_checkbox("All overlays", initial_value=master, hint="off: the bare frame (fastest)")
     cs.handles["overlays_all"] = all_on
     for group, specs in groups.items():
         with gui.add_folder(group, expand_by_default=group != "Recording"):

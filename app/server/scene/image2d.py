@@ -609,6 +609,17 @@ class View2D:
             if not self.fitted:
                 self.fit_camera()
 
+    def show_jpeg(self, data: bytes, size: tuple[int, int]) -> bool:
+        """Send an already-encoded JPEG of the raw frame as is; ``False`` if the plane must be
+        (re)created first (then call :meth:`show`)."""
+        with self._lock:
+            if self.plane is None or size != self.size:
+                return False
+            self.display = DisplayImage(np.zeros((0, 0, 3), np.uint8), None, _identity, _identity, False)
+            self.plane._format = "jpeg"
+            self.plane._data = data
+        return True
+
     @property
     def visible(self) -> bool:
         return bool(self.root.visible)

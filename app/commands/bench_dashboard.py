@@ -1,0 +1,39 @@
+"""``handover-studio bench-dashboard``: playback rate, seek latency and server memory with a real
+headless Chromium as the client (see :mod:`app.server.bench`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "bench-dashboard",
+        help="measure the dashboard in headless Chromium: fps, seek latency, server memory",
+        description="Serve the 1 GB benchmark recording (generated if missing), load it in headless Chromium, "
+        "play it with overlays and pipelines off, seek to random frames and report the browser-side frame "
+        "rate, the seek latency and the server's peak memory.",
+    )
+    p.add_argument(
+        "--recording",
+        type=Path,
+        default=Path("/tmp/handover-studio-bench/bench_1gb.mcap"),
+        help="recording to serve (default: the recordings benchmark's 1 GB file, generated if missing)",
+    )
+    p.add_argument("--play-s", type=float, default=10.0, help="seconds of playback measured (default 10)")
+    p.add_argument("--seeks", type=int, default=20, help="random seeks measured (default 20)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--port", type=int, default=8765)
+    p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.server import bench
+
+    r = bench.run(args.recording, play_s=args.play_s, seeks=args.seeks, seed=args.seed, port=args.port)
+    print(json.dumps(r, indent=2) if args.json else bench.report(r))
+    return 0

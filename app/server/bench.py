@@ -1,0 +1,241 @@
+"""``bench-dashboard``: the dashboard measured with a real headless Chromium as the client.
+
+The server runs in its own process (``handover-studio serve``) on a folder holding the recordings
+benchmark's 1 GB, 640x480 recording (built with :func:`app.recording.bench.generate` when missing).
+Chromium loads the page; every websocket message it receives is decoded (Playwright hands us the
+bytes the page got), so we know when each frame reached the browser and which frame it was.
+
+Measured:
+- playback rate in the browser with overlays and pipelines off: distinct frames received per second
+  while playing at 1x for ``--play-s`` seconds (the recording is 30 fps, so 30 is the ceiling);
+- seek latency: typing a random frame number into "Jump to frame" until the image of that frame
+  arrives in the browser (Playwright's own round trip included, so an upper bound);
+- the server process's peak resident memory (VmHWM) over the whole run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from app.server.browser import chromium_page, decode_window
+
+DEFAULT_RECORDING = Path("/tmp/handover-studio-bench/bench_1gb.mcap")
+
+
+def _peak_rss_mb(pid: int) -> float:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+def _rss_mb(pid: int) -> float:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+class FrameLog:
+    """Frames the page received: (receive time, frame index) for each websocket message carrying an image."""
+
+    def __init__(self) -> None:
+        self.frames: list[tuple[float, int]] = []
+        self.bytes = 0
+        self._lock = threading.Lock()
+        self._last_index = -1
+
+    def on_frame(self, payload: Any) -> None:
+        now = time.perf_counter()
+        if not isinstance(payload, bytes | bytearray):
+            return
+        try:
+            messages = decode_window(bytes(payload))
+        except Exception:
+            return
+        has_image = False
+        index = None
+        for m in messages:
+            t = m.get("type")
+            if (t == "SceneNodeUpdateMessage" and "_data" in m.get("updates", {})) or t == "ImageMessage":
+                has_image = True
+            if t == "GuiUpdateMessage":
+                content = m.get("updates", {}).get("_markdown") or m.get("updates", {}).get("content")
+                if isinstance(content, str) and content.startswith("**Frame "):
+                    with contextlib.suppress(ValueError):
+                        index = int(content.split("**Frame ", 1)[1].split(" ", 1)[0])
+        with self._lock:
+            self.bytes += len(payload)
+            if index is not None:
+                self._last_index = index
+            if has_image:
+                self.frames.append((now, self._last_index if index is None else index))
+
+    def snapshot(self) -> list[tuple[float, int]]:
+        with self._lock:
+            return list(self.frames)
+
+
+def _start_server(folder: Path, name: str, port: int) -> tuple[subprocess.Popen[str], str]:
+    cmd = [
+        sys.executable,
+        "-m",
+        "app.cli",
+        "serve",
+        "--recordings",
+        str(folder),
+        "--port",
+        str(port),
+        "--open",
+        name,
+        "--overlays",
+        "off",
+    ]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+        cwd=Path(__file__).parents[2],
+    )
+    assert proc.stdout is not None
+    deadline = time.monotonic() + 120
+    url = ""
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            if proc.poll() is not None:
+                raise RuntimeError(f"the dashboard exited with {proc.returncode}")
+            continue
+        if line.startswith("Handover Studio dashboard: "):
+            url = line.split(": ", 1)[1].split()[0]
+            break
+    if not url:
+        proc.kill()
+        raise RuntimeError("the dashboard did not print its URL within 120 s")
+    threading.Thread(target=lambda: [None for _ in proc.stdout], daemon=True).start()  # type: ignore[union-attr]
+    return proc, url
+
+
+def run(
+    recording: Path = DEFAULT_RECORDING,
+    *,
+    play_s: float = 10.0,
+    seeks: int = 20,
+    seed: int = 0,
+    port: int = 8765,
+    size_gb: float = 1.0,
+) -> dict[str, Any]:
+    """Run the benchmark; returns the figures (also printed by the command)."""
+    recording = Path(recording)
+    if not recording.is_file():
+        from app.recording.bench import generate
+
+        recording.parent.mkdir(parents=True, exist_ok=True)
+        print(f"generating the {size_gb:g} GB benchmark recording {recording} ...", flush=True)
+        generate(recording, size_gb, seed=seed)
+    proc, url = _start_server(recording.parent, recording.name, port)
+    out: dict[str, Any] = {"recording": str(recording), "size_gb": recording.stat().st_size / (1 << 30)}
+    try:
+        log = FrameLog()
+        with chromium_page(1280, 800) as (_browser, page):
+            page.on("websocket", lambda ws: ws.on("framereceived", log.on_frame))
+            t_load = time.perf_counter()
+            page.goto(url + "/")
+            page.get_by_text("Frame 0 /").first.wait_for(timeout=60_000)
+            out["first_frame_s"] = time.perf_counter() - t_load
+            page.wait_for_timeout(1000)
+            out["server_rss_mb_idle"] = _rss_mb(proc.pid)
+
+            # ---- playback rate ----
+            page.get_by_role("button", name="Play").click()
+            page.wait_for_timeout(1500)  # warm up
+            t0 = time.perf_counter()
+            page.wait_for_timeout(int(play_s * 1000))
+            t1 = time.perf_counter()
+            page.get_by_role("button", name="Pause").click()
+            window = [(t, i) for t, i in log.snapshot() if t0 <= t <= t1]
+            distinct = len({i for _, i in window})
+            out["play_fps"] = distinct / (t1 - t0)
+            out["play_images_per_s"] = len(window) / (t1 - t0)
+            gaps = sorted(b[0] - a[0] for a, b in zip(window[:-1], window[1:], strict=True))
+            out["play_gap_ms_p95"] = 1e3 * gaps[int(0.95 * (len(gaps) - 1))] if gaps else float("nan")
+            out["play_mbit_s"] = 8 * log.bytes / 1e6 / max(t1 - t_load, 1e-9)
+
+            # ---- seeks ----
+            page.wait_for_timeout(500)
+            page.get_by_text("Speed · jump · loop").click()
+            field = page.get_by_label("Jump to frame")
+            field.wait_for(timeout=10_000)
+            n_frames = int(page.get_by_text("Frame ").first.inner_text().split("/")[1].split()[0]) + 1
+            rng = random.Random(seed)
+            latencies = []
+            for _ in range(seeks):
+                target = rng.randrange(1, n_frames - 1)
+                n_before = len(log.snapshot())
+                t_seek = time.perf_counter()
+                field.fill(str(target))
+                deadline = t_seek + 10.0
+                got = None
+                while time.perf_counter() < deadline and got is None:
+                    for t, i in log.snapshot()[n_before:]:
+                        if i == target:
+                            got = t
+                            break
+                    else:
+                        page.wait_for_timeout(2)
+                latencies.append((got - t_seek) * 1e3 if got is not None else float("inf"))
+                page.wait_for_timeout(150)
+            lat = sorted(latencies)
+            out["seek_ms_median"] = lat[len(lat) // 2]
+            out["seek_ms_p95"] = lat[int(0.95 * (len(lat) - 1))]
+            out["seek_ms_max"] = lat[-1]
+            out["seeks"] = len(lat)
+            png = page.screenshot()
+            shot = Path("/tmp/handover-studio-bench/bench_dashboard.png")
+            shot.write_bytes(png)
+            out["screenshot"] = str(shot)
+        out["server_peak_rss_mb"] = _peak_rss_mb(proc.pid)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    out["pass_fps_30"] = out.get("play_fps", 0) >= 30.0 * 0.97  # the recording is 30 fps
+    out["pass_seek_100ms"] = out.get("seek_ms_p95", 1e9) <= 100.0
+    out["pass_memory_1gb"] = out.get("server_peak_rss_mb", 1e9) <= 1024.0
+    return out
+
+
+def report(r: dict[str, Any]) -> str:
+    return "\n".join(
+        [
+            f"recording: {r['recording']} ({r['size_gb']:.2f} GB, 640x480 JPEG at 30 fps)",
+            f"first frame in the browser after page load: {r.get('first_frame_s', float('nan')):.2f} s",
+            f"playback, overlays and pipelines off: {r['play_fps']:.1f} distinct frames/s in the browser "
+            f"({r['play_images_per_s']:.1f} images/s, p95 gap {r['play_gap_ms_p95']:.0f} ms)   target >= 30",
+            f"seek to a random frame (typed frame number -> image in the browser), {r['seeks']} seeks: "
+            f"median {r['seek_ms_median']:.0f} ms, p95 {r['seek_ms_p95']:.0f} ms, max {r['seek_ms_max']:.0f} ms   target <= 100",
+            f"server peak RSS: {r['server_peak_rss_mb']:.0f} MB (idle after load {r['server_rss_mb_idle']:.0f} MB)   target <= 1024",
+            json.dumps({k: v for k, v in r.items() if k.startswith("pass_")}),
+        ]
+    )
