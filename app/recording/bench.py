@@ -163,9 +163,7 @@ def measure_peer(path: str, seeks: int, seed: int) -> dict[str, Any]:
         for _, _, _, msg in reader.iter_decoded_messages(
             topics=[TOPIC_COLOR], starting_at=t_ns, ending_before=t_ns + 1
         ):
-            img = cv2.cvtColor(
-                cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB
-            )
+            img = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR_RGB)  # decoded as ours are
             assert img.shape == (HEIGHT, WIDTH, 3)
             break
         times.append((time.perf_counter() - t) * 1e3)
