@@ -242,3 +242,11 @@ def test_index_reads_no_chunk_and_stays_small(tmp_path: Path) -> None:
     nbytes = sum(ci.log_time_ns.nbytes + ci.chunk.nbytes + ci.offset.nbytes for ci in idx.index.values())
     assert nbytes == 20 * n
     idx.close()
+
+
+def test_closed_recording_says_so(tmp_path: Path) -> None:
+    r = Recording.open(_write(tmp_path / "c.mcap"))
+    r.close()
+    r.close()  # idempotent
+    with pytest.raises(RecordingError, match="recording is closed"):
+        r.message(TOPIC_COLOR, 0)

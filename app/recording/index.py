@@ -179,7 +179,12 @@ class McapIndex:
             raise RecordingError(p, f"cannot open: {e.strerror or e}") from None
 
     def _pread(self, n: int, offset: int) -> bytes:
-        return os.pread(self._fd, n, offset)
+        if self._fd < 0:
+            raise RecordingError(self.path, "recording is closed")
+        try:
+            return os.pread(self._fd, n, offset)
+        except OSError as e:
+            raise RecordingError(self.path, f"read error at offset {offset}: {e.strerror or e}") from None
 
     def _check_magic(self) -> None:
         head = self._pread(len(MAGIC), 0)
