@@ -27,6 +27,8 @@ COMMANDS: tuple[str, ...] = (
     "train_pose",
     "bench_pose",
     "generate",
+    "robots",
+    "bench_geometry",
 )
 
 

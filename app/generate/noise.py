@@ -2,8 +2,11 @@
 
 Colour: ``v = 255 * gain * vignette * c``; each channel gets Gaussian noise of standard deviation
 ``read_noise + shot_noise * v`` (a linear stand-in for photon noise), then clipping to ``uint8``.
-Depth (a RealSense-like structured-light / stereo sensor): valid between ``min_range_m`` and
-``max_range_m``; noise ``sigma = depth_sigma_a + depth_sigma_b * z^2`` (metres); holes at depth edges
+Depth (a RealSense-like active stereo sensor): valid between ``min_range_m`` and ``max_range_m``;
+noise and quantisation live in disparity ``d = stereo_fb / z`` (``stereo_fb`` = focal length x
+baseline, px m): Gaussian ``disparity_sigma_px`` per 2x2 block (stereo matching correlates
+neighbours), rounded to ``disparity_step_px`` sub-pixel steps, so the depth error grows with ``z^2``
+(about 2 mm at 1 m, 20 mm at 3 m); holes at depth edges
 (probability ``edge_hole_p``), in the occlusion shadow left of near surfaces (``shadow_px`` wide),
 random speckle holes (``speckle_p``) and more holes far away. Noise comes from a counter-based hash of
 (seed, frame, pixel), so the same seed gives the same bytes. Motion blur averages along the image-space
@@ -27,8 +30,9 @@ class SensorParams:
     gain: float = 1.0
     vignette: float = 0.28
     jpeg_quality: int = 88
-    depth_sigma_a: float = 0.001
-    depth_sigma_b: float = 0.0025
+    stereo_fb: float = 30.0  # 600 px x 0.05 m
+    disparity_sigma_px: float = 0.08
+    disparity_step_px: float = 1.0 / 16.0
     min_range_m: float = 0.2
     max_range_m: float = 6.0
     edge_jump_m: float = 0.06
@@ -88,8 +92,9 @@ def _color_kernel(
 def _depth_kernel(
     z: np.ndarray,
     seed: np.uint64,
-    sa: float,
-    sb: float,
+    fb: float,
+    sd: float,
+    step: float,
     zmin: float,
     zmax: float,
     jump: float,
@@ -131,7 +136,9 @@ def _depth_kernel(
                 continue
             # stereo depth noise is correlated over neighbouring pixels: one draw per 2x2 block
             hb = _hash(seed ^ (np.uint64((i >> 1) * W + (j >> 1)) * np.uint64(0xA24BAED4963EE407)))
-            out[i, j] = d + (sa + sb * d * d) * _gauss(hb)
+            disp = fb / d + sd * _gauss(hb)
+            disp = max(step, math.floor(disp / step + 0.5) * step)
+            out[i, j] = fb / disp
 
 
 def _frame_seed(seed: int, frame: int, stream: int) -> np.uint64:
@@ -181,8 +188,9 @@ class Sensor:
         _depth_kernel(
             np.ascontiguousarray(z, np.float32),
             _frame_seed(self.seed, frame, 2),
-            p.depth_sigma_a,
-            p.depth_sigma_b,
+            p.stereo_fb,
+            p.disparity_sigma_px,
+            p.disparity_step_px,
             p.min_range_m,
             p.max_range_m,
             p.edge_jump_m,

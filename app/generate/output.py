@@ -98,7 +98,7 @@ class SequenceOutput:
         t_ns: int,
         *,
         jpeg: bytes,
-        depth_m: np.ndarray,
+        depth_m: np.ndarray | None,
         gt_box: dict[str, Any],
         gt_object: dict[str, Any],
         transforms: list[Transform],
@@ -110,8 +110,9 @@ class SequenceOutput:
         fid = self.camera.frame_id
         w.write_compressed_image(TOPIC_COLOR, t_ns, jpeg, frame_id=fid, format="jpeg")
         w.write_camera_info(TOPIC_COLOR_INFO, t_ns, self.camera)
-        w.write_depth_mm(TOPIC_DEPTH, t_ns, depth_m, frame_id=fid)
-        w.write_camera_info(TOPIC_DEPTH_INFO, t_ns, self.camera)
+        if depth_m is not None:
+            w.write_depth_mm(TOPIC_DEPTH, t_ns, depth_m, frame_id=fid)
+            w.write_camera_info(TOPIC_DEPTH_INFO, t_ns, self.camera)
         w.write_tf(TOPIC_TF, t_ns, transforms)
         if joints is not None:
             w.write_joint_state(TOPIC_JOINTS, t_ns, joints)

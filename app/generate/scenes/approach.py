@@ -18,6 +18,7 @@ import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -28,6 +29,7 @@ from app.generate.noise import Sensor, SensorParams, blur_entity, blur_frame
 from app.generate.objects import APPROACH_OBJECTS, make_object
 from app.generate.output import T0_NS, SequenceOutput, gt_box_from_mask, quat_xyzw, transform
 from app.generate.people import (
+    BodyPose,
     blazepose_points,
     hand_frame,
     person_primitives,
@@ -35,10 +37,10 @@ from app.generate.people import (
     rot_z,
     sample_participant,
 )
-from app.generate.renderer import ENTITY_OBJECT, ENTITY_PERSON, ENTITY_ROBOT, Primitive, Renderer
+from app.generate.renderer import ENTITY_OBJECT, ENTITY_PERSON, ENTITY_ROBOT, Layer, Primitive, Renderer
 from app.generate.scenes.room import make_room
 from pipelines.common.errors import HandoverStudioError
-from pipelines.common.types import JointState
+from pipelines.common.types import CameraModel, JointState, Transform
 
 log = logging.getLogger(__name__)
 
@@ -251,6 +253,210 @@ def _gripper_primitives(T_world_cam: np.ndarray) -> list[Primitive]:
     return out
 
 
+@dataclass
+class RenderedFrame:
+    """One rendered frame with everything a recording stores about it."""
+
+    t_ns: int
+    rgb: np.ndarray
+    depth_m: np.ndarray
+    layer: Layer
+    gt_box: dict[str, Any]
+    gt_object: dict[str, Any]
+    keypoints: dict[str, Any]
+    joints: JointState
+    transforms: list[Transform]
+
+
+class ApproachScene:
+    """A planned approach (trajectories and arm IK done up front); :meth:`render` draws any frame."""
+
+    def __init__(self, scenario: str = "simple", seed: int = 0, config: ApproachConfig | None = None) -> None:
+        import cv2
+
+        from robots.kinematics import ArmKinematics
+        from robots.profiles import get_profile
+        from robots.urdf import T_base_camera
+
+        cv2.setNumThreads(1)
+        if scenario not in SCENARIOS:
+            raise HandoverStudioError(
+                f"unknown approach scenario {scenario!r}; valid: {', '.join(SCENARIOS)}"
+            )
+        cfg = ApproachConfig(**{**(config or ApproachConfig()).__dict__, "scenario": scenario})
+        if cfg.seconds <= 0:
+            raise HandoverStudioError(f"approach: --seconds must be positive, got {cfg.seconds}")
+        if cfg.object_name is not None and cfg.object_name not in APPROACH_OBJECTS:
+            raise HandoverStudioError(
+                f"approach: unknown object {cfg.object_name!r}; valid: {', '.join(APPROACH_OBJECTS)}"
+            )
+        self.cfg, self.scenario, self.seed = cfg, scenario, seed
+        rng = np.random.default_rng([seed, SCENARIOS.index(scenario)])
+        self.participant = sample_participant(rng, int(rng.integers(0, 100)))
+        self.object_name = cfg.object_name or str(APPROACH_OBJECTS[int(rng.integers(len(APPROACH_OBJECTS)))])
+        self.obj = make_object(self.object_name, rng)
+        palm_obj, self.R_hand_obj = _grasp(scenario, self.obj.size_m, rng)
+        self.plan = plan = plan_approach(cfg, rng, self.participant.height_m, palm_obj)
+        self.n = n = len(plan.t_s)
+        self.room, light = make_room(rng, x_min=-cfg.start_distance_m[1] - 1.6, x_max=1.7)
+        self.camera = pinhole_camera(
+            cfg.width, cfg.height, cfg.hfov_deg, frame_id="camera_color_optical_frame"
+        )
+        s = cfg.background_scale
+        self.renderer = Renderer(self.camera, light=light)
+        self.bg_renderer = Renderer(
+            pinhole_camera(cfg.width // s, cfg.height // s, cfg.hfov_deg, frame_id="bg"), light=light
+        )
+        self.sensor = Sensor(cfg.width, cfg.height, seed, cfg.sensor)
+        self._kp_seed = [seed, SCENARIOS.index(scenario), 7]
+
+        # the arm: one IK batch for the camera poses of the reach; the camera then follows FK exactly
+        self.profile = profile = get_profile(PROFILE)
+        arm = ArmKinematics(profile, "arm")
+        q_home = dict(zip(arm.joint_names, arm.home, strict=True))
+        self.T_cam_ee = T_cam_ee = np.linalg.inv(T_base_camera(profile, q_home)) @ arm.fk(arm.home)
+        T_wc_goal = np.tile(np.eye(4), (n, 1, 1))
+        for k in range(n):
+            T_wc_goal[k, :3, :3] = _look_rotation(plan.look_at[k] - plan.cam_target[k])
+            T_wc_goal[k, :3, 3] = plan.cam_target[k]
+        T_be_goal = np.linalg.inv(plan.T_world_base) @ T_wc_goal @ T_cam_ee
+        k0 = int(np.flatnonzero(~plan.reaching)[0]) if (~plan.reaching).any() else 0
+        q_carry, _ = arm.ik(
+            T_be_goal[k0, :3, 3],
+            arm.home,
+            target_rotation=T_be_goal[k0, :3, :3],
+            tol_m=0.005,
+            tol_rad=0.05,
+            restarts=8,
+        )
+        self.Q = np.tile(q_carry, (n, 1))
+        reach = np.flatnonzero(plan.reaching)
+        if len(reach):
+            Qr, _ = arm.ik_batch(
+                T_be_goal[reach, :3, 3],
+                q_carry,
+                target_rotations=T_be_goal[reach, :3, :3],
+                tol_m=0.003,
+                tol_rad=0.03,
+                restarts=2,
+                max_iterations=30,
+            )
+            self.Q[reach] = Qr
+        self.T_be = arm.fk_batch(self.Q)
+        self.T_world_cam = plan.T_world_base @ self.T_be @ np.linalg.inv(T_cam_ee)
+        self.leg_names = [f"{leg}_{j}" for leg in ("LF", "RF", "LH", "RH") for j in ("HAA", "HFE", "KFE")]
+        self.joint_names = tuple(self.leg_names) + tuple(arm.joint_names)
+
+    def metadata(self) -> dict[str, str]:
+        cfg, plan = self.cfg, self.plan
+        speed = np.linalg.norm(np.diff(plan.p_obj, axis=0), axis=1) * cfg.fps if self.n > 1 else np.zeros(1)
+        return {
+            "family": "approach",
+            "scenario": self.scenario,
+            "object": self.object_name,
+            "seed": str(self.seed),
+            "seconds": f"{cfg.seconds:g}",
+            "fps": f"{cfg.fps:g}",
+            "start_distance_m": f"{-plan.T_world_base[0, 0, 3]:.3f}",
+            "peak_object_speed_mps": f"{float(np.max(speed)):.3f}",
+            "adversarial_frame": str(plan.adversarial_frame),
+            "robot_profile": PROFILE,
+            **self.participant.as_metadata(),
+        }
+
+    def _pose(self, k: int) -> BodyPose:
+        left_palm = np.array([0.02, -0.2, 0.5 * self.participant.height_m])  # the free arm hangs
+        targets = {
+            "right": (self.plan.palm[k], self.plan.R_obj[k] @ self.R_hand_obj),
+            "left": (
+                rot_z(math.pi) @ left_palm,
+                hand_frame(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0])),
+            ),
+        }
+        return pose_person(self.participant, np.zeros(3), math.pi, targets, head_pitch_rad=0.1)
+
+    def _background(self, Tcw: np.ndarray) -> Layer:
+        import cv2
+
+        cfg = self.cfg
+        small = self.bg_renderer.render(self.room, Tcw)
+        bg = self.renderer.empty_layer()
+        size = (cfg.width, cfg.height)
+        bg.color[:] = cv2.resize(small.color, size, interpolation=cv2.INTER_LINEAR)
+        bg.depth[:] = cv2.resize(small.depth, size, interpolation=cv2.INTER_NEAREST)
+        far = np.where(np.isfinite(small.dist), small.dist, 1e6).astype(np.float32)
+        bg.dist[:] = cv2.resize(far, size, interpolation=cv2.INTER_NEAREST)
+        return bg
+
+    def render(self, k: int) -> RenderedFrame:
+        """Frame ``k``: render, blur by the image motion since frame ``k - 1``, add sensor noise."""
+        cfg, plan, cam = self.cfg, self.plan, self.camera
+        Twc = self.T_world_cam[k]
+        Tcw = np.linalg.inv(Twc)
+        Tcw_prev = np.linalg.inv(self.T_world_cam[max(0, k - 1)])
+        pose = self._pose(k)
+        p_obj = plan.p_obj[k]
+        prims = (
+            person_primitives(self.participant, pose)
+            + self.obj.primitives(plan.R_obj[k], p_obj)
+            + _gripper_primitives(Twc)
+        )
+        bg = self._background(Tcw)
+        exp = cfg.sensor.exposure_fraction
+        # camera-motion blur of the background: image motion of the scene point 3 m ahead
+        ahead = Twc[:3, :3] @ np.array([0.0, 0.0, 3.0]) + Twc[:3, 3]
+        dv = _image_motion(cam, Tcw, Tcw_prev, ahead, ahead) * exp
+        bg.color[:] = blur_frame(bg.color, float(dv[0]), float(dv[1]))
+        layer = self.renderer.render(prims, Tcw, bg, silhouette_entities=(ENTITY_OBJECT,))
+        # entity blur: image motion of the entity's centre (its own motion and the camera's)
+        pose_prev = self._pose(max(0, k - 1))
+        for ent, now, before in (
+            (ENTITY_OBJECT, p_obj, plan.p_obj[max(0, k - 1)]),
+            (ENTITY_PERSON, pose.joints["chest"], pose_prev.joints["chest"]),
+        ):
+            dv = _image_motion(cam, Tcw, Tcw_prev, now, before) * exp
+            blur_entity(layer.color, layer.entity == ent, bg.color, float(dv[0]), float(dv[1]))
+        rgb = self.sensor.color(layer.color, k)
+        depth = self.sensor.depth(layer.depth, k)
+        box = gt_box_from_mask(layer.entity == ENTITY_OBJECT, layer.silhouettes[ENTITY_OBJECT])
+        p_cam = Tcw[:3, :3] @ p_obj + Tcw[:3, 3]
+        gt_obj = {
+            "frame_id": cam.frame_id,
+            "position_m": [round(float(v), 5) for v in p_cam],
+            "rotation_xyzw": [round(float(v), 6) for v in quat_xyzw(Tcw[:3, :3] @ plan.R_obj[k])],
+            "size_m": [round(float(v), 4) for v in self.obj.size_m],
+            "name": self.object_name,
+            "position_world_m": [round(float(v), 5) for v in p_obj],
+        }
+        truth = true_keypoints(cam, layer, blazepose_points(self.participant, pose), Tcw)
+        kp = noisy_keypoints(
+            truth, np.random.default_rng([*self._kp_seed, k]), object_center_px=box_centre(box)
+        )
+        legs = _leg_joints(dict(self.profile.reference_q), float(plan.gait[k]), float(plan.phase[k]))
+        q = np.array([legs[j] for j in self.leg_names] + list(self.Q[k]))
+        T_base_cam = self.T_be[k] @ np.linalg.inv(self.T_cam_ee)
+        tfs = [transform("world", "base", plan.T_world_base[k]), transform("base", cam.frame_id, T_base_cam)]
+        t_ns = T0_NS + int(round(plan.t_s[k] * 1e9))
+        return RenderedFrame(t_ns, rgb, depth, layer, box, gt_obj, kp, JointState(self.joint_names, q), tfs)
+
+
+def _image_motion(
+    cam: CameraModel, Tcw: np.ndarray, Tcw_prev: np.ndarray, p_now: np.ndarray, p_before: np.ndarray
+) -> np.ndarray:
+    """Pixels a world point moved between the previous and this frame (zero when it cannot be seen)."""
+    a = project_points(cam, (Tcw[:3, :3] @ p_now + Tcw[:3, 3])[None])[0]
+    b = project_points(cam, (Tcw_prev[:3, :3] @ p_before + Tcw_prev[:3, 3])[None])[0]
+    d = a - b
+    return d if np.all(np.isfinite(d)) else np.zeros(2)
+
+
+def box_centre(box: dict[str, Any]) -> np.ndarray | None:
+    if box["absent"]:
+        return None
+    x, y, w, h = box["box_xywh"]
+    return np.array([x + w / 2, y + h / 2])
+
+
 def generate_approach(
     out: str | Path,
     *,
@@ -261,187 +467,25 @@ def generate_approach(
     config: ApproachConfig | None = None,
 ) -> Path:
     """Render one approach recording to ``out`` (``NAME.mcap``, plus ``NAME.gt/``); returns the path."""
-    import cv2
-
-    from robots.kinematics import ArmKinematics
-    from robots.profiles import get_profile
-    from robots.urdf import T_base_camera
-
-    cv2.setNumThreads(1)
-    if scenario not in SCENARIOS:
-        raise HandoverStudioError(f"unknown approach scenario {scenario!r}; valid: {', '.join(SCENARIOS)}")
-    cfg = config or ApproachConfig()
+    base = config or ApproachConfig()
     cfg = ApproachConfig(
-        **{
-            **cfg.__dict__,
-            "scenario": scenario,
-            "seconds": float(seconds),
-            "object_name": object_name or cfg.object_name,
-        }
+        **{**base.__dict__, "seconds": float(seconds), "object_name": object_name or base.object_name}
     )
-    if cfg.seconds <= 0:
-        raise HandoverStudioError(f"approach: --seconds must be positive, got {cfg.seconds}")
-    if cfg.object_name is not None and cfg.object_name not in APPROACH_OBJECTS:
-        raise HandoverStudioError(
-            f"approach: unknown object {cfg.object_name!r}; valid: {', '.join(APPROACH_OBJECTS)}"
-        )
+    scene = ApproachScene(scenario, seed, cfg)
     out = Path(out)
-    rng = np.random.default_rng([seed, SCENARIOS.index(scenario)])
-    participant = sample_participant(rng, int(rng.integers(0, 100)))
-    obj_name = cfg.object_name or str(APPROACH_OBJECTS[int(rng.integers(len(APPROACH_OBJECTS)))])
-    obj = make_object(obj_name, rng)
-    palm_obj, R_hand_obj = _grasp(scenario, obj.size_m, rng)
-    plan = plan_approach(cfg, rng, participant.height_m, palm_obj)
-    n = len(plan.t_s)
-    p_obj = plan.p_obj
-    room, light = make_room(rng, x_min=-cfg.start_distance_m[1] - 1.6, x_max=1.7)
-    camera = pinhole_camera(cfg.width, cfg.height, cfg.hfov_deg, frame_id="camera_color_optical_frame")
-    bg_camera = pinhole_camera(
-        cfg.width // cfg.background_scale, cfg.height // cfg.background_scale, cfg.hfov_deg, frame_id="bg"
-    )
-    renderer = Renderer(camera, light=light)
-    bg_renderer = Renderer(bg_camera, light=light)
-    sensor = Sensor(cfg.width, cfg.height, seed, cfg.sensor)
-
-    # --- the arm: IK for the camera poses of the reach, one batch --------------------------------------
-    profile = get_profile(PROFILE)
-    arm = ArmKinematics(profile, "arm")
-    q_home = dict(zip(arm.joint_names, arm.home, strict=True))
-    T_cam_ee = np.linalg.inv(T_base_camera(profile, q_home)) @ arm.fk(arm.home)
-    T_wc_goal = np.tile(np.eye(4), (n, 1, 1))
-    for k in range(n):
-        T_wc_goal[k, :3, :3] = _look_rotation(plan.look_at[k] - plan.cam_target[k])
-        T_wc_goal[k, :3, 3] = plan.cam_target[k]
-    T_be_goal = np.linalg.inv(plan.T_world_base) @ T_wc_goal @ T_cam_ee
-    walk_idx = np.flatnonzero(~plan.reaching)
-    q_carry, _ = arm.ik(
-        T_be_goal[walk_idx[0] if len(walk_idx) else 0, :3, 3],
-        arm.home,
-        target_rotation=T_be_goal[walk_idx[0] if len(walk_idx) else 0, :3, :3],
-        tol_m=0.005,
-        tol_rad=0.05,
-        restarts=8,
-    )
-    Q = np.tile(q_carry, (n, 1))
-    reach_idx = np.flatnonzero(plan.reaching)
-    if len(reach_idx):
-        Qr, _ = arm.ik_batch(
-            T_be_goal[reach_idx, :3, 3],
-            q_carry,
-            target_rotations=T_be_goal[reach_idx, :3, :3],
-            tol_m=0.003,
-            tol_rad=0.03,
-            restarts=2,
-            max_iterations=30,
-        )
-        Q[reach_idx] = Qr
-    T_be = arm.fk_batch(Q)
-    T_world_cam = plan.T_world_base @ T_be @ np.linalg.inv(T_cam_ee)  # what the camera really does (FK)
-    leg_names = [f"{leg}_{j}" for leg in ("LF", "RF", "LH", "RH") for j in ("HAA", "HFE", "KFE")]
-    joint_names = tuple(leg_names) + tuple(arm.joint_names)
-
-    # --- render -------------------------------------------------------------------------------------
-    meta = {
-        "family": "approach",
-        "scenario": scenario,
-        "object": obj_name,
-        "seed": str(seed),
-        "seconds": f"{cfg.seconds:g}",
-        "fps": f"{cfg.fps:g}",
-        "start_distance_m": f"{-plan.T_world_base[0, 0, 3]:.3f}",
-        "peak_object_speed_mps": f"{float(np.max(np.linalg.norm(np.diff(p_obj, axis=0), axis=1)) * cfg.fps):.3f}",
-        "adversarial_frame": str(plan.adversarial_frame),
-        "robot_profile": PROFILE,
-        **participant.as_metadata(),
-    }
-    prev_uv: dict[str, np.ndarray] = {}
-    with SequenceOutput(out, camera) as seq:
-        seq.metadata(META_SCENARIO, meta)
-        for k in range(n):
-            t_ns = T0_NS + int(round(plan.t_s[k] * 1e9))
-            Twc = T_world_cam[k]
-            Tcw = np.linalg.inv(Twc)
-            R_palm = plan.R_obj[k] @ R_hand_obj
-            left_palm = np.array([0.02, -0.2, 0.5 * participant.height_m])  # left arm hangs (person faces -x)
-            targets = {
-                "right": (plan.palm[k], R_palm),
-                "left": (
-                    rot_z(math.pi) @ left_palm,
-                    hand_frame(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0])),
-                ),
-            }
-            pose = pose_person(participant, np.zeros(3), math.pi, targets, head_pitch_rad=0.1)
-            prims = (
-                person_primitives(participant, pose)
-                + obj.primitives(plan.R_obj[k], p_obj[k])
-                + _gripper_primitives(Twc)
-            )
-            bg_small = bg_renderer.render(room, Tcw)
-            bg = renderer.empty_layer()
-            bg.color[:] = cv2.resize(bg_small.color, (cfg.width, cfg.height), interpolation=cv2.INTER_LINEAR)
-            bg.depth[:] = cv2.resize(bg_small.depth, (cfg.width, cfg.height), interpolation=cv2.INTER_NEAREST)
-            bg.dist[:] = cv2.resize(
-                np.where(np.isfinite(bg_small.dist), bg_small.dist, 1e6).astype(np.float32),
-                (cfg.width, cfg.height),
-                interpolation=cv2.INTER_NEAREST,
-            )
-            # camera-motion blur of the background: image motion of the scene point at the centre
-            centre_w = Twc[:3, :3] @ np.array([0.0, 0.0, 3.0]) + Twc[:3, 3]
-            uv_c = project_points(camera, (Tcw[:3, :3] @ centre_w + Tcw[:3, 3])[None])[0]
-            if k > 0:
-                Tcw_prev = np.linalg.inv(T_world_cam[k - 1])
-                uv_p = project_points(camera, (Tcw_prev[:3, :3] @ centre_w + Tcw_prev[:3, 3])[None])[0]
-                dv = (uv_c - uv_p) * cfg.sensor.exposure_fraction
-                bg.color[:] = blur_frame(bg.color, float(dv[0]), float(dv[1]))
-            behind = bg.color.copy()
-            layer = renderer.render(prims, Tcw, bg, silhouette_entities=(ENTITY_OBJECT,))
-            # entity motion blur: image-space motion of each entity's centre since the previous frame
-            for name, ent, pw in (
-                ("object", ENTITY_OBJECT, p_obj[k]),
-                ("person", ENTITY_PERSON, pose.joints["chest"]),
-            ):
-                uv = project_points(camera, (Tcw[:3, :3] @ pw + Tcw[:3, 3])[None])[0]
-                if name in prev_uv and np.all(np.isfinite(uv)):
-                    dv = (uv - prev_uv[name]) * cfg.sensor.exposure_fraction
-                    blur_entity(layer.color, layer.entity == ent, behind, float(dv[0]), float(dv[1]))
-                prev_uv[name] = uv
-            rgb = sensor.color(layer.color, k)
-            depth = sensor.depth(layer.depth, k)
-            box = gt_box_from_mask(layer.entity == ENTITY_OBJECT, layer.silhouettes[ENTITY_OBJECT])
-            p_cam = Tcw[:3, :3] @ p_obj[k] + Tcw[:3, 3]
-            gt_obj = {
-                "frame_id": camera.frame_id,
-                "position_m": [round(float(v), 5) for v in p_cam],
-                "rotation_xyzw": [round(float(v), 6) for v in quat_xyzw(Tcw[:3, :3] @ plan.R_obj[k])],
-                "size_m": [round(float(v), 4) for v in obj.size_m],
-                "name": obj_name,
-                "position_world_m": [round(float(v), 5) for v in p_obj[k]],
-            }
-            truth = true_keypoints(camera, layer, blazepose_points(participant, pose), Tcw)
-            centre = (
-                None
-                if box["absent"]
-                else np.array(
-                    [box["box_xywh"][0] + box["box_xywh"][2] / 2, box["box_xywh"][1] + box["box_xywh"][3] / 2]
-                )
-            )
-            kp = noisy_keypoints(truth, rng, object_center_px=centre)
-            legs = _leg_joints(dict(profile.reference_q), float(plan.gait[k]), float(plan.phase[k]))
-            q = np.array([legs[j] for j in leg_names] + list(Q[k]))
-            T_base_cam = T_be[k] @ np.linalg.inv(T_cam_ee)
-            tfs = [
-                transform("world", "base", plan.T_world_base[k]),
-                transform("base", camera.frame_id, T_base_cam),
-            ]
+    with SequenceOutput(out, scene.camera) as seq:
+        seq.metadata(META_SCENARIO, scene.metadata())
+        for k in range(scene.n):
+            fr = scene.render(k)
             seq.frame(
-                t_ns,
-                jpeg=sensor.jpeg(rgb),
-                depth_m=depth,
-                gt_box=box,
-                gt_object=gt_obj,
-                transforms=tfs,
-                joints=JointState(joint_names, q),
-                keypoints=kp,
+                fr.t_ns,
+                jpeg=scene.sensor.jpeg(fr.rgb),
+                depth_m=fr.depth_m,
+                gt_box=fr.gt_box,
+                gt_object=fr.gt_object,
+                transforms=fr.transforms,
+                joints=fr.joints,
+                keypoints=fr.keypoints,
             )
-    log.info("wrote %s (%d frames, %s, %s)", out, n, scenario, obj_name)
+    log.info("wrote %s (%d frames, %s, %s)", out, scene.n, scenario, scene.object_name)
     return out

@@ -1,0 +1,42 @@
+"""``handover-studio bench-generate``: generator frames/s at 640x480 on one core, and the full grid's time."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "bench-generate",
+        help="measure generator frames/s at 640x480 (one core) and project the 15-participant grid",
+        description="Render, add sensor noise, JPEG-encode and write N frames of the grid (fisheye, with and "
+        "without depth) and of an approach (RGB-D, moving camera) on one pinned core; print frames/s and the "
+        "projected time of the full 15-participant grid (target: >= 20 frames/s, < 10 minutes).",
+    )
+    p.add_argument("--frames", type=int, default=120, help="frames per measurement (default 120)")
+    p.add_argument("--no-pin", action="store_true", help="do not pin the process to one CPU")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.generate.bench import bench_generate
+
+    r = bench_generate(args.frames, pin=not args.no_pin)
+    if args.json:
+        print(json.dumps(r))
+        return 0
+    print(f"pinned to cpu {r['cpu']}" if r["cpu"] is not None else "not pinned")
+    print(
+        f"grid (fisheye RGB, the default)      {r['grid_fps']:6.1f} frames/s  (setup {r['grid_setup_s']:.1f} s per participant)"
+    )
+    print(f"grid with depth                      {r['grid_with_depth_fps']:6.1f} frames/s")
+    print(
+        f"approach (RGB-D, moving camera)      {r['approach_with_depth_fps']:6.1f} frames/s  (setup {r['approach_setup_s']:.1f} s)"
+    )
+    print(
+        f"15-participant grid, projected       {r['grid_15_projected_min']:6.1f} min  (with depth {r['grid_15_with_depth_projected_min']:.1f} min; target < 10)"
+    )
+    return 0
