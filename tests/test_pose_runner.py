@@ -133,7 +133,7 @@ def test_missing_default_model_is_an_error_in_strict_mode(
 def test_pipeline_undoes_the_fisheye() -> None:
     """The scene seen through a fisheye: keypoints in fisheye pixels, outputs back in fisheye pixels."""
     cam = fisheye_camera(W, H, 120.0)
-    und = Undistorter(cam)
+    und = Undistorter(cam, balance=PoseConfig().balance, fov_scale=PoseConfig().fov_scale)
     assert und.camera_out.K[0, 0] > 0
     # render the fisheye image: each fisheye pixel samples the rectified scene where it lands
     jj, ii = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))

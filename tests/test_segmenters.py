@@ -35,15 +35,28 @@ def _best_iou(masks: np.ndarray, target: np.ndarray) -> float:
 
 def test_default_finds_the_objects_and_drops_background() -> None:
     rgb, _ = _scene()
-    seg = SEGMENTERS.create("default")
-    s = seg(rgb)
-    assert s.image_shape == (240, 320) and s.shape == (192, 256) and s.scale == pytest.approx(0.8)
+    s = SEGMENTERS.create("default")(rgb)
+    assert s.image_shape == (240, 320) and s.shape == (120, 160) and s.scale == pytest.approx(0.5)
+    s = SEGMENTERS.create("default", work_width=320)(rgb)  # full resolution: exact edges
+    assert s.shape == (240, 320) and s.scale == 1.0
     red = np.zeros((240, 320), bool)
     red[120:170, 140:180] = True
-    red_small = cv2.resize(red.astype(np.uint8), (256, 192), interpolation=cv2.INTER_NEAREST).astype(bool)
-    assert _best_iou(s.masks, red_small) > 0.7  # edges blur at the working scale
-    wall = np.ones((192, 256), bool)
-    assert _best_iou(s.masks, wall) < 0.3  # the wall touches every border: not a candidate
+    assert _best_iou(s.masks, red) > 0.8
+    assert (
+        _best_iou(s.masks, np.ones((240, 320), bool)) < 0.3
+    )  # the wall touches every border: not a candidate
+
+
+def test_border_rule_only_counts_image_borders() -> None:
+    rgb = np.full((120, 160, 3), 200, np.uint8)
+    rgb[60:, 40:120] = (200, 40, 30)  # touches the bottom edge only
+    rgb[:, :20] = (30, 30, 30)  # a strip touching top, bottom and left
+    seg = SEGMENTERS.create("default", work_width=160)
+    strip = np.zeros((120, 160), bool)
+    strip[:, :20] = True
+    assert _best_iou(seg(rgb).masks, strip) < 0.5  # 3 image borders: background
+    # the same pixels as a crop whose top/left sides are inside the image: a candidate
+    assert _best_iou(seg(rgb, image_borders=(False, True, False, True)).masks, strip) > 0.8
 
 
 def test_depth_channel_splits_same_colour_regions() -> None:
@@ -51,7 +64,7 @@ def test_depth_channel_splits_same_colour_regions() -> None:
     depth = np.full((240, 320), 3.0, np.float32)
     depth[80:160, 100:200] = 1.0  # same colour, nearer: only depth tells it apart
     seg = SEGMENTERS.create("default")
-    target = cv2.resize((depth < 2).astype(np.uint8), (256, 192), interpolation=cv2.INTER_NEAREST).astype(
+    target = cv2.resize((depth < 2).astype(np.uint8), (160, 120), interpolation=cv2.INTER_NEAREST).astype(
         bool
     )
     assert len(seg(rgb)) == 0

@@ -55,14 +55,25 @@ def gt_degrees(frame: Frame, joint_names: tuple[str, ...]) -> np.ndarray:
     return out
 
 
-def scenario_attrs(metadata: dict[str, dict[str, str]], frame: Frame | None = None) -> dict[str, str]:
-    """participant/pose/object/height/depth from the recording's scenario metadata (or a per-frame topic)."""
+def scenario_attrs(metadata: dict[str, dict[str, str]], frame_index: int) -> dict[str, str]:
+    """participant/pose/object/height/depth of one frame from the recording's scenario metadata.
+
+    Grid recordings hold one participant and a ``variations`` JSON list (pose, object, height, depth of
+    each variation) with ``frames_per_variation`` consecutive frames each; other recordings may carry the
+    attributes directly.
+    """
     meta = dict(metadata.get(META_SCENARIO, {}))
-    if frame is not None:
-        per_frame = frame.extras.get("scenario")
-        if isinstance(per_frame, dict):
-            meta.update({k: str(v) for k, v in per_frame.items()})
-    return {k: str(meta.get(k, "")) for k in ATTRIBUTES}
+    out = {k: str(meta.get(k, "")) for k in ATTRIBUTES}
+    variations = meta.get("variations")
+    if variations:
+        try:
+            table = json.loads(variations)
+            per = max(1, int(meta.get("frames_per_variation", "1")))
+            v = table[min(frame_index // per, len(table) - 1)]
+            out.update({k: str(v[k]) for k in ATTRIBUTES if k in v})
+        except (ValueError, KeyError, IndexError, TypeError) as e:
+            raise HandoverStudioError(f"{META_SCENARIO} metadata has unreadable variations: {e}") from e
+    return out
 
 
 def cache_key(path: Path, config: PoseConfig) -> str:
@@ -116,7 +127,7 @@ def run_recording(
             r = pipeline.step(frame)
             results.append(r)
             gts.append(gt_degrees(frame, joint_names))
-            attrs.append(scenario_attrs(rec.metadata, frame))
+            attrs.append(scenario_attrs(rec.metadata, i))
             if on_result is not None:
                 on_result(r)
     return results, gts, attrs

@@ -71,7 +71,7 @@ class PoseConfig:
     segmenter_weights: str | None = None  # weights path for fastsam
     tolerance: float = 0.05  # eq. (3) tolerance as a fraction of the rectified image width
     min_confidence: float = 0.3  # a keypoint below this confidence counts as not found
-    min_found: int = 6  # frames with fewer of the 8 required keypoints found are filtered
+    min_found: int = 4  # frames with fewer of the 8 required keypoints found (or no shoulders) are filtered
     chest_side: str = "mean"  # eq. (11) pairing: left, right or mean
     max_person_iou: float = 0.5  # a segment with a larger IoU with the torso / arms is the person
     max_person_share: float = 0.6  # ... or with more of it inside the person region
@@ -86,7 +86,7 @@ class PoseConfig:
     refine: bool = True  # the segmenter's refinement (GrabCut for default) of the chosen mask
     defisheye: bool = True
     balance: float = 0.0  # de-fisheye balance (0: valid pixels only, 1: whole fisheye view)
-    fov_scale: float = 1.0
+    fov_scale: float = 0.6  # < 1 zooms in: the person, not the periphery, gets the pixels
     static_image_mode: bool = False  # mediapipe: detect on every frame instead of tracking
 
     @property
@@ -311,7 +311,8 @@ class PosePipeline:
             person_roi = None
             if person is not None and person.shape == (h, w):
                 person_roi = person[y0:y1, x0:x1] > 0.5
-            segs = self.segmenter(roi_rgb, depth_m=roi_depth, person_mask=person_roi)
+            borders = (y0 == 0, y1 == h, x0 == 0, x1 == w)
+            segs = self.segmenter(roi_rgb, depth_m=roi_depth, person_mask=person_roi, image_borders=borders)
             t = tick("segmentation", t)
             shape = segs.shape
             roi_pts = {k: v - off for k, v in pts.items()}

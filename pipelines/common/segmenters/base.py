@@ -29,10 +29,19 @@ class SegmentSet:
 
 
 class Segmenter(Protocol):
-    """``__call__`` proposes segments; ``refine`` (optional work, may return its input) cleans the chosen one."""
+    """``__call__`` proposes segments; ``refine`` (optional work, may return its input) cleans the chosen one.
+
+    ``rgb`` may be a crop of the frame; ``image_borders`` says which of its sides (top, bottom, left,
+    right) are borders of the whole image, for rules that treat border-touching regions as background.
+    """
 
     def __call__(
-        self, rgb: np.ndarray, *, depth_m: np.ndarray | None = None, person_mask: np.ndarray | None = None
+        self,
+        rgb: np.ndarray,
+        *,
+        depth_m: np.ndarray | None = None,
+        person_mask: np.ndarray | None = None,
+        image_borders: tuple[bool, bool, bool, bool] = (True, True, True, True),
     ) -> SegmentSet: ...
 
     def refine(self, rgb: np.ndarray, mask: np.ndarray) -> np.ndarray: ...

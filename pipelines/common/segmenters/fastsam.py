@@ -37,7 +37,12 @@ class FastSAMSegmenter:
         self.imgsz, self.conf, self.iou = imgsz, conf, iou
 
     def __call__(
-        self, rgb: np.ndarray, *, depth_m: np.ndarray | None = None, person_mask: np.ndarray | None = None
+        self,
+        rgb: np.ndarray,
+        *,
+        depth_m: np.ndarray | None = None,
+        person_mask: np.ndarray | None = None,
+        image_borders: tuple[bool, bool, bool, bool] = (True, True, True, True),
     ) -> SegmentSet:
         h, w = rgb.shape[:2]
         results = self._model(

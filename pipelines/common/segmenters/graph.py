@@ -3,8 +3,7 @@
 Felzenszwalb graph-based regions (OpenCV ``ximgproc``) on a downscaled, lightly blurred image; when the
 frame has depth, depth discontinuities are cut into the regions (a same-coloured object in front of a
 same-coloured wall still comes apart); large background
-regions (touching two or more image borders or covering a large share of the image) and specks are
-dropped. ``refine`` grows the chosen region into the whole object with a few GrabCut iterations on a crop
+regions (touching two or more image borders or covering over half of the input) and specks are dropped. ``refine`` grows the chosen region into the whole object with a few GrabCut iterations on a crop
 around it (graph regions over-segment shiny or two-tone objects).
 """
 
@@ -27,7 +26,7 @@ class GraphSegmenter:
         k: float = 150.0,
         min_size: int = 30,
         min_area_frac: float = 0.0015,
-        max_area_frac: float = 0.25,
+        max_area_frac: float = 0.5,
         depth_step_m: float = 0.05,
         depth_step_rel: float = 0.03,
         grabcut_iters: int = 2,
@@ -43,7 +42,12 @@ class GraphSegmenter:
         self._gs = cv2.ximgproc.segmentation.createGraphSegmentation(sigma, k, min_size)
 
     def __call__(
-        self, rgb: np.ndarray, *, depth_m: np.ndarray | None = None, person_mask: np.ndarray | None = None
+        self,
+        rgb: np.ndarray,
+        *,
+        depth_m: np.ndarray | None = None,
+        person_mask: np.ndarray | None = None,
+        image_borders: tuple[bool, bool, bool, bool] = (True, True, True, True),
     ) -> SegmentSet:
         h, w = rgb.shape[:2]
         scale = min(1.0, self.work_width / float(w))
@@ -54,7 +58,7 @@ class GraphSegmenter:
         if depth_m is not None and depth_m.shape[:2] == (h, w):
             d = cv2.resize(depth_m.astype(np.float32), (ws, hs), interpolation=cv2.INTER_NEAREST)
             labels = self._cut_depth_edges(labels, d)
-        return SegmentSet(self._candidates(labels), scale, (h, w))
+        return SegmentSet(self._candidates(labels, image_borders), scale, (h, w))
 
     def _cut_depth_edges(self, labels: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """Split regions along depth steps: components of "same region, no depth step" (4-connected)."""
@@ -74,13 +78,15 @@ class GraphSegmenter:
             comp[seam] = filled[seam]
         return comp
 
-    def _candidates(self, labels: np.ndarray) -> np.ndarray:
+    def _candidates(self, labels: np.ndarray, image_borders: tuple[bool, bool, bool, bool]) -> np.ndarray:
         hs, ws = labels.shape
         n = int(labels.max()) + 1
         area = np.bincount(labels.ravel(), minlength=n)
         borders = np.zeros(n, dtype=np.int32)
-        for edge in (labels[0, :], labels[-1, :], labels[:, 0], labels[:, -1]):
-            borders[np.unique(edge)] += 1
+        edges = (labels[0, :], labels[-1, :], labels[:, 0], labels[:, -1])
+        for edge, is_image_border in zip(edges, image_borders, strict=True):
+            if is_image_border:
+                borders[np.unique(edge)] += 1
         total = float(hs * ws)
         keep = (area >= self.min_area_frac * total) & (area <= self.max_area_frac * total) & (borders < 2)
         ids = np.flatnonzero(keep)
