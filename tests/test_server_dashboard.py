@@ -369,3 +369,24 @@ def test_decode_of_jpeg_matches_the_recording(served) -> None:
     # overlays on (GT box) only touch a thin outline; the rest is the frame, JPEG-compressed twice
     diff = np.abs(cv2.GaussianBlur(img, (5, 5), 0).astype(int) - cv2.GaussianBlur(ref, (5, 5), 0).astype(int))
     assert np.median(diff) < 6
+
+
+def test_3d_view_sends_frustum_points_and_cuboid(served) -> None:
+    dash, connect, _ = served
+    c = connect()
+    c.set_value("View", "3D scene")
+    c.wait_for(lambda: c.of_type("CameraFrustumMessage"), what="the camera frustum")
+    c.wait_for(
+        lambda: [m for m in c.of_type("PointCloudMessage") if m["name"] == "/world/camera/points"],
+        what="points",
+    )
+    pts = [m for m in c.of_type("PointCloudMessage") if m["name"] == "/world/camera/points"][-1]
+    xyz = (
+        np.frombuffer(pts["props"]["points"], np.float16).reshape(-1, 3).astype(np.float32)
+    )  # viser sends float16
+    # the test recording's depth is a flat 1.5 m wall: every point at z = 1.5 in the camera frame
+    assert len(xyz) > 1000 and np.allclose(xyz[:, 2], 1.5, atol=0.01)
+    vis = [m for m in c.of_type("SetSceneNodeVisibilityMessage") if m["name"] in ("/world", "/view2d")]
+    assert {"name": "/world", "visible": True} in [{"name": m["name"], "visible": m["visible"]} for m in vis]
+    c.click("Transport", "+1")
+    c.wait_for(lambda: _frame_of(c) == 1)

@@ -39,7 +39,7 @@ C_KEY = (40, 230, 90)  # an operator's keyframe
 C_INTERP = (250, 220, 40)  # interpolated between keys
 C_MACHINE = (255, 140, 0)  # propagated, not yet accepted
 C_OTHER = (150, 150, 150)  # other tracks
-C_RUBBER = (255, 255, 255)
+C_RUBBER = (255, 0, 255)
 HANDLE_PX = 9.0  # handle size in image pixels
 LIFT = -0.002  # plane-local z of the label nodes: a hair in front of the image, towards the camera
 PROPAGATORS = ("fast", "nanotrack", "csrt", "kcf")
@@ -223,6 +223,20 @@ class LabelTab:
                 self.handles[name] = h
         return True
 
+    def _lines(
+        self, attr: str, name: str, segs: np.ndarray, rgb: tuple[int, int, int], thickness: float
+    ) -> None:
+        # Re-created rather than updated: the browser keeps a line node's old colours when only its
+        # point count changes (seen in viser 1.1: a green box drawn white).
+        node = self.client.scene.add_line_segments(
+            f"/view2d/labels/{name}",
+            segs.astype(np.float32),
+            _colors(segs, rgb),
+            thickness=thickness,
+            thickness_units="screen",
+        )
+        setattr(self, attr, node)
+
     def refresh(self, *, force: bool = False) -> None:
         """Draw this frame's boxes (current track with handles, other tracks grey) and the status."""
         rec = self.rec
@@ -249,9 +263,7 @@ class LabelTab:
             if cur is not None and cur.box_xywh is not None and not self.drag:
                 color = C_MACHINE if cur.machine else (C_KEY if cur.keyframe else C_INTERP)
                 segs = self._segments(cur.box_xywh)
-                self.box_node.points = segs
-                self.box_node.colors = _colors(segs, color)
-                self.box_node.visible = True
+                self._lines("box_node", "box", segs, color, 3.0)
                 for name, (px, py) in handle_points(cur.box_xywh).items():
                     self.handles[name].position = tuple(self.pixel_to_local(np.array([[px, py]]))[0])
                     self.handles[name].visible = True
@@ -264,9 +276,7 @@ class LabelTab:
             ]
             if others:
                 segs = np.concatenate([self._segments(b) for b in others])
-                self.others_node.points = segs
-                self.others_node.colors = _colors(segs, C_OTHER)
-                self.others_node.visible = True
+                self._lines("others_node", "others", segs, C_OTHER, 2.0)
             else:
                 self.others_node.visible = False
         if cur is not None and cur.box_xywh is not None:
@@ -503,9 +513,7 @@ class LabelTab:
         if event.phase == "update":
             if box is not None and self.rubber is not None:
                 segs = self._segments(box)
-                self.rubber.points = segs
-                self.rubber.colors = _colors(segs, C_RUBBER)
-                self.rubber.visible = True
+                self._lines("rubber", "rubber", segs, C_RUBBER, 2.0)
             return
         # end
         new = bool(self.drag.get("new"))
@@ -537,8 +545,7 @@ class LabelTab:
             if event.phase == "update":
                 if box is not None:
                     segs = self._segments(box)
-                    self.box_node.points = segs
-                    self.box_node.colors = _colors(segs, C_KEY)
+                    self._lines("box_node", "box", segs, C_KEY, 3.0)
                     for hn, (px, py) in handle_points(box).items():
                         self.handles[hn].position = tuple(self.pixel_to_local(np.array([[px, py]]))[0])
                 return

@@ -1,0 +1,327 @@
+"""The 3D view of one tab: the camera frustum with the current image, the depth point cloud, 3D
+keypoints, the object's cuboid (ground truth and the tracker's) and grasp pose, and the robots.
+
+Everything hangs under ``/world`` (viser's z-up world). The camera pose comes from the recording's
+TF (the chain from the camera's frame up to the root), else from the robot profile's camera link.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import cv2
+import numpy as np
+
+from app.server.scene.robots import RobotPair, profile_for
+from pipelines.common.types import Frame, Transform
+
+if TYPE_CHECKING:
+    import viser
+
+    from app.server.scene.image2d import DisplayImage
+    from app.server.state import AppState, ClientState, SharedRecording
+
+log = logging.getLogger("handover_studio.server.scene3d")
+
+FRUSTUM_IMAGE_WIDTH = 320  # the frustum's image is small: it is seen from afar
+
+
+def _quat_to_R(q_xyzw: np.ndarray) -> np.ndarray:
+    x, y, z, w = (float(v) for v in q_xyzw)
+    n = x * x + y * y + z * z + w * w
+    if n < 1e-12:
+        return np.eye(3)
+    s = 2.0 / n
+    return np.array(
+        [
+            [1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w)],
+            [s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w)],
+            [s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)],
+        ]
+    )
+
+
+def _T(t: Transform) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = _quat_to_R(t.rotation_xyzw)
+    T[:3, 3] = np.asarray(t.translation, dtype=np.float64)
+    return T
+
+
+def T_root_frame(transforms: tuple[Transform, ...], frame_id: str) -> np.ndarray | None:
+    """Pose of ``frame_id`` in the root of its TF tree (``None`` if TF does not name it)."""
+    parent_of = {t.child: t for t in transforms}
+    if frame_id not in parent_of:
+        return None
+    T = np.eye(4)
+    seen = set()
+    f = frame_id
+    while f in parent_of and f not in seen:
+        seen.add(f)
+        t = parent_of[f]
+        T = _T(t) @ T
+        f = t.parent
+    return T
+
+
+def _wxyz(R: np.ndarray) -> np.ndarray:
+    import viser.transforms as vtf
+
+    return vtf.SO3.from_matrix(R).wxyz
+
+
+class Scene3D:
+    """Scene nodes of the 3D view for one tab, updated frame by frame."""
+
+    def __init__(self, client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
+        self.client = client
+        self.app = app
+        self.cs = cs
+        scene = client.scene
+        self.root = scene.add_frame("/world", show_axes=False, visible=False)
+        self.grid = scene.add_grid("/world/grid", width=6.0, height=6.0, cell_size=0.25, section_size=1.0)
+        self.camera_frame = scene.add_frame(
+            "/world/camera", show_axes=True, axes_length=0.1, axes_radius=0.004
+        )
+        self.frustum: Any = None
+        self.points: Any = None
+        self.kp3d: Any = None
+        self.gt_cuboid: Any = None
+        self.trk_cuboid: Any = None
+        self.grasp: Any = None
+        self.robots: RobotPair | None = None
+        self._robot_name: str | None = None
+        self._metadata: Mapping[str, Mapping[str, str]] = {}
+
+    @property
+    def visible(self) -> bool:
+        return bool(self.root.visible)
+
+    @visible.setter
+    def visible(self, value: bool) -> None:
+        self.root.visible = value
+
+    def reset_camera(self) -> None:
+        cam = self.client.camera
+        with self.client.atomic():
+            cam.up_direction = (0.0, 0.0, 1.0)
+            cam.position = (1.9, -1.6, 1.6)
+            cam.look_at = (0.0, 0.5, 0.9)
+
+    def set_recording(self, rec: SharedRecording | None) -> None:
+        self._metadata = dict(getattr(rec.recording, "metadata", {}) or {}) if rec is not None else {}
+        self._robot_name = None
+        if self.robots is not None:
+            self.robots.remove()
+            self.robots = None
+
+    def _ensure_robot(self, frame: Frame) -> None:
+        if self._robot_name is not None:
+            return
+        names = tuple(frame.joints.names) if frame.joints is not None else ()
+        gt = frame.extras.get("gt_joints") if frame.extras else None
+        if not names and gt is not None:
+            names = tuple(gt.names)
+        name = profile_for(self._metadata, names)
+        self._robot_name = name or ""
+        if name:
+            self.robots = RobotPair(self.client, name)
+
+    def camera_pose(self, frame: Frame) -> np.ndarray:
+        cam = frame.camera
+        if cam is not None and cam.frame_id and frame.transforms:
+            T = T_root_frame(frame.transforms, cam.frame_id)
+            if T is not None:
+                return T
+        if self.robots is not None and self.robots.profile is not None:
+            try:
+                from robots.urdf import T_world_camera
+
+                q = frame.joints.as_dict() if frame.joints is not None else None
+                return np.asarray(T_world_camera(self.robots.profile, q), dtype=np.float64)
+            except Exception:
+                pass
+        T = np.eye(4)
+        # no pose known: a camera 1.5 m up, looking along +Y (optical z forward, y down)
+        T[:3, :3] = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
+        T[:3, 3] = (0.0, -1.0, 1.5)
+        return T
+
+    def update(
+        self, frame: Frame, results: dict[str, Any], layers: Mapping[str, bool], disp: DisplayImage | None
+    ) -> None:
+        scene = self.client.scene
+        self._ensure_robot(frame)
+        self.grid.visible = bool(layers.get("grid", True))
+        T_wc = self.camera_pose(frame)
+        self.camera_frame.wxyz = _wxyz(T_wc[:3, :3])
+        self.camera_frame.position = T_wc[:3, 3]
+        cam = frame.camera
+        # frustum + image
+        if cam is not None and layers.get("frustum", True):
+            img = disp.image if disp is not None and disp.image.size else frame.color
+            if img is not None:
+                scale = FRUSTUM_IMAGE_WIDTH / img.shape[1]
+                small = cv2.resize(
+                    img,
+                    (FRUSTUM_IMAGE_WIDTH, max(int(img.shape[0] * scale), 1)),
+                    interpolation=cv2.INTER_AREA,
+                )
+                fov = 2.0 * np.arctan2(cam.height / 2.0, cam.fy)
+                if self.frustum is None:
+                    self.frustum = scene.add_camera_frustum(
+                        "/world/camera/frustum",
+                        fov=float(fov),
+                        aspect=cam.width / cam.height,
+                        scale=0.25,
+                        color=(90, 170, 255),
+                        image=small,
+                        format="jpeg",
+                    )
+                else:
+                    self.frustum.image = small
+                self.frustum.visible = True
+        elif self.frustum is not None:
+            self.frustum.visible = False
+        # depth point cloud, in the camera frame
+        depth_cam = frame.depth_camera or cam
+        if frame.depth_m is not None and depth_cam is not None and layers.get("points", True):
+            try:
+                from pipelines.common.camera import depth_to_points
+
+                colors = None
+                if frame.color is not None and frame.color.shape[:2] == frame.depth_m.shape[:2]:
+                    colors = frame.color
+                pts, cols = depth_to_points(frame.depth_m, depth_cam, stride=4, colors=colors)
+                if cols is None:
+                    cols = np.full((len(pts), 3), 180, np.uint8)
+                self.points = scene.add_point_cloud(
+                    "/world/camera/points", points=pts.astype(np.float32), colors=cols, point_size=0.008
+                )
+            except Exception as e:
+                log.debug("point cloud failed: %s", e)
+        elif self.points is not None:
+            self.points.visible = False
+        # 3D keypoints (camera frame) from the pose pipeline or the recording
+        kp = None
+        pose = results.get("pose")
+        for cand in (
+            getattr(pose, "keypoints_corrected", None),
+            getattr(pose, "keypoints_raw", None),
+            frame.keypoints,
+        ):
+            if cand is not None and getattr(cand, "xyz_m", None) is not None:
+                kp = cand
+                break
+        if kp is not None and layers.get("keypoints3d", True):
+            xyz = np.asarray(kp.xyz_m, dtype=np.float32)
+            ok = np.all(np.isfinite(xyz), axis=1)
+            parent = (
+                "/world/camera" if kp.xyz_frame in ("", "camera", getattr(cam, "frame_id", "")) else "/world"
+            )
+            self.kp3d = scene.add_point_cloud(
+                f"{parent}/keypoints3d",
+                points=xyz[ok],
+                colors=(255, 150, 30),
+                point_size=0.03,
+                point_shape="circle",
+            )
+        elif self.kp3d is not None:
+            self.kp3d.visible = False
+        # object: the ground-truth cuboid and the tracker's, and the grasp pose
+        show_obj = bool(layers.get("object", True))
+        gt = frame.extras.get("gt_object") if frame.extras else None
+        if isinstance(gt, dict) and gt.get("size_m") is not None and show_obj:
+            T_obj = np.eye(4)
+            T_obj[:3, :3] = _quat_to_R(np.asarray(gt.get("rotation_xyzw", (0, 0, 0, 1)), dtype=np.float64))
+            T_obj[:3, 3] = np.asarray(gt.get("position_m", (0, 0, 0)), dtype=np.float64)
+            fid = str(gt.get("frame_id", ""))
+            T_parent = T_root_frame(frame.transforms, fid) if fid else None
+            if fid and fid == getattr(cam, "frame_id", None):
+                T_parent = T_wc
+            T_w = (T_parent if T_parent is not None else np.eye(4)) @ T_obj
+            self.gt_cuboid = scene.add_box(
+                "/world/object_gt",
+                color=(215, 255, 0),
+                dimensions=np.asarray(gt["size_m"], dtype=np.float64).reshape(3),
+                wireframe=True,
+                wxyz=_wxyz(T_w[:3, :3]),
+                position=T_w[:3, 3],
+            )
+        elif self.gt_cuboid is not None:
+            self.gt_cuboid.visible = False
+        trk = results.get("tracker")
+        cub = getattr(trk, "cuboid", None) if trk is not None else None
+        self._draw_tracker_cuboid(cub, T_wc, show_obj)
+        grasp = getattr(trk, "grasp", None) if trk is not None else None
+        self._draw_grasp(grasp, T_wc, show_obj)
+        # robots
+        if self.robots is not None:
+            rec_q: dict[str, float] | None = None
+            if frame.joints is not None:
+                rec_q = frame.joints.as_dict()
+            elif frame.extras and frame.extras.get("gt_joints") is not None:
+                rec_q = frame.extras["gt_joints"].as_dict()
+            pred_q = None
+            jd = getattr(pose, "joints_deg", None) if pose is not None else None
+            if jd:
+                pred_q = {k: float(np.deg2rad(v)) for k, v in dict(jd).items()}
+            try:
+                self.robots.update(rec_q, pred_q, layers)
+            except Exception as e:
+                log.debug("robot update failed: %s", e)
+
+    def _pose_of(self, obj: Any) -> tuple[np.ndarray, np.ndarray] | None:
+        """(position, R) of a tracker cuboid/grasp in the camera frame, from whatever fields it has."""
+        for name in ("T_camera_object", "T_camera_grasp", "T_cam", "pose"):
+            T = getattr(obj, name, None)
+            if T is not None and np.shape(T) == (4, 4):
+                T = np.asarray(T, dtype=np.float64)
+                return T[:3, 3], T[:3, :3]
+        pos = None
+        for name in ("center_m", "position_m", "centre_m"):
+            pos = getattr(obj, name, None)
+            if pos is not None:
+                break
+        if pos is None:
+            return None
+        R = getattr(obj, "rotation", None)
+        if R is None or np.shape(R) != (3, 3):
+            R = np.eye(3)
+        return np.asarray(pos, dtype=np.float64).reshape(3), np.asarray(R, dtype=np.float64)
+
+    def _draw_tracker_cuboid(self, cub: Any, T_wc: np.ndarray, show: bool) -> None:
+        pose = self._pose_of(cub) if cub is not None else None
+        size = getattr(cub, "size_m", None) if cub is not None else None
+        if pose is None or size is None or not show:
+            if self.trk_cuboid is not None:
+                self.trk_cuboid.visible = False
+            return
+        p, R = pose
+        Rw = T_wc[:3, :3] @ R
+        pw = T_wc[:3, :3] @ p + T_wc[:3, 3]
+        self.trk_cuboid = self.client.scene.add_box(
+            "/world/object_tracker",
+            color=(255, 255, 255),
+            dimensions=np.asarray(size, dtype=np.float64).reshape(3),
+            wireframe=True,
+            wxyz=_wxyz(Rw),
+            position=pw,
+        )
+
+    def _draw_grasp(self, grasp: Any, T_wc: np.ndarray, show: bool) -> None:
+        pose = self._pose_of(grasp) if grasp is not None else None
+        if pose is None or not show:
+            if self.grasp is not None:
+                self.grasp.visible = False
+            return
+        p, R = pose
+        self.grasp = self.client.scene.add_frame(
+            "/world/grasp",
+            axes_length=0.12,
+            axes_radius=0.006,
+            wxyz=_wxyz(T_wc[:3, :3] @ R),
+            position=T_wc[:3, :3] @ p + T_wc[:3, 3],
+        )
