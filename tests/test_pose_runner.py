@@ -99,7 +99,7 @@ def test_pipeline_on_pinhole_scene(tmp_path: Path) -> None:
 
 
 def test_elbow_correction_fires_on_a_misdetected_elbow() -> None:
-    pts = dict(PTS, left_elbow=(352, 298))  # elbow detected on the wrist: |d_es - d_ew| >> 0.05 * 640
+    pts = dict(PTS, left_elbow=(352, 298))  # elbow detected on the wrist: |d_es - d_ew| >> 0.1 * 640
     pipe = PosePipeline(PoseConfig(keypoints="topic"), load_model=False)
     r = pipe.step(Frame(index=0, t_ns=0, color=draw_scene(), keypoints=keypoints(pts)))
     assert r.correction_applied == {"left": True, "right": False}

@@ -69,7 +69,7 @@ class PoseConfig:
     keypoint_weights: str | None = None  # weights path for onnx-pose / ultralytics
     segmenter: str = "default"  # segmentation backend: default, fastsam
     segmenter_weights: str | None = None  # weights path for fastsam
-    tolerance: float = 0.05  # eq. (3) tolerance as a fraction of the rectified image width
+    tolerance: float = 0.1  # eq. (3) tolerance as a fraction of the rectified image width
     min_confidence: float = 0.3  # a keypoint below this confidence counts as not found
     min_found: int = 4  # frames with fewer of the 8 required keypoints found (or no shoulders) are filtered
     chest_side: str = "mean"  # eq. (11) pairing: left, right or mean
