@@ -27,6 +27,8 @@ COMMANDS: tuple[str, ...] = (
     "train_pose",
     "bench_pose",
     "generate",
+    "contact_sheet",
+    "bench_generate",
     "robots",
     "bench_geometry",
 )

@@ -41,6 +41,24 @@ def _quiet_urdf_parser() -> Iterator[None]:
             core.on_error = old
 
 
+_TORCH_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _one_torch_thread() -> Iterator[None]:
+    """Run torch on one thread meanwhile: the IK's tensors are tiny, and intra-op threads on a loaded
+    machine made a batched solve ~30x slower (measured 2.5 vs 85 ms a target on 2 busy cores)."""
+    with _TORCH_LOCK:
+        old = torch.get_num_threads()
+        if old != 1:
+            torch.set_num_threads(1)
+        try:
+            yield
+        finally:
+            if old != 1:
+                torch.set_num_threads(old)
+
+
 def _rotation_error(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
     """Angle (rad) of ``R_a^T R_b`` for stacks of rotations ``(..., 3, 3)``."""
     tr = np.einsum("...ij,...ij->...", R_a, R_b)
@@ -107,7 +125,7 @@ class ArmKinematics:
     def fk_batch(self, q: np.ndarray) -> np.ndarray:
         """``(N, 4, 4)`` poses ``T_base_ee`` for joint vectors ``(N, dof)`` (radians / metres)."""
         Q = np.asarray(q, dtype=np.float64).reshape(-1, self.dof)
-        with torch.no_grad():
+        with torch.no_grad(), _one_torch_thread():
             T = self.chain.forward_kinematics(torch.as_tensor(Q)).get_matrix()
             return (self._T_base_root_t @ T).numpy()
 
@@ -210,7 +228,8 @@ class ArmKinematics:
         best_q = Q0.copy()
         best_err = np.full(N, np.inf)
         best_ok = np.zeros(N, dtype=bool)
-        for M, iters, early, stop_converged in stages:
+        # Without a caller's q0 the home pose is no warm start: go straight to the restarts.
+        for M, iters, early, stop_converged in stages[1:] if q0 is None else stages:
             todo = np.nonzero(~best_ok)[0]
             if len(todo) == 0:
                 break
@@ -267,7 +286,7 @@ class ArmKinematics:
         )
         # retry_configs of shape (N * M, dof) hold M starts per target
         solver.num_retries = M
-        with torch.no_grad():
+        with torch.no_grad(), _one_torch_thread():
             sol = solver.solve(pk.Transform3d(matrix=torch.as_tensor(self._T_root_base @ T_base_target)))
         cand = np.clip(sol.solutions.numpy().reshape(N, M, self.dof), self.lower, self.upper)
         T = self.fk_batch(cand.reshape(-1, self.dof)).reshape(N, M, 4, 4)

@@ -243,3 +243,18 @@ def test_bad_profiles(tmp_path: Path) -> None:
     bad.write_text("this is [not toml")
     with pytest.raises(RobotProfileError, match="not a readable TOML"):
         load_profile(bad)
+
+
+def test_robots_cli(capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from app.cli import main
+
+    assert main(["robots"]) == 0
+    assert "dual_arm_humanoid" in capsys.readouterr().out
+    assert main(["robots", "dual_arm_humanoid", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert len(d["predicted_joints"]) == 14
+    assert d["arms"]["left"]["joints"]["arm_left_1_joint"] == [-1.5708, 0.5236]
+    assert main(["robots", "no_such_robot"]) == 2
+    assert "valid: dual_arm_humanoid, legged_manipulator" in capsys.readouterr().err
