@@ -43,10 +43,17 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import os
+
     from app.server.main import Dashboard
     from app.server.state import DashboardError, ServerConfig
 
     folder = Path(args.recordings)
+    models_dir = args.models_dir
+    if models_dir is None and not os.environ.get("HANDOVER_STUDIO_MODELS"):
+        # the project's convention: ../shared/models beside the repository, when it is there
+        shared = Path(__file__).resolve().parents[2].parent / "shared" / "models"
+        models_dir = shared if shared.is_dir() else None
     if not folder.is_dir():
         raise DashboardError(f"{folder}: recordings folder not found")
     config = ServerConfig(
@@ -54,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         host=args.host,
         port=args.port,
         initial_recording=args.initial,
-        models_dir=args.models_dir,
+        models_dir=models_dir,
         overlays_on=args.overlays == "on",
         result_cache_bytes=int(args.result_cache_mb) << 20,
     )

@@ -33,10 +33,10 @@ def results_for(cs: ClientState, index: int) -> tuple[dict[str, Any], list[str]]
     missing: list[str] = []
     for name, w in pipelines_panel.active_workers(cs).items():
         r = w.cached(index)
-        if r is None:
-            missing.append(name)
-        else:
+        if r is not None:
             out[name] = r
+        elif not w.done(index):  # failed frames are not waited for
+            missing.append(name)
     return out, missing
 
 

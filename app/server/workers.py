@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from app.server.state import RecordingKey, ResultCache, SharedRecording
-from pipelines.common.errors import HandoverStudioError, warn_or_raise
+from pipelines.common.errors import HandoverStudioError, MissingDependencyError, warn_or_raise
 from pipelines.common.types import Frame
 
 log = logging.getLogger("handover_studio.server.workers")
@@ -165,8 +165,9 @@ PIPELINES: dict[str, PipelineSpec] = {
         runner="pipelines.fast_tracking.runner:FastTracker",
         config="pipelines.fast_tracking.runner:TrackerConfig",
         choice_sources={
-            "matcher": "pipelines.fast_tracking.matchers:MATCHERS",
+            "matcher": "pipelines.fast_tracking.siamese:MATCHERS",
             "detector": "pipelines.common.detectors:DETECTORS",
+            "keypoints": "pipelines.common.keypoints:KEYPOINT_BACKENDS",
         },
         stateful=True,
         description="Detector, skeleton, optical flow, depth and Siamese boxes fused by a Kalman filter.",
@@ -256,6 +257,10 @@ class PipelineWorker:
         self.dropped = 0
         self.latency: deque[tuple[int, dict[str, float], float]] = deque(maxlen=300)
         self.subscribers: set[int] = set()
+        self.failed: dict[int, str] = {}  # frame -> error; not retried until a re-run
+        self.fatal: str | None = None  # e.g. missing weights: nothing is retried until a re-run
+        self._last_notice_s = -1e9
+        self.suppressed_notices = 0
         self._thread = threading.Thread(target=self._run, name=f"pipeline-{spec.name}", daemon=True)
         self._thread.start()
 
@@ -263,9 +268,13 @@ class PipelineWorker:
     def cached(self, index: int) -> Any | None:
         return self.cache.get(self.key.result_key(index))
 
+    def done(self, index: int) -> bool:
+        """A result, or a failure that will not be retried, exists for ``index``."""
+        return self.fatal is not None or index in self.failed or self.key.result_key(index) in self.cache
+
     def request(self, client_id: int, index: int) -> None:
         """Ask for frame ``index`` for a tab; replaces that tab's previous, not yet started request."""
-        if self.key.result_key(index) in self.cache:
+        if self.done(index):
             return
         with self._cond:
             prev = self._pending.get(client_id)
@@ -279,6 +288,10 @@ class PipelineWorker:
     def rerun(self, client_id: int, index: int) -> None:
         """Forget the cached result of ``index`` and compute it again."""
         self.cache.discard(self.key.result_key(index))
+        self.failed.pop(index, None)
+        if self.fatal is not None:
+            self.fatal = None
+            self.status = "idle"
         self.request(client_id, index)
 
     def busy(self) -> bool:
@@ -341,13 +354,27 @@ class PipelineWorker:
                 self.status = f"error: {e}"
                 detail = f"{self.spec.title} failed on frame {index} of {self.recording.name}: {type(e).__name__}: {e}"
                 self.errors.append(detail)
+                del self.errors[:-100]
+                self.failed[index] = str(e)
+                if len(self.failed) > 10_000:
+                    self.failed.pop(next(iter(self.failed)))
                 log.debug("%s\n%s", detail, traceback.format_exc())
-                if isinstance(e, HandoverStudioError) and "not available" in str(e):
+                if isinstance(e, MissingDependencyError) or (
+                    isinstance(e, HandoverStudioError) and "not available" in str(e)
+                ):
+                    # Missing weights or packages fail every frame the same way: stop until a re-run.
                     self._runner = None
+                    self.fatal = str(e)
+                    self.status = f"error: {e}"
                 try:
                     warn_or_raise(HandoverStudioError(detail))
                 except HandoverStudioError as strict_error:
                     log.error("%s", strict_error)
+                now = time.monotonic()
+                if now - self._last_notice_s < 10.0:  # a pipeline failing every frame: one notice per 10 s
+                    self.suppressed_notices += 1
+                    continue
+                self._last_notice_s = now
                 if self.on_error is not None:
                     try:
                         self.on_error(self, e)

@@ -196,6 +196,8 @@ def update_pipeline_status(app: AppState, cs: ClientState, index: int) -> None:
                 reason = getattr(r, "reason", "")
                 if reason:
                     text += f" · _{reason}_"
+            elif w.fatal is not None or index in w.failed:
+                text = f"⚠️ {(w.fatal or w.failed.get(index, ''))[:200]}"
             elif w.status.startswith("error"):
                 text = f"⚠️ {w.status[:160]}"
             else:
