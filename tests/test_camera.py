@@ -296,4 +296,14 @@ def test_camera_from_ros_bad_input() -> None:
     with pytest.raises(CameraError, match="9 values"):
         camera_from_ros({**base, "k": [1.0, 2.0]})
     with pytest.raises(CameraError, match="coefficients"):
-        camera_from_ros({**base, "k": [1, 0, 1, 0, 1, 1, 0, 0, 1], "d": [0.1, 0.2]})
+        camera_from_ros({**base, "k": [1, 0, 1, 0, 1, 1, 0, 0, 1], "d": [0.1] * 15})
+    with pytest.raises(CameraError, match="4 coefficients"):
+        camera_from_ros(
+            {**base, "k": [1, 0, 1, 0, 1, 1, 0, 0, 1], "distortion_model": "equidistant", "d": [0.1] * 5}
+        )
+    # plumb_bob with fewer coefficients than 5 (D = [] is common): the missing ones are zeros
+    short = camera_from_ros({**base, "k": [500, 0, 320, 0, 500, 240, 0, 0, 1], "d": [0.1, -0.05]})
+    assert short.D.tolist() == [0.1, -0.05, 0.0, 0.0, 0.0]
+    assert (
+        camera_from_ros({**base, "k": [500, 0, 320, 0, 500, 240, 0, 0, 1], "d": []}).D.tolist() == [0.0] * 5
+    )

@@ -100,8 +100,11 @@ def make_camera(
                 raise CameraError(f"equidistant distortion takes 4 coefficients, got {D_arr.size}")
             D_arr = D_arr[:4].copy()
     elif model in RADTAN_MODELS:
-        if D_arr.size < 4 or D_arr.size not in (4, 5, 8, 12, 14):
-            raise CameraError(f"{model} distortion takes 4, 5, 8, 12 or 14 coefficients, got {D_arr.size}")
+        if D_arr.size > 14:
+            raise CameraError(f"{model} distortion takes at most 14 coefficients, got {D_arr.size}")
+        # Missing trailing coefficients are zeros (drivers publish plumb_bob with D = [] or 4 values).
+        full = next(n for n in (5, 8, 12, 14) if n >= D_arr.size)
+        D_arr = np.concatenate([D_arr, np.zeros(full - D_arr.size)])
         if D_arr.size == 14:
             if np.any(D_arr[12:] != 0):
                 raise CameraError("tilted-sensor distortion (D[12:14] != 0) is not supported")
@@ -120,7 +123,11 @@ def make_camera(
 
 def _checked(camera: CameraModel) -> CameraModel:
     """``camera`` with its model name and ``D`` normalised (cheap when already normalised)."""
-    if (
+    if not (
+        isinstance(camera.K, np.ndarray) and camera.K.shape == (3, 3) and isinstance(camera.D, np.ndarray)
+    ):
+        pass
+    elif (
         camera.distortion_model in RADTAN_MODELS
         and camera.D.size in (4, 5, 8, 12)
         or camera.distortion_model in FISHEYE_MODELS
