@@ -133,9 +133,9 @@ def robot_hand_targets(
     for arm, grip in GRIPS[v.pose].items():
         s = SIDE_SIGN[arm]
         local = (
-            np.array([s * (w / 2 + clearance), 0.25 * d, 0.0])
+            np.array([s * (w / 2 + clearance), 0.3 * d, 0.0])
             if grip == "side"
-            else np.array([s * w * 0.25, 0.25 * d, -h / 2 - clearance])
+            else np.array([s * w * 0.25, 0.3 * d, -h / 2 - clearance])
         )
         out[arm] = center + R_WORLD_OBJ @ local
     return out
@@ -151,7 +151,7 @@ def person_palm_targets(
         s = SIDE_SIGN[arm]  # object side of this robot arm
         person_side = "left" if s < 0 else "right"  # facing the robot, the person's left is the robot's right
         if grip == "side":
-            local = np.array([s * (w / 2 + 0.017), -0.25 * d, 0.0])
+            local = np.array([s * (w / 2 + 0.017), -0.3 * d, 0.0])
             R = hand_frame(R_obj @ np.array([0.0, 1.0, -0.35]), R_obj @ np.array([-s, 0.0, 0.0]))
         else:
             local = np.array([s * w * 0.28, -0.22 * d, -h / 2 - 0.017])

@@ -1,0 +1,183 @@
+"""The two scenario families end to end: plans, IK ground truth, written recordings, determinism."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.generate.objects import GRID_OBJECTS, SIZES_M
+from app.generate.scenes.approach import SCENARIOS, ApproachConfig, generate_approach, plan_approach
+from app.generate.scenes.grid import (
+    GRIPS,
+    R_WORLD_OBJ,
+    GridConfig,
+    generate_participant,
+    object_center,
+    person_palm_targets,
+    robot_hand_targets,
+    solve_ground_truth,
+    variations,
+)
+
+SMALL = {"width": 160, "height": 120}
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_approach_plan_follows_the_paper(scenario: str) -> None:
+    cfg = ApproachConfig(scenario=scenario, seconds=8.0)
+    speeds, starts = [], []
+    for seed in range(4):
+        plan = plan_approach(cfg, np.random.default_rng(seed), 1.75, np.array([0.0, 0.0, 0.1]))
+        v = np.linalg.norm(np.diff(plan.p_obj, axis=0), axis=1) * cfg.fps
+        # the adversarial change itself is sudden; the hand-over before it keeps the scenario's speed
+        speeds.append(v[: plan.adversarial_frame].max() if plan.adversarial_frame > 0 else v.max())
+        starts.append(-plan.T_world_base[0, 0, 3])
+        walking = plan.gait > 0.5
+        roll = np.arctan2(plan.T_world_base[:, 2, 1], plan.T_world_base[:, 2, 2])
+        assert np.degrees(np.abs(roll[walking])).max() > 0.5  # trotting shakes the camera
+        assert np.abs(roll[plan.reaching]).max() < 1e-9  # standing still while the arm reaches
+        assert plan.reaching[-1] and not plan.reaching[0]
+        d_end = np.linalg.norm(plan.cam_target[-1] - plan.p_obj[-1])
+        assert d_end < 0.45 < np.linalg.norm(plan.cam_target[0] - plan.p_obj[0])
+        if scenario == "adversarial":
+            assert plan.adversarial_frame > 0
+            k = plan.adversarial_frame
+            assert np.linalg.norm(plan.cam_target[k] - plan.p_obj[k]) < cfg.adversarial_trigger_m + 0.12
+    assert all(1.6 <= s <= 3.1 for s in starts)
+    limit = 1.06 if scenario == "fast" else 0.62
+    assert max(speeds) <= limit * 1.08  # small sway rides on the min-jerk hand-over motion
+    if scenario == "fast":
+        assert min(speeds) > 0.8
+
+
+def test_grid_grasp_is_contact_free_and_mirrors_the_person() -> None:
+    vs = variations()
+    assert len(vs) == 80 and len({(v.pose, v.object, v.height, v.depth) for v in vs}) == 80
+    for v in vs:
+        size = np.asarray(SIZES_M[v.object])
+        c = object_center(v, size)
+        hands = robot_hand_targets(v, size, c, 0.045)
+        palms = person_palm_targets(v, size, R_WORLD_OBJ, c)
+        for arm, p in hands.items():
+            local = R_WORLD_OBJ.T @ (p - c)
+            outside = np.abs(local) - size / 2
+            assert outside.max() >= 0.04  # off the surface: no contact with the object
+            assert local[1] > 0  # on the robot's half of the object
+            assert min(np.linalg.norm(p - q) for q, _ in palms.values()) > 0.1  # away from the person's hands
+            assert (local[2] < -size[2] / 2) == (GRIPS[v.pose][arm] == "down")
+        # the robot's left hand (+y) and the person's right hand are on the same side of the object
+        assert np.sign(hands["left"][1]) == np.sign(palms["right"][0][1])
+
+
+@pytest.mark.slow
+def test_ik_ground_truth_reproduces_the_hand_positions() -> None:
+    from robots.kinematics import ArmKinematics
+    from robots.profiles import get_profile
+
+    profile = get_profile("dual_arm_humanoid")
+    arms = {a: ArmKinematics(profile, a) for a in ("left", "right")}
+    sizes = {n: np.asarray(SIZES_M[n]) for n in GRID_OBJECTS}
+    vs = variations()
+    q, targets, err = solve_ground_truth(arms, vs, sizes, profile.T_world_base, 0.045)
+    for arm in ("left", "right"):
+        reached = arms[arm].fk_batch(q[arm])[:, :3, 3]
+        assert np.linalg.norm(reached - targets[arm], axis=1).max() < 0.01
+        assert np.all(arms[arm].within_limits(q[arm]))
+    # heights and depths show up in the targets (base frame: x forward, z up)
+    z = np.array([t[2] for t in targets["left"]])
+    high = np.array([v.height == "high" for v in vs])
+    assert z[high].mean() > z[~high].mean() + 0.1
+
+
+def _approach(tmp: Path, name: str, seed: int) -> Path:
+    cfg = ApproachConfig(fps=10.0, **SMALL)
+    return generate_approach(tmp / f"{name}.mcap", scenario="occlusion", seed=seed, seconds=0.4, config=cfg)
+
+
+def test_same_seed_gives_identical_bytes(tmp_path: Path) -> None:
+    a = _approach(tmp_path, "a", 3)
+    b = _approach(tmp_path, "b", 3)
+    c = _approach(tmp_path, "c", 4)
+    assert a.read_bytes() == b.read_bytes()
+    for f in ("groundtruth.txt", "absence.label", "cover.label"):
+        assert (a.with_suffix(".gt") / f).read_bytes() == (b.with_suffix(".gt") / f).read_bytes()
+    assert a.read_bytes() != c.read_bytes()
+
+
+def test_approach_recording_opens_with_its_ground_truth(tmp_path: Path) -> None:
+    from app.constants import META_SCENARIO
+    from app.recording.reader import Recording
+
+    path = _approach(tmp_path, "occ", 0)
+    lines = (path.with_suffix(".gt") / "groundtruth.txt").read_text().splitlines()
+    covers = (path.with_suffix(".gt") / "cover.label").read_text().split()
+    with Recording.open(path) as rec:
+        assert len(rec) == 4 == len(lines) == len(covers)
+        assert rec.metadata[META_SCENARIO]["scenario"] == "occlusion"
+        for i in range(len(rec)):
+            fr = rec.frame(i)
+            assert fr.color is not None and fr.color.shape == (120, 160, 3)
+            assert fr.depth_m is not None and fr.depth_m.shape == (120, 160)
+            box = fr.extras["gt_box"]
+            assert [float(v) for v in lines[i].split(",")] == [float(v) for v in box["box_xywh"]]
+            assert int(covers[i]) == box["cover"]
+            obj = fr.extras["gt_object"]
+            assert len(obj["size_m"]) == 3 and obj["frame_id"] == fr.camera.frame_id
+            assert fr.joints is not None and len(fr.joints.names) == 18
+            assert fr.transforms
+
+
+@pytest.mark.slow
+def test_grid_recording_has_joint_ground_truth(tmp_path: Path) -> None:
+    from app.constants import META_SCENARIO
+    from app.recording.reader import Recording
+
+    cfg = GridConfig(frames_per_variation=1, **SMALL)
+    path = generate_participant(tmp_path / "participant_00.mcap", 0, 0, cfg)
+    gt = path.with_suffix(".gt")
+    rows = (gt / "joints.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    assert header[0] == "frame" and len(header) == 15 and len(rows) == 81
+    attrs = (gt / "attributes.csv").read_text().splitlines()
+    assert attrs[1].split(",")[3:] == ["one_side", "suitcase", "low", "near"]
+    with Recording.open(path) as rec:
+        assert len(rec) == 80
+        assert rec.metadata[META_SCENARIO]["family"] == "grid"
+        fr = rec.frame(5)
+        gtj = fr.extras["gt_joints"]
+        assert len(gtj.names) == 14
+        assert np.allclose(np.degrees(gtj.position), [float(v) for v in rows[6].split(",")[1:]], atol=1e-3)
+        assert fr.camera.distortion_model == "equidistant"
+        assert fr.extras["gt_object"]["pose"] == "one_side"
+        kp = fr.keypoints
+        assert kp is None or len(kp.names) == 33
+
+
+def test_generate_command_writes_an_approach(tmp_path: Path) -> None:
+    from app.cli import main
+
+    out = tmp_path / "cli.mcap"
+    rc = main(
+        [
+            "generate",
+            "approach",
+            "--scenario",
+            "fast",
+            "--seconds",
+            "0.2",
+            "--fps",
+            "10",
+            "--width",
+            "160",
+            "--height",
+            "120",
+            "--out",
+            str(out),
+        ]
+    )
+    assert rc == 0 and out.stat().st_size > 0
+    assert len((out.with_suffix(".gt") / "absence.label").read_text().split()) == 2
+    assert math.isfinite(float((out.with_suffix(".gt") / "groundtruth.txt").read_text().split(",")[0]))
