@@ -42,7 +42,7 @@ def test_depth_segmentation_finds_the_object_box() -> None:
     assert out is not None
     assert float(iou(out.box_xywh, np.array(truth, float))) > 0.8
     assert abs(out.distance_m - 0.61) < 0.03
-    assert out.points_m.shape[1] == 3 and len(out.points_m) > 0.8 * 50 * 70
+    assert out.points_m.shape[1] == 3 and len(out.points_m) >= 1500  # subsampled to 2000 at most
     # next frame: the object moved; the ROI (previous box + padding) still holds it
     truth2 = (160, 95, 50, 70)
     out2 = seg.step(_scene(truth2, rng), CAM, np.array([155.0, 92, 50, 70]), 1 / 30)

@@ -55,13 +55,15 @@ def boundary_mask(
     K: np.ndarray,
     offset_xy: tuple[int, int] = (0, 0),
     *,
-    jump_rel: float = 0.04,
-    jump_abs_m: float = 0.015,
+    stride: int = 1,
+    jump_rel: float = 0.02,
+    jump_abs_m: float = 0.01,
     concave_cos: float = 0.9,
 ) -> np.ndarray:
     """Boundary pixels of a depth patch (``HxW`` metres): depth discontinuities and concave edges.
 
-    ``K`` is the pinhole matrix of the full image and ``offset_xy`` the patch's top-left corner in it.
+    ``K`` is the pinhole matrix of the full image, ``offset_xy`` the patch's top-left corner in it and
+    ``stride`` the patch's sampling step (pixel ``(i, j)`` is image pixel ``offset + stride * (j, i)``).
     Invalid depth (0) counts as boundary.
     """
     z = depth_m.astype(np.float32)
@@ -69,8 +71,8 @@ def boundary_mask(
     z = np.where(valid, z, 0).astype(np.float32)
     zf = cv2.medianBlur(z, 5)
     h, w = z.shape
-    u = np.arange(w, dtype=np.float32)[None, :] + offset_xy[0]
-    v = np.arange(h, dtype=np.float32)[:, None] + offset_xy[1]
+    u = np.arange(w, dtype=np.float32)[None, :] * stride + offset_xy[0]
+    v = np.arange(h, dtype=np.float32)[:, None] * stride + offset_xy[1]
     X = (u - K[0, 2]) * zf / K[0, 0]
     Y = (v - K[1, 2]) * zf / K[1, 1]
     P = np.stack([X, Y, zf], axis=-1)
@@ -114,30 +116,59 @@ def segment_object(
     predicted_box_xywh: np.ndarray,
     *,
     min_pixels: int = 30,
+    max_side_px: int = 110,
+    max_points: int = 2000,
+    expected_distance_m: float | None = None,
+    distance_tolerance_m: float = 0.05,
 ) -> DepthSegment | None:
-    """Segment the ROI and return the segment that best overlaps ``predicted_box_xywh`` (None if none)."""
+    """Segment the ROI and return the segment that best overlaps ``predicted_box_xywh`` (None if none).
+
+    With ``expected_distance_m`` (the object's depth last frame) a segment's overlap is weighted by
+    ``exp(-(dz / distance_tolerance_m)^2)``, so a hand passing in front of the object is not taken for it.
+
+    ROIs larger than ``max_side_px`` are segmented at a stride (the object is then large in the image)
+    and the chosen segment's mask is brought back to full resolution.
+    """
     x0, y0, w, h = (int(v) for v in roi_xywh)
     if w < 4 or h < 4:
         return None
     patch = depth_m[y0 : y0 + h, x0 : x0 + w]
-    edge = boundary_mask(patch, camera.K, (x0, y0))
+    st = max(1, int(np.ceil(max(w, h) / max_side_px)))
+    sub = patch[::st, ::st]
+    edge = boundary_mask(sub, camera.K, (x0, y0), stride=st)
     n, labels, stats, _ = cv2.connectedComponentsWithStats((~edge).astype(np.uint8), connectivity=4)
     best, best_score = -1, 0.0
     for j in range(1, n):
-        if stats[j, cv2.CC_STAT_AREA] < min_pixels:
+        if stats[j, cv2.CC_STAT_AREA] * st * st < min_pixels:
             continue
-        bx, by, bw, bh = stats[j, :4]
+        bx, by, bw, bh = stats[j, :4] * st
         score = float(iou(np.array([bx + x0, by + y0, bw, bh], float), predicted_box_xywh))
+        if expected_distance_m is not None and score > best_score:
+            zj = float(np.median(sub[labels == j]))
+            score *= float(np.exp(-(((zj - expected_distance_m) / distance_tolerance_m) ** 2)))
         if score > best_score:
             best, best_score = j, score
     if best < 0:
         return None
-    mask = labels == best
+    mask_sub = (labels == best).astype(np.uint8)
     # the boundary ring eaten by the edge test belongs to the segment: grow it back by one pixel
-    mask = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & (patch > 0)
+    mask_sub = cv2.dilate(mask_sub, np.ones((3, 3), np.uint8))
+    if st > 1:
+        mask_sub = cv2.resize(
+            mask_sub, (sub.shape[1] * st, sub.shape[0] * st), interpolation=cv2.INTER_NEAREST
+        )
+    mask = mask_sub[:h, :w].astype(bool) & (patch > 0)
+    if st > 1:  # keep pixels at the segment's depth (the upsampled edge is blocky)
+        zmed = float(np.median(patch[mask])) if mask.any() else 0.0
+        mask &= np.abs(patch - zmed) < max(0.1, 0.15 * zmed)
+    if not mask.any():
+        return None
     ys, xs = np.nonzero(mask)
     box = np.array([xs.min() + x0, ys.min() + y0, xs.max() - xs.min() + 1, ys.max() - ys.min() + 1], float)
     rect = cv2.minAreaRect(np.stack([xs + x0, ys + y0], axis=1).astype(np.float32))
+    if len(xs) > max_points:  # the point cloud for grasping does not need every pixel
+        sel = np.linspace(0, len(xs) - 1, max_points).astype(int)
+        xs, ys = xs[sel], ys[sel]
     z = patch[ys, xs].astype(np.float64)
     K = camera.K
     pts = np.stack([(xs + x0 - K[0, 2]) * z / K[0, 0], (ys + y0 - K[1, 2]) * z / K[1, 1], z], axis=1)
@@ -158,10 +189,12 @@ class DepthSegmenter:
         self.reset_iou = reset_iou
         self.box_xywh: np.ndarray | None = None
         self.distance_m = 1.0
+        self._have_distance = False
         self.resets = 0
 
     def reset(self, box_xywh: np.ndarray | None) -> None:
         self.box_xywh = None if box_xywh is None else np.asarray(box_xywh, float).copy()
+        self._have_distance = False
 
     def step(
         self, depth_m: np.ndarray, camera: CameraModel, filter_box_xywh: np.ndarray, dt_s: float
@@ -170,14 +203,21 @@ class DepthSegmenter:
             if self.box_xywh is not None:
                 self.resets += 1
             self.box_xywh = np.asarray(filter_box_xywh, float).copy()
+            self._have_distance = False
         pad = (
             roi_padding_px(camera.fx, self.distance_m, dt_s, max_speed_m_s=self.max_speed_m_s)
             + self.margin_px
         )
         H, W = depth_m.shape
         roi = _pad_box(self.box_xywh, pad, W, H)
-        seg = segment_object(depth_m, camera, roi, filter_box_xywh)
+        # the object moves at most max_speed * dt in depth too (plus a margin for depth noise)
+        tol = max(0.04, 2 * self.max_speed_m_s * dt_s)
+        expected = self.distance_m if self._have_distance else None
+        seg = segment_object(
+            depth_m, camera, roi, filter_box_xywh, expected_distance_m=expected, distance_tolerance_m=tol
+        )
         if seg is not None:
             self.box_xywh = seg.box_xywh
             self.distance_m = seg.distance_m
+            self._have_distance = True
         return seg

@@ -37,9 +37,18 @@ def anms(points: np.ndarray, responses: np.ndarray, n: int, robustness: float = 
 
 
 def select_features(
-    gray: np.ndarray, box_xywh: np.ndarray, n: int = 40, *, quality: float = 0.01, min_distance: float = 3.0
+    gray: np.ndarray,
+    box_xywh: np.ndarray,
+    n: int = 40,
+    *,
+    quality: float = 0.01,
+    min_distance: float = 3.0,
+    mask: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Up to ``n`` good features (Shi-Tomasi) inside ``box_xywh``, spread by ANMS: ``(K, 2)`` float32 px."""
+    """Up to ``n`` good features (Shi-Tomasi) inside ``box_xywh``, spread by ANMS: ``(K, 2)`` float32 px.
+
+    ``mask`` (image-sized bool) restricts them further (the object's depth, when known).
+    """
     h, w = gray.shape[:2]
     x0, y0 = int(max(np.floor(box_xywh[0]), 0)), int(max(np.floor(box_xywh[1]), 0))
     x1 = int(min(np.ceil(box_xywh[0] + box_xywh[2]), w))
@@ -47,7 +56,12 @@ def select_features(
     if x1 - x0 < 4 or y1 - y0 < 4:
         return np.zeros((0, 2), np.float32)
     roi = gray[y0:y1, x0:x1]
-    pts = cv2.goodFeaturesToTrack(roi, maxCorners=4 * n, qualityLevel=quality, minDistance=min_distance)
+    roi_mask = None if mask is None else mask[y0:y1, x0:x1].astype(np.uint8)
+    if roi_mask is not None and roi_mask.sum() < 16:
+        roi_mask = None
+    pts = cv2.goodFeaturesToTrack(
+        roi, maxCorners=4 * n, qualityLevel=quality, minDistance=min_distance, mask=roi_mask
+    )
     if pts is None:
         return np.zeros((0, 2), np.float32)
     pts = pts.reshape(-1, 2)
@@ -78,12 +92,16 @@ def track_features(
 
 
 def warp_box(H: np.ndarray, box_xywh: np.ndarray) -> np.ndarray:
-    """The axis-aligned box around the four corners of ``box_xywh`` moved by the homography ``H``."""
+    """``box_xywh`` moved by the homography ``H``: its centre is mapped, and its width and height are
+    the mapped distances between opposite edge midpoints (the box of the four mapped corners would
+    grow with every small rotation, frame after frame)."""
     x, y, w, h = box_xywh
-    corners = np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]], np.float64).reshape(-1, 1, 2)
-    c = cv2.perspectiveTransform(corners, H).reshape(-1, 2)
-    lo, hi = c.min(axis=0), c.max(axis=0)
-    return np.array([lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1]])
+    cx, cy = x + w / 2, y + h / 2
+    pts = np.array([[cx, cy], [x, cy], [x + w, cy], [cx, y], [cx, y + h]], np.float64).reshape(-1, 1, 2)
+    c = cv2.perspectiveTransform(pts, H).reshape(-1, 2)
+    nw = float(np.linalg.norm(c[2] - c[1]))
+    nh = float(np.linalg.norm(c[4] - c[3]))
+    return np.array([c[0, 0] - nw / 2, c[0, 1] - nh / 2, nw, nh])
 
 
 def box_motion(
@@ -142,12 +160,45 @@ class FlowTracker:
         self.box_xywh = np.asarray(box_xywh, np.float64).copy()
         self._pts = select_features(gray, self.box_xywh, self.n_features)
 
-    def step(self, gray: np.ndarray, filter_box_xywh: np.ndarray) -> FlowResult:
-        """Track from the previous image to ``gray``; on an anomaly re-seed on ``filter_box_xywh``."""
+    def step(
+        self,
+        gray: np.ndarray,
+        filter_box_xywh: np.ndarray,
+        *,
+        depth_m: np.ndarray | None = None,
+        object_distance_m: float | None = None,
+        depth_tolerance_m: float = 0.04,
+    ) -> FlowResult:
+        """Track from the previous image to ``gray``; on an anomaly re-seed on ``filter_box_xywh``.
+
+        With a depth image and the object's distance, features whose depth is not the object's (a
+        hand passing in front, the background behind) score badly: they are dropped and not re-seeded.
+        """
+        depth_ok: np.ndarray | None = None
+        if depth_m is not None and object_distance_m is not None and depth_m.shape == gray.shape:
+            depth_ok = np.abs(depth_m - object_distance_m) < depth_tolerance_m
         if self._prev is None or self.box_xywh is None:
             self.reset(gray, filter_box_xywh)
             return FlowResult(None, self._pts, 0, "initialised")
-        new, good, _fb = track_features(self._prev, gray, self._pts, max_fb_error_px=self.max_fb_error_px)
+        # LK on a crop around the previous and the predicted box: the pyramids of the whole image
+        # would cost more than the tracking itself
+        H_img, W_img = gray.shape[:2]
+        lo = np.minimum(self.box_xywh[:2], filter_box_xywh[:2])
+        hi = np.maximum(self.box_xywh[:2] + self.box_xywh[2:], filter_box_xywh[:2] + filter_box_xywh[2:])
+        pad = max(float(np.max(hi - lo)) * 0.5, 32.0)
+        x0, y0 = int(max(lo[0] - pad, 0)), int(max(lo[1] - pad, 0))
+        x1, y1 = int(min(hi[0] + pad, W_img)), int(min(hi[1] + pad, H_img))
+        if x1 - x0 < 8 or y1 - y0 < 8 or len(self._pts) == 0:
+            new, good = self._pts, np.zeros(len(self._pts), bool)
+        else:
+            off = np.array([x0, y0], np.float32)
+            new, good, _fb = track_features(
+                self._prev[y0:y1, x0:x1],
+                gray[y0:y1, x0:x1],
+                self._pts - off,
+                max_fb_error_px=self.max_fb_error_px,
+            )
+            new = new + off
         box: np.ndarray | None = None
         reason = ""
         if good.sum() < self.min_good:
@@ -161,7 +212,9 @@ class FlowTracker:
                 good = np.zeros_like(good)
                 good[idx[inl]] = True
         if box is None:
-            self.reset(gray, filter_box_xywh)
+            self._prev = gray
+            self.box_xywh = np.asarray(filter_box_xywh, np.float64).copy()
+            self._pts = select_features(gray, self.box_xywh, self.n_features, mask=depth_ok)
             return FlowResult(None, self._pts, 0, reason)
         self.box_xywh = box
         kept = new[good]
@@ -172,8 +225,12 @@ class FlowTracker:
             & (kept[:, 1] <= box[1] + box[3])
         )
         kept = kept[inside]
-        if len(kept) < self.n_features:  # re-seed the features that scored badly
-            fresh = select_features(gray, box, self.n_features)
+        if depth_ok is not None and len(kept):
+            iy = kept[:, 1].astype(int).clip(0, gray.shape[0] - 1)
+            ix = kept[:, 0].astype(int).clip(0, gray.shape[1] - 1)
+            kept = kept[depth_ok[iy, ix]]
+        if len(kept) < 0.7 * self.n_features:  # re-seed the features that scored badly
+            fresh = select_features(gray, box, self.n_features, mask=depth_ok)
             if len(kept) and len(fresh):
                 d = np.min(np.linalg.norm(fresh[:, None] - kept[None], axis=-1), axis=1)
                 fresh = fresh[d > 3.0]

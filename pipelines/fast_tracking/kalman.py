@@ -4,8 +4,10 @@ State ``x = [cx, cy, vx, vy, w, h]`` (pixels, pixels per second), constant-veloc
 measurements are ``y = [cx, cy, w, h]`` with the same ``H`` (``H1 = H2 = H3``).
 
 - eq. 2, augmented observation: the measurements that arrived at step k are stacked into one
-  update, ``H' = [H; H; ...]``, ``R' = diag(R_1, R_2, ...)`` (``filterpy.kalman.update`` does the
-  textbook part).
+  update, ``H' = [H; H; ...]``, ``R' = diag(R_1, R_2, ...)``. The prediction is
+  ``filterpy.kalman.predict``; the update is filterpy's Joseph-form update written with
+  ``np.linalg.solve`` (filterpy's ``update`` inverts S with ``inv`` and computes a log-likelihood with
+  scipy, ten times the cost here); the tests hold both to filterpy's ``KalmanFilter``.
 - eqs. 3-6, delay compensation (Larsen et al. 1998): a measurement of step ``s = k - n`` is fused at
   k with the gain ``K = M P_s H^T (H P_s H^T + R)^-1`` where
   ``M = prod_{i=0}^{n-1} (I - K_{k-i} H'_{k-i}) A_{k-i-1}`` and the innovation ``y_s - H x_s`` (the
@@ -32,7 +34,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import predict as kf_predict
-from filterpy.kalman import update as kf_update
 
 H_BOX = np.array(
     [
@@ -44,6 +45,23 @@ H_BOX = np.array(
     dtype=np.float64,
 )
 CHI2_4DOF_999 = 18.47  # 99.9 % gate on a 4-dof innovation
+
+
+def kf_update(
+    x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, H: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Kalman update (as ``filterpy.kalman.update``): returns ``x, P, innovation, K, S``.
+
+    ``K = P H^T S^-1``, ``S = H P H^T + R``, Joseph form ``P = (I - KH) P (I - KH)^T + K R K^T``.
+    """
+    y = z - H @ x
+    PHT = P @ H.T
+    S = H @ PHT + R
+    K = np.linalg.solve(S, PHT.T).T  # S is symmetric: (S^-1 (P H^T)^T)^T = P H^T S^-1
+    x = x + K @ y
+    I_KH = np.eye(len(x)) - K @ H
+    P = I_KH @ P @ I_KH.T + K @ R @ K.T
+    return x, P, y, K, S
 
 
 def transition(dt_s: float) -> np.ndarray:
@@ -125,6 +143,7 @@ class AdaptiveBoxKalman:
         adapt_measurement_noise: bool = True,
         adapt_process_noise: bool = True,
         history: int = 120,
+        step0: int = 0,
     ) -> None:
         z = xywh_to_cxcywh(box_xywh)
         self.x = np.array([z[0], z[1], 0.0, 0.0, z[2], z[3]])
@@ -141,14 +160,22 @@ class AdaptiveBoxKalman:
         self.adapt_process_noise = adapt_process_noise
         self.Q_adapt = np.zeros((6, 6))
         self.R: dict[str, np.ndarray] = {}
-        self.k = 0
+        self.k = step0  # the step of the initial box; late measurements name steps on this count
         self._last_late_fused_step = -1
         self._hist: deque[_History] = deque(maxlen=history)
-        self._hist.append(_History(0, self.x.copy(), self.P.copy(), np.eye(6)))
+        self._hist.append(_History(step0, self.x.copy(), self.P.copy(), np.eye(6)))
 
     # --- pieces --------------------------------------------------------------------------------
     def box_xywh(self) -> np.ndarray:
         return cxcywh_to_xywh(self.x[[0, 1, 4, 5]])
+
+    def predicted_box_xywh(self, dt_s: float | None = None) -> np.ndarray:
+        """The box the motion model expects at the next step (the state is not changed)."""
+        x = transition(self.dt_s if dt_s is None else float(dt_s)) @ self.x
+        return cxcywh_to_xywh(x[[0, 1, 4, 5]])
+
+    def speed_px_s(self) -> float:
+        return float(np.hypot(self.x[2], self.x[3]))
 
     def box_cov(self) -> np.ndarray:
         """4x4 covariance of ``[cx, cy, w, h]``."""
@@ -212,9 +239,7 @@ class AdaptiveBoxKalman:
             Rp = np.zeros((4 * len(zs), 4 * len(zs)))
             for i, R in enumerate(Rs):
                 Rp[4 * i : 4 * i + 4, 4 * i : 4 * i + 4] = R
-            x_post, P_post, eps, K, _S, _ll = kf_update(
-                x_prior, P_prior, np.concatenate(zs), Rp, Hp, return_all=True
-            )
+            x_post, P_post, eps, K, _S = kf_update(x_prior, P_prior, np.concatenate(zs), Rp, Hp)
             T = (np.eye(6) - K @ Hp) @ A
             dq = K @ eps  # eq. 8: q_k = K eps
             Q_star += np.outer(dq, dq)  # eqs. 9-10
@@ -244,7 +269,7 @@ class AdaptiveBoxKalman:
             if s < self._last_late_fused_step:  # overlaps the previous late measurement
                 rejected.append(m.source)
                 continue
-            K = M @ hs.P @ H_BOX.T @ np.linalg.inv(S)  # eq. 6
+            K = np.linalg.solve(S, (M @ hs.P @ H_BOX.T).T).T  # eq. 6: M P_s H^T S^-1
             dq = K @ innovation
             self.x = self.x + dq
             self.P = self.P - K @ H_BOX @ hs.P @ M.T

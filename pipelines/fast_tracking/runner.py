@@ -1,0 +1,393 @@
+"""The fast handover tracker: all stages of the fast-perception paper wired per frame.
+
+``FastTracker.step(frame)`` (thread-safe per instance) runs, in order: initialisation when needed
+(detector, then the wrist box), the Siamese worker's late result (THOR memory), Lucas-Kanade flow,
+depth segmentation, the adaptive delay-compensated Kalman filter, the cuboid particle filter and
+grasp, and the approach state; it returns a frozen :class:`TrackResult`.
+
+Ablations (``TrackerConfig.ablation``), as in the paper's Table 2:
+``siamese`` (THOR-f: Siamese only), ``siamese_flow`` (THOR-fo), ``full`` (THOR-fod, ours; alias
+``siamese_flow_depth``), ``compensated`` (all sources, delay compensation without noise adaptation)
+and ``simple`` (all sources, no compensation, no adaptation).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from pipelines.common.errors import HandoverStudioError
+from pipelines.common.types import CameraModel, Frame
+from pipelines.fast_tracking.approach_state import ApproachStateMachine, end_effector_distance
+from pipelines.fast_tracking.depth_segmentation import DepthSegment, DepthSegmenter
+from pipelines.fast_tracking.flow import FlowTracker
+from pipelines.fast_tracking.grasp import Cuboid, CuboidParticleFilter, Grasp, fit_cuboid, grasp_from_cuboid
+from pipelines.fast_tracking.initialisation import Initialiser, InitResult
+from pipelines.fast_tracking.kalman import (
+    AdaptiveBoxKalman,
+    Measurement,
+    box_R,
+    depth_noise_scale,
+    flow_noise_scale,
+    laplacian_variance,
+    siamese_noise_scale,
+    xywh_to_cxcywh,
+)
+from pipelines.fast_tracking.siamese import MATCHERS, SiameseResult, SiameseWorker, ThorMemory
+from pipelines.metrics import iou
+
+ABLATIONS: tuple[str, ...] = (
+    "full",
+    "siamese",
+    "siamese_flow",
+    "siamese_flow_depth",
+    "compensated",
+    "simple",
+)
+SOURCES: tuple[str, ...] = ("detector", "skeleton", "flow", "depth", "siamese")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Settings of the fast tracker (defaults: the full method, NanoTrack, a real worker thread)."""
+
+    matcher: str = "nanotrack"
+    """Siamese matcher backend: ``nanotrack`` (ONNX weights) or ``ncc`` (weight-free)."""
+    ablation: str = "full"
+    """One of ABLATIONS."""
+    alpha: float = 0.7
+    """Fading factor of the measurement-noise adaptation (eq. 7)."""
+    beta: float = 0.8
+    """Forgetting factor of the process-noise adaptation (eqs. 8-10)."""
+    siamese_mode: str = "thread"
+    """``thread`` (asynchronous worker, as on the robot) or ``lockstep`` (deterministic replay)."""
+    siamese_period: int = 3
+    """Lockstep: one Siamese frame every ``siamese_period`` frames, delivered that many frames late."""
+    stm_size: int = 2
+    ltm_size: int = 2
+    stm_update_every: int = 2
+    thor_iou_threshold: float = 0.5
+    siamese_min_score: float = 0.3
+    detector: str | None = "yolox"
+    keypoints: str | None = "mediapipe"
+    reinit_after_failures: int = 4
+    """Consecutive failed Siamese results before the detector is re-triggered."""
+    flow_features: int = 40
+    accel_std_px_s2: float = 1500.0
+    size_std_px_s: float = 60.0
+    siamese_std: tuple[float, float] = (0.05, 0.08)
+    """Siamese R* standard deviations (centre, size) as fractions of the box side."""
+    flow_std: tuple[float, float] = (0.04, 0.12)
+    depth_std: tuple[float, float] = (0.05, 0.06)
+    use_grasp: bool = True
+    ee_offset_cam_m: tuple[float, float, float] = (0.0, 0.08, 0.12)
+    """End effector in the camera frame when the recording has no transform for it (camera on the arm)."""
+    default_hfov_deg: float = 60.0
+    """Horizontal field of view assumed when a frame has no camera model."""
+
+    def sources(self) -> tuple[bool, bool]:
+        """(use flow, use depth) for the ablation."""
+        return {"siamese": (False, False), "siamese_flow": (True, False)}.get(self.ablation, (True, True))
+
+    def kalman_flags(self) -> tuple[bool, bool]:
+        """(compensate delay, adapt noise) for the ablation."""
+        return {"simple": (False, False), "compensated": (True, False)}.get(self.ablation, (True, True))
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """One frame's output. ``box_xywh`` is the Kalman box (None before initialisation)."""
+
+    index: int
+    t_ns: int
+    box_xywh: np.ndarray | None
+    box_cov: np.ndarray | None  # 4x4 covariance of [cx, cy, w, h]
+    sources: dict[str, np.ndarray | None]  # each source's box this frame (None = none)
+    latency_ms: dict[str, float]  # per stage; "fused" = everything but the Siamese worker
+    cuboid: Cuboid | None = None
+    grasp: Grasp | None = None
+    approach_state: str = "wait"
+    siamese_score: float | None = None
+    siamese_delay_frames: int | None = None
+    init_source: str = ""  # "detector" / "skeleton" / "given" when (re)initialised this frame
+    fused: tuple[str, ...] = ()
+    rejected: tuple[str, ...] = ()
+    object_points_m: np.ndarray | None = None  # depth segment's point cloud (camera frame)
+    object_distance_m: float | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+def _camera_for(frame: Frame, width: int, height: int, hfov_deg: float) -> CameraModel:
+    cam = frame.camera
+    if cam is not None and (cam.width, cam.height) == (width, height):
+        return cam
+    if cam is not None:  # scale a camera of another resolution
+        K = cam.K.astype(float).copy()
+        K[0] *= width / cam.width
+        K[1] *= height / cam.height
+        return CameraModel(width, height, K, cam.D, cam.distortion_model, cam.frame_id)
+    f = (width / 2) / np.tan(np.radians(hfov_deg) / 2)
+    return CameraModel(width, height, np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]]))
+
+
+def _clip_box(box: np.ndarray, width: int, height: int) -> np.ndarray:
+    x0 = float(np.clip(box[0], -box[2] + 2, width - 2))
+    y0 = float(np.clip(box[1], -box[3] + 2, height - 2))
+    return np.array([x0, y0, float(np.clip(box[2], 2, 2 * width)), float(np.clip(box[3], 2, 2 * height))])
+
+
+class FastTracker:
+    """The fused tracker. ``reset(box)`` (or None: detector / skeleton), then ``step(frame)`` per frame."""
+
+    def __init__(self, config: TrackerConfig = TrackerConfig(), *, models_dir: Path | None = None) -> None:
+        if config.ablation not in ABLATIONS:
+            raise HandoverStudioError(f"unknown ablation {config.ablation!r}; valid: {', '.join(ABLATIONS)}")
+        self.config = config
+        self.models_dir = models_dir
+        self._lock = threading.Lock()
+        matcher = MATCHERS.create(config.matcher, models_dir=models_dir)
+        memory = ThorMemory(
+            matcher,
+            stm_size=config.stm_size,
+            ltm_size=config.ltm_size,
+            update_every=config.stm_update_every,
+            iou_threshold=config.thor_iou_threshold,
+            min_score=config.siamese_min_score,
+        )
+        self.worker = SiameseWorker(memory, mode=config.siamese_mode, period=config.siamese_period)
+        self.initialiser = Initialiser(
+            detector=config.detector, keypoints=config.keypoints, models_dir=models_dir
+        )
+        self._pending_box: np.ndarray | None = None
+        self._reset_state()
+
+    def _reset_state(self) -> None:
+        self.kf: AdaptiveBoxKalman | None = None
+        self.flow = FlowTracker(n_features=self.config.flow_features)
+        self.depth = DepthSegmenter()
+        self.pf = CuboidParticleFilter()
+        self.state_machine = ApproachStateMachine()
+        self._failures = 0
+        self._last_t_ns: int | None = None
+        self._step = 0
+
+    def reset(self, init_box_xywh: tuple[float, float, float, float] | None = None) -> None:
+        """Start over: from ``init_box_xywh`` on the next frame, or by detection when None."""
+        with self._lock:
+            self.worker.wait()
+            self._reset_state()
+            self._pending_box = None if init_box_xywh is None else np.asarray(init_box_xywh, float)
+
+    def close(self) -> None:
+        with self._lock:
+            self.worker.wait()
+            self.initialiser.close()
+
+    # --- one frame -------------------------------------------------------------------------------
+    def _initialise(self, frame: Frame, rgb: np.ndarray, gray: np.ndarray) -> InitResult:
+        if self._pending_box is not None:
+            res = InitResult(self._pending_box.copy(), "given", 1.0)
+            self._pending_box = None
+        else:
+            res = self.initialiser(frame)
+        if res.box_xywh is None:
+            return res
+        cfg = self.config
+        compensate, adapt = cfg.kalman_flags()
+        self.kf = AdaptiveBoxKalman(
+            res.box_xywh,
+            accel_std_px_s2=cfg.accel_std_px_s2,
+            size_std_px_s=cfg.size_std_px_s,
+            alpha=cfg.alpha,
+            beta=cfg.beta,
+            compensate_delay=compensate,
+            adapt_measurement_noise=adapt,
+            adapt_process_noise=adapt,
+            step0=self._step,
+        )
+        self.flow.reset(gray, res.box_xywh)
+        self.depth.reset(res.box_xywh)
+        self.pf = CuboidParticleFilter()
+        self.worker.reset(rgb, res.box_xywh, self._step)
+        self._failures = 0
+        return res
+
+    def step(self, frame: Frame) -> TrackResult:
+        with self._lock:
+            return self._step_locked(frame)
+
+    def _step_locked(self, frame: Frame) -> TrackResult:
+        if frame.color is None:
+            raise HandoverStudioError(f"frame {frame.index} has no colour image; the tracker needs one")
+        cfg = self.config
+        t_start = time.perf_counter()
+        lat: dict[str, float] = {}
+        rgb = frame.color
+        H, W = rgb.shape[:2]
+        dt = 1 / 30 if self._last_t_ns is None else max((frame.t_ns - self._last_t_ns) * 1e-9, 1e-3)
+        self._last_t_ns = frame.t_ns
+        gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        sources: dict[str, np.ndarray | None] = {s: None for s in SOURCES}
+        init_source = ""
+        worker_ms = 0.0
+        self._step += 1
+        k = self._step
+
+        if self.kf is None:
+            t0 = time.perf_counter()
+            res = self._initialise(frame, rgb, gray)
+            lat["init"] = (time.perf_counter() - t0) * 1e3
+            if self.kf is None:
+                lat["fused"] = (time.perf_counter() - t_start) * 1e3
+                return TrackResult(frame.index, frame.t_ns, None, None, sources, lat, approach_state="wait")
+            init_source = res.source
+            if res.source in ("detector", "skeleton"):
+                sources[res.source] = res.box_xywh
+            t0 = time.perf_counter()
+            self.worker.submit(k, rgb, res.box_xywh)
+            worker_ms += (time.perf_counter() - t0) * 1e3
+            box = self.kf.box_xywh()
+            lat["fused"] = (time.perf_counter() - t_start) * 1e3 - worker_ms
+            return TrackResult(
+                frame.index, frame.t_ns, box, self.kf.box_cov(), sources, lat, init_source=init_source
+            )
+
+        kf = self.kf
+        use_flow, use_depth = cfg.sources()
+        _compensate, adapt = cfg.kalman_flags()
+        prior = _clip_box(kf.predicted_box_xywh(dt), W, H)
+        side = float(np.sqrt(max(prior[2] * prior[3], 1.0)))
+        measurements: list[Measurement] = []
+
+        # Siamese (late): its own step s < k
+        sres: SiameseResult | None = self.worker.poll(k)
+        siamese_score = None
+        siamese_delay = None
+        if sres is not None:
+            siamese_score = sres.score
+            siamese_delay = k - sres.step
+            lat["siamese_worker"] = sres.compute_ms
+            if sres.box_xywh is not None and sres.score >= cfg.siamese_min_score:
+                self._failures = 0
+                sources["siamese"] = sres.box_xywh
+                R = box_R(sres.box_xywh, *cfg.siamese_std)
+                if adapt:
+                    R = R * siamese_noise_scale(kf.speed_px_s(), side, sres.score)
+                # not gated: when flow and depth drift (occlusion), the Siamese box is what pulls back
+                measurements.append(Measurement("siamese", xywh_to_cxcywh(sres.box_xywh), R, step=sres.step))
+            else:
+                self._failures += 1
+
+        # depth segmentation
+        seg: DepthSegment | None = None
+        depth: np.ndarray | None = None
+        if use_depth and frame.depth_m is not None:
+            t0 = time.perf_counter()
+            depth = frame.depth_m
+            if depth.shape != (H, W):
+                depth = cv2.resize(depth, (W, H), interpolation=cv2.INTER_NEAREST)
+            cam = _camera_for(frame, W, H, cfg.default_hfov_deg)
+            seg = self.depth.step(depth, cam, prior, dt)
+            if seg is not None:
+                sources["depth"] = seg.box_xywh
+                R = box_R(seg.box_xywh, *cfg.depth_std)
+                if adapt:
+                    R = R * depth_noise_scale(seg.distance_m)
+                measurements.append(Measurement("depth", xywh_to_cxcywh(seg.box_xywh), R, gate=True))
+            lat["depth"] = (time.perf_counter() - t0) * 1e3
+
+        # optical flow
+        if use_flow:
+            t0 = time.perf_counter()
+            fr = self.flow.step(
+                gray, prior, depth_m=depth, object_distance_m=None if seg is None else seg.distance_m
+            )
+            if fr.box_xywh is not None:
+                sources["flow"] = fr.box_xywh
+                R = box_R(fr.box_xywh, *cfg.flow_std)
+                if adapt:
+                    x0, y0 = max(int(prior[0]), 0), max(int(prior[1]), 0)
+                    patch = gray[y0 : y0 + max(int(prior[3]), 4), x0 : x0 + max(int(prior[2]), 4)]
+                    blur = laplacian_variance(patch) if patch.size >= 16 else 0.0
+                    R = R * flow_noise_scale(blur)
+                measurements.append(Measurement("flow", xywh_to_cxcywh(fr.box_xywh), R, gate=True))
+            lat["flow"] = (time.perf_counter() - t0) * 1e3
+
+        # the filter
+        t0 = time.perf_counter()
+        info = kf.step(measurements, dt)
+        assert kf.k == k
+        box = _clip_box(kf.box_xywh(), W, H)
+        lat["kalman"] = (time.perf_counter() - t0) * 1e3
+        if use_flow and self.flow.box_xywh is not None and float(iou(self.flow.box_xywh, box)) < 0.6:
+            self.flow.resync(box)
+
+        # grasp from the object's point cloud
+        cuboid = grasp = None
+        if cfg.use_grasp and seg is not None:
+            t0 = time.perf_counter()
+            pts = seg.points_m
+            if len(pts) > 600:
+                pts = pts[:: len(pts) // 600 + 1]
+            self.pf.predict(dt)
+            meas = fit_cuboid(pts)
+            if meas is not None:
+                self.pf.update(meas)
+            cuboid = self.pf.estimate()
+            if cuboid is not None:
+                grasp = grasp_from_cuboid(cuboid)
+            lat["grasp"] = (time.perf_counter() - t0) * 1e3
+        obj = None
+        if cuboid is not None:
+            obj = cuboid.position_m
+        elif seg is not None and len(seg.points_m):
+            obj = np.median(seg.points_m, axis=0)
+        dist = None if obj is None else end_effector_distance(obj, np.asarray(cfg.ee_offset_cam_m))
+        state = self.state_machine.step(dist if self._failures < cfg.reinit_after_failures else None)
+
+        # hand the newest frame to the Siamese worker (if idle), centred on the filter's estimate
+        t0 = time.perf_counter()
+        self.worker.submit(k, rgb, box)
+        worker_ms += (time.perf_counter() - t0) * 1e3 if cfg.siamese_mode == "lockstep" else 0.0
+
+        # lost: re-trigger the detector (the next frame starts from its box)
+        if self._failures >= cfg.reinit_after_failures:
+            t0 = time.perf_counter()
+            res = self.initialiser(frame) if cfg.detector or cfg.keypoints else InitResult(None, "none")
+            lat["init"] = (time.perf_counter() - t0) * 1e3
+            if res.box_xywh is not None:
+                self._failures = 0
+                sources[res.source] = res.box_xywh
+                init_source = res.source
+                kf.x[[0, 1, 4, 5]] = xywh_to_cxcywh(res.box_xywh)
+                kf.x[2:4] = 0.0
+                self.flow.reset(gray, res.box_xywh)
+                self.depth.reset(res.box_xywh)
+                self.worker.reset(rgb, res.box_xywh, k)
+                box = res.box_xywh.copy()
+
+        lat["fused"] = (time.perf_counter() - t_start) * 1e3 - worker_ms
+        return TrackResult(
+            index=frame.index,
+            t_ns=frame.t_ns,
+            box_xywh=box,
+            box_cov=kf.box_cov(),
+            sources=sources,
+            latency_ms=lat,
+            cuboid=cuboid,
+            grasp=grasp,
+            approach_state=state,
+            siamese_score=siamese_score,
+            siamese_delay_frames=siamese_delay,
+            init_source=init_source,
+            fused=info.fused,
+            rejected=info.rejected,
+            object_points_m=None if seg is None else seg.points_m,
+            object_distance_m=None if seg is None else seg.distance_m,
+        )
