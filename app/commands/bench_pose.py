@@ -148,6 +148,7 @@ def time_mediapipe(
     cfg = pipeline_config(args, keypoints="mediapipe")
     pipe = PosePipeline(cfg, model_path=model_path)
     lat: list[dict[str, float]] = []
+    cpu_s: list[float] = []
     sizes: set[tuple[int, int]] = set()
     found = 0
     test_paths = [p for p in paths if p.stem in test_recordings]
@@ -158,7 +159,11 @@ def time_mediapipe(
                 frame = rec.frame(int(i))
                 if frame.color is not None:
                     sizes.add((frame.color.shape[1], frame.color.shape[0]))
+                c0 = time.process_time()
                 r = pipe.step(frame)
+                cpu_s.append(
+                    time.process_time() - c0
+                )  # all threads of this process: robust to a busy machine
                 found += r.keypoints_raw is not None
                 lat.append(r.latency_ms)
         if len(lat) >= args.rt_frames:
@@ -167,7 +172,8 @@ def time_mediapipe(
     rt = {br: float(np.median([sum(d.get(s, 0.0) for s in st) for d in lat]) / 1000.0) if lat else float("nan")
           for br, st in RT_STAGES.items()}  # fmt: skip
     return {"frames": len(lat), "image_sizes": sorted(sizes), "keypoints_found": found, "stage_ms_median": med,
-            "rt_s_median": rt, "total_s_median": med.get("total", float("nan")) / 1000.0}  # fmt: skip
+            "rt_s_median": rt, "total_s_median": med.get("total", float("nan")) / 1000.0,
+            "cpu_s_median": float(np.median(cpu_s)) if cpu_s else float("nan")}  # fmt: skip
 
 
 def corsmal_report(path: Path, model_path: Path, args: argparse.Namespace) -> dict[str, Any]:

@@ -1,0 +1,53 @@
+"""bench-pose helpers: the paper's participant split, Fig. 3 breakdowns, per-frame grid attributes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from app.commands._pose_data import scenario_attrs
+from app.commands.bench_pose import breakdown, split_by_participant
+from app.constants import META_SCENARIO
+from pipelines.common.errors import HandoverStudioError
+
+
+def test_split_10_train_5_test_natural_order() -> None:
+    parts = np.array([f"p{i:02d}" for i in range(15) for _ in range(3)])
+    train, tr, te = split_by_participant(parts, 10)
+    assert tr == [f"p{i:02d}" for i in range(10)] and te == [f"p{i:02d}" for i in range(10, 15)]
+    assert train.sum() == 30 and not train[-1]
+    with pytest.raises(HandoverStudioError, match="need more than 10 participants"):
+        split_by_participant(np.array(["a", "b"]), 10)
+
+
+def test_breakdown_by_attribute() -> None:
+    gt = np.zeros((4, 2))
+    pred = np.array([[1.0, 1.0], [3.0, 3.0], [2.0, -2.0], [0.0, 0.0]])
+    bd = breakdown(pred, gt, np.array(["box", "box", "cushion", "cushion"]))
+    assert bd["box"]["mae_deg"] == pytest.approx(2.0) and bd["box"]["frames"] == 2
+    assert bd["cushion"]["rmse_deg"] == pytest.approx(np.sqrt(8.0 / 4))
+
+
+def test_grid_attributes_per_frame() -> None:
+    variations = [{"variation": i, "pose": p, "object": "box1", "height": "low", "depth": d}
+                  for i, (p, d) in enumerate([("down", "near"), ("sides", "far")])]  # fmt: skip
+    meta = {
+        META_SCENARIO: {
+            "participant": "p03",
+            "frames_per_variation": "8",
+            "variations": json.dumps(variations),
+        }
+    }
+    assert scenario_attrs(meta, 7) == {
+        "participant": "p03",
+        "pose": "down",
+        "object": "box1",
+        "height": "low",
+        "depth": "near",
+    }
+    assert scenario_attrs(meta, 8)["pose"] == "sides" and scenario_attrs(meta, 15)["depth"] == "far"
+    assert scenario_attrs({}, 0) == {k: "" for k in ("participant", "pose", "object", "height", "depth")}
+    with pytest.raises(HandoverStudioError, match="variations"):
+        scenario_attrs({META_SCENARIO: {"variations": "[1, 2"}}, 0)
