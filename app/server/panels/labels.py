@@ -8,9 +8,10 @@
   the visible eighths, copy forward, propagate with the fast tracker (or NanoTrack/CSRT) with a
   progress bar, accept machine-made boxes, undo/redo (Ctrl+Z / Ctrl+Shift+Z), export as a download.
 
-Boxes are scene nodes under the 2D view's root (plane-local coordinates), so drawing one does not wait
-for a new JPEG of the frame. Pointer positions become image pixels through a ray cast onto the image
-plane (:mod:`app.labels.geometry`), exact at any window size.
+Boxes are drawn into the frame by the ``labels`` overlay of the 2D view (so they bend with the
+de-fisheyed image and stay in screenshots); an edit asks the tab's player to redraw the frame. The
+handles are small scene nodes on the image plane with drag callbacks. Pointer positions become image
+pixels through a ray cast onto the image plane (:mod:`app.labels.geometry`), exact at any window size.
 """
 
 from __future__ import annotations
@@ -88,10 +89,6 @@ def recording_key(app: AppState, cs: ClientState) -> str | None:
         return Path(rec.path).name
 
 
-def _colors(segments: np.ndarray, rgb: tuple[int, int, int]) -> np.ndarray:
-    return np.broadcast_to(np.asarray(rgb, dtype=np.uint8), segments.shape).copy()
-
-
 class LabelTab:
     """The labelling state of one browser tab."""
 
@@ -104,14 +101,10 @@ class LabelTab:
         self.armed_new = False  # N pressed: the next plain drag draws a new track
         self.drag: dict[str, Any] = {}
         self.handles: dict[str, Any] = {}
-        self.box_node: Any = None
-        self.others_node: Any = None
-        self.rubber: Any = None
         self.gui: dict[str, Any] = {}
         self.busy = threading.Lock()
         self.shown: tuple[Any, ...] = ()
         self.last_rev = -1
-        self.drawn_at: list[float] = []  # perf_counter of each box drawn (tests, latency figures)
         self._unsub = self.store.subscribe(self._on_store_change)
 
     # --- state --------------------------------------------------------------------------------------
@@ -173,46 +166,16 @@ class LabelTab:
         out[:, 2] = LIFT
         return out
 
-    def _segments(self, box: tuple[float, ...]) -> np.ndarray:
-        x, y, w, h = box
-        n = 8 if self.view2d.display is not None and self.view2d.display.undistorted else 1
-        t = np.linspace(0.0, 1.0, n + 1)
-        edges = [
-            np.stack([x + t * w, np.full_like(t, y)], 1),
-            np.stack([np.full_like(t, x + w), y + t * h], 1),
-            np.stack([x + w - t * w, np.full_like(t, y + h)], 1),
-            np.stack([np.full_like(t, x), y + h - t * h], 1),
-        ]
-        pts = self.pixel_to_local(np.concatenate(edges))
-        per_edge = n + 1
-        segs = []
-        for e in range(4):
-            seg = pts[e * per_edge : (e + 1) * per_edge]
-            segs.append(np.stack([seg[:-1], seg[1:]], 1))
-        return np.concatenate(segs)
-
     # --- drawing the nodes ----------------------------------------------------------------------------
     def _ensure_nodes(self) -> bool:
         v = self.view2d
         if v is None or v.plane is None or v.size == (0, 0):
             return False
-        if self.box_node is None:
-            sc = self.client.scene
-            root = "/view2d/labels"
-            zero = np.zeros((1, 2, 3))
-            self.box_node = sc.add_line_segments(
-                f"{root}/box", zero, C_KEY, thickness=3.0, thickness_units="screen", visible=False
-            )
-            self.others_node = sc.add_line_segments(
-                f"{root}/others", zero, C_OTHER, thickness=2.0, thickness_units="screen", visible=False
-            )
-            self.rubber = sc.add_line_segments(
-                f"{root}/rubber", zero, C_RUBBER, thickness=2.0, thickness_units="screen", visible=False
-            )
+        if not self.handles:
             size = HANDLE_PX / max(v.size[1], 1)
             for name in ("tl", "tr", "br", "bl", "center"):
-                h = sc.add_box(
-                    f"{root}/handle_{name}",
+                h = self.client.scene.add_box(
+                    f"/view2d/labels/handle_{name}",
                     color=(255, 255, 255) if name != "center" else (90, 160, 255),
                     dimensions=(size, size, size * 0.3),
                     cast_shadow=False,
@@ -223,64 +186,38 @@ class LabelTab:
                 self.handles[name] = h
         return True
 
-    def _lines(
-        self, attr: str, name: str, segs: np.ndarray, rgb: tuple[int, int, int], thickness: float
-    ) -> None:
-        # Re-created rather than updated: the browser keeps a line node's old colours when only its
-        # point count changes (seen in viser 1.1: a green box drawn white).
-        node = self.client.scene.add_line_segments(
-            f"/view2d/labels/{name}",
-            segs.astype(np.float32),
-            _colors(segs, rgb),
-            thickness=thickness,
-            thickness_units="screen",
-        )
-        setattr(self, attr, node)
+    def _place_handles(self, box: Any) -> None:
+        for name, (px, py) in handle_points(box).items():
+            self.handles[name].position = tuple(self.pixel_to_local(np.array([[px, py]]))[0])
+            self.handles[name].visible = True
 
-    def refresh(self, *, force: bool = False) -> None:
-        """Draw this frame's boxes (current track with handles, other tracks grey) and the status."""
+    def refresh(self, *, force: bool = False, from_render: bool = False) -> None:
+        """Bring this tab up to date: handles on the current box, a redraw when labels changed.
+
+        The boxes themselves are drawn into the frame by the ``labels`` overlay (:func:`draw_labels`);
+        ``from_render`` says the frame being sent already has them.
+        """
         rec = self.rec
         if rec is None or not self._ensure_nodes():
             self._status()
             return
         frame = self.frame
         rev = self.store.revision(rec)
-        tracks = self.store.tracks(rec)
-        labels = {t.track_id: self.store.label_at(rec, t.track_id, frame) for t in tracks}
-        cur = labels.get(self.track_id)
-        sig = (
-            rec,
-            frame,
-            rev,
-            self.track_id,
-            self.view2d.size,
-            tuple(sorted(labels.items(), key=lambda kv: kv[0])),
-        )
+        content = (rec, rev, self.track_id, self.view2d.size)
+        sig = (*content, frame)
         if sig == self.shown and not force:
             return
+        changed = self.shown[:4] != content
         self.shown = sig
+        cur = self.store.label_at(rec, self.track_id, frame)
         with self.client.atomic():
             if cur is not None and cur.box_xywh is not None and not self.drag:
-                color = C_MACHINE if cur.machine else (C_KEY if cur.keyframe else C_INTERP)
-                segs = self._segments(cur.box_xywh)
-                self._lines("box_node", "box", segs, color, 3.0)
-                for name, (px, py) in handle_points(cur.box_xywh).items():
-                    self.handles[name].position = tuple(self.pixel_to_local(np.array([[px, py]]))[0])
-                    self.handles[name].visible = True
+                self._place_handles(cur.box_xywh)
             elif not self.drag:
-                self.box_node.visible = False
                 for h in self.handles.values():
                     h.visible = False
-            others = [
-                lab.box_xywh for tid, lab in labels.items() if tid != self.track_id and lab and lab.box_xywh
-            ]
-            if others:
-                segs = np.concatenate([self._segments(b) for b in others])
-                self._lines("others_node", "others", segs, C_OTHER, 2.0)
-            else:
-                self.others_node.visible = False
-        if cur is not None and cur.box_xywh is not None:
-            self.drawn_at.append(time.perf_counter())
+        if (changed or force) and not from_render:
+            self.cs.request_render()
         self.last_rev = rev
         self._status()
 
@@ -511,17 +448,17 @@ class LabelTab:
         p1 = self.world_to_pixel(event.end_position)
         box = box_from_corners(self.drag["p0"], p1, self.image_size)
         if event.phase == "update":
-            if box is not None and self.rubber is not None:
-                segs = self._segments(box)
-                self._lines("rubber", "rubber", segs, C_RUBBER, 2.0)
+            if box is not None:
+                self.drag["rubber"] = box
+                self.cs.request_render()
             return
         # end
         new = bool(self.drag.get("new"))
         self.drag = {}
         self.armed_new = False
-        if self.rubber is not None:
-            self.rubber.visible = False
-        if box is not None:
+        if box is None:
+            self.cs.request_render()
+        else:
             self.set_box(box, new_track=new)
 
     def _bind_handle(self, handle: Any, name: str) -> None:
@@ -544,10 +481,9 @@ class LabelTab:
             box = drag_handle(self.drag["box"], name, p1, self.image_size, grab_offset=self.drag["offset"])
             if event.phase == "update":
                 if box is not None:
-                    segs = self._segments(box)
-                    self._lines("box_node", "box", segs, C_KEY, 3.0)
-                    for hn, (px, py) in handle_points(box).items():
-                        self.handles[hn].position = tuple(self.pixel_to_local(np.array([[px, py]]))[0])
+                    self.drag["live"] = box
+                    self._place_handles(box)
+                    self.cs.request_render()
                 return
             self.drag = {}
             if box is not None:
@@ -675,9 +611,71 @@ def _bind_command(cmd: Any, fn: Any) -> None:
 def _on_frame(cs: ClientState, frame: Any) -> None:
     tab: LabelTab | None = cs.extras.get("labels")
     if tab is not None:
-        tab.refresh()
+        tab.refresh(from_render=True)
 
 
+def draw_labels(canvas: np.ndarray, ctx: Any) -> None:
+    """The 2D-view overlay: every track's box on this frame (current track thicker), the rubber band."""
+    import cv2
+
+    tab: LabelTab | None = ctx.extras.get("labels")
+    if tab is None:
+        return
+    rec = tab.rec
+    scale = float(getattr(ctx, "scale", 1.0))
+    th = max(int(round(2 * scale)), 1)
+    if rec is not None:
+        for t in tab.store.tracks(rec):
+            lab = tab.store.label_at(rec, t.track_id, ctx.frame.index)
+            if lab is None or lab.box_xywh is None:
+                continue
+            if tab.drag.get("kind") == "handle" and t.track_id == tab.track_id and tab.drag.get("live"):
+                box = tab.drag["live"]
+            else:
+                box = lab.box_xywh
+            color = C_MACHINE if lab.machine else (C_KEY if lab.keyframe else C_INTERP)
+            if t.track_id != tab.track_id:
+                color = C_OTHER
+            pts = np.round(ctx.box_corners(np.asarray(box, dtype=np.float64))).astype(np.int32)
+            width = th + 1 if t.track_id == tab.track_id else th
+            cv2.polylines(canvas, [pts], True, (20, 20, 20), width + 2, cv2.LINE_AA)
+            cv2.polylines(canvas, [pts], True, color, width, cv2.LINE_AA)
+            tag = f"#{t.track_id}{' key' if lab.keyframe else ''}{' machine' if lab.machine else ''}"
+            if lab.cover < 8:
+                tag += f" {lab.cover}/8"
+            cv2.putText(
+                canvas,
+                tag,
+                (int(pts[0][0]) + 3, int(pts[0][1]) + int(14 * scale)),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.45 * scale,
+                color,
+                1,
+                cv2.LINE_AA,
+            )
+    rubber = tab.drag.get("rubber") if tab.drag.get("kind") == "draw" else None
+    if rubber is not None:
+        pts = np.round(ctx.box_corners(np.asarray(rubber, dtype=np.float64))).astype(np.int32)
+        cv2.polylines(canvas, [pts], True, C_RUBBER, th, cv2.LINE_AA)
+
+
+def _register_overlay() -> None:
+    from app.server.scene.image2d import OverlaySpec, register_overlay
+
+    register_overlay(
+        OverlaySpec(
+            "labels",
+            "Labels (operator boxes)",
+            C_KEY,
+            True,
+            "Labels",
+            "keyframes green, interpolated yellow, machine-made orange",
+        ),
+        draw_labels,
+    )
+
+
+_register_overlay()
 register_panel("Labels", build_labels_panel, icon=viser.Icon.TAG, order=40)
 register_frame_listener(_on_frame)
 

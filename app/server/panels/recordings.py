@@ -21,6 +21,7 @@ from app.server.state import AppState, ClientState, DashboardError, Playback, Re
 log = logging.getLogger("handover_studio.server")
 
 AUTO = "(auto)"
+DROP = "(none)"  # the role is not used, even if a topic would be detected for it
 NONE_PICKED = "—"
 
 # Called after a tab switched recordings (main wires the scene and the pipelines to it).
@@ -102,6 +103,11 @@ def open_recording(
         cs.shown_index = -1
         cs.extras["roles_override"] = dict(roles or {})
     app.library.release(old)
+    problems = list(getattr(shared.recording, "problems", []) or [])
+    if problems:
+        cs.notify(
+            "Recording opened with problems", f"{shared.name}: " + "; ".join(problems[:3]), color="yellow"
+        )
     for fn in list(_on_opened):
         try:
             fn(cs)
@@ -130,8 +136,9 @@ def _refresh_roles(cs: ClientState) -> None:
     override = cs.extras.get("roles_override", {})
     with cs.gui_writes():
         for role, dd in dropdowns.items():
-            dd.options = (AUTO, *topics)
-            dd.value = override.get(role, AUTO)
+            dd.options = (AUTO, DROP, *topics)
+            picked = override.get(role)
+            dd.value = AUTO if picked is None else (DROP if picked == "" else picked)
             detected = rec.roles.get(role)
             dd.hint = f"detected: {detected}" if detected else "not detected"
 
@@ -193,5 +200,7 @@ def build_recordings_panel(client: viser.ClientHandle, app: AppState, cs: Client
         def _(event: viser.GuiEvent) -> None:
             if cs.recording is None:
                 return
-            roles = {r: dd.value for r, dd in dropdowns.items() if dd.value != AUTO}
+            roles = {
+                r: ("" if dd.value == DROP else dd.value) for r, dd in dropdowns.items() if dd.value != AUTO
+            }
             open_recording(app, cs, cs.recording.path, roles)
