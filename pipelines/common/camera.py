@@ -496,25 +496,26 @@ def cached_undistorter(camera: CameraModel, *, balance: float = 0.0, fov_scale: 
 # --------------------------------------------------------------------------------------------------
 # depth images
 
-_RAY_GRIDS: OrderedDict[tuple[Any, ...], np.ndarray] = OrderedDict()
+_RAY_GRIDS: OrderedDict[tuple[Any, ...], tuple[np.ndarray, np.ndarray]] = OrderedDict()
 
 
-def _ray_grid(camera: CameraModel, stride: int) -> np.ndarray:
-    """Per-pixel ``(h, w, 3)`` rays scaled to ``z = 1`` (NaN where there is no z-depth), cached."""
+def _ray_grid(camera: CameraModel, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel ``(h, w, 3)`` float32 rays scaled to ``z = 1`` and where they exist (``(h, w)`` bool), cached."""
     key = (*_camera_key(camera), stride)
-    grid = _RAY_GRIDS.get(key)
-    if grid is None:
+    entry = _RAY_GRIDS.get(key)
+    if entry is None:
         cols = np.arange(0, camera.width, stride, dtype=np.float64)
         rows = np.arange(0, camera.height, stride, dtype=np.float64)
         jj, ii = np.meshgrid(cols, rows)
         uv = np.stack([jj.ravel(), ii.ravel()], axis=1)
         grid = unproject(camera, uv, 1.0).reshape(len(rows), len(cols), 3).astype(np.float32)
-        _RAY_GRIDS[key] = grid
+        entry = (grid, np.all(np.isfinite(grid), axis=2))
+        _RAY_GRIDS[key] = entry
         while len(_RAY_GRIDS) > 8:
             _RAY_GRIDS.popitem(last=False)
     else:
         _RAY_GRIDS.move_to_end(key)
-    return grid
+    return entry
 
 
 def depth_to_points(
@@ -543,23 +544,18 @@ def depth_to_points(
         raise CameraError(f"colors must be HxWx3 of the depth image's size {depth.shape}, got {colors.shape}")
     camera = _checked(camera)
     d = depth[::stride, ::stride].astype(np.float32, copy=False)
-    if is_pinhole(camera):
-        u = np.arange(0, camera.width, stride, dtype=np.float32)
-        v = np.arange(0, camera.height, stride, dtype=np.float32)
-        valid = np.isfinite(d) & (d > 0)
-        ii, jj = np.nonzero(valid)
-        z = d[ii, jj]
-        y = (v[ii] - camera.cy) / camera.fy
-        x = (u[jj] - camera.cx - camera.K[0, 1] * y) / camera.fx
-        pts = np.stack([x * z, y * z, z], axis=1).astype(np.float32)
-    else:
-        grid = _ray_grid(camera, stride)
-        valid = np.isfinite(d) & (d > 0) & np.isfinite(grid[..., 2])
-        ii, jj = np.nonzero(valid)
-        pts = (grid[ii, jj] * d[ii, jj, None]).astype(np.float32)
+    grid, grid_ok = _ray_grid(camera, stride)
+    with np.errstate(invalid="ignore"):
+        valid = (d > 0) & grid_ok  # NaN > 0 is False
+    valid &= np.isfinite(d)
+    # np.compress on flat rows is ~5x faster than boolean indexing of an (h, w, 3) array
+    flat = valid.ravel()
+    pts = np.compress(flat, grid.reshape(-1, 3), axis=0)
+    pts *= np.compress(flat, d.ravel())[:, None]
     cols = None
     if colors is not None:
-        cols = np.ascontiguousarray(colors[::stride, ::stride, :3][ii, jj]).astype(np.uint8, copy=False)
+        c = np.ascontiguousarray(colors[::stride, ::stride, :3]).reshape(-1, 3)
+        cols = np.compress(flat, c, axis=0).astype(np.uint8, copy=False)
     return pts, cols
 
 
