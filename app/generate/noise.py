@@ -104,39 +104,48 @@ def _depth_kernel(
     out: np.ndarray,
 ) -> None:
     H, W = z.shape
+    # stereo depth noise is correlated over neighbouring pixels: one disparity draw per 2x2 block
+    Hb, Wb = (H + 1) // 2, (W + 1) // 2
+    block = np.empty((Hb, Wb), np.float32)
+    for bi in range(Hb):
+        for bj in range(Wb):
+            block[bi, bj] = sd * _gauss(
+                _hash(seed ^ (np.uint64(bi * Wb + bj) * np.uint64(0xA24BAED4963EE407)))
+            )
     for i in range(H):
+        near_run = 0  # pixels since the last near surface to the left (projector shadow)
+        near_z = 0.0
         for j in range(W):
             d = z[i, j]
-            h = _hash(seed ^ (np.uint64(i * W + j) * np.uint64(0xD1B54A32D192ED03)))
-            u = float(h & np.uint64(0xFFFFFF)) / 16777216.0
             if d < zmin or d > zmax:
                 out[i, j] = 0.0
                 continue
+            h = _hash(seed ^ (np.uint64(i * W + j) * np.uint64(0xD1B54A32D192ED03)))
+            u = float(h & np.uint64(0xFFFFFF)) * (1.0 / 16777216.0)
             far = (d - 0.6 * zmax) / (0.4 * zmax)
             if u < speckle or (far > 0.0 and u < speckle + 0.3 * far):
                 out[i, j] = 0.0
                 continue
-            edge = False
-            for di, dj in ((0, 1), (0, -1), (1, 0), (-1, 0)):
-                ii, jj = i + di, j + dj
-                if 0 <= ii < H and 0 <= jj < W and abs(z[ii, jj] - d) > jump * max(1.0, d):
-                    edge = True
-            u2 = float((h >> np.uint64(24)) & np.uint64(0xFFFFFF)) / 16777216.0
-            if edge and u2 < edge_p:
+            lim = jump * max(1.0, d)
+            edge = (
+                (j + 1 < W and abs(z[i, j + 1] - d) > lim)
+                or (j > 0 and abs(z[i, j - 1] - d) > lim)
+                or (i + 1 < H and abs(z[i + 1, j] - d) > lim)
+                or (i > 0 and abs(z[i - 1, j] - d) > lim)
+            )
+            if edge and float((h >> np.uint64(24)) & np.uint64(0xFFFFFF)) * (1.0 / 16777216.0) < edge_p:
                 out[i, j] = 0.0
                 continue
-            shadowed = False
-            for k in range(1, shadow + 1):  # projector shadow: a near surface just to the left
-                jj = j - k
-                if jj >= 0 and 0.0 < z[i, jj] < d - 0.15:
-                    shadowed = True
-                    break
-            if shadowed:
+            if j > 0:
+                zl = z[i, j - 1]
+                if 0.0 < zl < d - 0.15:
+                    near_run, near_z = 1, zl
+                elif near_run > 0:
+                    near_run += 1
+            if 0 < near_run <= shadow and near_z < d - 0.15:
                 out[i, j] = 0.0
                 continue
-            # stereo depth noise is correlated over neighbouring pixels: one draw per 2x2 block
-            hb = _hash(seed ^ (np.uint64((i >> 1) * W + (j >> 1)) * np.uint64(0xA24BAED4963EE407)))
-            disp = fb / d + sd * _gauss(hb)
+            disp = fb / d + block[i >> 1, j >> 1]
             disp = max(step, math.floor(disp / step + 0.5) * step)
             out[i, j] = fb / disp
 

@@ -240,8 +240,9 @@ def person_primitives(p: Participant, pose: BodyPose) -> list[Primitive]:
     )
     # neck, torso, pelvis
     cap(j["neck"], hc - pose.R_head @ np.array([0.0, 0.0, hr[2] * 0.6]), 0.028 * H * 0.75, skin, PART_HEAD)
-    ell(j["chest"], R_up, (cd, sw * 1.08, 0.12 * H), shirt, PART_TORSO)
-    ell(j["abdomen"], R_up, (cd * 0.95, sw * 0.9, 0.09 * H), shirt, PART_TORSO)
+    cap(j["left_shoulder"], j["right_shoulder"], 0.032 * H, shirt, PART_TORSO)  # the shoulder girdle
+    ell(j["chest"], R_up, (cd, sw * 0.98, 0.12 * H), shirt, PART_TORSO)
+    ell(j["abdomen"], R_up, (cd * 0.92, sw * 0.86, 0.09 * H), shirt, PART_TORSO)
     ell(
         j["pelvis"] + Rw @ np.array([0.0, 0.0, 0.01 * H]),
         Rw,
@@ -251,12 +252,13 @@ def person_primitives(p: Participant, pose: BodyPose) -> list[Primitive]:
     )
     for side in SIDES:
         sh, el, wr = j[f"{side}_shoulder"], j[f"{side}_elbow"], j[f"{side}_wrist"]
-        ell(sh, R_up, (0.045 * H * 0.6, 0.05 * H * 0.6, 0.045 * H * 0.6), shirt, PART_TORSO)
         cap(sh, el, 0.026 * H * 0.85, shirt, PART_UPPER_ARM)
         fore_col = shirt if p.long_sleeves else skin
         cap(el, wr, 0.021 * H * 0.85, fore_col, PART_FOREARM)
-        Rh = pose.R_hand[side]
-        ell(j[f"{side}_palm"], Rh, (0.5 * p.hand_m, 0.045, 0.016), skin, PART_HAND)
+        palm_c, Rh = j[f"{side}_palm"], pose.R_hand[side]
+        ell(palm_c, Rh, (0.046, 0.04, 0.016), skin, PART_HAND)
+        Rf = Rh @ rot_y(-0.35)  # fingers curl towards the palm's side
+        ell(finger_center(pose, side), Rf, (0.045, 0.037, 0.012), skin, PART_HAND)
         hip, knee, ankle = j[f"{side}_hip"], j[f"{side}_knee"], j[f"{side}_ankle"]
         cap(hip, knee, 0.034 * H, trousers, PART_LEG)
         cap(knee, ankle, 0.026 * H, trousers, PART_LEG)
@@ -273,6 +275,12 @@ def person_primitives(p: Participant, pose: BodyPose) -> list[Primitive]:
             )
         )
     return prims
+
+
+def finger_center(pose: BodyPose, side: str) -> np.ndarray:
+    """Centre of the fingers' ellipsoid: beyond the palm, curled a little towards the palm's side."""
+    R = pose.R_hand[side]
+    return pose.joints[f"{side}_palm"] + R[:, 0] * 0.068 + R[:, 2] * 0.012
 
 
 def blazepose_points(p: Participant, pose: BodyPose) -> np.ndarray:
@@ -299,10 +307,11 @@ def blazepose_points(p: Participant, pose: BodyPose) -> np.ndarray:
         pts[f"{side}_elbow"] = j[f"{side}_elbow"]
         pts[f"{side}_wrist"] = j[f"{side}_wrist"]
         R = pose.R_hand[side]
-        palm = j[f"{side}_palm"]
-        pts[f"{side}_index"] = palm + R[:, 0] * 0.4 * p.hand_m + R[:, 1] * 0.02
-        pts[f"{side}_pinky"] = palm + R[:, 0] * 0.33 * p.hand_m - R[:, 1] * 0.025
-        pts[f"{side}_thumb"] = palm + R[:, 0] * 0.05 * p.hand_m + R[:, 1] * 0.035
+        fc = finger_center(pose, side)
+        Rf = R @ rot_y(-0.35)
+        pts[f"{side}_index"] = fc + Rf[:, 0] * 0.025 + Rf[:, 1] * 0.018
+        pts[f"{side}_pinky"] = fc + Rf[:, 0] * 0.01 - Rf[:, 1] * 0.024
+        pts[f"{side}_thumb"] = j[f"{side}_palm"] + R[:, 1] * 0.032
         pts[f"{side}_hip"] = j[f"{side}_hip"]
         pts[f"{side}_knee"] = j[f"{side}_knee"]
         pts[f"{side}_ankle"] = j[f"{side}_ankle"]

@@ -289,6 +289,16 @@ def _obb(prim: Primitive) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.asarray(prim.R, float), np.asarray(prim.center, float), np.asarray(prim.size, float)
 
 
+def inv_rigid(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid 4x4 transform (or a stack ``(..., 4, 4)``) without a general matrix inverse."""
+    out = np.zeros_like(T)
+    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -(Rt @ T[..., :3, 3:4])[..., 0]
+    out[..., 3, 3] = 1.0
+    return out
+
+
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
     """``T_cam_world`` of an optical frame at ``eye`` looking at ``target`` (z forward, y down)."""
     eye = np.asarray(eye, float)

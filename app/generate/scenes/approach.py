@@ -37,7 +37,15 @@ from app.generate.people import (
     rot_z,
     sample_participant,
 )
-from app.generate.renderer import ENTITY_OBJECT, ENTITY_PERSON, ENTITY_ROBOT, Layer, Primitive, Renderer
+from app.generate.renderer import (
+    ENTITY_OBJECT,
+    ENTITY_PERSON,
+    ENTITY_ROBOT,
+    Layer,
+    Primitive,
+    Renderer,
+    inv_rigid,
+)
 from app.generate.scenes.room import make_room
 from pipelines.common.errors import HandoverStudioError
 from pipelines.common.types import CameraModel, JointState, Transform
@@ -63,7 +71,7 @@ class ApproachConfig:
     start_distance_m: tuple[float, float] = (1.6, 3.1)
     stop_distance_m: float = 0.95  # base origin to the person when the robot stands
     walk_speed_mps: float = 0.7
-    camera_stop_m: float = 0.26  # closest camera-object distance the arm reaches
+    camera_stop_m: float = 0.32  # closest camera-object distance the arm reaches
     arm_speed_mps: float = 0.45
     adversarial_trigger_m: float = 0.30
     background_scale: int = 2  # the moving room is rendered at 1/scale resolution and upsampled
@@ -157,8 +165,8 @@ def plan_approach(
     # the person's right palm: hold -> hand-over (person-local x forward, y left, z up; person faces -x)
     Rp = rot_z(math.pi)
     fast = cfg.scenario == "fast"
-    hold = np.array([0.22 if fast else 0.27, -0.17, 0.56 * H])
-    give = np.array([0.47 if fast else 0.43, -0.09, 0.62 * H]) + rng.uniform(-0.03, 0.03, 3)
+    hold = np.array([0.22 if fast else 0.27, -0.17, 0.58 * H])
+    give = np.array([0.47 if fast else 0.43, -0.09, 0.64 * H]) + rng.uniform(-0.03, 0.03, 3)
     v_peak = PEAK_SPEED_MPS[cfg.scenario] * rng.uniform(0.85, 0.98)
     dur = 1.875 * float(np.linalg.norm(give - hold)) / v_peak
     t_give = t_stop + (0.5 if fast else -0.6) + rng.uniform(-0.2, 0.2)
@@ -195,7 +203,10 @@ def plan_approach(
         if reaching[k]:
             to_obj = obj_c - cam
             dist = float(np.linalg.norm(to_obj))
-            goal = obj_c - to_obj / max(dist, 1e-6) * cfg.camera_stop_m
+            # approach horizontally, at a height the arm reaches with the camera still aimed at the object
+            flat = np.array([to_obj[0], to_obj[1], 0.0])
+            goal = obj_c - flat / max(float(np.linalg.norm(flat)), 1e-6) * cfg.camera_stop_m
+            goal[2] = float(np.clip(obj_c[2] - 0.04, 0.8, 1.08))
             step = goal - cam
             ls = float(np.linalg.norm(step))
             max_step = cfg.arm_speed_mps / cfg.fps
@@ -314,12 +325,12 @@ class ApproachScene:
         self.profile = profile = get_profile(PROFILE)
         arm = ArmKinematics(profile, "arm")
         q_home = dict(zip(arm.joint_names, arm.home, strict=True))
-        self.T_cam_ee = T_cam_ee = np.linalg.inv(T_base_camera(profile, q_home)) @ arm.fk(arm.home)
+        self.T_cam_ee = T_cam_ee = inv_rigid(T_base_camera(profile, q_home)) @ arm.fk(arm.home)
         T_wc_goal = np.tile(np.eye(4), (n, 1, 1))
         for k in range(n):
             T_wc_goal[k, :3, :3] = _look_rotation(plan.look_at[k] - plan.cam_target[k])
             T_wc_goal[k, :3, 3] = plan.cam_target[k]
-        T_be_goal = np.linalg.inv(plan.T_world_base) @ T_wc_goal @ T_cam_ee
+        T_be_goal = inv_rigid(plan.T_world_base) @ T_wc_goal @ T_cam_ee
         k0 = int(np.flatnonzero(~plan.reaching)[0]) if (~plan.reaching).any() else 0
         q_carry, _ = arm.ik(
             T_be_goal[k0, :3, 3],
@@ -341,9 +352,29 @@ class ApproachScene:
                 restarts=2,
                 max_iterations=30,
             )
+            # a second, wider search where the aim or the position missed
+            T_try = arm.fk_batch(Qr)
+            miss = np.flatnonzero(
+                (np.linalg.norm(T_try[:, :3, 3] - T_be_goal[reach, :3, 3], axis=1) > 0.01)
+                | (
+                    np.einsum("ij,ij->i", T_try[:, :3, 2], T_be_goal[reach, :3, 2])
+                    < math.cos(math.radians(3))
+                )
+            )
+            if len(miss):
+                Qm, _ = arm.ik_batch(
+                    T_be_goal[reach[miss], :3, 3],
+                    Qr[miss],
+                    target_rotations=T_be_goal[reach[miss], :3, :3],
+                    tol_m=0.003,
+                    tol_rad=0.03,
+                    restarts=8,
+                    max_iterations=60,
+                )
+                Qr[miss] = Qm
             self.Q[reach] = Qr
         self.T_be = arm.fk_batch(self.Q)
-        self.T_world_cam = plan.T_world_base @ self.T_be @ np.linalg.inv(T_cam_ee)
+        self.T_world_cam = plan.T_world_base @ self.T_be @ inv_rigid(T_cam_ee)
         self.leg_names = [f"{leg}_{j}" for leg in ("LF", "RF", "LH", "RH") for j in ("HAA", "HFE", "KFE")]
         self.joint_names = tuple(self.leg_names) + tuple(arm.joint_names)
 
@@ -392,8 +423,8 @@ class ApproachScene:
         """Frame ``k``: render, blur by the image motion since frame ``k - 1``, add sensor noise."""
         cfg, plan, cam = self.cfg, self.plan, self.camera
         Twc = self.T_world_cam[k]
-        Tcw = np.linalg.inv(Twc)
-        Tcw_prev = np.linalg.inv(self.T_world_cam[max(0, k - 1)])
+        Tcw = inv_rigid(Twc)
+        Tcw_prev = inv_rigid(self.T_world_cam[max(0, k - 1)])
         pose = self._pose(k)
         p_obj = plan.p_obj[k]
         prims = (
@@ -434,7 +465,7 @@ class ApproachScene:
         )
         legs = _leg_joints(dict(self.profile.reference_q), float(plan.gait[k]), float(plan.phase[k]))
         q = np.array([legs[j] for j in self.leg_names] + list(self.Q[k]))
-        T_base_cam = self.T_be[k] @ np.linalg.inv(self.T_cam_ee)
+        T_base_cam = self.T_be[k] @ inv_rigid(self.T_cam_ee)
         tfs = [transform("world", "base", plan.T_world_base[k]), transform("base", cam.frame_id, T_base_cam)]
         t_ns = T0_NS + int(round(plan.t_s[k] * 1e9))
         return RenderedFrame(t_ns, rgb, depth, layer, box, gt_obj, kp, JointState(self.joint_names, q), tfs)

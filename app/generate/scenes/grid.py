@@ -45,7 +45,7 @@ from app.generate.people import (
     rot_z,
     sample_participant,
 )
-from app.generate.renderer import ENTITY_OBJECT, ENTITY_PERSON, Renderer
+from app.generate.renderer import ENTITY_OBJECT, ENTITY_PERSON, Renderer, inv_rigid
 from app.generate.scenes.approach import RenderedFrame, _image_motion, box_centre
 from app.generate.scenes.room import make_room
 from pipelines.common.errors import HandoverStudioError
@@ -195,7 +195,7 @@ def solve_ground_truth(
     Without ``q0`` the solve starts from home with random restarts; with ``q0`` (per arm, per variation)
     it starts there and falls back to restarts only where it misses the 2 mm tolerance.
     """
-    T_base_world = np.linalg.inv(T_world_base)
+    T_base_world = inv_rigid(T_world_base)
     targets: dict[str, list[np.ndarray]] = {"left": [], "right": []}
     for v in vs:
         size = sizes[v.object]
@@ -261,7 +261,7 @@ class GridScene:
         if self.worst_ik_error_m > 0.01:
             log.warning("participant %d: IK error up to %.1f mm", index, self.worst_ik_error_m * 1000)
         self.T_base_cam = T_base_camera(profile)
-        self.Tcw = np.linalg.inv(profile.T_world_base @ self.T_base_cam)
+        self.Tcw = inv_rigid(profile.T_world_base @ self.T_base_cam)
         self.camera = fisheye_camera(cfg.width, cfg.height, cfg.fov_deg, frame_id=profile.camera_link)
         room, light = make_room(rng, x_min=-1.2, x_max=3.6)
         self.renderer = Renderer(self.camera, light=light)
