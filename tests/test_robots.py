@@ -159,8 +159,8 @@ USER_URDF = """<?xml version="1.0"?>
   <link name="link3"/>
   <link name="tool"/>
   <link name="cam"/>
-  <joint name="j1" type="revolute"><parent link="world_base"/><child link="link1"/>
-    <origin xyz="0 0 0.1"/><axis xyz="0 0 1"/><limit lower="-2.5" upper="2.5" effort="1" velocity="1"/></joint>
+  <joint name="j1" type="continuous"><parent link="world_base"/><child link="link1"/>
+    <origin xyz="0 0 0.1"/><axis xyz="0 0 1"/></joint>
   <joint name="j2" type="revolute"><parent link="link1"/><child link="link2"/>
     <origin xyz="0 0 0.05"/><axis xyz="0 1 0"/><limit lower="-1.5" upper="1.5" effort="1" velocity="1"/></joint>
   <joint name="j3" type="revolute"><parent link="link2"/><child link="link3"/>
@@ -214,6 +214,8 @@ def test_user_profile_from_toml(tmp_path: Path) -> None:
     assert sum(len(g.faces) for g in full.scene.geometry.values()) == 20480
     assert sum(len(g.faces) for g in light.scene.geometry.values()) <= 4100
     assert np.abs(full.scene.bounds - light.scene.bounds).max() < 0.005
+    assert joint_limits(profile)["j1"] == (-np.inf, np.inf)
+    assert joint_limits(profile)["j3"] == (-2.0, 2.0)
     k = ArmKinematics(profile, "arm")
     # FK by hand: base at z 0.15, a 0.3 m and a 0.25 m link pitching about y, the whole turned by j1
     q = np.array([0.4, 0.3, -0.5])
@@ -222,6 +224,10 @@ def test_user_profile_from_toml(tmp_path: Path) -> None:
     np.testing.assert_allclose(k.fk(q)[:3, 3], [reach * np.cos(0.4), reach * np.sin(0.4), height], atol=1e-9)
     q_ik, err = k.ik(k.fk(q)[:3, 3])
     assert err < 1e-3 and k.within_limits(q_ik)
+    # behind the base: the continuous joint must turn past +-pi/2 to get there
+    target = k.fk(np.array([3.0, 0.3, -0.5]))[:3, 3]
+    q_ik, err = k.ik(target, np.zeros(3))
+    assert err < 1e-3 and abs(np.cos(q_ik[0]) - np.cos(3.0)) < 1e-2
 
 
 def test_bad_profiles(tmp_path: Path) -> None:
