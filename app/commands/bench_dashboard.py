@@ -27,6 +27,7 @@ def register(sub: Any) -> None:
     p.add_argument("--seeks", type=int, default=20, help="random seeks measured (default 20)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--port", type=int, default=8765)
+    p.add_argument("--no-peer", action="store_true", help="skip the peer (a plain viser replay loop)")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     p.set_defaults(func=run)
 
@@ -34,6 +35,13 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from app.server import bench
 
-    r = bench.run(args.recording, play_s=args.play_s, seeks=args.seeks, seed=args.seed, port=args.port)
+    r = bench.run(
+        args.recording,
+        play_s=args.play_s,
+        seeks=args.seeks,
+        seed=args.seed,
+        port=args.port,
+        peer=not args.no_peer,
+    )
     print(json.dumps(r, indent=2) if args.json else bench.report(r))
     return 0

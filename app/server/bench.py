@@ -74,7 +74,11 @@ class FrameLog:
         index = None
         for m in messages:
             t = m.get("type")
-            if (t == "SceneNodeUpdateMessage" and "_data" in m.get("updates", {})) or t == "ImageMessage":
+            if (
+                (t == "SceneNodeUpdateMessage" and "_data" in m.get("updates", {}))
+                or t == "ImageMessage"
+                or (t == "BackgroundImageMessage" and m.get("rgb_data"))
+            ):
                 has_image = True
             if t == "GuiUpdateMessage":
                 content = m.get("updates", {}).get("_markdown") or m.get("updates", {}).get("content")
@@ -153,25 +157,9 @@ def _start_server(folder: Path, name: str, port: int) -> tuple[subprocess.Popen[
     return proc, url
 
 
-def run(
-    recording: Path = DEFAULT_RECORDING,
-    *,
-    play_s: float = 10.0,
-    seeks: int = 20,
-    seed: int = 0,
-    port: int = 8765,
-    size_gb: float = 1.0,
-) -> dict[str, Any]:
-    """Run the benchmark; returns the figures (also printed by the command)."""
-    recording = Path(recording)
-    if not recording.is_file():
-        from app.recording.bench import generate
-
-        recording.parent.mkdir(parents=True, exist_ok=True)
-        print(f"generating the {size_gb:g} GB benchmark recording {recording} ...", flush=True)
-        generate(recording, size_gb, seed=seed)
-    proc, url = _start_server(recording.parent, recording.name, port)
-    out: dict[str, Any] = {"recording": str(recording), "size_gb": recording.stat().st_size / (1 << 30)}
+def measure(proc: subprocess.Popen[str], url: str, *, play_s: float, seeks: int, seed: int) -> dict[str, Any]:
+    """Drive one running dashboard (ours or the peer) in Chromium; stops the server at the end."""
+    out: dict[str, Any] = {}
     try:
         log = FrameLog()
         with chromium_page(1280, 800) as (_browser, page):
@@ -252,6 +240,98 @@ def run(
             proc.wait(10)
         except subprocess.TimeoutExpired:
             proc.kill()
+    return out
+
+
+def _start_peer(recording: Path, port: int) -> tuple[subprocess.Popen[str], str]:
+    cmd = [sys.executable, "-m", "app.server.bench", "--peer", str(recording), str(port)]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+        cwd=Path(__file__).parents[2],
+    )
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        if line.startswith("Handover Studio dashboard: "):
+            threading.Thread(target=lambda: [None for _ in proc.stdout], daemon=True).start()  # type: ignore[union-attr]
+            return proc, line.split(": ", 1)[1].split()[0]
+    raise RuntimeError(f"the peer server exited with {proc.wait()}")
+
+
+def serve_peer(recording: Path, port: int) -> None:
+    """The peer: the plain way to replay a recording with viser (as in viser's examples). Per tab, a thread
+    decodes each frame, sets it as the background image (viser re-encodes it) and sleeps 1/30 s; a
+    "Jump to frame" number seeks. No clock, no frame dropping, no passthrough, no caches beyond the reader's."""
+    import viser
+
+    from app.recording import Recording
+
+    rec = Recording.open(recording, cache_bytes=128 << 20)
+    n = len(rec)
+    lock = threading.Lock()
+    server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+
+    @server.on_client_connect
+    def _(client: viser.ClientHandle) -> None:
+        state = {"i": 0, "playing": False, "dirty": True}
+        md = client.gui.add_markdown(f"**Frame 0 / {n - 1}**")
+        play = client.gui.add_button("Play")
+        pause = client.gui.add_button("Pause")
+        with client.gui.add_folder("Speed · jump · loop", expand_by_default=False):
+            jump = client.gui.add_number("Jump to frame", initial_value=0, min=0, max=n - 1, step=1)
+        play.on_click(lambda _e: state.update(playing=True))
+        pause.on_click(lambda _e: state.update(playing=False))
+        jump.on_update(lambda _e: state.update(i=int(jump.value), dirty=True))
+
+        def loop() -> None:
+            while client.client_id in server.get_clients():
+                if state["playing"] or state["dirty"]:
+                    i = int(state["i"])
+                    with lock:
+                        frame = rec.frame(i)
+                    with client.atomic():
+                        client.scene.set_background_image(frame.color, format="jpeg", jpeg_quality=80)
+                        md.content = f"**Frame {i} / {n - 1}**"
+                    state["dirty"] = False
+                    if state["playing"]:
+                        state["i"] = (i + 1) % n
+                time.sleep(1 / 30)
+
+        threading.Thread(target=loop, daemon=True).start()
+
+    print(f"Handover Studio dashboard: http://localhost:{server.get_port()}  (peer)", flush=True)
+    while True:
+        time.sleep(1.0)
+
+
+def run(
+    recording: Path = DEFAULT_RECORDING,
+    *,
+    play_s: float = 10.0,
+    seeks: int = 20,
+    seed: int = 0,
+    port: int = 8765,
+    size_gb: float = 1.0,
+    peer: bool = True,
+) -> dict[str, Any]:
+    """Run the benchmark on our dashboard and (``peer``) on a plain viser replay loop; returns the figures."""
+    recording = Path(recording)
+    if not recording.is_file():
+        from app.recording.bench import generate
+
+        recording.parent.mkdir(parents=True, exist_ok=True)
+        print(f"generating the {size_gb:g} GB benchmark recording {recording} ...", flush=True)
+        generate(recording, size_gb, seed=seed)
+    out: dict[str, Any] = {"recording": str(recording), "size_gb": recording.stat().st_size / (1 << 30)}
+    proc, url = _start_server(recording.parent, recording.name, port)
+    out.update(measure(proc, url, play_s=play_s, seeks=seeks, seed=seed))
+    if peer:
+        proc, url = _start_peer(recording, port + 1)
+        out["peer"] = measure(proc, url, play_s=play_s, seeks=seeks, seed=seed)
     out["pass_fps_30"] = out.get("play_fps", 0) >= 30.0 * 0.97  # the recording is 30 fps
     out["pass_seek_100ms"] = out.get("seek_request_to_frame_ms_p95", 1e9) <= 100.0
     out["pass_memory_1gb"] = out.get("server_peak_rss_mb", 1e9) <= 1024.0
@@ -259,19 +339,38 @@ def run(
 
 
 def report(r: dict[str, Any]) -> str:
-    return "\n".join(
-        [
-            f"recording: {r['recording']} ({r['size_gb']:.2f} GB, 640x480 JPEG at 30 fps)",
-            f"first frame in the browser after page load: {r.get('first_frame_s', float('nan')):.2f} s",
-            f"playback, overlays and pipelines off: {r['play_fps']:.1f} distinct frames/s in the browser "
-            f"({r['play_images_per_s']:.1f} images/s, p95 gap {r['play_gap_ms_p95']:.0f} ms)   target >= 30",
-            f"seek to a random frame (typed frame number -> image in the browser), {r['seeks']} seeks: "
-            f"median {r['seek_ms_median']:.0f} ms, p95 {r['seek_ms_p95']:.0f} ms, max {r['seek_ms_max']:.0f} ms "
-            "(includes Playwright typing into the field)",
-            f"seek, from the page sending the request to the page receiving that frame: median "
-            f"{r.get('seek_request_to_frame_ms_median', float('nan')):.0f} ms, "
-            f"p95 {r.get('seek_request_to_frame_ms_p95', float('nan')):.0f} ms   target <= 100",
-            f"server peak RSS: {r['server_peak_rss_mb']:.0f} MB (idle after load {r['server_rss_mb_idle']:.0f} MB)   target <= 1024",
-            json.dumps({k: v for k, v in r.items() if k.startswith("pass_")}),
+    lines = _report_lines(r)
+    p = r.get("peer")
+    if p:
+        lines += [
+            "",
+            "peer (a plain viser replay loop: decode, set_background_image, sleep 1/30 s), same browser and file:",
+            f"playback {p['play_fps']:.1f} frames/s (ours {r['play_fps']:.1f}, ratio {r['play_fps'] / max(p['play_fps'], 1e-9):.2f}x)",
+            f"seek request -> frame median {p.get('seek_request_to_frame_ms_median', float('nan')):.0f} ms, p95 "
+            f"{p.get('seek_request_to_frame_ms_p95', float('nan')):.0f} ms "
+            f"(ours {r.get('seek_request_to_frame_ms_median', float('nan')):.0f} / {r.get('seek_request_to_frame_ms_p95', float('nan')):.0f} ms)",
+            f"server peak RSS {p['server_peak_rss_mb']:.0f} MB (ours {r['server_peak_rss_mb']:.0f} MB)",
         ]
-    )
+    lines.append(json.dumps({k: v for k, v in r.items() if k.startswith("pass_")}))
+    return "\n".join(lines)
+
+
+def _report_lines(r: dict[str, Any]) -> list[str]:
+    return [
+        f"recording: {r['recording']} ({r['size_gb']:.2f} GB, 640x480 JPEG at 30 fps)",
+        f"first frame in the browser after page load: {r.get('first_frame_s', float('nan')):.2f} s",
+        f"playback, overlays and pipelines off: {r['play_fps']:.1f} distinct frames/s in the browser "
+        f"({r['play_images_per_s']:.1f} images/s, p95 gap {r['play_gap_ms_p95']:.0f} ms)   target >= 30",
+        f"seek to a random frame (typed frame number -> image in the browser), {r['seeks']} seeks: "
+        f"median {r['seek_ms_median']:.0f} ms, p95 {r['seek_ms_p95']:.0f} ms, max {r['seek_ms_max']:.0f} ms "
+        "(includes Playwright typing into the field)",
+        f"seek, from the page sending the request to the page receiving that frame: median "
+        f"{r.get('seek_request_to_frame_ms_median', float('nan')):.0f} ms, "
+        f"p95 {r.get('seek_request_to_frame_ms_p95', float('nan')):.0f} ms   target <= 100",
+        f"server peak RSS: {r['server_peak_rss_mb']:.0f} MB (idle after load {r['server_rss_mb_idle']:.0f} MB)   target <= 1024",
+    ]
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 4 and sys.argv[1] == "--peer":
+        serve_peer(Path(sys.argv[2]), int(sys.argv[3]))
