@@ -4,7 +4,9 @@ Conventions (used everywhere in the project):
 - times are integer nanoseconds (``t_ns``, ``log_time_ns``);
 - colour images are ``HxWx3 uint8`` in RGB order;
 - depth images are ``HxW float32`` metres, with ``0`` meaning "no measurement";
-- pixel coordinates have their origin at the top-left corner of the top-left pixel;
+- pixel coordinates follow OpenCV/ROS: the centre of pixel (column j, row i) is at (u, v) = (j, i);
+- a box covering pixel columns j0..j1 and rows i0..i1 is ``box_xywh = (j0, i0, j1 - j0 + 1, i1 - i0 + 1)``
+  (GOT-10k's convention), so a mask's extent and its box agree exactly;
 - boxes say their format in the name (``box_xywh``: top-left x, y, width, height in pixels).
 """
 
