@@ -166,9 +166,16 @@ class Normaliser:
 
 
 class PoseModel:
-    """A trained :class:`PoseNet` with its normaliser: raw features in, joint degrees out (CPU, no grad)."""
+    """A trained :class:`PoseNet` with its normaliser: raw features in, joint degrees out (CPU, no grad).
 
-    def __init__(self, net: PoseNet, normaliser: Normaliser) -> None:
+    ``single_thread`` sets torch to one intra-op thread (process-wide): this 24k-parameter net runs in
+    about 0.5 ms on one thread, while two OpenMP threads spinning against mediapipe and OpenCV on a
+    2-core machine took ~90 ms a call.
+    """
+
+    def __init__(self, net: PoseNet, normaliser: Normaliser, *, single_thread: bool = True) -> None:
+        if single_thread and torch.get_num_threads() != 1:
+            torch.set_num_threads(1)
         self.net = net.eval()
         self.norm = normaliser
         self.spec = net.spec
