@@ -28,15 +28,22 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(r))
         return 0
-    print(f"pinned to cpu {r['cpu']}" if r["cpu"] is not None else "not pinned")
-    print(
-        f"grid (fisheye RGB, the default)      {r['grid_fps']:6.1f} frames/s  (setup {r['grid_setup_s']:.1f} s per participant)"
+    pin = f"pinned to cpu {r['cpu']}" if r["cpu"] is not None else "not pinned"
+    print(f"{pin}; load average {r['load_average_1min']:.1f} (wall-clock figures suffer on a shared machine)")
+    print("640x480, render + noise + JPEG + write     wall frames/s   frames per CPU-second")
+    rows = (
+        ("grid (fisheye RGB, the default)", "grid_fps", "grid_cpu_fps"),
+        ("grid with depth", "grid_with_depth_fps", "grid_with_depth_cpu_fps"),
+        ("approach (RGB-D, moving camera)", "approach_with_depth_fps", "approach_with_depth_cpu_fps"),
     )
-    print(f"grid with depth                      {r['grid_with_depth_fps']:6.1f} frames/s")
+    for label, wall, cpu in rows:
+        print(f"{label:<42} {r[wall]:8.1f}        {r[cpu]:8.1f}")
     print(
-        f"approach (RGB-D, moving camera)      {r['approach_with_depth_fps']:6.1f} frames/s  (setup {r['approach_setup_s']:.1f} s)"
+        f"setup: {r['grid_setup_s']:.1f} s per grid participant (IK, background), {r['approach_setup_s']:.1f} s per approach"
     )
     print(
-        f"15-participant grid, projected       {r['grid_15_projected_min']:6.1f} min  (with depth {r['grid_15_with_depth_projected_min']:.1f} min; target < 10)"
+        f"15-participant grid, projected: {r['grid_15_projected_min']:.1f} min wall, "
+        f"{r['grid_15_projected_cpu_min']:.1f} min of CPU (with depth {r['grid_15_with_depth_projected_min']:.1f} min wall); "
+        "target < 10 min"
     )
     return 0

@@ -36,7 +36,7 @@ def _time_grid(frames: int, depth: bool, tmp: Path) -> dict[str, float]:
     scene = GridScene(0, 0, cfg)
     setup = time.perf_counter() - t0
     scene.render(scene.variations[0], 0)  # warm caches
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     n = 0
     with SequenceOutput(
         tmp / f"grid_{int(depth)}.mcap", scene.camera, gt_joint_names=tuple(scene.profile.predicted_joints)
@@ -57,8 +57,8 @@ def _time_grid(frames: int, depth: bool, tmp: Path) -> dict[str, float]:
                     gt_joints=fr.joints,
                 )
                 n += 1
-    dt = time.perf_counter() - t0
-    return {"setup_s": setup, "frames": n, "fps": n / dt}
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
+    return {"setup_s": setup, "frames": n, "fps": n / dt, "cpu_fps": n / dc}
 
 
 def _time_approach(frames: int, tmp: Path) -> dict[str, float]:
@@ -69,7 +69,7 @@ def _time_approach(frames: int, tmp: Path) -> dict[str, float]:
     scene = ApproachScene("simple", 0, ApproachConfig(seconds=frames / 30.0))
     setup = time.perf_counter() - t0
     scene.render(0)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with SequenceOutput(tmp / "approach.mcap", scene.camera) as seq:
         for k in range(scene.n):
             fr = scene.render(k)
@@ -83,8 +83,8 @@ def _time_approach(frames: int, tmp: Path) -> dict[str, float]:
                 joints=fr.joints,
                 keypoints=fr.keypoints,
             )
-    dt = time.perf_counter() - t0
-    return {"setup_s": setup, "frames": scene.n, "fps": scene.n / dt}
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
+    return {"setup_s": setup, "frames": scene.n, "fps": scene.n / dt, "cpu_fps": scene.n / dc}
 
 
 def bench_generate(frames: int = 120, *, pin: bool = True) -> dict[str, Any]:
@@ -98,11 +98,18 @@ def bench_generate(frames: int = 120, *, pin: bool = True) -> dict[str, Any]:
     per_participant = 80 * 8
     return {
         "cpu": cpu,
+        "load_average_1min": os.getloadavg()[0],
         "grid_fps": grid_rgb["fps"],
+        "grid_cpu_fps": grid_rgb["cpu_fps"],
+        "grid_with_depth_cpu_fps": grid_d["cpu_fps"],
+        "approach_with_depth_cpu_fps": appr["cpu_fps"],
         "grid_with_depth_fps": grid_d["fps"],
         "approach_with_depth_fps": appr["fps"],
         "grid_setup_s": grid_rgb["setup_s"],
         "approach_setup_s": appr["setup_s"],
         "grid_15_projected_min": 15 * (grid_rgb["setup_s"] + per_participant / grid_rgb["fps"]) / 60.0,
         "grid_15_with_depth_projected_min": 15 * (grid_d["setup_s"] + per_participant / grid_d["fps"]) / 60.0,
+        "grid_15_projected_cpu_min": 15
+        * (grid_rgb["setup_s"] + per_participant / grid_rgb["cpu_fps"])
+        / 60.0,
     }
