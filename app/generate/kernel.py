@@ -78,19 +78,16 @@ def _intersect(kind: int, inside: int, f: np.ndarray, dx: float, dy: float, dz: 
         t = (-b - math.sqrt(h)) / a
         return t if t > NEAR else INF
     if kind == KIND_BOX:
-        tmin = -INF
-        tmax = INF
-        for o, d, s in ((ox, lx, sx), (oy, ly, sy), (oz, lz, sz)):
-            if abs(d) < 1e-12:
-                if o < -s or o > s:
-                    return INF
-                continue
-            t1 = (-s - o) / d
-            t2 = (s - o) / d
-            if t1 > t2:
-                t1, t2 = t2, t1
-            tmin = max(tmin, t1)
-            tmax = min(tmax, t2)
+        # slabs, unrolled (a zero direction component gives +-inf, which the min/max handle)
+        ix = 1.0 / lx if lx != 0.0 else 1e30
+        iy = 1.0 / ly if ly != 0.0 else 1e30
+        iz = 1.0 / lz if lz != 0.0 else 1e30
+        t1, t2 = (-sx - ox) * ix, (sx - ox) * ix
+        tmin, tmax = min(t1, t2), max(t1, t2)
+        t1, t2 = (-sy - oy) * iy, (sy - oy) * iy
+        tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
+        t1, t2 = (-sz - oz) * iz, (sz - oz) * iz
+        tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
         if inside:
             return tmax if tmax > NEAR else INF
         if tmax >= tmin and tmin > NEAR:

@@ -242,13 +242,16 @@ def blur_entity(color: np.ndarray, mask: np.ndarray, behind: np.ndarray, dx_px: 
     out = blur(color * m) + (1 - blur(m)) * behind, evaluated only in the entity's (grown) window.
     """
     k = line_kernel(dx_px, dy_px)
-    if k is None or not mask.any():
+    if k is None:
         return
-    ys, xs = np.nonzero(mask)
+    rows = np.flatnonzero(mask.any(axis=1))
+    if len(rows) == 0:
+        return
+    cols = np.flatnonzero(mask[rows[0] : rows[-1] + 1].any(axis=0))
     pad = k.shape[0]
     H, W = mask.shape
-    y0, y1 = max(0, ys.min() - pad), min(H, ys.max() + pad + 1)
-    x0, x1 = max(0, xs.min() - pad), min(W, xs.max() + pad + 1)
+    y0, y1 = max(0, rows[0] - pad), min(H, rows[-1] + pad + 1)
+    x0, x1 = max(0, cols[0] - pad), min(W, cols[-1] + pad + 1)
     m = mask[y0:y1, x0:x1].astype(np.float32)
     c = color[y0:y1, x0:x1]
     b = np.where(m[..., None] > 0, behind[y0:y1, x0:x1], c)

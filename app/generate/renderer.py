@@ -253,13 +253,24 @@ class Renderer:
             if not fisheye and np.all(zk <= NEAR_M):
                 out.append(None)
                 continue
-            if (not fisheye and np.any(zk <= NEAR_M)) or not np.all(np.isfinite(uv[k])):
+            uk = uv[k]
+            if not fisheye and np.any(zk <= NEAR_M):
+                # straddles the near plane: the visible part is the hull of the corners in front and
+                # the points where the box's edges cross the plane
+                pk = flat.reshape(len(prims), len(grid), 3)[k]
+                front = zk > NEAR_M
+                a, b = pk[_EDGES[:, 0]], pk[_EDGES[:, 1]]
+                cross = front[_EDGES[:, 0]] != front[_EDGES[:, 1]]
+                s = (NEAR_M * 1.01 - a[cross, 2]) / (b[cross, 2] - a[cross, 2])
+                cut = a[cross] + s[:, None] * (b[cross] - a[cross])
+                uk = project_points(self.camera, np.concatenate([pk[front], cut]))
+            if not np.all(np.isfinite(uk)):
                 out.append(full)
                 continue
             if fisheye and np.any(np.linalg.norm(flat.reshape(len(prims), -1, 3)[k], axis=1) < 0.05):
                 out.append(full)
                 continue
-            u, v = uv[k, :, 0], uv[k, :, 1]
+            u, v = uk[:, 0], uk[:, 1]
             x0 = max(0, int(np.floor(u.min() - m)))
             y0 = max(0, int(np.floor(v.min() - m)))
             x1 = min(self.W, int(np.ceil(u.max() + m)) + 1)
@@ -270,6 +281,10 @@ class Renderer:
 
 # --------------------------------------------------------------------------------------- helpers
 _OBB_GRID = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+# the 12 edges of the 8-corner grid (corners differ in one coordinate)
+_EDGES = np.array(
+    [(i, j) for i in range(8) for j in range(i + 1, 8) if np.sum(_OBB_GRID[i] != _OBB_GRID[j]) == 1]
+)
 _OBB_GRID_FISHEYE = np.array([[x, y, z] for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1)], float)
 
 

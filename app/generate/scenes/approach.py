@@ -39,7 +39,6 @@ from app.generate.people import (
 )
 from app.generate.renderer import (
     ENTITY_OBJECT,
-    ENTITY_PERSON,
     ENTITY_ROBOT,
     Layer,
     Primitive,
@@ -434,19 +433,14 @@ class ApproachScene:
         )
         bg = self._background(Tcw)
         exp = cfg.sensor.exposure_fraction
-        # camera-motion blur of the background: image motion of the scene point 3 m ahead
-        ahead = Twc[:3, :3] @ np.array([0.0, 0.0, 3.0]) + Twc[:3, 3]
-        dv = _image_motion(cam, Tcw, Tcw_prev, ahead, ahead) * exp
-        bg.color[:] = blur_frame(bg.color, float(dv[0]), float(dv[1]))
         layer = self.renderer.render(prims, Tcw, bg, silhouette_entities=(ENTITY_OBJECT,))
-        # entity blur: image motion of the entity's centre (its own motion and the camera's)
-        pose_prev = self._pose(max(0, k - 1))
-        for ent, now, before in (
-            (ENTITY_OBJECT, p_obj, plan.p_obj[max(0, k - 1)]),
-            (ENTITY_PERSON, pose.joints["chest"], pose_prev.joints["chest"]),
-        ):
-            dv = _image_motion(cam, Tcw, Tcw_prev, now, before) * exp
-            blur_entity(layer.color, layer.entity == ent, bg.color, float(dv[0]), float(dv[1]))
+        # camera motion (trot shake, walking, the arm) blurs the whole image; the person's chest, nearly
+        # still in the world, measures it. The object's own motion then blurs the object on top.
+        chest_prev = self._pose(max(0, k - 1)).joints["chest"]
+        dv_cam = _image_motion(cam, Tcw, Tcw_prev, pose.joints["chest"], chest_prev) * exp
+        layer.color = blur_frame(layer.color, float(dv_cam[0]), float(dv_cam[1]))
+        dv_obj = _image_motion(cam, Tcw, Tcw_prev, p_obj, plan.p_obj[max(0, k - 1)]) * exp - dv_cam
+        blur_entity(layer.color, layer.entity == ENTITY_OBJECT, bg.color, float(dv_obj[0]), float(dv_obj[1]))
         rgb = self.sensor.color(layer.color, k)
         depth = self.sensor.depth(layer.depth, k)
         box = gt_box_from_mask(layer.entity == ENTITY_OBJECT, layer.silhouettes[ENTITY_OBJECT])
