@@ -31,6 +31,8 @@ COMMANDS: tuple[str, ...] = (
     "bench_generate",
     "robots",
     "bench_geometry",
+    "track",
+    "bench_tracking",
 )
 
 

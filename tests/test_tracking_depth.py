@@ -64,7 +64,8 @@ def test_boundaries_and_padding() -> None:
     step = flat.copy()
     step[:, 20:] = 0.5
     e = boundary_mask(step, K, (140, 100))
-    assert e[:, 19:21].all() and not e[5:-5, 5:15].any()
+    # the jump is a boundary; the near side stays clean (the far side's foot may read as a fold)
+    assert e[:, 19:21].all() and not e[5:-5, 23:35].any() and not e[5:-5, 2:10].any()
     assert roi_padding_px(600.0, 0.5, 1 / 30) == 40.0
     # a valley (concave fold, no depth jump) is a boundary; a ridge (convex fold) is not
     u = np.arange(40, dtype=np.float32)[None, :].repeat(40, axis=0)

@@ -63,9 +63,9 @@ def find_model(filename: str, models_dir: str | Path | None = None, *, what: str
     d = models_dir_from(models_dir)
     if d is not None and (d / p.name).is_file():
         return d / p.name
-    where = f"{d}" if d is not None else f"no models folder (--models-dir DIR or ${ENV_MODELS_DIR})"
+    where = f"not found in {d}" if d is not None else "not found (no models folder given)"
     raise MissingDependencyError(
-        f"{what} weights {p.name!r} not found in {where}; pass --models-dir DIR or set {ENV_MODELS_DIR} "
+        f"{what} weights {p.name!r} {where}; pass --models-dir DIR or set {ENV_MODELS_DIR} "
         f"to a folder holding {p.name}"
     )
 

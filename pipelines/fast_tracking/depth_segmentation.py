@@ -59,6 +59,7 @@ def boundary_mask(
     jump_rel: float = 0.02,
     jump_abs_m: float = 0.01,
     concave_cos: float = 0.9,
+    concave_rise: float = 0.1,
 ) -> np.ndarray:
     """Boundary pixels of a depth patch (``HxW`` metres): depth discontinuities and concave edges.
 
@@ -73,10 +74,7 @@ def boundary_mask(
     h, w = z.shape
     u = np.arange(w, dtype=np.float32)[None, :] * stride + offset_xy[0]
     v = np.arange(h, dtype=np.float32)[:, None] * stride + offset_xy[1]
-    X = (u - K[0, 2]) * zf / K[0, 0]
-    Y = (v - K[1, 2]) * zf / K[1, 1]
-    P = np.stack([X, Y, zf], axis=-1)
-    edge = ~valid | (zf <= 0)
+    edge = zf <= 0  # sensor dropouts (speckle) are filled by the median; only holes are boundaries
     # discontinuities to the right and below neighbours
     thr = np.maximum(jump_abs_m, jump_rel * zf)
     dzx = np.abs(np.diff(zf, axis=1))
@@ -87,14 +85,18 @@ def boundary_mask(
     edge[:, 1:] |= jx
     edge[:-1, :] |= jy
     edge[1:, :] |= jy
-    # normals from the point grid (cross product of central differences), pointing at the camera
-    dPx = np.zeros_like(P)
-    dPy = np.zeros_like(P)
-    dPx[:, 1:-1] = P[:, 2:] - P[:, :-2]
-    dPy[1:-1, :] = P[2:, :] - P[:-2, :]
+    # normals from a smoothed point grid (cross product of differences over 2 px), towards the camera;
+    # raw sensor depth (mm steps, noise growing with z^2) would make every pixel a fold
+    zs = cv2.GaussianBlur(zf, (0, 0), 1.5)
+    Ps = np.stack([(u - K[0, 2]) * zs / K[0, 0], (v - K[1, 2]) * zs / K[1, 1], zs], axis=-1)
+    dPx = np.zeros_like(Ps)
+    dPy = np.zeros_like(Ps)
+    dPx[:, 2:-2] = Ps[:, 4:] - Ps[:, :-4]
+    dPy[2:-2, :] = Ps[4:, :] - Ps[:-4, :]
     n = np.cross(dPx, dPy)
     n /= np.linalg.norm(n, axis=-1, keepdims=True) + 1e-12
     n *= np.where(n[..., 2:3] > 0, -1.0, 1.0)
+    P = Ps
     # concave: neighbour normals diverge and the neighbour is in front of this pixel's tangent plane
     s = 2  # compare at a 2-pixel stride, steadier on noisy depth
     for axis in (0, 1):
@@ -103,7 +105,13 @@ def boundary_mask(
         na, nb = n[sl_a], n[sl_b]
         d = P[sl_b] - P[sl_a]
         cosang = np.sum(na * nb, axis=-1)
-        concave = (cosang < concave_cos) & (np.sum(d * na, axis=-1) > 0) & (np.sum(-d * nb, axis=-1) > 0)
+        dn = np.linalg.norm(d, axis=-1) + 1e-9
+        # a fold: normals diverge, and each point lies clearly in front of the other's tangent plane
+        concave = (
+            (cosang < concave_cos)
+            & (np.sum(d * na, axis=-1) > concave_rise * dn)
+            & (np.sum(-d * nb, axis=-1) > concave_rise * dn)
+        )
         edge[sl_a] |= concave
         edge[sl_b] |= concave
     return edge

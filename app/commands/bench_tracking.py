@@ -1,0 +1,358 @@
+"""``handover-studio bench-tracking``: the fast tracker, its ablations and OpenCV's trackers, side by side.
+
+On generated approach recordings (``app.generate``; cached under ``recordings/bench_tracking/``), all
+four scenarios x ``--seeds``, plus any labelled recording given with ``--extra``: every method runs in
+this process on the same decoded frames, initialised on the first ground-truth box (one-pass
+evaluation). Prints the paper's Table 1 and Table 2 as published next to the same tables measured
+here, and the fused tracker's per-frame latency (everything but the asynchronous Siamese worker)
+against CSRT's. Timings on a shared machine are noisy: read the ratio, measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+SCENARIOS = ("simple", "fast", "occlusion", "adversarial")
+OURS = {  # method name -> ablation; rows of the paper's Table 2
+    "THOR-f (siamese only)": "siamese",
+    "THOR-fo (+flow)": "siamese_flow",
+    "THOR-fod (ours, full)": "full",
+    "compensated (no adaptation)": "compensated",
+    "simple KF": "simple",
+}
+PEERS = ("CSRT", "KCF", "MIL", "NanoTrack")
+
+# The paper's tables as published (IoU %, min IoU %, P %, nCLE).
+PAPER_TABLE1 = {
+    "simple": {"Yolov7-f": (71.17, 24.70, 91.13, 0.75), "THOR": (63.69, 17.80, 82.15, 0.78),
+               "STARK": (71.22, 31.04, 90.41, 0.84), "ours": (71.93, 34.15, 92.37, 0.67)},
+    "fast": {"Yolov7-f": (65.50, 25.21, 85.89, 0.78), "THOR": (59.28, 8.40, 69.32, 0.82),
+             "STARK": (65.78, 0.0, 86.46, 0.98), "ours": (66.79, 25.82, 86.79, 0.69)},
+    "occlusion": {"Yolov7-f": (52.76, 0.0, 53.60, 0.88), "THOR": (47.92, 0.0, 31.82, 0.83),
+                  "STARK": (55.51, 0.0, 60.21, 0.80), "ours": (58.22, 10.97, 65.17, 0.78)},
+    "adversarial": {"Yolov7-f": (65.24, 14.96, 70.23, 0.83), "THOR": (55.20, 15.91, 63.22, 0.82),
+                    "STARK": (54.98, 2.52, 62.75, 0.96), "ours": (66.54, 31.19, 73.60, 0.68)},
+}  # fmt: skip
+PAPER_TABLE2 = {
+    "simple": {"THOR-f": (63.42, 18.13, 76.25, 0.74), "THOR-fo": (65.69, 23.98, 85.85, 0.74),
+               "THOR-fod (ours)": (70.51, 30.48, 92.89, 0.66), "compensated": (64.70, 16.79, 77.76, 0.77),
+               "simple": (60.27, 15.20, 68.33, 0.79)},
+    "fast": {"THOR-f": (59.39, 10.62, 84.02, 0.67), "THOR-fo": (61.88, 17.96, 86.70, 0.66),
+             "THOR-fod (ours)": (66.79, 25.82, 86.79, 0.69), "compensated": (60.30, 14.79, 73.80, 0.73),
+             "simple": (51.04, 9.97, 52.83, 0.79)},
+    "occlusion": {"THOR-f": (48.26, 0.00, 42.39, 0.83), "THOR-fo": (52.68, 9.12, 52.79, 0.79),
+                  "THOR-fod (ours)": (58.22, 10.97, 65.17, 0.78), "compensated": (54.92, 0.0, 55.90, 0.80),
+                  "simple": (48.31, 0.0, 48.30, 0.86)},
+    "adversarial": {"THOR-f": (55.33, 18.56, 57.42, 0.76), "THOR-fo": (60.55, 27.31, 67.61, 0.72),
+                    "THOR-fod (ours)": (66.54, 31.19, 73.60, 0.68), "compensated": (59.61, 10.64, 69.40, 0.76),
+                    "simple": (48.53, 2.75, 45.86, 0.97)},
+}  # fmt: skip
+PAPER_LATENCY_S = {"THOR": 0.1036, "Yolov7-f": 0.0352, "STARK": 0.0333, "ours": 0.0183}
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "bench-tracking",
+        help="the fast tracker, its ablations and OpenCV CSRT/KCF/MIL/NanoTrack on the same frames (Tables 1, 2)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated scenarios")
+    p.add_argument("--seeds", default="0,1", help="comma-separated generator seeds per scenario")
+    p.add_argument("--seconds", type=float, default=4.0, help="length of each generated recording")
+    p.add_argument("--cache", default="recordings/bench_tracking", help="where generated recordings are kept")
+    p.add_argument("--extra", action="append", default=[], help="a further labelled recording (repeatable)")
+    p.add_argument("--matcher", default="nanotrack", help="our Siamese matcher: nanotrack or ncc")
+    p.add_argument("--methods", default="", help="only these methods (comma-separated substrings)")
+    p.add_argument("--max-frames", type=int, default=None, help="use the first N frames of each recording")
+    p.add_argument(
+        "--models-dir", default=None, help="model weights folder (default: $HANDOVER_STUDIO_MODELS)"
+    )
+    p.add_argument(
+        "--synthetic", action="store_true", help="use the built-in synthetic scenes, not the generator"
+    )
+    p.add_argument("--json", default=None, help="also write every run's metrics to this JSON file")
+    p.set_defaults(func=run)
+
+
+# --- data ---------------------------------------------------------------------------------------------
+class Sequence_:
+    def __init__(
+        self, name: str, scenario: str, frames: list[Any], gt: np.ndarray, absent: np.ndarray
+    ) -> None:
+        self.name, self.scenario, self.frames, self.gt, self.absent = name, scenario, frames, gt, absent
+
+
+def _load_recording(path: Path, scenario: str | None, max_frames: int | None) -> Sequence_:
+    from app.commands.track import load_ground_truth, open_source
+    from app.eval.tracking import scenario_of
+    from pipelines.common.errors import HandoverStudioError
+
+    src = open_source(path)
+    try:
+        gt = load_ground_truth(path, src, None)
+        if gt is None:
+            raise HandoverStudioError(f"{path}: no ground truth (gt topic or {path.with_suffix('.gt')}/)")
+        n = len(src) if max_frames is None else min(len(src), max_frames)
+        frames = [src.frame(i) for i in range(n)]
+        sc = scenario or (scenario_of(src) if hasattr(src, "metadata") else "real")
+    finally:
+        src.close()
+    return Sequence_(path.stem, sc, frames, gt[0][:n], gt[1][:n])
+
+
+def load_sequences(args: argparse.Namespace) -> list[Sequence_]:
+    scenarios = [s for s in args.scenarios.split(",") if s]
+    seeds = [int(s) for s in args.seeds.split(",") if s]
+    seqs: list[Sequence_] = []
+    gen = None
+    if not args.synthetic:
+        try:
+            from app.generate.approach import generate_approach
+
+            gen = generate_approach
+        except ImportError as e:
+            log.warning("scenario generator unavailable (%s): using the built-in synthetic scenes", e)
+    for sc in scenarios:
+        for seed in seeds:
+            if gen is None:
+                from pipelines.fast_tracking.synthetic import make_sequence
+
+                n = int(round(args.seconds * 30))
+                s = make_sequence(
+                    sc, seed=seed, n_frames=n if args.max_frames is None else min(n, args.max_frames)
+                )
+                seqs.append(Sequence_(f"synthetic_{sc}_s{seed}", sc, s.frames, s.gt_xywh, s.absent))
+                continue
+            path = Path(args.cache) / f"approach_{sc}_s{seed}_{args.seconds:g}s.mcap"
+            if not path.is_file():
+                path.parent.mkdir(parents=True, exist_ok=True)
+                t0 = time.perf_counter()
+                gen(path, scenario=sc, seed=seed, seconds=args.seconds)
+                print(f"generated {path} in {time.perf_counter() - t0:.0f} s", flush=True)
+            seqs.append(_load_recording(path, sc, args.max_frames))
+    for extra in args.extra:
+        seqs.append(_load_recording(Path(extra), None, args.max_frames))
+    return seqs
+
+
+# --- methods ----------------------------------------------------------------------------------------------
+def _first_box(seq: Sequence_) -> int:
+    for i in range(len(seq.gt)):
+        if not seq.absent[i] and np.all(np.isfinite(seq.gt[i])) and seq.gt[i][2] > 0:
+            return i
+    return -1
+
+
+def run_ours(
+    seq: Sequence_, ablation: str, matcher: str, models_dir: Path | None
+) -> tuple[np.ndarray, list[float]]:
+    from pipelines.fast_tracking.runner import FastTracker, TrackerConfig
+
+    cfg = TrackerConfig(
+        matcher=matcher, ablation=ablation, siamese_mode="lockstep", detector=None, keypoints=None
+    )
+    tracker = FastTracker(cfg, models_dir=models_dir)
+    out = np.full((len(seq.frames), 4), np.nan)
+    lat: list[float] = []
+    first = _first_box(seq)
+    try:
+        x, y, w, h = (float(v) for v in seq.gt[first])
+        tracker.reset((x, y, w, h))
+        for i in range(first, len(seq.frames)):
+            r = tracker.step(seq.frames[i])
+            if r.box_xywh is not None:
+                out[i] = r.box_xywh
+            if i > first:
+                lat.append(r.latency_ms["fused"])
+    finally:
+        tracker.close()
+    return out, lat
+
+
+def make_opencv_tracker(name: str, models_dir: Path | None) -> Any:
+    import cv2
+
+    from pipelines.common.detectors import find_model
+
+    if name == "NanoTrack":
+        p = cv2.TrackerNano_Params()  # type: ignore[attr-defined]
+        p.backbone = str(find_model("nanotrack_v2_backbone.onnx", models_dir, what="NanoTrack backbone"))
+        p.neckhead = str(find_model("nanotrack_v2_head.onnx", models_dir, what="NanoTrack head"))
+        return cv2.TrackerNano_create(p)  # type: ignore[attr-defined]
+    factory = getattr(cv2, f"Tracker{name}_create", None) or getattr(cv2.legacy, f"Tracker{name}_create")
+    return factory()
+
+
+def run_peer(seq: Sequence_, name: str, models_dir: Path | None) -> tuple[np.ndarray, list[float]]:
+    out = np.full((len(seq.frames), 4), np.nan)
+    lat: list[float] = []
+    first = _first_box(seq)
+    tr = make_opencv_tracker(name, models_dir)
+    x, y, w, h = (int(round(v)) for v in seq.gt[first])
+    tr.init(np.ascontiguousarray(seq.frames[first].color[..., ::-1]), (x, y, max(w, 2), max(h, 2)))
+    out[first] = seq.gt[first]
+    for i in range(first + 1, len(seq.frames)):
+        bgr = np.ascontiguousarray(seq.frames[i].color[..., ::-1])
+        t0 = time.perf_counter()
+        ok, box = tr.update(bgr)
+        lat.append((time.perf_counter() - t0) * 1e3)
+        if ok:
+            out[i] = box
+    return out, lat
+
+
+# --- tables ---------------------------------------------------------------------------------------------
+def aggregate(runs: list[dict[str, Any]], scenario: str, method: str) -> dict[str, float] | None:
+    rs = [r for r in runs if r["scenario"] == scenario and r["method"] == method]
+    if not rs:
+        return None
+
+    def mean(k: str) -> float:
+        v = [r["metrics"][k] for r in rs if not math.isnan(r["metrics"][k])]
+        return float(np.mean(v)) if v else float("nan")
+
+    return {
+        "IoU": 100 * mean("iou_mean"),
+        "min IoU": 100 * float(min(r["metrics"]["iou_min"] for r in rs)),
+        "P": 100 * mean("precision"),
+        "nCLE": mean("ncle"),
+        "runs": float(len(rs)),
+    }
+
+
+def _row(label: str, vals: tuple[float, ...] | None, width: int = 30) -> str:
+    if vals is None:
+        return f"  {label:<{width}} {'-':>7} {'-':>7} {'-':>7} {'-':>6}"
+    iou_, mn, p, ncle = vals[:4]
+    return f"  {label:<{width}} {iou_:7.2f} {mn:7.2f} {p:7.2f} {ncle:6.2f}"
+
+
+def print_tables(runs: list[dict[str, Any]], scenarios: list[str], methods: list[str]) -> None:
+    head = f"  {'method':<30} {'IoU':>7} {'minIoU':>7} {'P':>7} {'nCLE':>6}"
+    t1 = [m for m in methods if m == "THOR-fod (ours, full)" or m in PEERS]
+    t2 = [m for m in methods if m in OURS]
+    for title, paper, ours in (
+        ("Table 1: comparison (paper: Yolov7-f, THOR, STARK; here: OpenCV trackers)", PAPER_TABLE1, t1),
+        ("Table 2: ablation of measurement sources (M) and the Kalman filter (KF)", PAPER_TABLE2, t2),
+    ):
+        print(f"\n{title}")
+        for sc in scenarios:
+            print(f"{sc}: paper (as published){' ' * 14}| measured here")
+            left = [_row(k, v, 22) for k, v in paper.get(sc, {}).items()]
+            right = []
+            for m in ours:
+                a = aggregate(runs, sc, m)
+                right.append(_row(m, None if a is None else (a["IoU"], a["min IoU"], a["P"], a["nCLE"])))
+            print(f"  {'':<22} {'IoU':>7} {'minIoU':>7} {'P':>7} {'nCLE':>6} |{head[1:]}")
+            for i in range(max(len(left), len(right))):
+                lt = left[i] if i < len(left) else " " * 54
+                rt = right[i][1:] if i < len(right) else ""
+                print(f"{lt} |{rt}")
+
+
+def check_targets(runs: list[dict[str, Any]], scenarios: list[str], lat: dict[str, list[float]]) -> list[str]:
+    out = []
+    ours = "THOR-fod (ours, full)"
+    if ours in lat and lat[ours]:
+        med = float(np.median(lat[ours]))
+        out.append(
+            f"fused latency median {med:.2f} ms: target <= 10 ms at 640x480: {'met' if med <= 10 else 'MISSED'}"
+        )
+        if lat.get("CSRT"):
+            csrt_ms = float(np.median(lat["CSRT"]))
+            out.append(
+                f"CSRT update median {csrt_ms:.2f} ms; ours / CSRT = {med / csrt_ms:.2f}: target <= 0.33: "
+                f"{'met' if med / csrt_ms <= 1 / 3 else 'MISSED'}"
+            )
+    for sc in scenarios:
+        a = aggregate(runs, sc, ours)
+        if a is None:
+            continue
+        c = aggregate(runs, sc, "CSRT")
+        if c is not None:
+            out.append(
+                f"{sc}: mean IoU ours {a['IoU']:.1f} vs CSRT {c['IoU']:.1f}: {'met' if a['IoU'] >= c['IoU'] else 'MISSED'}"
+            )
+        peers = {m: aggregate(runs, sc, m) for m in PEERS}
+        best = max(
+            ((m, v["min IoU"]) for m, v in peers.items() if v is not None), key=lambda t: t[1], default=None
+        )
+        if best is not None:
+            ok = a["min IoU"] > best[1]
+            out.append(
+                f"{sc}: min IoU ours {a['min IoU']:.1f} vs best peer {best[0]} {best[1]:.1f}: {'met' if ok else 'MISSED'}"
+            )
+        chain = [aggregate(runs, sc, m) for m in ("THOR-f (siamese only)", "THOR-fo (+flow)", ours)]
+        if all(v is not None for v in chain):
+            ious = [v["IoU"] for v in chain if v is not None]
+            ok = ious[0] <= ious[1] <= ious[2]
+            kf = [aggregate(runs, sc, m) for m in ("simple KF", "compensated (no adaptation)", ours)]
+            kious = [v["IoU"] for v in kf if v is not None]
+            ok_kf = len(kious) == 3 and kious[0] <= kious[1] <= kious[2]
+            out.append(
+                f"{sc}: ablation IoU siamese {ious[0]:.1f} <= +flow {ious[1]:.1f} <= +depth {ious[2]:.1f}: "
+                f"{'met' if ok else 'MISSED'}; simple {kious[0] if kious else float('nan'):.1f} <= compensated "
+                f"{kious[1] if len(kious) > 1 else float('nan'):.1f} <= adaptive: {'met' if ok_kf else 'MISSED'}"
+            )
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from pipelines.metrics import tracking_metrics
+
+    models_dir = Path(args.models_dir) if args.models_dir else None
+    t_start = time.perf_counter()
+    seqs = load_sequences(args)
+    methods = list(OURS) + list(PEERS)
+    if args.methods:
+        keys = [k.strip().lower() for k in args.methods.split(",") if k.strip()]
+        methods = [m for m in methods if any(k in m.lower() for k in keys)]
+    runs: list[dict[str, Any]] = []
+    lat: dict[str, list[float]] = {m: [] for m in methods}
+    for seq in seqs:
+        h, w = seq.frames[0].color.shape[:2]
+        print(f"{seq.name} ({seq.scenario}, {len(seq.frames)} frames, {w}x{h})", flush=True)
+        for m in methods:
+            t0 = time.perf_counter()
+            boxes, ms = (
+                run_ours(seq, OURS[m], args.matcher, models_dir)
+                if m in OURS
+                else run_peer(seq, m, models_dir)
+            )
+            met = tracking_metrics(boxes, seq.gt, seq.absent)
+            lat[m] += ms
+            runs.append({"recording": seq.name, "scenario": seq.scenario, "method": m, "metrics": met,
+                         "latency_ms_median": float(np.median(ms)) if ms else float("nan")})  # fmt: skip
+            print(
+                f"  {m:<30} IoU {met['iou_mean']:.3f} min {met['iou_min']:.3f} P {met['precision']:.3f} "
+                f"nCLE {met['ncle']:.3f} lost {int(met['n_lost'])}  {np.median(ms) if ms else float('nan'):.1f} ms/frame "
+                f"({time.perf_counter() - t0:.0f} s)",
+                flush=True,
+            )
+    scenarios = list(dict.fromkeys(s.scenario for s in seqs))
+    print_tables(runs, scenarios, methods)
+    print("\nPer-frame latency, median over all frames (ms; ours = fused, without the async Siamese worker):")
+    for m in methods:
+        if lat[m]:
+            print(f"  {m:<30} {np.median(lat[m]):7.2f}")
+    print(
+        f"  paper (Jetson Xavier): ours {PAPER_LATENCY_S['ours'] * 1e3:.1f} ms, THOR {PAPER_LATENCY_S['THOR'] * 1e3:.1f} ms"
+    )
+    print("\nTargets:")
+    for line in check_targets(runs, scenarios, lat):
+        print(f"  {line}")
+    print(f"\nbench-tracking took {time.perf_counter() - t_start:.0f} s (shared CPU: timings are noisy)")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"runs": runs}, indent=1, default=float) + "\n")
+    return 0

@@ -1,0 +1,281 @@
+"""``handover-studio track REC --out DIR``: run the fast tracker over a recording (or a video file).
+
+Writes ``DIR/boxes.txt`` (GOT-10k results: ``x,y,w,h`` per colour frame, ``0,0,0,0`` where there is
+no box), ``DIR/stages.csv`` (per frame: each source's box, the filter's box and covariance, the
+Siamese score and delay, per-stage latency) and, when ground truth is found, ``DIR/metrics.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
+LATENCY_COLUMNS = ("init", "flow", "depth", "kalman", "grasp", "fused", "siamese_worker")
+
+
+# pipelines.fast_tracking.runner.ABLATIONS, spelled here so --help needs no heavy import (a test checks)
+ABLATION_CHOICES = ("full", "siamese", "siamese_flow", "siamese_flow_depth", "compensated", "simple")
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "track",
+        help="run the fast handover tracker over a recording; boxes, per-stage CSV and metrics",
+        description="Run the fast tracker (detector / wrist init, optical flow, depth segmentation, THOR "
+        "Siamese worker, adaptive delay-compensated Kalman filter, cuboid grasp) over REC (.mcap, or a video "
+        "file). Writes DIR/boxes.txt (GOT-10k), DIR/stages.csv and, with ground truth, DIR/metrics.json.",
+    )
+    p.add_argument("recording", help="an .mcap recording (or a video file: colour only)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument(
+        "--init-box",
+        default=None,
+        metavar="X,Y,W,H",
+        help="initial box in pixels; 'gt' = the first ground-truth box; default: detector, then wrist keypoints",
+    )
+    p.add_argument(
+        "--gt",
+        default=None,
+        help="ground truth: a GOT-10k folder or groundtruth.txt (default: the recording's gt topic, else NAME.gt/)",
+    )
+    p.add_argument(
+        "--models-dir", default=None, help="model weights folder (default: $HANDOVER_STUDIO_MODELS)"
+    )
+    p.add_argument("--matcher", default="nanotrack", help="Siamese matcher: nanotrack (ONNX weights) or ncc")
+    p.add_argument(
+        "--ablation", default="full", choices=ABLATION_CHOICES, help="tracker variant (paper Table 2)"
+    )
+    p.add_argument(
+        "--siamese-mode",
+        default="lockstep",
+        choices=("lockstep", "thread"),
+        help="lockstep: Siamese every --siamese-period frames, that many frames late (deterministic); "
+        "thread: a real worker thread (its delay depends on the machine)",
+    )
+    p.add_argument("--siamese-period", type=int, default=3)
+    p.add_argument("--detector", default="yolox", help="detector backend, or 'none'")
+    p.add_argument(
+        "--keypoints", default="mediapipe", help="keypoint backend for the wrist fallback, or 'none'"
+    )
+    p.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
+    p.add_argument("--role", action="append", default=[], metavar="ROLE=TOPIC", help="override a stream role")
+    p.set_defaults(func=run)
+
+
+def parse_box(text: str) -> tuple[float, float, float, float]:
+    from pipelines.common.errors import HandoverStudioError
+
+    try:
+        vals = [float(v) for v in text.replace(" ", "").split(",")]
+    except ValueError:
+        raise HandoverStudioError(f"--init-box must be x,y,w,h numbers, got {text!r}") from None
+    if len(vals) != 4 or vals[2] <= 0 or vals[3] <= 0:
+        raise HandoverStudioError(f"--init-box must be x,y,w,h with w, h > 0, got {text!r}")
+    return (vals[0], vals[1], vals[2], vals[3])
+
+
+class VideoSource:
+    """A video file as a sequence of colour-only frames (30 fps timeline when the file says nothing)."""
+
+    def __init__(self, path: Path) -> None:
+        import cv2
+
+        from pipelines.common.errors import HandoverStudioError
+
+        cap = cv2.VideoCapture(str(path))
+        if not cap.isOpened():
+            raise HandoverStudioError(f"{path}: cannot open the video")
+        self.path = path
+        self.fps = float(cap.get(cv2.CAP_PROP_FPS) or 30.0) or 30.0
+        self._frames: list[np.ndarray] = []
+        while True:
+            ok, bgr = cap.read()
+            if not ok:
+                break
+            self._frames.append(np.ascontiguousarray(bgr[..., ::-1]))
+        cap.release()
+        if not self._frames:
+            raise HandoverStudioError(f"{path}: no frames could be decoded")
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+    def frame(self, i: int) -> Any:
+        from pipelines.common.types import Frame
+
+        return Frame(index=i, t_ns=int(round(i * 1e9 / self.fps)), color=self._frames[i])
+
+    def close(self) -> None:
+        self._frames = []
+
+
+def open_source(path: Path, roles: dict[str, str] | None = None) -> Any:
+    if path.suffix.lower() in VIDEO_SUFFIXES:
+        return VideoSource(path)
+    from app.recording.reader import Recording
+
+    return Recording.open(path, roles=roles or None)
+
+
+def load_ground_truth(
+    rec_path: Path, source: Any, gt_arg: str | None
+) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """``(boxes (N,4), absent (N,), where)`` from --gt, the recording's gt topic, or NAME.gt/; else None."""
+    from app.eval.tracking import gt_from_got10k, gt_from_topic
+    from pipelines.common.errors import HandoverStudioError
+
+    n = len(source)
+    if gt_arg:
+        p = Path(gt_arg)
+        folder = p.parent if p.is_file() else p
+        if p.is_file() and p.name != "groundtruth.txt":
+            boxes = np.loadtxt(p, delimiter=",", ndmin=2).reshape(-1, 4)
+            if len(boxes) != n:
+                raise HandoverStudioError(f"{p} has {len(boxes)} boxes, the recording has {n} frames")
+            return boxes, np.zeros(n, bool), str(p)
+        gt = gt_from_got10k(folder, n)
+        if gt is None:
+            raise HandoverStudioError(f"--gt {gt_arg}: no groundtruth.txt there")
+        return gt.boxes, gt.absent, gt.source
+    if hasattr(source, "roles"):
+        gt = gt_from_topic(source)
+        if gt is not None:
+            return gt.boxes, gt.absent, gt.source
+    gt = gt_from_got10k(rec_path.with_suffix(".gt"), n)
+    if gt is not None:
+        return gt.boxes, gt.absent, gt.source
+    return None
+
+
+def _fmt_box(b: np.ndarray | None) -> list[str]:
+    return ["", "", "", ""] if b is None else [f"{v:.2f}" for v in b]
+
+
+def track_source(
+    source: Any,
+    tracker: Any,
+    init_box: tuple[float, float, float, float] | None,
+    max_frames: int | None = None,
+) -> Iterator[Any]:
+    """Reset ``tracker`` on ``init_box`` (None = detect) and yield its result for each frame."""
+    tracker.reset(init_box)
+    n = len(source) if max_frames is None else min(len(source), max_frames)
+    for i in range(n):
+        yield tracker.step(source.frame(i))
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.commands.info import parse_roles
+    from pipelines.common.errors import HandoverStudioError
+    from pipelines.fast_tracking.runner import SOURCES, FastTracker, TrackerConfig
+    from pipelines.metrics import tracking_metrics
+
+    rec_path = Path(args.recording)
+    if not rec_path.exists():
+        raise HandoverStudioError(f"{rec_path}: no such recording")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    source = open_source(rec_path, parse_roles(args.role))
+    try:
+        gt = load_ground_truth(rec_path, source, args.gt)
+        init_box: tuple[float, float, float, float] | None = None
+        if args.init_box == "gt":
+            if gt is None:
+                raise HandoverStudioError(f"--init-box gt: {rec_path} has no ground truth")
+            first = next(
+                (i for i in range(len(gt[0])) if not gt[1][i] and np.all(np.isfinite(gt[0][i]))), None
+            )
+            if first != 0:
+                raise HandoverStudioError(
+                    f"--init-box gt: the object is not labelled in frame 0 of {rec_path}"
+                )
+            x, y, w, h = (float(v) for v in gt[0][0])
+            init_box = (x, y, w, h)
+        elif args.init_box:
+            init_box = parse_box(args.init_box)
+        none = ("", "none")
+        cfg = TrackerConfig(
+            matcher=args.matcher,
+            ablation=args.ablation,
+            siamese_mode=args.siamese_mode,
+            siamese_period=args.siamese_period,
+            detector=None if args.detector in none else args.detector,
+            keypoints=None if args.keypoints in none else args.keypoints,
+        )
+        tracker = FastTracker(cfg, models_dir=Path(args.models_dir) if args.models_dir else None)
+        boxes: list[np.ndarray | None] = []
+        fused_ms: list[float] = []
+        header = ["frame", "t_ns", "x", "y", "w", "h", "var_cx", "var_cy", "var_w", "var_h"]
+        for s in SOURCES:
+            header += [f"{s}_x", f"{s}_y", f"{s}_w", f"{s}_h"]
+        header += [
+            "siamese_score",
+            "siamese_delay_frames",
+            "fused",
+            "rejected",
+            "init_source",
+            "approach_state",
+        ]
+        header += [f"ms_{c}" for c in LATENCY_COLUMNS]
+        try:
+            with (out / "stages.csv").open("w", newline="") as fcsv:
+                writer = csv.writer(fcsv)
+                writer.writerow(header)
+                for r in track_source(source, tracker, init_box, args.max_frames):
+                    boxes.append(r.box_xywh)
+                    fused_ms.append(r.latency_ms.get("fused", float("nan")))
+                    var = [""] * 4 if r.box_cov is None else [f"{v:.3f}" for v in np.diag(r.box_cov)]
+                    row = [r.index, r.t_ns, *_fmt_box(r.box_xywh), *var]
+                    for s in SOURCES:
+                        row += _fmt_box(r.sources.get(s))
+                    row += [
+                        "" if r.siamese_score is None else f"{r.siamese_score:.3f}",
+                        "" if r.siamese_delay_frames is None else r.siamese_delay_frames,
+                        "+".join(r.fused),
+                        "+".join(r.rejected),
+                        r.init_source,
+                        r.approach_state,
+                    ]
+                    row += [f"{r.latency_ms[c]:.3f}" if c in r.latency_ms else "" for c in LATENCY_COLUMNS]
+                    writer.writerow(row)
+        finally:
+            tracker.close()
+        with (out / "boxes.txt").open("w") as fb:
+            for b in boxes:
+                fb.write("0,0,0,0\n" if b is None else ",".join(f"{v:.2f}" for v in b) + "\n")
+        summary: dict[str, Any] = {
+            "recording": str(rec_path),
+            "frames": len(boxes),
+            "latency_ms_median": float(np.nanmedian(fused_ms)) if fused_ms else float("nan"),
+        }
+        if gt is not None:
+            n = len(boxes)
+            m = tracking_metrics(boxes, gt[0][:n], gt[1][:n])
+            summary = {**m, **summary, "gt": gt[2]}
+            (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
+        print(
+            f"tracked {summary['frames']} frames of {rec_path.name}: fused latency median "
+            f"{summary['latency_ms_median']:.1f} ms"
+            + (
+                f"; IoU {summary['iou_mean']:.3f}, min IoU {summary['iou_min']:.3f}, P {summary['precision']:.3f}, "
+                f"nCLE {summary['ncle']:.3f} ({gt[2]})"
+                if gt is not None
+                else "; no ground truth"
+            )
+        )
+        print(
+            f"wrote {out / 'boxes.txt'}, {out / 'stages.csv'}" + (", metrics.json" if gt is not None else "")
+        )
+    finally:
+        source.close()
+    return 0
