@@ -96,6 +96,7 @@ class BodyPose:
     R_world_person: np.ndarray
     R_head: np.ndarray
     R_hand: dict[str, np.ndarray] = field(default_factory=dict)  # columns: fingers, thumb side, palm normal
+    curl: dict[str, float] = field(default_factory=dict)  # finger curl towards the palm's side (rad)
 
 
 def rot_z(a: float) -> np.ndarray:
@@ -137,6 +138,7 @@ def pose_person(
     head_yaw_rad: float = 0.0,
     head_pitch_rad: float = 0.15,
     sway_m: np.ndarray | None = None,
+    finger_curl: dict[str, float] | None = None,
 ) -> BodyPose:
     """Skeleton for ``p`` standing at ``root`` (floor point, world) facing ``yaw``; ``palm_targets[side]`` =
     (palm centre, ``R_hand`` with columns fingers / thumb side / palm normal) in the world."""
@@ -177,7 +179,8 @@ def pose_person(
         j[f"{side}_knee"] = L(0.015 * H, s * p.hip_width_m / 2 * 0.95, 0.285 * H)
         j[f"{side}_ankle"] = L(0.0, s * p.hip_width_m / 2 * 0.9, 0.045 * H)
     R_head = R_up @ rot_z(head_yaw_rad) @ rot_y(head_pitch_rad)
-    return BodyPose(j, Rw, R_head, R_hands)
+    curl = {side: 0.35 for side in SIDES} | (finger_curl or {})
+    return BodyPose(j, Rw, R_head, R_hands, curl)
 
 
 def person_primitives(p: Participant, pose: BodyPose) -> list[Primitive]:
@@ -242,7 +245,7 @@ def person_primitives(p: Participant, pose: BodyPose) -> list[Primitive]:
     cap(j["neck"], hc - pose.R_head @ np.array([0.0, 0.0, hr[2] * 0.6]), 0.028 * H * 0.75, skin, PART_HEAD)
     cap(j["left_shoulder"], j["right_shoulder"], 0.032 * H, shirt, PART_TORSO)  # the shoulder girdle
     ell(j["chest"], R_up, (cd, sw * 0.98, 0.12 * H), shirt, PART_TORSO)
-    ell(j["abdomen"], R_up, (cd * 0.92, sw * 0.86, 0.09 * H), shirt, PART_TORSO)
+    ell(j["abdomen"], R_up, (cd * 0.95, sw * 0.9, 0.1 * H), shirt, PART_TORSO)
     ell(
         j["pelvis"] + Rw @ np.array([0.0, 0.0, 0.01 * H]),
         Rw,
@@ -257,7 +260,7 @@ def person_primitives(p: Participant, pose: BodyPose) -> list[Primitive]:
         cap(el, wr, 0.021 * H * 0.85, fore_col, PART_FOREARM)
         palm_c, Rh = j[f"{side}_palm"], pose.R_hand[side]
         ell(palm_c, Rh, (0.046, 0.04, 0.016), skin, PART_HAND)
-        Rf = Rh @ rot_y(-0.35)  # fingers curl towards the palm's side
+        Rf = Rh @ rot_y(-pose.curl.get(side, 0.35))  # fingers curl towards the palm's side
         ell(finger_center(pose, side), Rf, (0.045, 0.037, 0.012), skin, PART_HAND)
         hip, knee, ankle = j[f"{side}_hip"], j[f"{side}_knee"], j[f"{side}_ankle"]
         cap(hip, knee, 0.034 * H, trousers, PART_LEG)
@@ -280,7 +283,10 @@ def person_primitives(p: Participant, pose: BodyPose) -> list[Primitive]:
 def finger_center(pose: BodyPose, side: str) -> np.ndarray:
     """Centre of the fingers' ellipsoid: beyond the palm, curled a little towards the palm's side."""
     R = pose.R_hand[side]
-    return pose.joints[f"{side}_palm"] + R[:, 0] * 0.068 + R[:, 2] * 0.012
+    c = pose.curl.get(side, 0.35)
+    # the fingers hinge at the palm's far edge (0.04 m out) and reach 0.045 m further along their own axis
+    Rf = R @ rot_y(-c)
+    return pose.joints[f"{side}_palm"] + R[:, 0] * 0.036 + Rf[:, 0] * 0.04 + R[:, 2] * 0.006
 
 
 def blazepose_points(p: Participant, pose: BodyPose) -> np.ndarray:
@@ -308,7 +314,7 @@ def blazepose_points(p: Participant, pose: BodyPose) -> np.ndarray:
         pts[f"{side}_wrist"] = j[f"{side}_wrist"]
         R = pose.R_hand[side]
         fc = finger_center(pose, side)
-        Rf = R @ rot_y(-0.35)
+        Rf = R @ rot_y(-pose.curl.get(side, 0.35))
         pts[f"{side}_index"] = fc + Rf[:, 0] * 0.025 + Rf[:, 1] * 0.018
         pts[f"{side}_pinky"] = fc + Rf[:, 0] * 0.01 - Rf[:, 1] * 0.024
         pts[f"{side}_thumb"] = j[f"{side}_palm"] + R[:, 1] * 0.032

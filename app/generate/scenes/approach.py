@@ -403,7 +403,8 @@ class ApproachScene:
                 hand_frame(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0])),
             ),
         }
-        return pose_person(self.participant, np.zeros(3), math.pi, targets, head_pitch_rad=0.1)
+        curl = {"right": 0.5 if self.scenario == "occlusion" else 1.1}  # a top grasp drapes the fingers
+        return pose_person(self.participant, np.zeros(3), math.pi, targets, head_pitch_rad=0.1, finger_curl=curl)
 
     def _background(self, Tcw: np.ndarray) -> Layer:
         import cv2
