@@ -267,7 +267,7 @@ class LabelTab:
             try:
                 self.refresh()
             except Exception as e:  # noqa: BLE001 - a tab that went away
-                log.debug("label refresh failed: %s", e)
+                log.warning("label refresh failed: %s", e)
 
     # --- edits -------------------------------------------------------------------------------------
     def _edit(self, what: str, fn: Any) -> Any:

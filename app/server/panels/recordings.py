@@ -67,14 +67,12 @@ def streams_markdown(cs: ClientState) -> str:
     lines = [
         f"**{cs.recording.name}** · {cs.recording.duration_s:.2f} s · {cs.recording.n_frames} frames · {size_mb:.1f} MB",
         "",
-        "| topic | role | msgs |",
-        "|---|---|---:|",
     ]
     for t in rec.topics:
         role = getattr(t, "role", None) or ("_skipped_" if getattr(t, "skip_reason", None) else "")
         rate = getattr(t, "rate_hz", None)
-        rate_s = f" @{rate:.0f} Hz" if isinstance(rate, int | float) and rate else ""
-        lines.append(f"| `{t.name}` | {role} | {getattr(t, 'message_count', '')}{rate_s} |")
+        rate_s = f" · {rate:.0f} Hz" if isinstance(rate, int | float) and rate else ""
+        lines.append(f"- `{t.name}` **{role or '—'}** · {getattr(t, 'message_count', '')} msgs{rate_s}")
     meta = getattr(rec, "metadata", {}) or {}
     for name, attrs in meta.items():
         if attrs:

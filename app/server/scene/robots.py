@@ -97,7 +97,9 @@ def _load(name: str) -> None:
 class RobotPair:
     """The recorded robot and the predicted (translucent) one for one tab."""
 
-    def __init__(self, client: viser.ClientHandle, name: str) -> None:
+    def __init__(
+        self, client: viser.ClientHandle, name: str, on_ready: Callable[[], None] | None = None
+    ) -> None:
         self.client = client
         self.name = name
         self.ready = False
@@ -110,6 +112,7 @@ class RobotPair:
         self.base_pred: Any = None
         self._last: dict[str, Any] = {}
         self.removed = False
+        self.on_ready = on_ready
         with_urdf(name, self._on_loaded)
 
     def _on_loaded(self, item: tuple[Any, Any, threading.Lock] | None) -> None:
@@ -124,7 +127,7 @@ class RobotPair:
         scene = self.client.scene
         self.base = scene.add_frame("/world/robot", show_axes=False, wxyz=wxyz, position=T[:3, 3])
         self.base_pred = scene.add_frame(
-            "/world/robot_pred", show_axes=False, wxyz=wxyz, position=T[:3, 3] + PRED_OFFSET_M
+            "/world/robot_pred", show_axes=False, wxyz=wxyz, position=T[:3, 3] + PRED_OFFSET_M, visible=False
         )
         with self._lock:
             self.recorded = ViserUrdf(self.client, self._urdf, root_node_name="/world/robot")
@@ -132,6 +135,8 @@ class RobotPair:
                 self.client, self._urdf, root_node_name="/world/robot_pred", mesh_color_override=PRED_COLOR
             )
         self.ready = True
+        if self.on_ready is not None:
+            self.on_ready()
 
     def _cfg(self, q: Mapping[str, float]) -> np.ndarray:
         from robots.profiles import cfg_vector
@@ -141,14 +146,29 @@ class RobotPair:
             self.profile, {k: float(v) for k, v in q.items() if k in known}, self._urdf.actuated_joint_names
         )
 
+    @property
+    def root_link(self) -> str | None:
+        return str(self._urdf.base_link) if self._urdf is not None else None
+
     def update(
         self,
         recorded_q: Mapping[str, float] | None,
         predicted_q: Mapping[str, float] | None,
         show: Mapping[str, bool],
+        T_world_root: np.ndarray | None = None,
     ) -> None:
+        """Pose both robots; ``T_world_root`` (from the recording's TF, for a robot that moves) places the
+        URDF root link, else the profile's fixed ``T_world_base`` does."""
         if not self.ready or self._lock is None:
             return
+        if T_world_root is not None:
+            import viser.transforms as vtf
+
+            wxyz = vtf.SO3.from_matrix(T_world_root[:3, :3]).wxyz
+            self.base.wxyz = wxyz
+            self.base.position = T_world_root[:3, 3]
+            self.base_pred.wxyz = wxyz
+            self.base_pred.position = T_world_root[:3, 3] + PRED_OFFSET_M
         self.base.visible = bool(show.get("robot", True))
         self.base_pred.visible = bool(show.get("robot_pred", True)) and predicted_q is not None
         for key, viz, q in (("rec", self.recorded, recorded_q), ("pred", self.predicted, predicted_q)):

@@ -94,6 +94,8 @@ class Scene3D:
         self.robots: RobotPair | None = None
         self._robot_name: str | None = None
         self._metadata: Mapping[str, Mapping[str, str]] = {}
+        self._T_wc: np.ndarray | None = None
+        self._camera_fitted = False
 
     @property
     def visible(self) -> bool:
@@ -104,15 +106,29 @@ class Scene3D:
         self.root.visible = value
 
     def reset_camera(self) -> None:
+        """A view from behind and above the recording's camera, looking where it looks."""
         cam = self.client.camera
+        T = self._T_wc
+        if T is None:
+            position, look_at = np.array([1.9, -1.6, 1.6]), np.array([0.0, 0.5, 0.9])
+        else:
+            c, fwd = T[:3, 3], T[:3, 2]
+            fwd_h = np.array([fwd[0], fwd[1], 0.0])
+            fwd_h = (
+                fwd_h / np.linalg.norm(fwd_h) if np.linalg.norm(fwd_h) > 1e-6 else np.array([0.0, 1.0, 0.0])
+            )
+            side = np.cross(fwd_h, [0.0, 0.0, 1.0])
+            position = c - 1.6 * fwd_h + 0.9 * side + np.array([0.0, 0.0, 0.9])
+            look_at = c + 1.4 * fwd_h - np.array([0.0, 0.0, 0.3])
         with self.client.atomic():
             cam.up_direction = (0.0, 0.0, 1.0)
-            cam.position = (1.9, -1.6, 1.6)
-            cam.look_at = (0.0, 0.5, 0.9)
+            cam.position = np.asarray(position, dtype=np.float64)
+            cam.look_at = np.asarray(look_at, dtype=np.float64)
 
     def set_recording(self, rec: SharedRecording | None) -> None:
         self._metadata = dict(getattr(rec.recording, "metadata", {}) or {}) if rec is not None else {}
         self._robot_name = None
+        self._camera_fitted = False
         if self.robots is not None:
             self.robots.remove()
             self.robots = None
@@ -127,7 +143,7 @@ class Scene3D:
         name = profile_for(self._metadata, names)
         self._robot_name = name or ""
         if name:
-            self.robots = RobotPair(self.client, name)
+            self.robots = RobotPair(self.client, name, on_ready=self.cs.request_render)
 
     def camera_pose(self, frame: Frame) -> np.ndarray:
         cam = frame.camera
@@ -156,6 +172,10 @@ class Scene3D:
         self._ensure_robot(frame)
         self.grid.visible = bool(layers.get("grid", True))
         T_wc = self.camera_pose(frame)
+        self._T_wc = T_wc
+        if not self._camera_fitted:
+            self._camera_fitted = True
+            self.reset_camera()
         self.camera_frame.wxyz = _wxyz(T_wc[:3, :3])
         self.camera_frame.position = T_wc[:3, 3]
         cam = frame.camera
@@ -198,7 +218,7 @@ class Scene3D:
                 if cols is None:
                     cols = np.full((len(pts), 3), 180, np.uint8)
                 self.points = scene.add_point_cloud(
-                    "/world/camera/points", points=pts.astype(np.float32), colors=cols, point_size=0.008
+                    "/world/camera/points", points=pts.astype(np.float32), colors=cols, point_size=0.005
                 )
             except Exception as e:
                 log.debug("point cloud failed: %s", e)
@@ -268,8 +288,10 @@ class Scene3D:
             jd = getattr(pose, "joints_deg", None) if pose is not None else None
             if jd:
                 pred_q = {k: float(np.deg2rad(v)) for k, v in dict(jd).items()}
+            root = self.robots.root_link
+            T_root = T_root_frame(frame.transforms, root) if root and frame.transforms else None
             try:
-                self.robots.update(rec_q, pred_q, layers)
+                self.robots.update(rec_q, pred_q, layers, T_root)
             except Exception as e:
                 log.debug("robot update failed: %s", e)
 
