@@ -1,0 +1,207 @@
+"""Dashboard pieces: 2D overlays in the de-fisheyed view, the image plane's pixel mapping, pipeline
+workers dropping (not queueing) requests, playback at the pipelines' rate, role overrides."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.server.main import Dashboard
+from app.server.scene.image2d import C_GT, DrawContext, default_toggles, render_2d
+from app.server.state import RecordingLibrary, ResultCache, ServerConfig
+from app.server.workers import PipelineSpec, PipelineWorker, WorkerKey, params_key
+from pipelines.common.camera import cached_undistorter, fisheye_camera
+from pipelines.common.types import Frame
+from tests.server_support import ViserTestClient, write_recording
+
+
+def test_gt_box_is_drawn_where_the_defisheye_puts_it() -> None:
+    cam = fisheye_camera(640, 480, 120.0)
+    img = np.full((480, 640, 3), 40, np.uint8)
+    box = [400.0, 300.0, 120.0, 90.0]  # off-centre: the fisheye bends it most there
+    frame = Frame(
+        index=0, t_ns=0, color=img, camera=cam, extras={"gt_box": {"box_xywh": box, "absent": False}}
+    )
+    on = {"gt_box": True}
+    raw = render_2d(frame, {}, on, undistort=False)
+    rect = render_2d(frame, {}, on, undistort=True)
+    assert raw is not None and rect is not None and rect.undistorted and not raw.undistorted
+    und = cached_undistorter(cam)
+    x, y, w, h = box
+    for uv in ([x + w / 2, y], [x, y + h / 2]):  # middle of the top and of the left edge
+        p_raw = np.round(uv).astype(int)
+        p_rect = np.round(und.undistort_points(np.array([uv]))[0]).astype(int)
+        for im, (u, v) in ((raw.image, p_raw), (rect.image, p_rect)):
+            patch = im[v - 3 : v + 4, u - 3 : u + 4].reshape(-1, 3).astype(int)
+            assert np.any(np.abs(patch - np.array(C_GT)).sum(axis=1) < 60), (u, v)
+    # and the mapping goes back to the frame's own pixels
+    back = rect.to_frame(rect.to_display(np.array([[x, y], [x + w, y + h]])))
+    assert np.allclose(back, [[x, y], [x + w, y + h]], atol=0.05)
+
+
+def test_box_corners_follow_the_mapping() -> None:
+    frame = Frame(index=0, t_ns=0)
+    ctx = DrawContext(frame, {}, lambda uv: uv * 2.0, lambda m: m)
+    c = ctx.box_corners((10, 20, 30, 40))
+    assert c.min(axis=0).tolist() == [20.0, 40.0] and c.max(axis=0).tolist() == [80.0, 120.0]
+
+
+def test_all_toggles_have_defaults() -> None:
+    t = default_toggles()
+    assert t["gt_box"] and t["kalman"] and not t["recorded_keypoints"]
+
+
+@pytest.fixture()
+def dash(tmp_path: Path):
+    root = tmp_path / "recordings"
+    write_recording(root / "sample.mcap", frames=40, width=320, height=240)
+    d = Dashboard(ServerConfig(recordings_dir=root, port=0), pipelines=SPECS).start()
+    clients: list[ViserTestClient] = []
+    yield d, clients, root
+    for c in clients:
+        c.close()
+    d.stop()
+
+
+def _connect(d: Dashboard, clients: list[ViserTestClient]) -> ViserTestClient:
+    c = ViserTestClient(d.port)
+    clients.append(c)
+    c.wait_for(lambda: c.image_updates(), what="the first frame")
+    return c
+
+
+def test_image_plane_maps_pixels_exactly(dash) -> None:
+    d, clients, _ = dash
+    c = _connect(d, clients)
+    cs = next(iter(d.app.clients.values()))
+    v2 = cs.extras["view2d"]
+    msg = [m for m in c.of_type("ImageMessage") if m["name"] == "/view2d/image"][-1]
+    assert msg["props"]["render_height"] == pytest.approx(1.0)
+    assert msg["props"]["render_width"] == pytest.approx(320 / 240)
+    uv = np.array([[0.0, 0.0], [320.0, 240.0], [123.4, 56.7]])
+    xyz = v2.pixel_to_world(uv)
+    # top-left of the image is up-left in the z-up world, seen from -Y
+    assert xyz[0, 0] < 0 and xyz[0, 2] > 0 and np.allclose(xyz[:, 1], 0.0)
+    assert np.allclose(v2.world_to_pixel(xyz), uv)
+    assert np.allclose(v2.world_to_frame_pixel(xyz), uv)  # raw view: display pixels are frame pixels
+
+
+@dataclass(frozen=True)
+class SlowConfig:
+    delay_s: float = 0.15
+
+
+@dataclass(frozen=True)
+class SlowResult:
+    index: int
+    latency_ms: dict
+
+
+class SlowPipeline:
+    """Sleeps, then reports the frame's mean brightness: a stand-in workload of known duration."""
+
+    def __init__(self, config: SlowConfig = SlowConfig()) -> None:
+        self.config = config
+
+    def step(self, frame: Frame) -> SlowResult:
+        time.sleep(self.config.delay_s)
+        assert frame.color is not None
+        return SlowResult(
+            frame.index, {"sleep": self.config.delay_s * 1e3, "mean": float(frame.color.mean())}
+        )
+
+
+SPECS = {
+    "pose": PipelineSpec(
+        name="pose",
+        title="Slow",
+        runner="tests.test_server_scene:SlowPipeline",
+        config="tests.test_server_scene:SlowConfig",
+    )
+}
+
+
+def test_worker_drops_stale_requests_and_shares_results(tmp_path: Path) -> None:
+    write_recording(tmp_path / "r.mcap", frames=20, width=64, height=48, with_depth=False)
+    lib = RecordingLibrary(tmp_path, frame_cache_bytes=1 << 20, recording_cache_bytes=4 << 20)
+    rec = lib.acquire("r.mcap")
+    cache = ResultCache(1 << 20)
+    done: list[int] = []
+    ev = threading.Event()
+
+    def on_result(w, i, r) -> None:
+        done.append(i)
+        ev.set()
+
+    key = WorkerKey(rec.key, "pose", params_key({"delay_s": 0.2}))
+    w = PipelineWorker(key, SPECS["pose"], {"delay_s": 0.2}, rec, cache, on_result=on_result)
+    try:
+        w.request(1, 0)
+        time.sleep(0.05)  # frame 0 started
+        for i in (1, 2, 3, 4):  # a tab scrubbing past faster than the pipeline
+            w.request(1, i)
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and 4 not in done:
+            time.sleep(0.02)
+        time.sleep(0.3)
+        assert done == [0, 4], done  # 1, 2, 3 were replaced before they started
+        assert w.dropped == 3
+        assert w.cached(4).index == 4
+        # a second tab asking for a computed frame gets it from the cache
+        w.request(2, 4)
+        time.sleep(0.3)
+        assert done == [0, 4]
+        # re-run recomputes
+        w.rerun(2, 4)
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and len(done) < 3:
+            time.sleep(0.02)
+        assert done == [0, 4, 4]
+        assert len(w.latency) == 3 and w.latency[-1][1]["sleep"] == pytest.approx(200.0)
+    finally:
+        w.stop()
+        w.join(2)
+        lib.release(rec)
+
+
+def test_playback_with_pipelines_shows_only_computed_frames(dash) -> None:
+    d, clients, _ = dash
+    c = _connect(d, clients)
+    shown: list[int] = []
+    d.app.frame_listeners.append(lambda cs, frame: shown.append(frame.index))
+    c.wait_for(lambda: d.app.workers.known("pose"), what="pipeline import")
+    c.set_value("Run", True)
+    cs = next(iter(d.app.clients.values()))
+    c.wait_for(lambda: "pose" in cs.extras.get("workers", {}), what="pipeline on")
+    w = cs.extras["workers"]["pose"]
+    c.wait_for(lambda: w.cached(0) is not None, what="frame 0 computed")
+    shown.clear()
+    c.trigger("Play / pause")
+    time.sleep(1.5)
+    c.trigger("Play / pause")
+    time.sleep(0.4)
+    played = sorted(set(shown))
+    assert len(played) >= 3
+    # every frame shown while playing had its result (the replay ran at the pipeline's rate: ~0.15 s
+    # a frame, so well under the 45 frames 1.5 s of 30 fps playback would have shown)
+    assert all(w.cached(i) is not None for i in played), [i for i in played if w.cached(i) is None]
+    assert len(played) < 20
+
+
+def test_role_override_that_drops_the_images_is_refused_cleanly(dash) -> None:
+    d, clients, _ = dash
+    c = _connect(d, clients)
+    c.set_value("color", "(none)")
+    c.click("Apply roles")
+    c.wait_for(
+        lambda: any("no colour image" in m["props"]["body"] for m in c.of_type("NotificationShowMessage")),
+        what="a notification",
+    )
+    # the tab keeps its recording and still plays
+    c.click("Transport", "+1")
+    c.wait_for(lambda: any(m.startswith("**Frame 1 /") for m in c.markdowns()), what="frame 1")
