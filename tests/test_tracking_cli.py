@@ -1,0 +1,117 @@
+"""The ``track`` and ``bench-tracking`` commands, on a tiny recording, the real clip and synthetic scenes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.commands.track import ABLATION_CHOICES
+from app.constants import SCHEMA_GT_BOX, TOPIC_COLOR, TOPIC_COLOR_INFO, TOPIC_DEPTH, TOPIC_GT_BOX
+from pipelines.fast_tracking.runner import ABLATIONS
+from pipelines.fast_tracking.synthetic import make_sequence
+
+
+def _write_recording(path: Path, n: int = 30) -> np.ndarray:
+    from app.recording.writer import RecordingWriter
+
+    seq = make_sequence("simple", seed=5, n_frames=n)
+    with RecordingWriter(path) as w:
+        for f, box in zip(seq.frames, seq.gt_xywh, strict=True):
+            assert f.color is not None and f.depth_m is not None and f.camera is not None
+            w.write_camera_info(TOPIC_COLOR_INFO, f.t_ns, f.camera)
+            w.write_compressed_image(TOPIC_COLOR, f.t_ns, f.color, quality=95)
+            w.write_depth_mm(TOPIC_DEPTH, f.t_ns, f.depth_m)
+            w.write_json(
+                TOPIC_GT_BOX, f.t_ns, SCHEMA_GT_BOX, {"box_xywh": [float(v) for v in box], "absent": False}
+            )
+    return seq.gt_xywh
+
+
+def test_ablation_choices_match_the_runner() -> None:
+    assert tuple(ABLATION_CHOICES) == tuple(ABLATIONS)
+
+
+def test_track_writes_boxes_stages_and_metrics(tmp_path: Path) -> None:
+    rec = tmp_path / "tiny.mcap"
+    gt = _write_recording(rec)
+    out = tmp_path / "out"
+    rc = main(["track", str(rec), "--out", str(out), "--init-box", "gt", "--matcher", "ncc",
+               "--detector", "none", "--keypoints", "none"])  # fmt: skip
+    assert rc == 0
+    boxes = np.loadtxt(out / "boxes.txt", delimiter=",")
+    assert boxes.shape == (len(gt), 4)
+    m = json.loads((out / "metrics.json").read_text())
+    for k in (
+        "iou_mean",
+        "iou_min",
+        "precision",
+        "ncle",
+        "ao",
+        "sr50",
+        "auc",
+        "prec20px",
+        "latency_ms_median",
+    ):
+        assert k in m
+    assert m["iou_mean"] > 0.6
+    header = (out / "stages.csv").read_text().splitlines()[0].split(",")
+    assert {"depth_x", "flow_w", "siamese_score", "ms_fused", "var_cx"} <= set(header)
+
+
+def test_track_reports_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["track", str(tmp_path / "missing.mcap"), "--out", str(tmp_path)]) == 2
+    assert "no such recording" in capsys.readouterr().err
+    rec = tmp_path / "tiny.mcap"
+    _write_recording(rec, n=3)
+    assert main(["track", str(rec), "--out", str(tmp_path / "o"), "--init-box", "1,2,3"]) == 2
+    assert "x,y,w,h" in capsys.readouterr().err
+
+
+def _red_cup_boxes(video: Path) -> np.ndarray:
+    """The red part of the cup in each frame (colour threshold): a reference, not a label."""
+    cap = cv2.VideoCapture(str(video))
+    out = []
+    while True:
+        ok, bgr = cap.read()
+        if not ok:
+            break
+        hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+        m = ((hsv[..., 0] < 8) | (hsv[..., 0] > 172)) & (hsv[..., 1] > 120) & (hsv[..., 2] > 70)
+        m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
+        _, _, st, _ = cv2.connectedComponentsWithStats(m)
+        out.append(st[1 + int(np.argmax(st[1:, 4]))][:4])
+    return np.asarray(out, float)
+
+
+@pytest.mark.slow
+def test_tracker_stays_on_the_cup_in_the_real_clip(
+    shared_dir: Path, models_dir: Path, tmp_path: Path
+) -> None:
+    video = shared_dir / "data/corsmal/handover_c1.mp4"
+    out = tmp_path / "real"
+    rc = main(["track", str(video), "--out", str(out), "--init-box", "676,518,58,91", "--models-dir",
+               str(models_dir), "--detector", "none", "--keypoints", "none"])  # fmt: skip
+    assert rc == 0
+    boxes = np.loadtxt(out / "boxes.txt", delimiter=",")
+    red = _red_cup_boxes(video)
+    assert len(boxes) == len(red) == 77
+    c = boxes[:, :2] + boxes[:, 2:] / 2
+    # the box centre stays on the cup (its red body, or the white rim just above it) in every frame
+    inside = (c[:, 0] > red[:, 0]) & (c[:, 0] < red[:, 0] + red[:, 2])
+    inside &= (c[:, 1] > red[:, 1] - 20) & (c[:, 1] < red[:, 1] + red[:, 3])
+    assert inside.all(), np.flatnonzero(~inside)
+    assert np.all(boxes[:, 2] < 3 * red[:, 2]) and np.all(boxes[:, 3] < 3 * red[:, 3])
+
+
+def test_bench_tracking_on_synthetic_scenes(capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["bench-tracking", "--synthetic", "--scenarios", "fast", "--seeds", "0", "--seconds", "1",
+               "--matcher", "ncc", "--methods", "full,siamese only,csrt,kcf"])  # fmt: skip
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "Table 1" in text and "Table 2" in text and "THOR-fod (ours, full)" in text and "CSRT" in text
+    assert "ours / CSRT" in text

@@ -1,0 +1,135 @@
+"""End-to-end runs of the fast tracker (pipelines/fast_tracking/runner.py) and its initialisation."""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+
+import numpy as np
+import pytest
+
+from pipelines.common.detectors import Detection
+from pipelines.common.errors import HandoverStudioError
+from pipelines.common.types import BLAZEPOSE_33, Frame, Keypoints
+from pipelines.fast_tracking.initialisation import Initialiser, pick_detection, wrist_box
+from pipelines.fast_tracking.runner import ABLATIONS, FastTracker, TrackerConfig, TrackResult
+from pipelines.fast_tracking.synthetic import make_sequence
+from pipelines.metrics import iou, tracking_metrics
+
+
+def _cfg(**kw: object) -> TrackerConfig:
+    base = dict(matcher="ncc", siamese_mode="lockstep", detector=None, keypoints=None)
+    base.update(kw)
+    return TrackerConfig(**base)  # type: ignore[arg-type]
+
+
+def _run(tracker: FastTracker, seq, init: bool = True) -> list[TrackResult]:  # type: ignore[no-untyped-def]
+    tracker.reset(tuple(seq.gt_xywh[0]) if init else None)
+    return [tracker.step(f) for f in seq.frames]
+
+
+def test_full_tracker_on_a_synthetic_approach() -> None:
+    seq = make_sequence("simple", seed=2, n_frames=60)
+    res = _run(FastTracker(_cfg()), seq)
+    m = tracking_metrics([r.box_xywh for r in res], seq.gt_xywh, seq.absent)
+    assert m["iou_mean"] > 0.75 and m["iou_min"] > 0.3, m
+    late = [r for r in res if r.siamese_delay_frames is not None]
+    assert late and all(r.siamese_delay_frames == 3 for r in late)  # lockstep: 3 frames late
+    assert any(r.cuboid is not None for r in res) and any(r.grasp is not None for r in res)
+    assert {"flow", "depth", "kalman", "fused"} <= set(res[-1].latency_ms)
+    assert res[-1].approach_state in ("walk", "move_ee", "grasp")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        res[0].index = 5  # type: ignore[misc]
+
+
+def test_without_depth_the_depth_stage_is_skipped() -> None:
+    seq = make_sequence("simple", seed=2, n_frames=30, with_depth=False)
+    res = _run(FastTracker(_cfg()), seq)
+    assert all(r.sources["depth"] is None and "depth" not in r.latency_ms for r in res)
+    m = tracking_metrics([r.box_xywh for r in res], seq.gt_xywh)
+    assert m["iou_mean"] > 0.6
+
+
+def test_siamese_only_ablation_uses_no_flow_or_depth() -> None:
+    seq = make_sequence("simple", seed=2, n_frames=20)
+    res = _run(FastTracker(_cfg(ablation="siamese")), seq)
+    assert all(r.sources["flow"] is None and r.sources["depth"] is None for r in res)
+    assert any(r.sources["siamese"] is not None for r in res)
+    with pytest.raises(HandoverStudioError, match="valid"):
+        FastTracker(_cfg(ablation="nope"))
+    assert "full" in ABLATIONS
+
+
+def test_thread_mode_and_thread_safety() -> None:
+    seq = make_sequence("simple", seed=4, n_frames=30)
+    tr = FastTracker(_cfg(siamese_mode="thread"))
+    tr.reset(tuple(seq.gt_xywh[0]))
+    out: list[TrackResult] = []
+    errors: list[BaseException] = []
+
+    def work(frames: list[Frame]) -> None:
+        try:
+            for f in frames:
+                out.append(tr.step(f))
+        except BaseException as e:  # noqa: BLE001
+            errors.append(e)
+
+    work(seq.frames)  # the real worker thread: results arrive late, whenever it is done
+    assert float(iou(out[-1].box_xywh, seq.gt_xywh[-1])) > 0.5
+    assert any(r.siamese_delay_frames is not None for r in out)
+    # two threads stepping one instance at once: step() serialises them, nothing breaks
+    threads = [threading.Thread(target=work, args=(seq.frames[i::2],)) for i in (0, 1)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    tr.close()
+    assert not errors and len(out) == 60
+
+
+def test_skeleton_initialisation_from_recorded_keypoints() -> None:
+    seq = make_sequence("simple", seed=1, n_frames=5)
+    init = Initialiser(detector=None, keypoints=None)
+    res = init(seq.frames[0])
+    assert res.source == "skeleton" and res.box_xywh is not None
+    c = res.box_xywh[:2] + res.box_xywh[2:] / 2
+    g = seq.gt_xywh[0]
+    assert np.hypot(*(c - (g[:2] + g[2:] / 2))) < 2 * max(g[2], g[3])
+    tr = FastTracker(_cfg())
+    r0 = _run(tr, seq, init=False)[0]
+    assert r0.init_source == "skeleton" and r0.sources["skeleton"] is not None
+
+
+def test_wrist_box_and_detection_choice() -> None:
+    xy = np.full((33, 2), np.nan)
+    conf = np.zeros(33)
+    xy[BLAZEPOSE_33.index("right_wrist")] = (100, 100)
+    xy[BLAZEPOSE_33.index("right_elbow")] = (100, 150)
+    conf[[BLAZEPOSE_33.index("right_wrist"), BLAZEPOSE_33.index("right_elbow")]] = 0.9
+    box, side = wrist_box(Keypoints(BLAZEPOSE_33, xy, conf), 640, 480)  # type: ignore[misc]
+    assert side == "right"
+    np.testing.assert_allclose(box, [100 - 22.5, 80 - 22.5, 45, 45])  # beyond the wrist, 0.9 forearm
+    near = Detection(np.array([90.0, 70, 20, 20]), 0.4, 41, "cup")
+    far = Detection(np.array([500.0, 400, 20, 20]), 0.6, 39, "bottle")
+    person = Detection(np.array([0.0, 0, 300, 400]), 0.9, 0, "person")
+    assert pick_detection([near, far, person], np.array([100.0, 80])) is near
+    assert pick_detection([near, far, person]) is far
+    assert pick_detection([person]) is None
+
+
+@pytest.mark.slow
+def test_end_to_end_on_a_generated_recording(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    gen = pytest.importorskip("app.generate.approach")
+    from app.commands.track import load_ground_truth, open_source
+
+    path = gen.generate_approach(tmp_path / "a.mcap", scenario="simple", seed=3, seconds=1.5)
+    src = open_source(path)
+    gt = load_ground_truth(path, src, None)
+    assert gt is not None
+    tr = FastTracker(_cfg())
+    x, y, w, h = (float(v) for v in gt[0][0])
+    tr.reset((x, y, w, h))
+    boxes = [tr.step(src.frame(i)).box_xywh for i in range(len(src))]
+    src.close()
+    m = tracking_metrics(boxes, gt[0], gt[1])
+    assert m["iou_mean"] > 0.6, m
