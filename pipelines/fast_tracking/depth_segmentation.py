@@ -50,6 +50,16 @@ def _pad_box(box_xywh: np.ndarray, pad: float, width: int, height: int) -> np.nd
     return np.array([x0, y0, max(x1 - x0, 0), max(y1 - y0, 0)], dtype=np.float64)
 
 
+def _iou1(a: tuple[float, float, float, float] | np.ndarray, b: np.ndarray) -> float:
+    """IoU of two xywh boxes (scalar; the vectorised metrics.iou costs more for one pair)."""
+    iw = min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0])
+    ih = min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1])
+    if iw <= 0 or ih <= 0:
+        return 0.0
+    inter = iw * ih
+    return float(inter / (a[2] * a[3] + b[2] * b[3] - inter))
+
+
 def boundary_mask(
     depth_m: np.ndarray,
     K: np.ndarray,
@@ -124,7 +134,7 @@ def segment_object(
     predicted_box_xywh: np.ndarray,
     *,
     min_pixels: int = 30,
-    max_side_px: int = 110,
+    max_side_px: int = 80,
     max_points: int = 2000,
     expected_distance_m: float | None = None,
     distance_tolerance_m: float = 0.05,
@@ -150,7 +160,7 @@ def segment_object(
         if stats[j, cv2.CC_STAT_AREA] * st * st < min_pixels:
             continue
         bx, by, bw, bh = stats[j, :4] * st
-        score = float(iou(np.array([bx + x0, by + y0, bw, bh], float), predicted_box_xywh))
+        score = _iou1((bx + x0, by + y0, bw, bh), predicted_box_xywh)
         if expected_distance_m is not None and score > best_score:
             zj = float(np.median(sub[labels == j]))
             score *= float(np.exp(-(((zj - expected_distance_m) / distance_tolerance_m) ** 2)))
@@ -173,10 +183,10 @@ def segment_object(
         return None
     ys, xs = np.nonzero(mask)
     box = np.array([xs.min() + x0, ys.min() + y0, xs.max() - xs.min() + 1, ys.max() - ys.min() + 1], float)
-    rect = cv2.minAreaRect(np.stack([xs + x0, ys + y0], axis=1).astype(np.float32))
-    if len(xs) > max_points:  # the point cloud for grasping does not need every pixel
+    if len(xs) > max_points:  # the point cloud (and the oriented box) need not every pixel
         sel = np.linspace(0, len(xs) - 1, max_points).astype(int)
         xs, ys = xs[sel], ys[sel]
+    rect = cv2.minAreaRect(np.stack([xs + x0, ys + y0], axis=1).astype(np.float32))
     z = patch[ys, xs].astype(np.float64)
     K = camera.K
     pts = np.stack([(xs + x0 - K[0, 2]) * z / K[0, 0], (ys + y0 - K[1, 2]) * z / K[1, 1], z], axis=1)

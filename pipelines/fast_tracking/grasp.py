@@ -113,7 +113,7 @@ def _surface_score(local: np.ndarray, half: np.ndarray, tol: float) -> float:
     return float(np.mean(dist <= tol))
 
 
-def fit_cuboid(points_m: np.ndarray, *, tol_m: float = 0.01, n_angles: int = 15) -> Cuboid | None:
+def fit_cuboid(points_m: np.ndarray, *, tol_m: float = 0.01, n_angles: int = 12) -> Cuboid | None:
     """Best-fitting cuboid of ``(N, 3)`` points (None below 10 points). See the module docstring."""
     pts = np.asarray(points_m, float)
     pts = pts[np.all(np.isfinite(pts), axis=1)]
@@ -150,7 +150,7 @@ class CuboidParticleFilter:
     def __init__(
         self,
         *,
-        n_particles: int = 200,
+        n_particles: int = 150,
         pos_std_m: float = 0.01,
         vel_std_m_s: float = 0.3,
         ang_vel_std: float = 0.5,

@@ -333,8 +333,8 @@ class FastTracker:
         if cfg.use_grasp and seg is not None:
             t0 = time.perf_counter()
             pts = seg.points_m
-            if len(pts) > 600:
-                pts = pts[:: len(pts) // 600 + 1]
+            if len(pts) > 300:  # a cuboid needs no more points than this
+                pts = pts[:: len(pts) // 300 + 1]
             self.pf.predict(dt)
             meas = fit_cuboid(pts)
             if meas is not None:
