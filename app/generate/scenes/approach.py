@@ -404,19 +404,22 @@ class ApproachScene:
             ),
         }
         curl = {"right": 0.5 if self.scenario == "occlusion" else 1.1}  # a top grasp drapes the fingers
-        return pose_person(self.participant, np.zeros(3), math.pi, targets, head_pitch_rad=0.1, finger_curl=curl)
+        return pose_person(
+            self.participant, np.zeros(3), math.pi, targets, head_pitch_rad=0.1, finger_curl=curl
+        )
 
     def _background(self, Tcw: np.ndarray) -> Layer:
         import cv2
 
         cfg = self.cfg
         small = self.bg_renderer.render(self.room, Tcw)
-        bg = self.renderer.empty_layer()
         size = (cfg.width, cfg.height)
-        bg.color[:] = cv2.resize(small.color, size, interpolation=cv2.INTER_LINEAR)
-        bg.depth[:] = cv2.resize(small.depth, size, interpolation=cv2.INTER_NEAREST)
-        far = np.where(np.isfinite(small.dist), small.dist, 1e6).astype(np.float32)
-        bg.dist[:] = cv2.resize(far, size, interpolation=cv2.INTER_NEAREST)
+        # resize straight into the full-size layer's buffers (the room covers every pixel: no infinities)
+        color = cv2.resize(small.color, size, interpolation=cv2.INTER_LINEAR)
+        depth = cv2.resize(small.depth, size, interpolation=cv2.INTER_NEAREST)
+        dist = cv2.resize(small.dist, size, interpolation=cv2.INTER_NEAREST)
+        H, W = cfg.height, cfg.width
+        bg = Layer(color, depth, np.zeros((H, W), np.uint8), np.zeros((H, W), np.uint8), dist)
         return bg
 
     def render(self, k: int) -> RenderedFrame:
