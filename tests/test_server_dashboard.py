@@ -317,7 +317,7 @@ def test_pipeline_results_are_drawn_cached_and_errors_notified(served, monkeypat
     c.set_value("Run", True)
     cs = next(iter(dash.app.clients.values()))
     c.wait_for(lambda: cs.pipelines_on.get("tracker"), what="pipeline on")
-    c.wait_for(lambda: any(m.startswith("✅ frame 0") for m in c.markdowns()), what="a result for frame 0")
+    c.wait_for(lambda: any(m.startswith("✓ frame 0") for m in c.markdowns()), what="a result for frame 0")
     worker = cs.extras["workers"]["tracker"]
     assert worker.cached(0) is not None and worker.cached(0).box_xywh is not None
     # the Kalman box (white) is drawn around the disc (the GT box, drawn on top, switched off)
@@ -331,7 +331,7 @@ def test_pipeline_results_are_drawn_cached_and_errors_notified(served, monkeypat
     processed = worker.processed
     c2 = connect()
     c2.set_value("Run", True)
-    c2.wait_for(lambda: any(m.startswith("✅ frame 0") for m in c2.markdowns()), what="shared result")
+    c2.wait_for(lambda: any(m.startswith("✓ frame 0") for m in c2.markdowns()), what="shared result")
     assert worker.processed == processed
     # a failing frame: a notification, and the tab keeps serving
     cs.pipeline_params["tracker"] = {"threshold": 200, "fail_on": 3}

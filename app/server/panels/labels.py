@@ -40,7 +40,7 @@ C_KEY = (40, 230, 90)  # an operator's keyframe
 C_INTERP = (250, 220, 40)  # interpolated between keys
 C_MACHINE = (255, 140, 0)  # propagated, not yet accepted
 C_OTHER = (150, 150, 150)  # other tracks
-C_RUBBER = (255, 0, 255)
+C_RUBBER = (255, 255, 255)
 HANDLE_PX = 9.0  # handle size in image pixels
 LIFT = -0.002  # plane-local z of the label nodes: a hair in front of the image, towards the camera
 PROPAGATORS = ("fast", "nanotrack", "csrt", "kcf")
@@ -103,6 +103,8 @@ class LabelTab:
         self.handles: dict[str, Any] = {}
         self.gui: dict[str, Any] = {}
         self.busy = threading.Lock()
+        self.drawn: tuple[Any, ...] = ()  # (recording, revision, track) the overlay last drew
+        self.requested: tuple[Any, ...] = ()
         self.shown: tuple[Any, ...] = ()
         self.last_rev = -1
         self._unsub = self.store.subscribe(self._on_store_change)
@@ -186,6 +188,14 @@ class LabelTab:
                 self.handles[name] = h
         return True
 
+    def _overlay_on(self) -> bool:
+        try:
+            from app.server.panels.overlays import effective_overlays
+
+            return bool(effective_overlays(self.cs).get("labels"))
+        except Exception:  # noqa: BLE001 - an older dashboard without the helper
+            return True
+
     def _place_handles(self, box: Any) -> None:
         for name, (px, py) in handle_points(box).items():
             self.handles[name].position = tuple(self.pixel_to_local(np.array([[px, py]]))[0])
@@ -195,7 +205,7 @@ class LabelTab:
         """Bring this tab up to date: handles on the current box, a redraw when labels changed.
 
         The boxes themselves are drawn into the frame by the ``labels`` overlay (:func:`draw_labels`);
-        ``from_render`` says the frame being sent already has them.
+        ``from_render``: called by the frame listener, for the frame being sent.
         """
         rec = self.rec
         if rec is None or not self._ensure_nodes():
@@ -203,20 +213,22 @@ class LabelTab:
             return
         frame = self.frame
         rev = self.store.revision(rec)
-        content = (rec, rev, self.track_id, self.view2d.size)
-        sig = (*content, frame)
-        if sig == self.shown and not force:
-            return
-        changed = self.shown[:4] != content
-        self.shown = sig
-        cur = self.store.label_at(rec, self.track_id, frame)
-        with self.client.atomic():
-            if cur is not None and cur.box_xywh is not None and not self.drag:
-                self._place_handles(cur.box_xywh)
-            elif not self.drag:
-                for h in self.handles.values():
-                    h.visible = False
-        if (changed or force) and not from_render:
+        content = (rec, rev, self.track_id)
+        sig = (*content, self.view2d.size, frame)
+        if sig != self.shown or force:
+            self.shown = sig
+            cur = self.store.label_at(rec, self.track_id, frame)
+            with self.client.atomic():
+                if cur is not None and cur.box_xywh is not None and not self.drag:
+                    self._place_handles(cur.box_xywh)
+                elif not self.drag:
+                    for h in self.handles.values():
+                        h.visible = False
+        # The frame on screen must show this revision: redraw when the overlay drew an older one
+        # (also when the frame being sent right now was drawn just before an edit committed).
+        stale = self.drawn != content and self.requested != (content, self.drawn)
+        if (stale or force) and self.view2d.display is not None and self._overlay_on():
+            self.requested = (content, self.drawn)  # once per (wanted, drawn): no render loop
             self.cs.request_render()
         self.last_rev = rev
         self._status()
@@ -622,6 +634,8 @@ def draw_labels(canvas: np.ndarray, ctx: Any) -> None:
     if tab is None:
         return
     rec = tab.rec
+    if rec is not None:
+        tab.drawn = (rec, tab.store.revision(rec), tab.track_id)
     scale = float(getattr(ctx, "scale", 1.0))
     th = max(int(round(2 * scale)), 1)
     if rec is not None:

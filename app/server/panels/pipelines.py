@@ -191,17 +191,22 @@ def update_pipeline_status(app: AppState, cs: ClientState, index: int) -> None:
             r = w.cached(index)
             if r is not None:
                 lat = getattr(r, "latency_ms", None) or {}
-                total = sum(float(v) for v in dict(lat).values()) if lat else None
-                text = f"✅ frame {index}" + (f" · {total:.0f} ms" if total is not None else "")
+                lat = dict(lat)
+                total = (
+                    float(lat["total"])
+                    if "total" in lat
+                    else (sum(float(v) for v in lat.values()) if lat else None)
+                )
+                text = f"✓ frame {index}" + (f" · {total:.0f} ms" if total is not None else "")
                 reason = getattr(r, "reason", "")
                 if reason:
                     text += f" · _{reason}_"
             elif w.fatal is not None or index in w.failed:
-                text = f"⚠️ {(w.fatal or w.failed.get(index, ''))[:200]}"
+                text = f"⚠ {(w.fatal or w.failed.get(index, ''))[:200]}"
             elif w.status.startswith("error"):
-                text = f"⚠️ {w.status[:160]}"
+                text = f"⚠ {w.status[:160]}"
             else:
-                text = f"⏳ {w.status} · {w.processed} done · {w.dropped} dropped"
+                text = f"… {w.status} · {w.processed} done · {w.dropped} dropped"
         if md.content != text:
             md.content = text
 
@@ -216,7 +221,7 @@ def update_latency_plot(app: AppState, cs: ClientState, *, min_interval_s: float
     rows: list[tuple[int, dict[str, float]]] = []
     for name, w in workers.items():
         for index, stages, total in list(w.latency):
-            d = {f"{name}.{k}": v for k, v in stages.items()} if stages else {}
+            d = {f"{name}.{k}": v for k, v in stages.items() if k != "total"} if stages else {}
             d[f"{name} total"] = total
             rows.append((index, d))
     folder = cs.handles.get("latency_folder")

@@ -368,7 +368,9 @@ def _draw_gt(canvas: np.ndarray, ctx: DrawContext) -> None:
     _dashed_polyline(canvas, corners, C_GT, th, 9.0 * ctx.scale)
     cover = gt.get("cover")
     label = "GT" if cover in (None, 8) else f"GT {cover}/8 visible"
-    _tag(canvas, label, corners[-1] + np.array([0.0, 0.0]), C_GT, ctx.scale)
+    # below the box's bottom-left corner, clear of the tracker's tag above the box
+    bottom_left = ctx.to_display(np.array([[b[0], b[1] + b[3]]], dtype=np.float64))[0]
+    _tag(canvas, label, bottom_left + np.array([0.0, 20.0 * ctx.scale]), C_GT, ctx.scale)
 
 
 BUILTIN_DRAWERS: tuple[Drawer, ...] = (_draw_pose, _draw_recorded_keypoints, _draw_tracker, _draw_gt)
