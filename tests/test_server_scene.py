@@ -205,3 +205,25 @@ def test_role_override_that_drops_the_images_is_refused_cleanly(dash) -> None:
     # the tab keeps its recording and still plays
     c.click("Transport", "+1")
     c.wait_for(lambda: any(m.startswith("**Frame 1 /") for m in c.markdowns()), what="frame 1")
+
+
+def test_keypoints_are_lifted_to_3d_with_depth() -> None:
+    from app.server.scene.scene3d import keypoints_3d, skeleton_segments
+    from pipelines.common.types import BLAZEPOSE_33, CameraModel, Keypoints
+
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    cam = CameraModel(640, 480, K)
+    depth = np.full((480, 640), 2.0, np.float32)
+    depth[:, :100] = 0.0  # no depth there
+    xy = np.array([[320.0 + 9 * i, 240.0] for i in range(len(BLAZEPOSE_33))])
+    xy[0] = (50.0, 50.0)  # nose where there is no depth: dropped
+    kp = Keypoints(tuple(BLAZEPOSE_33), xy, np.ones(len(BLAZEPOSE_33)))
+    frame = Frame(index=0, t_ns=0, camera=cam, depth_m=depth, keypoints=kp)
+    lifted = keypoints_3d(frame)
+    assert lifted is not None
+    names, xyz = lifted
+    assert "nose" not in names and len(names) == len(BLAZEPOSE_33) - 1
+    i = names.index("left_shoulder")  # index 11 -> u = 419
+    assert np.allclose(xyz[i], [(419 - 320) / 500 * 2.0, 0.0, 2.0], atol=1e-4)
+    segs = skeleton_segments(names, xyz)
+    assert segs.shape[1:] == (2, 3) and len(segs) == 8  # the two nose segments are gone

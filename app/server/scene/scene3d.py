@@ -72,6 +72,81 @@ def _wxyz(R: np.ndarray) -> np.ndarray:
     return vtf.SO3.from_matrix(R).wxyz
 
 
+SKELETON_3D: tuple[tuple[str, str], ...] = (
+    ("left_shoulder", "right_shoulder"),
+    ("left_shoulder", "left_elbow"),
+    ("left_elbow", "left_wrist"),
+    ("right_shoulder", "right_elbow"),
+    ("right_elbow", "right_wrist"),
+    ("left_shoulder", "left_hip"),
+    ("right_shoulder", "right_hip"),
+    ("left_hip", "right_hip"),
+    ("nose", "left_shoulder"),
+    ("nose", "right_shoulder"),
+)
+
+
+def keypoints_3d(
+    frame: Frame, pose: Any = None, *, min_confidence: float = 0.3
+) -> tuple[list[str], np.ndarray] | None:
+    """Names and ``(N, 3)`` camera-frame positions (m) of the person's keypoints.
+
+    Uses 3D keypoints when the pose result or the recording has them (in the camera frame), else lifts
+    the 2D ones with the depth image: the median valid depth in a 5x5 window at each keypoint, unprojected
+    through the (colour-aligned) depth camera.
+    """
+    cands = [
+        getattr(pose, "keypoints_corrected", None),
+        getattr(pose, "keypoints_raw", None),
+        frame.keypoints,
+    ]
+    cam = frame.camera
+    for kp in cands:
+        if (
+            kp is not None
+            and getattr(kp, "xyz_m", None) is not None
+            and kp.xyz_frame in ("", "camera", getattr(cam, "frame_id", ""))
+        ):
+            xyz = np.asarray(kp.xyz_m, dtype=np.float32)
+            ok = np.all(np.isfinite(xyz), axis=1) & (np.asarray(kp.confidence) >= min_confidence)
+            return [n for n, k in zip(kp.names, ok, strict=True) if k], xyz[ok]
+    kp = next((k for k in cands if k is not None), None)
+    depth, dcam = frame.depth_m, frame.depth_camera or cam
+    if kp is None or depth is None or dcam is None or depth.shape != (dcam.height, dcam.width):
+        return None
+    from pipelines.common.camera import unproject
+
+    names, uv, z = [], [], []
+    h, w = depth.shape
+    for name, p, c in zip(
+        kp.names, np.asarray(kp.xy, dtype=np.float64), np.asarray(kp.confidence), strict=True
+    ):
+        if c < min_confidence or not np.all(np.isfinite(p)):
+            continue
+        u, v = int(round(p[0])), int(round(p[1]))
+        if not (0 <= u < w and 0 <= v < h):
+            continue
+        win = depth[max(v - 2, 0) : v + 3, max(u - 2, 0) : u + 3]
+        valid = win[np.isfinite(win) & (win > 0)]
+        if valid.size == 0:
+            continue
+        names.append(name)
+        uv.append(p)
+        z.append(float(np.median(valid)))
+    if not names:
+        return None
+    xyz = unproject(dcam, np.asarray(uv), np.asarray(z)).astype(np.float32)
+    ok = np.all(np.isfinite(xyz), axis=1)
+    return [n for n, k in zip(names, ok, strict=True) if k], xyz[ok]
+
+
+def skeleton_segments(names: list[str], xyz: np.ndarray) -> np.ndarray:
+    """``(M, 2, 3)`` line segments of the upper-body skeleton between the keypoints present."""
+    at = dict(zip(names, xyz, strict=True))
+    segs = [(at[a], at[b]) for a, b in SKELETON_3D if a in at and b in at]
+    return np.asarray(segs, dtype=np.float32).reshape(-1, 2, 3)
+
+
 class Scene3D:
     """Scene nodes of the 3D view for one tab, updated frame by frame."""
 
@@ -88,6 +163,7 @@ class Scene3D:
         self.frustum: Any = None
         self.points: Any = None
         self.kp3d: Any = None
+        self.kp3d_lines: Any = None
         self.gt_cuboid: Any = None
         self.trk_cuboid: Any = None
         self.grasp: Any = None
@@ -224,32 +300,27 @@ class Scene3D:
                 log.debug("point cloud failed: %s", e)
         elif self.points is not None:
             self.points.visible = False
-        # 3D keypoints (camera frame) from the pose pipeline or the recording
-        kp = None
+        # 3D keypoints (camera frame): the pose pipeline's or the recording's, lifted with depth if 2D only
         pose = results.get("pose")
-        for cand in (
-            getattr(pose, "keypoints_corrected", None),
-            getattr(pose, "keypoints_raw", None),
-            frame.keypoints,
-        ):
-            if cand is not None and getattr(cand, "xyz_m", None) is not None:
-                kp = cand
-                break
-        if kp is not None and layers.get("keypoints3d", True):
-            xyz = np.asarray(kp.xyz_m, dtype=np.float32)
-            ok = np.all(np.isfinite(xyz), axis=1)
-            parent = (
-                "/world/camera" if kp.xyz_frame in ("", "camera", getattr(cam, "frame_id", "")) else "/world"
-            )
+        lifted = keypoints_3d(frame, pose) if layers.get("keypoints3d", True) else None
+        if lifted is not None:
+            names, xyz = lifted
             self.kp3d = scene.add_point_cloud(
-                f"{parent}/keypoints3d",
-                points=xyz[ok],
+                "/world/camera/keypoints3d",
+                points=xyz,
                 colors=(255, 150, 30),
                 point_size=0.03,
                 point_shape="circle",
             )
-        elif self.kp3d is not None:
-            self.kp3d.visible = False
+            segs = skeleton_segments(names, xyz)
+            if len(segs):
+                self.kp3d_lines = scene.add_line_segments(
+                    "/world/camera/skeleton3d", points=segs, colors=(235, 235, 235), thickness=0.008
+                )
+        else:
+            for h in (self.kp3d, self.kp3d_lines):
+                if h is not None:
+                    h.visible = False
         # object: the ground-truth cuboid and the tracker's, and the grasp pose
         show_obj = bool(layers.get("object", True))
         gt = frame.extras.get("gt_object") if frame.extras else None
