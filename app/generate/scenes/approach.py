@@ -126,7 +126,7 @@ def _grasp(scenario: str, size: np.ndarray, rng: np.random.Generator) -> tuple[n
         return np.array([rng.uniform(-0.3, 0.3) * w, d / 2 + 0.017, off_z]), hand_frame(
             np.array([-1.0, 0.0, 0.15]), np.array([0.0, -1.0, 0.0])
         )
-    return np.array([0.0, -0.1 * d, h / 2 + 0.017]), hand_frame(
+    return np.array([0.0, -0.3 * d, h / 2 + 0.017]), hand_frame(
         np.array([0.0, 1.0, -0.2]), np.array([0.0, 0.0, -1.0])
     )
 
@@ -403,7 +403,7 @@ class ApproachScene:
                 hand_frame(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0])),
             ),
         }
-        curl = {"right": 0.5 if self.scenario == "occlusion" else 1.1}  # a top grasp drapes the fingers
+        curl = {"right": 0.5 if self.scenario == "occlusion" else 0.7}  # a top grasp drapes the fingers
         return pose_person(
             self.participant, np.zeros(3), math.pi, targets, head_pitch_rad=0.1, finger_curl=curl
         )
