@@ -130,7 +130,12 @@ class Renderer:
         """Draw ``prims`` seen from ``T_cam_world`` over a copy of ``base`` (or an empty layer)."""
         layer = base.copy() if base is not None else self.empty_layer()
         bbs = self.bboxes(prims, T_cam_world)
-        keep = [k for k, bb in enumerate(bbs) if bb is not None]
+        # front to back: nearer surfaces win the depth test first, so hidden pixels are never shaded
+        centres = np.array([_obb(p)[1] for p in prims]) if prims else np.zeros((0, 3))
+        dist_c = np.linalg.norm(centres @ T_cam_world[:3, :3].T + T_cam_world[:3, 3], axis=1)
+        dist_c[[p.inside for p in prims]] = np.inf
+        order = np.argsort(dist_c, kind="stable")
+        keep = [int(k) for k in order if bbs[k] is not None]
         sil = np.zeros((self.H, self.W), np.uint8)
         bits = 0
         for e in silhouette_entities:
