@@ -27,6 +27,9 @@ def register(sub: Any) -> None:
     p.add_argument("--seeks", type=int, default=20, help="random seeks measured (default 20)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--port", type=int, default=8765)
+    p.add_argument(
+        "--overlays", action="store_true", help="measure with overlays on (frames decoded, drawn, re-encoded)"
+    )
     p.add_argument("--no-peer", action="store_true", help="skip the peer (a plain viser replay loop)")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     p.set_defaults(func=run)
@@ -42,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         port=args.port,
         peer=not args.no_peer,
+        overlays=args.overlays,
     )
     print(json.dumps(r, indent=2) if args.json else bench.report(r))
     return 0

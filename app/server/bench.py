@@ -114,7 +114,9 @@ class FrameLog:
             return list(self.frames)
 
 
-def _start_server(folder: Path, name: str, port: int) -> tuple[subprocess.Popen[str], str]:
+def _start_server(
+    folder: Path, name: str, port: int, overlays: bool = False
+) -> tuple[subprocess.Popen[str], str]:
     cmd = [
         sys.executable,
         "-m",
@@ -127,7 +129,7 @@ def _start_server(folder: Path, name: str, port: int) -> tuple[subprocess.Popen[
         "--open",
         name,
         "--overlays",
-        "off",
+        "on" if overlays else "off",
     ]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
@@ -317,6 +319,7 @@ def run(
     port: int = 8765,
     size_gb: float = 1.0,
     peer: bool = True,
+    overlays: bool = False,
 ) -> dict[str, Any]:
     """Run the benchmark on our dashboard and (``peer``) on a plain viser replay loop; returns the figures."""
     recording = Path(recording)
@@ -327,7 +330,8 @@ def run(
         print(f"generating the {size_gb:g} GB benchmark recording {recording} ...", flush=True)
         generate(recording, size_gb, seed=seed)
     out: dict[str, Any] = {"recording": str(recording), "size_gb": recording.stat().st_size / (1 << 30)}
-    proc, url = _start_server(recording.parent, recording.name, port)
+    proc, url = _start_server(recording.parent, recording.name, port, overlays)
+    out["overlays"] = overlays
     out.update(measure(proc, url, play_s=play_s, seeks=seeks, seed=seed))
     if peer:
         proc, url = _start_peer(recording, port + 1)
@@ -359,7 +363,7 @@ def _report_lines(r: dict[str, Any]) -> list[str]:
     return [
         f"recording: {r['recording']} ({r['size_gb']:.2f} GB, 640x480 JPEG at 30 fps)",
         f"first frame in the browser after page load: {r.get('first_frame_s', float('nan')):.2f} s",
-        f"playback, overlays and pipelines off: {r['play_fps']:.1f} distinct frames/s in the browser "
+        f"playback, overlays {'on' if r.get('overlays') else 'off'}, pipelines off: {r['play_fps']:.1f} distinct frames/s in the browser "
         f"({r['play_images_per_s']:.1f} images/s, p95 gap {r['play_gap_ms_p95']:.0f} ms)   target >= 30",
         f"seek to a random frame (typed frame number -> image in the browser), {r['seeks']} seeks: "
         f"median {r['seek_ms_median']:.0f} ms, p95 {r['seek_ms_p95']:.0f} ms, max {r['seek_ms_max']:.0f} ms "
