@@ -390,3 +390,27 @@ def test_3d_view_sends_frustum_points_and_cuboid(served) -> None:
     assert {"name": "/world", "visible": True} in [{"name": m["name"], "visible": m["visible"]} for m in vis]
     c.click("Transport", "+1")
     c.wait_for(lambda: _frame_of(c) == 1)
+
+
+def test_empty_folder_serves_a_page_without_a_recording(tmp_path: Path) -> None:
+    root = tmp_path / "empty"
+    root.mkdir()
+    dash = Dashboard(ServerConfig(recordings_dir=root, port=0), pipelines={}).start()
+    try:
+        c = ViserTestClient(dash.port)
+        try:
+            c.wait_for(lambda: any("No recording open" in m for m in c.markdowns()), what="the empty status")
+            c.click("Transport", "+1")  # nothing to step: no error
+            time.sleep(0.3)
+            assert dash.app.errors == [] and c.image_updates() == []
+        finally:
+            c.close()
+    finally:
+        dash.stop()
+
+
+def test_serve_command_refuses_a_missing_folder(tmp_path: Path, capsys) -> None:
+    from app.cli import main
+
+    assert main(["serve", "--recordings", str(tmp_path / "nope"), "--port", "0"]) == 2
+    assert "recordings folder not found" in capsys.readouterr().err
