@@ -20,6 +20,7 @@ import importlib
 import logging
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -127,6 +128,8 @@ class Dashboard:
 
     # ---- lifecycle ---------------------------------------------------------------------------
     def start(self) -> Dashboard:
+        # A tab closing while its player thread is sending a frame is expected, not worth a warning each time.
+        warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning)
         for mod in EXTRA_PANEL_MODULES:
             try:
                 importlib.import_module(mod)
