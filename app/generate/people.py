@@ -245,6 +245,19 @@ def person_primitives(p: Participant, pose: BodyPose) -> list[Primitive]:
     cap(j["neck"], hc - pose.R_head @ np.array([0.0, 0.0, hr[2] * 0.6]), 0.028 * H * 0.75, skin, PART_HEAD)
     cap(j["left_shoulder"], j["right_shoulder"], 0.032 * H, shirt, PART_TORSO)  # the shoulder girdle
     ell(j["chest"], R_up, (cd, sw * 0.98, 0.12 * H), shirt, PART_TORSO)
+    # a flat-sided core gives the trunk a human, not a ball-shaped, outline
+    core = j["pelvis"] + R_up @ np.array([0.0, 0.0, 0.17 * H])
+    prims.append(
+        Primitive(
+            "box",
+            shirt,
+            center=core,
+            R=R_up,
+            size=np.array([cd * 0.78, sw * 0.86, 0.12 * H]),
+            entity=ENTITY_PERSON,
+            part=PART_TORSO,
+        )
+    )
     ell(j["abdomen"], R_up, (cd * 0.95, sw * 0.9, 0.1 * H), shirt, PART_TORSO)
     ell(
         j["pelvis"] + Rw @ np.array([0.0, 0.0, 0.01 * H]),

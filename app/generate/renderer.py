@@ -164,6 +164,37 @@ class Renderer:
             layer.silhouettes[e] = (sil & (1 << e)) > 0
         return layer
 
+    def floor_shadow(
+        self,
+        layer: Layer,
+        T_cam_world: np.ndarray,
+        center_xy: np.ndarray,
+        radii_xy: np.ndarray,
+        strength: float = 0.45,
+    ) -> None:
+        """Darken the visible floor (world z = 0) around ``center_xy`` with a soft elliptical contact shadow."""
+        cx, cy = float(center_xy[0]), float(center_xy[1])
+        rx, ry = float(radii_xy[0]) * 1.8, float(radii_xy[1]) * 1.8
+        bb = self.bboxes(
+            [Primitive("box", np.zeros(3), center=np.array([cx, cy, 0.0]), size=np.array([rx, ry, 0.01]))],
+            T_cam_world,
+        )[0]
+        if bb is None:
+            return
+        x0, y0, x1, y1 = bb
+        ent = layer.entity[y0:y1, x0:x1]
+        dist = layer.dist[y0:y1, x0:x1]
+        sel = (ent == ENTITY_BACKGROUND) & np.isfinite(dist)
+        if not sel.any():
+            return
+        R_wc = T_cam_world[:3, :3].T
+        eye = -R_wc @ T_cam_world[:3, 3]
+        p = (self.rays[y0:y1, x0:x1][sel] * dist[sel][:, None]) @ R_wc.T + eye
+        on_floor = np.abs(p[:, 2]) < 0.01
+        w = np.exp(-(((p[:, 0] - cx) / radii_xy[0]) ** 2 + ((p[:, 1] - cy) / radii_xy[1]) ** 2)) * on_floor
+        win = layer.color[y0:y1, x0:x1]
+        win[sel] *= (1.0 - strength * w)[:, None].astype(np.float32)
+
     def _light_params(self, Tcw: np.ndarray) -> np.ndarray:
         L = self.light
         R = Tcw[:3, :3]

@@ -438,6 +438,8 @@ class ApproachScene:
         bg = self._background(Tcw)
         exp = cfg.sensor.exposure_fraction
         layer = self.renderer.render(prims, Tcw, bg, silhouette_entities=(ENTITY_OBJECT,))
+        feet = (pose.joints["left_ankle"] + pose.joints["right_ankle"]) / 2
+        self.renderer.floor_shadow(layer, Tcw, feet[:2], np.array([0.28, 0.32]))
         # camera motion (trot shake, walking, the arm) blurs the whole image; the person's chest, nearly
         # still in the world, measures it. The object's own motion then blurs the object on top.
         chest_prev = self._pose(max(0, k - 1)).joints["chest"]

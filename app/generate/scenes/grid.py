@@ -322,6 +322,8 @@ class GridScene:
         pose = self.pose(v, f)
         prims = person_primitives(self.person, pose) + obj.primitives(R_obj, p_obj)
         layer = self.renderer.render(prims, Tcw, self.bg, silhouette_entities=(ENTITY_OBJECT,))
+        feet = (pose.joints["left_ankle"] + pose.joints["right_ankle"]) / 2
+        self.renderer.floor_shadow(layer, Tcw, feet[:2], np.array([0.28, 0.32]))
         if f > 0:
             prev_pose = self.pose(v, f - 1)
             _, p_prev, _ = self._object_pose(v, f - 1)
