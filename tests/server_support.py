@@ -103,13 +103,17 @@ class ViserTestClient:
         self._loop = asyncio.new_event_loop()
         self._ws: Any = None
         self._ready = threading.Event()
+        self.stalled = False
         self._thread = threading.Thread(target=self._loop.run_forever, daemon=True)
         self._thread.start()
         asyncio.run_coroutine_threadsafe(self._connect(), self._loop).result(10)
 
     async def _connect(self) -> None:
         self._ws = await websockets.connect(
-            f"ws://127.0.0.1:{self.port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None
+            f"ws://127.0.0.1:{self.port}",
+            subprotocols=[f"viser-v{viser.__version__}"],
+            max_size=None,
+            max_queue=1,  # like a browser that does not read ahead: back-pressure reaches the server
         )
         self._loop.create_task(self._recv())
         # viser counts a tab as connected once its first camera message arrives.
@@ -131,6 +135,8 @@ class ViserTestClient:
     async def _recv(self) -> None:
         try:
             async for raw in self._ws:
+                while self.stalled:  # a browser that stopped reading (busy tab, slow link)
+                    await asyncio.sleep(0.01)
                 if isinstance(raw, str):
                     continue
                 now = time.monotonic()

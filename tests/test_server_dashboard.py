@@ -414,3 +414,37 @@ def test_serve_command_refuses_a_missing_folder(tmp_path: Path, capsys) -> None:
 
     assert main(["serve", "--recordings", str(tmp_path / "nope"), "--port", "0"]) == 2
     assert "recordings folder not found" in capsys.readouterr().err
+
+
+def test_a_stalled_browser_gets_frames_dropped_not_queued(tmp_path: Path) -> None:
+    root = tmp_path / "recordings"
+    # noisy 640x480 frames (~150 KB JPEGs) so the socket buffers fill quickly
+    from app import constants as C
+    from app.recording import RecordingWriter
+
+    rng = np.random.default_rng(0)
+    with RecordingWriter(root / "noisy.mcap") as w:
+        for i in range(60):
+            img = rng.integers(0, 255, (480, 640, 3), dtype=np.uint8)
+            w.write_compressed_image(C.TOPIC_COLOR, 1_000_000_000 + i * 33_333_333, img, quality=90)
+    dash = Dashboard(ServerConfig(recordings_dir=root, port=0, overlays_on=False), pipelines={}).start()
+    c = ViserTestClient(dash.port)
+    try:
+        c.wait_for(lambda: c.image_updates(), what="the first frame")
+        cs = next(iter(dash.app.clients.values()))
+        c.set_value("Speed ×", 5.0)
+        c.stalled = True
+        c.trigger("Play / pause")
+        time.sleep(3.0)  # 3 s at 5x: 450 frames due
+        rendered = cs.rendered_frames
+        c.stalled = False
+        c.trigger("Play / pause")
+        time.sleep(1.5)
+        received = len(c.image_updates())
+        # the server kept following the clock (it rendered many frames) but the stalled tab was sent
+        # far fewer: the newest image per node replaces an unsent one instead of queueing behind it
+        assert rendered > 60
+        assert received < rendered / 2, (received, rendered)
+    finally:
+        c.close()
+        dash.stop()
