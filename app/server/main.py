@@ -129,7 +129,9 @@ class Dashboard:
     # ---- lifecycle ---------------------------------------------------------------------------
     def start(self) -> Dashboard:
         # A tab closing while its player thread is sending a frame is expected, not worth a warning each time.
-        warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning)
+        warnings.filterwarnings(
+            "ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning
+        )
         for mod in EXTRA_PANEL_MODULES:
             try:
                 importlib.import_module(mod)

@@ -100,7 +100,6 @@ def _build_pipeline_controls(
         return
     gui = cs.client.gui
     pool: WorkerPool = app.workers
-    spec = pool.specs[name]
     on = cs.handles[f"pipeline_{name}_on"]
     status = cs.handles[f"pipeline_{name}_status"]
     if reason is not None:
@@ -136,7 +135,6 @@ def _build_pipeline_controls(
 
             w.on_update(_make_param(p, w))
         cs.handles[f"pipeline_{name}_params"] = widgets
-    _ = spec
 
 
 def _ready_callback(app: AppState, cs: ClientState, name: str, folder: Any) -> Callable[[str | None], None]:

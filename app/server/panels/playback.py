@@ -7,14 +7,10 @@ functions of a :class:`ClientState`, used by the buttons, the hotkeys, tests and
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import viser
 
 from app.server.state import SPEED_MAX, SPEED_MIN, AppState, ClientState
-
-if TYPE_CHECKING:
-    pass
 
 STEP_OPTIONS = ("−10", "−1", "Play", "+1", "+10")
 STEP_OPTIONS_PLAYING = ("−10", "−1", "Pause", "+1", "+10")
