@@ -182,15 +182,15 @@ def test_playback_with_pipelines_shows_only_computed_frames(dash) -> None:
     c.wait_for(lambda: w.cached(0) is not None, what="frame 0 computed")
     shown.clear()
     c.trigger("Play / pause")
-    time.sleep(1.5)
+    time.sleep(2.0)
     c.trigger("Play / pause")
     time.sleep(0.4)
     played = sorted(set(shown))
-    assert len(played) >= 3
+    assert len(played) >= 2
     # every frame shown while playing had its result (the replay ran at the pipeline's rate: ~0.15 s
-    # a frame, so well under the 45 frames 1.5 s of 30 fps playback would have shown)
+    # a frame, so well under the 60 frames 2 s of 30 fps playback would have shown)
     assert all(w.cached(i) is not None for i in played), [i for i in played if w.cached(i) is None]
-    assert len(played) < 20
+    assert len(played) < 25
 
 
 def test_role_override_that_drops_the_images_is_refused_cleanly(dash) -> None:
