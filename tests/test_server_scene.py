@@ -227,3 +227,58 @@ def test_keypoints_are_lifted_to_3d_with_depth() -> None:
     assert np.allclose(xyz[i], [(419 - 320) / 500 * 2.0, 0.0, 2.0], atol=1e-4)
     segs = skeleton_segments(names, xyz)
     assert segs.shape[1:] == (2, 3) and len(segs) == 8  # the two nose segments are gone
+
+
+class CountingTracker:
+    """Records which frames it was reset on (and with which box)."""
+
+    resets: list[tuple[int, object]] = []
+
+    def __init__(self, config: SlowConfig = SlowConfig()) -> None:
+        self._next_reset: object = None
+        CountingTracker.resets = []
+
+    def reset(self, init_box_xywh=None) -> None:
+        self._pending = init_box_xywh
+
+    def step(self, frame: Frame) -> SlowResult:
+        if hasattr(self, "_pending"):
+            CountingTracker.resets.append((frame.index, self._pending))
+            del self._pending
+        return SlowResult(frame.index, {})
+
+
+def test_tracker_state_continues_over_small_gaps_and_resets_on_seeks(tmp_path: Path) -> None:
+    write_recording(tmp_path / "r.mcap", frames=60, width=64, height=48, with_depth=False)
+    lib = RecordingLibrary(tmp_path, frame_cache_bytes=1 << 20, recording_cache_bytes=4 << 20)
+    rec = lib.acquire("r.mcap")
+    spec = PipelineSpec(
+        name="tracker",
+        title="Counting",
+        runner="tests.test_server_scene:CountingTracker",
+        config="tests.test_server_scene:SlowConfig",
+    )
+    done: list[int] = []
+    w = PipelineWorker(
+        WorkerKey(rec.key, "tracker", ()),
+        spec,
+        {},
+        rec,
+        ResultCache(1 << 20),
+        on_result=lambda w, i, r: done.append(i),
+    )
+    try:
+        for i in (0, 3, 10, 2, 40):  # +3 and +7 continue; back to 2 and +38 re-initialise
+            w.request(1, i)
+            deadline = time.monotonic() + 5
+            while time.monotonic() < deadline and i not in done:
+                time.sleep(0.01)
+        assert done == [0, 3, 10, 2, 40]
+        assert [i for i, _ in CountingTracker.resets] == [0, 2, 40]
+        # initialised from the recording's ground-truth box, as GOT-10k gives the first frame's box
+        box0 = CountingTracker.resets[0][1]
+        assert box0 is not None and len(box0) == 4 and box0[2] > 0
+    finally:
+        w.stop()
+        w.join(2)
+        lib.release(rec)

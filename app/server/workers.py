@@ -191,7 +191,8 @@ def gt_box_of(frame: Frame) -> tuple[float, float, float, float] | None:
 
 def step_runner(spec: PipelineSpec, runner: Any, frame: Frame, *, continues: bool) -> Any:
     """One pipeline step. A tracker is re-initialised (from the ground-truth box when the recording
-    has one, else by its detector) whenever the frame does not follow the previous one."""
+    has one, as GOT-10k gives the first frame's box; else by its own detector) whenever the frame does
+    not continue the previous one (a seek backwards or more than :data:`MAX_GAP_FRAMES` ahead)."""
     if spec.name == "tracker" and not continues and hasattr(runner, "reset"):
         runner.reset(gt_box_of(frame))
     elif not continues and hasattr(runner, "reset") and spec.name != "tracker":
@@ -203,6 +204,9 @@ def step_runner(spec: PipelineSpec, runner: Any, frame: Frame, *, continues: boo
 # --------------------------------------------------------------------------------------------------
 # Workers
 # --------------------------------------------------------------------------------------------------
+
+
+MAX_GAP_FRAMES = 15  # a forward jump up to this many frames continues a stateful pipeline; more resets it
 
 
 def params_key(params: dict[str, Any]) -> tuple[tuple[str, Any], ...]:
@@ -337,7 +341,9 @@ class PipelineWorker:
                     self._runner = self.spec.create(self.params, self.models_dir)
                     self.status = "running"
                 frame = self.recording.frame(index)
-                continues = self._last_index is not None and index == self._last_index + 1
+                # Frames skipped while the pipeline is slower than playback are what a robot would skip
+                # too: keep the tracker's state across small forward gaps; reset on a seek.
+                continues = self._last_index is not None and 0 < index - self._last_index <= MAX_GAP_FRAMES
                 t0 = time.perf_counter()
                 result = step_runner(self.spec, self._runner, frame, continues=continues)
                 total_ms = (time.perf_counter() - t0) * 1e3

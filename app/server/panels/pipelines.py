@@ -231,8 +231,10 @@ def update_latency_plot(app: AppState, cs: ClientState, *, min_interval_s: float
     rows = rows[-240:]
     names = sorted({k for _, d in rows for k in d})
     x = np.arange(len(rows), dtype=np.float64)
-    data = [x] + [np.array([d.get(n, np.nan) for _, d in rows], dtype=np.float64) for n in names]
-    means = {n: float(np.nanmean(col)) for n, col in zip(names, data[1:], strict=True)}
+    cols = [np.array([d.get(n, np.nan) for _, d in rows], dtype=np.float64) for n in names]
+    means = {n: float(np.nanmean(col)) for n, col in zip(names, cols, strict=True)}
+    # a stage that did not run on a frame (e.g. initialisation) took 0 ms there; NaN would break the plot
+    data = [x] + [np.nan_to_num(col, nan=0.0) for col in cols]
     if text is not None:
         text.content = " · ".join(f"{n}: **{m:.1f}**" for n, m in means.items() if np.isfinite(m))
     plot = cs.handles.get("latency_plot")
@@ -251,7 +253,7 @@ def update_latency_plot(app: AppState, cs: ClientState, *, min_interval_s: float
             tuple(data),
             tuple(series),
             aspect=1.6,
-            scales={"x": uplot.Scale(time=False), "y": uplot.Scale(range=(0, None))},  # type: ignore[typeddict-item]
+            scales={"x": uplot.Scale(time=False)},
             legend=uplot.Legend(show=True),
         )
     cs.extras["latency_names"] = names
