@@ -655,6 +655,7 @@ class AppState:
     lock: threading.RLock = field(default_factory=threading.RLock)
     started_s: float = field(default_factory=time.monotonic)
     errors: list[str] = field(default_factory=list)  # every reported error, newest last (tests read it)
+    _last_reported: dict[tuple[Any, ...], float] = field(default_factory=dict)
 
     def client_states(self) -> Iterator[ClientState]:
         with self.lock:
@@ -666,6 +667,13 @@ class AppState:
         msg = str(error) or type(error).__name__
         self.errors.append(f"{where}: {msg}")
         del self.errors[:-200]
+        # the same error again within 10 s (a listener failing on every frame): a log line only
+        now = time.monotonic()
+        key = (where, msg, cs.client_id if cs is not None else None)
+        if now - self._last_reported.get(key, -1e9) < 10.0:
+            log.debug("%s: %s (repeated)", where, msg)
+            return
+        self._last_reported[key] = now
         targets = [cs] if cs is not None else list(self.client_states())
         if not targets:
             log.warning("%s: %s", where, msg)
