@@ -152,6 +152,13 @@ class NanoTrackMatcher:
         self.head = find_model(head, models_dir, what="NanoTrack head")
         if not hasattr(cv2, "TrackerNano_create"):
             raise MissingDependencyError("cv2.TrackerNano needs opencv-contrib-python-headless>=4.7")
+        self._bgr_of: tuple[int, np.ndarray] | None = None
+
+    def _bgr(self, rgb: np.ndarray) -> np.ndarray:
+        # every template of one THOR step matches the same image: convert it once
+        if self._bgr_of is None or self._bgr_of[0] != id(rgb):
+            self._bgr_of = (id(rgb), np.ascontiguousarray(rgb[..., ::-1]))
+        return self._bgr_of[1]
 
     def init(self, rgb: np.ndarray, box_xywh: np.ndarray) -> Any:
         p = getattr(cv2, "TrackerNano_Params")()  # noqa: B009 (missing from the type stubs)
@@ -159,11 +166,11 @@ class NanoTrackMatcher:
         p.neckhead = str(self.head)
         tr = getattr(cv2, "TrackerNano_create")(p)  # noqa: B009
         x, y, w, h = (int(round(v)) for v in box_xywh)
-        tr.init(np.ascontiguousarray(rgb[..., ::-1]), (x, y, max(w, 2), max(h, 2)))
+        tr.init(self._bgr(rgb), (x, y, max(w, 2), max(h, 2)))
         return tr
 
     def match(self, handle: Any, rgb: np.ndarray, hint_xywh: np.ndarray) -> tuple[np.ndarray | None, float]:
-        ok, box = handle.update(np.ascontiguousarray(rgb[..., ::-1]))
+        ok, box = handle.update(self._bgr(rgb))
         score = float(handle.getTrackingScore())
         if not ok:
             return None, score
@@ -223,8 +230,10 @@ class ThorMemory:
         stm_consistent_gamma: float = 0.5,
         ltm_lower_bound: float = 0.3,
         min_score: float = 0.3,
+        update_score: float = 0.85,
     ) -> None:
         self.matcher = matcher
+        self.update_score = update_score
         self.stm_size = stm_size
         self.ltm_size = ltm_size
         self.update_every = update_every
@@ -319,7 +328,7 @@ class ThorMemory:
             self.stm.append(self._template(rgb, box, step))
         if box is not None and score >= self.min_score:
             self.last_box = box
-            if which == "stm":
+            if which == "stm" and score >= self.update_score:  # only confident boxes become templates
                 self.update(rgb, box, step)
         return box, score, which
 
