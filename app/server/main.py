@@ -187,7 +187,7 @@ class Dashboard:
     def _configure_theme(self, server: viser.ViserServer) -> None:
         logo = _logo_data_url()
         titlebar: Any = {
-            "buttons": ({"text": "Help", "icon": "Description", "href": None},),
+            "buttons": (),  # help lives in the Help tab (viser serves no other pages)
             "image": (
                 {
                     "image_url_light": logo,
