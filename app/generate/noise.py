@@ -150,6 +150,27 @@ def _depth_kernel(
             out[i, j] = fb / disp
 
 
+@njit(cache=True)
+def _to_mm(depth_m: np.ndarray, out: np.ndarray) -> None:
+    H, W = depth_m.shape
+    for i in range(H):
+        for j in range(W):
+            d = depth_m[i, j]
+            if not (d > 0.0):  # also NaN
+                out[i, j] = 0
+            elif d >= 65.535:
+                out[i, j] = 65535
+            else:
+                out[i, j] = np.uint16(math.floor(d * 1000.0 + 0.5))
+
+
+def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
+    """``(H, W)`` metres (0 / NaN = none) -> ``uint16`` millimetres, as a 16UC1 depth image stores them."""
+    out = np.empty(depth_m.shape, np.uint16)
+    _to_mm(np.ascontiguousarray(depth_m, np.float32), out)
+    return out
+
+
 def _frame_seed(seed: int, frame: int, stream: int) -> np.uint64:
     return np.uint64((seed * 1_000_003 + frame * 7919 + stream * 104_729) & 0xFFFFFFFFFFFFFFFF)
 

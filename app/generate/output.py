@@ -29,6 +29,7 @@ from app.constants import (
     TOPIC_KEYPOINTS,
     TOPIC_TF,
 )
+from app.generate.noise import depth_to_mm
 from pipelines.common.types import CameraModel, JointState, Transform
 
 T0_NS = 1_700_000_000_000_000_000  # a fixed epoch: recordings never carry the wall clock
@@ -111,7 +112,8 @@ class SequenceOutput:
         w.write_compressed_image(TOPIC_COLOR, t_ns, jpeg, frame_id=fid, format="jpeg")
         w.write_camera_info(TOPIC_COLOR_INFO, t_ns, self.camera)
         if depth_m is not None:
-            w.write_depth_mm(TOPIC_DEPTH, t_ns, depth_m, frame_id=fid)
+            # millimetres converted here in one compiled pass (the writer's generic path goes through float64)
+            w.write_image(TOPIC_DEPTH, t_ns, depth_to_mm(depth_m), encoding="16UC1", frame_id=fid)
             w.write_camera_info(TOPIC_DEPTH_INFO, t_ns, self.camera)
         w.write_tf(TOPIC_TF, t_ns, transforms)
         if joints is not None:
