@@ -282,3 +282,94 @@ def test_tracker_state_continues_over_small_gaps_and_resets_on_seeks(tmp_path: P
         w.stop()
         w.join(2)
         lib.release(rec)
+
+
+@dataclass(frozen=True)
+class JointsResult:
+    index: int
+    latency_ms: dict
+    joints_deg: dict
+
+
+class FixedPosePipeline:
+    """Predicts a fixed, recognisable arm pose (30 degrees on the first left-arm joint)."""
+
+    def __init__(self, config: SlowConfig = SlowConfig()) -> None:
+        pass
+
+    def step(self, frame: Frame) -> JointsResult:
+        return JointsResult(frame.index, {}, {"arm_left_1_joint": 30.0, "arm_right_4_joint": -45.0})
+
+
+@pytest.mark.slow
+def test_3d_robots_follow_recorded_joints_and_the_prediction(tmp_path: Path) -> None:
+    from app import constants as C
+    from app.recording import RecordingWriter
+    from pipelines.common.types import CameraModel, JointState
+
+    root = tmp_path / "recordings"
+    cam = CameraModel(64, 48, np.array([[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]]), frame_id="cam")
+    with RecordingWriter(root / "grid.mcap") as w:
+        w.add_metadata(C.META_SCENARIO, {"family": "grid", "robot_profile": "dual_arm_humanoid"})
+        for i in range(5):
+            t = 1_000_000_000 + i * 100_000_000
+            w.write_compressed_image(C.TOPIC_COLOR, t, np.full((48, 64, 3), 100 + 10 * i, np.uint8))
+            w.write_camera_info(C.TOPIC_COLOR_INFO, t, cam)
+            w.write_joint_state(C.TOPIC_JOINTS, t, JointState(("arm_left_2_joint",), np.array([0.1 * i])))
+    specs = {
+        "pose": PipelineSpec(
+            name="pose",
+            title="Fixed pose",
+            runner="tests.test_server_scene:FixedPosePipeline",
+            config="tests.test_server_scene:SlowConfig",
+        )
+    }
+    d = Dashboard(ServerConfig(recordings_dir=root, port=0), pipelines=specs).start()
+    c = ViserTestClient(d.port)
+    try:
+        c.wait_for(lambda: c.image_updates(), what="the first frame")
+        c.set_value("View", "3D scene")
+        c.wait_for(lambda: d.app.workers.known("pose"), what="pipeline import")
+        c.set_value("Run", True)
+        cs = next(iter(d.app.clients.values()))
+        c.wait_for(
+            lambda: cs.extras["scene3d"].robots is not None and cs.extras["scene3d"].robots.ready, timeout=60
+        )
+        c.click("Transport", "+1")
+
+        def pred_visible() -> bool:
+            vis = [m for m in c.of_type("SetSceneNodeVisibilityMessage") if m["name"] == "/world/robot_pred"]
+            return bool(vis) and vis[-1]["visible"]
+
+        c.wait_for(pred_visible, timeout=20, what="the predicted robot shown")
+        moved = {
+            m["name"]
+            for m in c.of_type("SetOrientationMessage")
+            if m["name"].startswith("/world/robot_pred/")
+        }
+        assert moved, "the predicted robot's joints were posed"
+
+        # the link moved by arm_left_1_joint: in the prediction at 30 degrees, in the recording at the
+        # profile's home/reference value (the recording does not drive that joint)
+        def last_wxyz(name: str) -> np.ndarray:
+            out = None
+            with c._lock:
+                for _, m in c.messages:
+                    if m.get("name") != name:
+                        continue
+                    if "wxyz" in m:
+                        out = m["wxyz"]
+                    elif isinstance(m.get("props"), dict) and "wxyz" in m["props"]:
+                        out = m["props"]["wxyz"]
+            # viser sends an orientation only when it is not the identity (creation has none)
+            return np.asarray(out if out is not None else (1.0, 0.0, 0.0, 0.0), dtype=float)
+
+        link = "visual/torso_1_link/torso_2_link/arm_left_1_link"
+        rec_q, pred_q = last_wxyz(f"/world/robot/{link}"), last_wxyz(f"/world/robot_pred/{link}")
+        prof = cs.extras["scene3d"].robots.profile
+        home = float(prof.home_q.get("arm_left_1_joint", prof.reference_q.get("arm_left_1_joint", 0.0)))
+        angle = np.degrees(2 * np.arccos(min(abs(float(np.dot(rec_q, pred_q))), 1.0)))
+        assert angle == pytest.approx(abs(30.0 - np.degrees(home)), abs=0.5)
+    finally:
+        c.close()
+        d.stop()
