@@ -51,18 +51,14 @@ def _drag(tab: Any, p0: tuple[float, float], p1: tuple[float, float]) -> None:
         )
 
 
-def _segments(client: ViserTestClient, name: str) -> np.ndarray | None:
-    pts = None
-    with client._lock:
-        for _t, m in client.messages:
-            if m.get("name") != name:
-                continue
-            props = m.get("props") or m.get("updates") or {}
-            if "points" in props and props["points"] is not None:
-                pts = props["points"]
-    if pts is None:
-        return None
-    return np.frombuffer(pts, dtype=np.float32).reshape(-1, 3) if isinstance(pts, bytes) else np.asarray(pts)
+def _green_edge(client: ViserTestClient, y: int, x0: int, x1: int) -> bool:
+    """The keyframe-green box edge is in the latest frame this tab was sent, along row ``y``."""
+    img = client.latest_image()
+    if img is None:
+        return False
+    band = img[max(y - 2, 0) : y + 3, x0:x1].astype(int)
+    green = (np.abs(band - np.array([40, 230, 90])).sum(axis=2) < 120).any(axis=0)
+    return bool(green.mean() > 0.8)
 
 
 def test_draw_edit_and_live_sync_between_tabs(dashboard: Any) -> None:
@@ -76,21 +72,9 @@ def test_draw_edit_and_live_sync_between_tabs(dashboard: Any) -> None:
         assert rec == "scene.mcap"
         assert tab_a.store.keys(rec, 1)[0].box_xywh == pytest.approx((40.0, 30.0, 80.5, 60.25), abs=1e-3)
 
-        # tab B (same frame 0) is sent the box without doing anything
-        def b_has_box() -> Any:
-            pts = _segments(b, "/view2d/labels/box")
-            return pts is not None and pts.size > 0 and np.ptp(pts[:, 0]) > 0
-
-        b.wait_for(b_has_box, what="tab B to receive tab A's box")
-        pts = _segments(b, "/view2d/labels/box")
-        assert pts is not None
-        px = tab_b.view2d.local_to_pixel(pts.reshape(-1, 3))  # the nodes hang in plane-local coordinates
-        assert px[:, 0].min() == pytest.approx(40.0, abs=0.01) and px[:, 0].max() == pytest.approx(
-            120.5, abs=0.01
-        )
-        assert px[:, 1].min() == pytest.approx(30.0, abs=0.01) and px[:, 1].max() == pytest.approx(
-            90.25, abs=0.01
-        )
+        # tab B (same frame 0) is sent a frame with the box drawn, without doing anything
+        b.wait_for(lambda: _green_edge(b, 30, 45, 115), what="tab B to show tab A's box")
+        assert not _green_edge(b, 120, 45, 115)  # and only there
         # B resizes it with a corner handle; A sees B's edit in the store and on its screen
         w_br = tab_b.view2d.frame_pixel_to_world(np.array([[120.5, 90.25]]))[0]
         w_to = tab_b.view2d.frame_pixel_to_world(np.array([[150.0, 100.0]]))[0]
@@ -103,8 +87,9 @@ def test_draw_edit_and_live_sync_between_tabs(dashboard: Any) -> None:
             )
         assert tab_a.store.keys(rec, 1)[0].box_xywh == pytest.approx((40.0, 30.0, 110.0, 70.0), abs=1e-3)
         a.wait_for(
-            lambda: tab_a.shown and tab_a.shown[2] == tab_a.store.revision(rec), what="tab A refreshed"
+            lambda: tab_a.shown and tab_a.shown[1] == tab_a.store.revision(rec), what="tab A refreshed"
         )
+        a.wait_for(lambda: _green_edge(a, 100, 45, 145), what="tab A to show B's resized box")
         # keyframe, absent, cover, undo from tab B only undo B's own edits
         tab_b.toggle_absent()
         assert tab_a.label().absent
