@@ -298,3 +298,20 @@ def test_foxglove_protobuf_schema_matches_published_field_numbers() -> None:
     assert {f.name: f.number for f in msg.field}["frame_id"] == 9 and {f.name: f.number for f in msg.field}[
         "K"
     ] == 6
+
+
+@pytest.mark.parametrize("profile", PROFILES)
+def test_encoded_image_returns_the_recorded_bytes(tmp_path: Path, profile: str) -> None:
+    p = tmp_path / "e.mcap"
+    jpeg = cv2.imencode(".jpg", RGB[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 80])[1].tobytes()
+    with RecordingWriter(p, profile=profile) as w:
+        w.write_compressed_image("/jpeg", T0, jpeg, format="jpeg")
+        w.write_image("/raw", T0, RGB, encoding="rgb8")
+        w.write_camera_info("/info", T0, CAM)
+    with Recording.open(p) as rec:
+        t, fmt, data = rec.encoded_image("/jpeg", 0) or (0, "", b"")
+        assert (t, fmt, data) == (T0, "jpeg", jpeg)
+        assert rec.encoded_image("/raw", 0) is None
+        assert rec.encoded_image("/info", 0) is None
+        with pytest.raises(IndexError):
+            rec.encoded_image("/jpeg", 1)

@@ -394,6 +394,30 @@ class Recording:
             raise value.error
         return t_ns, value
 
+    def encoded_image(self, topic: str, i: int) -> tuple[int, str, bytes] | None:
+        """``(log_time_ns, format, data)`` of message ``i`` of a compressed-image topic, the image bytes
+        exactly as recorded (no image decode); ``None`` for raw-image and non-image topics.
+
+        Raises RecordingError when the message itself cannot be parsed.
+        """
+        if topic not in self._channel_of:
+            raise RecordingError(self.path, "no such topic in the recording", topic=topic)
+        dec = self._decoders.get(topic)
+        if dec is None or dec.encoded is None:
+            return None
+        cid = self._channel_of[topic]
+        n = len(self._index.index[cid])
+        if not -n <= i < n:
+            raise IndexError(f"{self.path} [topic {topic}]: message {i} out of range (0..{n - 1})")
+        i %= n
+        t_ns = int(self._index.index[cid].log_time_ns[i])
+        try:
+            _, data = self._index.message_data(cid, i)
+            fmt, image = dec.encoded(data)
+        except DecodeError as e:
+            raise RecordingError(self.path, f"message {i} (t={t_ns} ns): {e}", topic=topic) from None
+        return t_ns, fmt, image
+
     def _decoded(self, topic: str, cid: int, i: int, role: str | None) -> Any:
         shape = role if role in (ROLE_COLOR, ROLE_DEPTH) else ""
         key = (cid, i, shape)

@@ -303,10 +303,12 @@ class RecordingLike(Protocol):
     roles: dict[str, str]
     metadata: dict[str, dict[str, str]]
     timeline_ns: np.ndarray
+    timeline_topic: str | None
     duration_s: float
 
     def __len__(self) -> int: ...
     def frame(self, i: int) -> Frame: ...
+    def encoded_image(self, topic: str, i: int) -> tuple[int, str, bytes] | None: ...
     def close(self) -> None: ...
 
 
@@ -415,22 +417,19 @@ class SharedRecording:
         if self._passthrough is False:
             return None
         try:
-            rec: Any = self.recording
+            rec = self.recording
             topic = rec.roles.get("color")
             if self._passthrough is None:
-                info = next(t for t in rec.topics if t.name == topic)
-                ok = "CompressedImage" in info.schema and getattr(rec, "timeline_topic", topic) == topic
-                self._passthrough = bool(ok and hasattr(rec, "_index") and hasattr(rec, "_channel_of"))
+                self._passthrough = topic is not None and rec.timeline_topic == topic
                 if not self._passthrough:
                     return None
+            assert topic is not None
             with self._read_lock:
-                _, payload = rec._index.message_data(rec._channel_of[topic], index)
-            payload = bytes(payload)
-            # CDR CompressedImage: header, format, then data as a uint32 length + bytes (the last field).
-            start = payload.find(b"\xff\xd8\xff")
-            if start < 4 or int.from_bytes(payload[start - 4 : start], "little") != len(payload) - start:
+                encoded = rec.encoded_image(topic, index)
+            if encoded is None or "jpeg" not in encoded[1].lower() and "jpg" not in encoded[1].lower():
+                self._passthrough = False
                 return None
-            data = payload[start:]
+            data = encoded[2]
             size = self._jpeg_size or _jpeg_size(data)
             if size is None:
                 return None

@@ -33,12 +33,17 @@ KIND_JSON = "json"
 
 @dataclass(frozen=True)
 class TopicDecoder:
-    """Decodes every message of one channel. ``image_form`` is ``"compressed"``, ``"raw"`` or ``""``."""
+    """Decodes every message of one channel. ``image_form`` is ``"compressed"``, ``"raw"`` or ``""``.
+
+    For compressed images, ``encoded`` returns ``(format, image_bytes)`` without decoding the image, so
+    a viewer can forward a recorded JPEG as it is.
+    """
 
     kind: str
     decode: Callable[[bytes], Any]
     family: str
     image_form: str = ""
+    encoded: Callable[[bytes], tuple[str, bytes]] | None = None
 
 
 class DecoderFactoryLike(Protocol):
@@ -68,6 +73,13 @@ def find_decoder(
     if schema is None:
         return f"no schema and message encoding {message_encoding!r} has no decoder"
     return f"no decoder for schema {schema.name!r} (schema encoding {schema.encoding!r}, message encoding {message_encoding!r})"
+
+
+def encoded_image(msg: Any) -> tuple[str, bytes]:
+    """``(format, data)`` of a decoded CompressedImage message (ROS 2 or Foxglove)."""
+    from app.recording.decoders.common import as_bytes
+
+    return str(field(msg, "format", "")), as_bytes(field(msg, "data"))
 
 
 def field(msg: Any, name: str, default: Any = None) -> Any:

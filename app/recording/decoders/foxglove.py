@@ -17,7 +17,7 @@ from typing import Any
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, timestamp_pb2
 from mcap.records import Schema
 
-from app.recording.decoders import KIND_CAMERA_INFO, KIND_IMAGE, KIND_TF, TopicDecoder, field
+from app.recording.decoders import KIND_CAMERA_INFO, KIND_IMAGE, KIND_TF, TopicDecoder, encoded_image, field
 from app.recording.decoders.common import as_bytes, camera_model, transform
 from app.recording.decoders.images import compressed_to_array, raw_to_array
 from app.recording.errors import DecodeError
@@ -288,7 +288,10 @@ class FoxgloveProtobufFactory:
         kind, interpret, form = FOXGLOVE_TYPES[schema.name]
         _, get = _classes_from_fds(schema.data)
         cls = get(schema.name)
-        return TopicDecoder(kind, _wrap(schema.name, cls.FromString, interpret), "foxglove-protobuf", form)
+        encoded = _wrap(schema.name, cls.FromString, encoded_image) if form == "compressed" else None
+        return TopicDecoder(
+            kind, _wrap(schema.name, cls.FromString, interpret), "foxglove-protobuf", form, encoded
+        )
 
 
 class FoxgloveJsonFactory:
@@ -296,4 +299,5 @@ class FoxgloveJsonFactory:
         if message_encoding != "json" or schema is None or schema.name not in FOXGLOVE_TYPES:
             return None
         kind, interpret, form = FOXGLOVE_TYPES[schema.name]
-        return TopicDecoder(kind, _wrap(schema.name, json.loads, interpret), "foxglove-json", form)
+        encoded = _wrap(schema.name, json.loads, encoded_image) if form == "compressed" else None
+        return TopicDecoder(kind, _wrap(schema.name, json.loads, interpret), "foxglove-json", form, encoded)

@@ -14,6 +14,7 @@ from app.recording.decoders import (
     KIND_JOINTS,
     KIND_TF,
     TopicDecoder,
+    encoded_image,
     field,
 )
 from app.recording.decoders.common import as_bytes, camera_model, joint_state, transform
@@ -88,18 +89,29 @@ class Ros2Factory:
         types = generate_dynamic(schema.name, schema.data.decode())  # type: ignore[no-untyped-call]
         cdr = types[schema.name]
 
-        def decode(data: bytes) -> Any:
-            try:
-                msg = cdr(data)
-            except Exception as e:
-                raise DecodeError(
-                    f"CDR payload of {len(data)} bytes does not decode as {schema.name}: {e}"
-                ) from None
-            try:
-                return interpret(msg)
-            except DecodeError:
-                raise
-            except Exception as e:
-                raise DecodeError(f"{schema.name} message is malformed: {type(e).__name__}: {e}") from None
+        def decoder(interpret: Callable[[Any], Any]) -> Callable[[bytes], Any]:
+            def decode(data: bytes) -> Any:
+                try:
+                    msg = cdr(data)
+                except Exception as e:
+                    raise DecodeError(
+                        f"CDR payload of {len(data)} bytes does not decode as {schema.name}: {e}"
+                    ) from None
+                try:
+                    return interpret(msg)
+                except DecodeError:
+                    raise
+                except Exception as e:
+                    raise DecodeError(
+                        f"{schema.name} message is malformed: {type(e).__name__}: {e}"
+                    ) from None
 
-        return TopicDecoder(kind=kind, decode=decode, family="ros2", image_form=form)
+            return decode
+
+        return TopicDecoder(
+            kind=kind,
+            decode=decoder(interpret),
+            family="ros2",
+            image_form=form,
+            encoded=decoder(encoded_image) if form == "compressed" else None,
+        )
