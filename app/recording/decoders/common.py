@@ -10,9 +10,8 @@ import numpy as np
 
 from app.recording.decoders import field
 from app.recording.errors import DecodeError
+from pipelines.common.camera import CameraError, make_camera
 from pipelines.common.types import CameraModel, JointState, Transform
-
-_KNOWN_MODELS = {"plumb_bob", "rational_polynomial", "equidistant", "kannala_brandt", "fisheye", "none", ""}
 
 
 def as_bytes(value: Any) -> bytes:
@@ -38,24 +37,16 @@ def as_bytes(value: Any) -> bytes:
 def camera_model(
     *, width: Any, height: Any, K: Any, D: Any, distortion_model: Any, frame_id: Any
 ) -> CameraModel:
-    """A :class:`CameraModel` from CameraInfo / CameraCalibration fields, with the checks a bad message fails."""
-    k = np.asarray(list(K if K is not None else []), np.float64)
-    if k.size != 9:
-        raise DecodeError(f"camera matrix K has {k.size} values; expected 9")
-    k = k.reshape(3, 3)
-    if not np.all(np.isfinite(k)):
-        raise DecodeError("camera matrix K has non-finite values")
-    model = str(distortion_model or "").strip().lower()
-    if model in ("kannala_brandt", "fisheye"):
-        model = "equidistant"
-    if model not in _KNOWN_MODELS:
-        raise DecodeError(f"unsupported distortion model {distortion_model!r}")
-    d = np.asarray(list(D if D is not None else []), np.float64)
-    if not model:
-        model = "plumb_bob" if d.size else "none"
-    return CameraModel(
-        width=int(width), height=int(height), K=k, D=d, distortion_model=model, frame_id=str(frame_id or "")
-    )
+    """A :class:`CameraModel` from CameraInfo / CameraCalibration fields, validated by
+    :func:`pipelines.common.camera.make_camera`; a bad message raises :class:`DecodeError`."""
+    try:
+        k = list(K if K is not None else [])
+        d = list(D if D is not None else [])
+        return make_camera(int(width), int(height), k, d, str(distortion_model or ""), str(frame_id or ""))
+    except CameraError as e:
+        raise DecodeError(str(e)) from None
+    except (TypeError, ValueError) as e:
+        raise DecodeError(f"camera fields are malformed: {e}") from None
 
 
 def joint_state(names: Any, position: Any, velocity: Any) -> JointState:
