@@ -73,6 +73,12 @@ def register(sub: Any) -> None:
     p.add_argument("--cache", default="recordings/bench_tracking", help="where generated recordings are kept")
     p.add_argument("--extra", action="append", default=[], help="a further labelled recording (repeatable)")
     p.add_argument("--matcher", default="nanotrack", help="our Siamese matcher: nanotrack or ncc")
+    p.add_argument(
+        "--siamese-period",
+        type=int,
+        default=3,
+        help="our Siamese worker takes every Nth frame and delivers it N frames late (3 = the paper's 10 Hz at 30 fps)",
+    )
     p.add_argument("--methods", default="", help="only these methods (comma-separated substrings)")
     p.add_argument("--max-frames", type=int, default=None, help="use the first N frames of each recording")
     p.add_argument(

@@ -307,10 +307,11 @@ def siamese_noise_scale(
     return (1.0 + v * v) / max(score, 0.05)
 
 
-def depth_noise_scale(distance_m: float, *, ref_distance_m: float = 1.0) -> float:
-    """Depth segmentation is good close up and degrades with distance (depth noise grows ~ z^2)."""
+def depth_noise_scale(distance_m: float, *, ref_distance_m: float = 0.8) -> float:
+    """Depth segmentation is good close up and degrades fast with distance: depth noise grows ~ z^2
+    and the object covers ~ 1/z^2 pixels, so far away its segment is often the hand or the body."""
     d = max(distance_m, 0.05) / ref_distance_m
-    return 0.5 + d * d
+    return 0.5 + d**3
 
 
 def flow_noise_scale(blur_var: float, *, sharp_var: float = 100.0) -> float:

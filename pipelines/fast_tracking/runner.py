@@ -136,6 +136,15 @@ def _camera_for(frame: Frame, width: int, height: int, hfov_deg: float) -> Camer
     return CameraModel(width, height, np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]]))
 
 
+def _plausible(
+    box: np.ndarray, prior: np.ndarray, *, max_area_ratio: float = 2.0, min_iou: float = 0.2
+) -> bool:
+    """A measured box is the object only if its area is within ``max_area_ratio`` of the filter's
+    prediction and it overlaps it."""
+    ratio = float(box[2] * box[3]) / max(float(prior[2] * prior[3]), 1.0)
+    return 1 / max_area_ratio <= ratio <= max_area_ratio and float(iou(box, prior)) >= min_iou
+
+
 def _clip_box(box: np.ndarray, width: int, height: int) -> np.ndarray:
     x0 = float(np.clip(box[0], -box[2] + 2, width - 2))
     y0 = float(np.clip(box[1], -box[3] + 2, height - 2))
@@ -294,6 +303,9 @@ class FastTracker:
                 depth = cv2.resize(depth, (W, H), interpolation=cv2.INTER_NEAREST)
             cam = _camera_for(frame, W, H, cfg.default_hfov_deg)
             seg = self.depth.step(depth, cam, prior, dt)
+            if seg is not None and not _plausible(seg.box_xywh, prior):
+                seg = None  # a segment of another size or place is the hand, the arm or the body
+                self.depth.box_xywh = prior.copy()
             if seg is not None:
                 sources["depth"] = seg.box_xywh
                 R = box_R(seg.box_xywh, *cfg.depth_std)
