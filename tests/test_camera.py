@@ -307,3 +307,18 @@ def test_camera_from_ros_bad_input() -> None:
     assert (
         camera_from_ros({**base, "k": [500, 0, 320, 0, 500, 240, 0, 0, 1], "d": []}).D.tolist() == [0.0] * 5
     )
+
+
+@pytest.mark.parametrize("fov_deg", [180.0, 200.0])
+def test_undistorter_for_fisheyes_seeing_past_90_degrees(fov_deg: float) -> None:
+    cam = fisheye_camera(640, 480, fov_deg)
+    und = Undistorter(cam)
+    K = und.camera_out.K
+    assert 0 < K[0, 2] < 640 and 0 < K[1, 2] < 480 and K[0, 0] > 10
+    out = und(np.full((480, 640), 255, np.uint8))
+    assert (out > 0).mean() > 0.99  # balance 0: no black border
+    # A 3D point maps to the same place through the fisheye and then the remap as through camera_out.
+    p = np.array([[0.4, -0.2, 1.0]])
+    uv_fish = project(cam, p)
+    uv_pin = project(und.camera_out, p)
+    np.testing.assert_allclose(und.undistort_points(uv_fish), uv_pin, atol=0.05)

@@ -364,6 +364,58 @@ def unproject(camera: CameraModel, uv: np.ndarray, depth_m: np.ndarray | float =
 # de-fisheye / undistortion
 
 
+def _plausible_new_matrix(P: np.ndarray, out_size: tuple[int, int]) -> bool:
+    w, h = out_size
+    return bool(
+        np.all(np.isfinite(P))
+        and P[0, 0] > 0
+        and P[1, 1] > 0
+        and -w <= P[0, 2] <= 2 * w
+        and -h <= P[1, 2] <= 2 * h
+    )
+
+
+_WIDE_MAX_ANGLE_RAD = math.radians(80.0)  # a pinhole image cannot show rays at 90 degrees; keep to 80
+
+
+def _wide_fisheye_new_matrix(
+    camera: CameraModel, balance: float, fov_scale: float, out_size: tuple[int, int]
+) -> np.ndarray:
+    """A pinhole output matrix for a fisheye whose edges see rays at or past 90 degrees.
+
+    Rays through the image edges are clamped to 80 degrees off-axis before they are put on the z = 1
+    plane; ``balance`` 0 fits the largest view inside every edge, 1 the smallest view holding them all.
+    """
+    w, h = camera.width, camera.height
+    t = np.linspace(0.0, 1.0, 33)
+    edges = {
+        "left": np.stack([np.zeros_like(t), t * (h - 1)], 1),
+        "right": np.stack([np.full_like(t, w - 1.0), t * (h - 1)], 1),
+        "top": np.stack([t * (w - 1), np.zeros_like(t)], 1),
+        "bottom": np.stack([t * (w - 1), np.full_like(t, h - 1.0)], 1),
+    }
+    xy: dict[str, np.ndarray] = {}
+    for name, uv in edges.items():
+        rays = pixel_rays(camera, uv)
+        rays = rays[np.all(np.isfinite(rays), axis=1)]
+        angle = np.arccos(np.clip(rays[:, 2], -1.0, 1.0))
+        scale = np.tan(np.minimum(angle, _WIDE_MAX_ANGLE_RAD)) / np.maximum(
+            np.linalg.norm(rays[:, :2], axis=1), 1e-12
+        )
+        xy[name] = rays[:, :2] * scale[:, None]
+    inner = (xy["left"][:, 0].max(), xy["right"][:, 0].min(), xy["top"][:, 1].max(), xy["bottom"][:, 1].min())
+    allxy = np.concatenate(list(xy.values()))
+    outer = (allxy[:, 0].min(), allxy[:, 0].max(), allxy[:, 1].min(), allxy[:, 1].max())
+    left, right, top, bottom = (a + balance * (b - a) for a, b in zip(inner, outer, strict=True))
+    ow, oh = out_size
+    f_in = max(ow / (inner[1] - inner[0]), oh / (inner[3] - inner[2]))
+    f_out = min(ow / (outer[1] - outer[0]), oh / (outer[3] - outer[2]))
+    f = (f_in + balance * (f_out - f_in)) / fov_scale
+    cx = (ow - 1) / 2.0 - f * (left + right) / 2.0
+    cy = (oh - 1) / 2.0 - f * (top + bottom) / 2.0
+    return np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
+
+
 def _new_camera_matrix(
     camera: CameraModel, balance: float, fov_scale: float, out_size: tuple[int, int]
 ) -> np.ndarray:
@@ -378,7 +430,11 @@ def _new_camera_matrix(
             new_size=out_size,
             fov_scale=float(fov_scale),
         )
-        return np.asarray(P, dtype=np.float64)
+        P = np.asarray(P, dtype=np.float64)
+        if not _plausible_new_matrix(P, out_size):
+            # OpenCV's estimate breaks down when the image edges see rays at or beyond 90 degrees.
+            P = _wide_fisheye_new_matrix(camera, balance, fov_scale, out_size)
+        return P
     if camera.distortion_model in RADTAN_MODELS and not is_pinhole(camera):
         P, _ = cv2.getOptimalNewCameraMatrix(camera.K, camera.D, size, float(balance), out_size)
         P = np.asarray(P, dtype=np.float64)
