@@ -107,3 +107,12 @@ def test_missing_weights_and_unknown_backend(store: LabelStore, tmp_path: Path) 
     store.set_box(REC, 1, 0, (1, 1, 10, 10))
     with pytest.raises(KeyError, match="valid: csrt, fast, kcf, nanotrack"):
         propagate(store, REC, 1, lambda i: Frame(i, 0), 0, 3, backend="siamrpn")
+
+
+def test_fast_tracker_backend(store: LabelStore, models_dir: Path) -> None:
+    frames, truth = scene()
+    store.set_box(REC, 1, 0, tuple(truth[0]))
+    res = propagate(store, REC, 1, frames.__getitem__, 0, N - 1, backend="fast", models_dir_path=models_dir)
+    assert res.reason == "done" and len(res.keys) == N - 1
+    boxes = np.array([k.box_xywh for k in res.keys])
+    assert float(_iou_rows(boxes, truth[1:]).mean()) > 0.7

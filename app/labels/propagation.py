@@ -144,6 +144,9 @@ class FastTrackerPropagator:
         self._tracker.reset((x, y, w, h))
         self._tracker.step(frame)
 
+    def close(self) -> None:
+        self._tracker.close()
+
     def update(self, frame: Frame) -> tuple[BoxXYWH | None, float]:
         res = self._tracker.step(frame)
         if res.box_xywh is None:
@@ -279,17 +282,22 @@ def propagate(
     propagator = PROPAGATORS.create(backend, **backend_kwargs)
     manual = {k.frame for k in store.keys(recording, track_id) if not k.machine and k.frame != start}
     t0 = time.perf_counter()
-    keys, reason = track_span(
-        frame_at,
-        start,
-        stop,
-        label.box_xywh,
-        propagator,
-        cover=label.cover,
-        min_score=min_score,
-        stop_before=manual,
-        progress=progress,
-    )
+    try:
+        keys, reason = track_span(
+            frame_at,
+            start,
+            stop,
+            label.box_xywh,
+            propagator,
+            cover=label.cover,
+            min_score=min_score,
+            stop_before=manual,
+            progress=progress,
+        )
+    finally:
+        close = getattr(propagator, "close", None)
+        if close is not None:
+            close()  # the fast tracker runs a worker thread
     if keys:
         store.set_keys(recording, track_id, keys, op=f"propagate {backend}")
     seconds = time.perf_counter() - t0
