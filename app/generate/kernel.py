@@ -1,8 +1,9 @@
 """The ray-casting inner loop, compiled with numba: per primitive, per pixel of its window.
 
-Primitives arrive packed (camera frame) by :func:`app.generate.renderer.pack`: ``fparams (P, 26)`` =
+Primitives arrive packed (camera frame) by ``Renderer._pack``: ``fparams (P, 40)`` =
 ``Rc`` (local->camera, row-major 9), centre (3), size (3), capsule ends a (3), b (3), colour (3),
-specular, texture px/m; ``iparams (P, 10)`` = kind, inside, entity, part, texture id, has face colours,
+specular, texture px/m, then per-primitive constants of the intersection tests: local ray origin (3),
+1 / size (3), capsule baba, baoa, oaoa, c (4), ellipsoid origin in unit-sphere space (3) and its c; ``iparams (P, 10)`` = kind, inside, entity, part, texture id, has face colours,
 then unused; ``face (P, 6, 4)`` = per-face colour (3) and texture id (for the room's inside box).
 Textures are concatenated in ``tex_data (N, 3)`` with ``tex_info (T, 3)`` = offset, height, width.
 Lighting (camera frame) ``light (16,)`` = key dir (3), key, sky, ground, up (3), point pos (3), point,
@@ -38,17 +39,17 @@ def _intersect(kind: int, inside: int, f: np.ndarray, dx: float, dy: float, dz: 
         bx, by, bz = f[18], f[19], f[20]
         r = f[12]
         bax, bay, baz = bx - ax, by - ay, bz - az
-        baba = bax * bax + bay * bay + baz * baz
+        baba, baoa = f[32], f[33]  # per-primitive constants (see pack)
         bard = bax * dx + bay * dy + baz * dz
-        baoa = -(bax * ax + bay * ay + baz * az)
         rdoa = -(dx * ax + dy * ay + dz * az)
-        oaoa = ax * ax + ay * ay + az * az
         a = baba - bard * bard
         b = baba * rdoa - baoa * bard
-        c = baba * oaoa - baoa * baoa - r * r * baba
+        c = f[35]  # baba * oaoa - baoa^2 - r^2 baba
         h = b * b - a * c
+        if h < 0.0:  # misses the infinite cylinder, hence the capsule
+            return INF
         best = INF
-        if h >= 0.0 and a > 1e-12:
+        if a > 1e-12:
             t = (-b - math.sqrt(h)) / a
             y = baoa + t * bard
             if 0.0 < y < baba and t > NEAR:
@@ -58,20 +59,18 @@ def _intersect(kind: int, inside: int, f: np.ndarray, dx: float, dy: float, dz: 
             t2 = _sphere_t(dx, dy, dz, bx, by, bz, r)
             best = min(t1, t2)
         return best
-    # local ray: o = -Rc^T c, d = Rc^T d
-    ox = -(f[0] * f[9] + f[3] * f[10] + f[6] * f[11])
-    oy = -(f[1] * f[9] + f[4] * f[10] + f[7] * f[11])
-    oz = -(f[2] * f[9] + f[5] * f[10] + f[8] * f[11])
+    # local ray: o = -Rc^T c (precomputed), d = Rc^T d
+    ox, oy, oz = f[26], f[27], f[28]
     lx = f[0] * dx + f[3] * dy + f[6] * dz
     ly = f[1] * dx + f[4] * dy + f[7] * dz
     lz = f[2] * dx + f[5] * dy + f[8] * dz
     sx, sy, sz = f[12], f[13], f[14]
     if kind == KIND_ELLIPSOID:
-        ox, oy, oz = ox / sx, oy / sy, oz / sz
-        lx, ly, lz = lx / sx, ly / sy, lz / sz
+        ox, oy, oz = f[36], f[37], f[38]  # the origin in the unit-sphere frame
+        lx, ly, lz = lx * f[29], ly * f[30], lz * f[31]
         a = lx * lx + ly * ly + lz * lz
         b = lx * ox + ly * oy + lz * oz
-        c = ox * ox + oy * oy + oz * oz - 1.0
+        c = f[39]
         h = b * b - a * c
         if h < 0.0:
             return INF

@@ -129,10 +129,8 @@ class Renderer:
     ) -> Layer:
         """Draw ``prims`` seen from ``T_cam_world`` over a copy of ``base`` (or an empty layer)."""
         layer = base.copy() if base is not None else self.empty_layer()
-        bbs = self.bboxes(prims, T_cam_world)
+        bbs, dist_c = self.windows(prims, T_cam_world)
         # front to back: nearer surfaces win the depth test first, so hidden pixels are never shaded
-        centres = np.array([_obb(p)[1] for p in prims]) if prims else np.zeros((0, 3))
-        dist_c = np.linalg.norm(centres @ T_cam_world[:3, :3].T + T_cam_world[:3, 3], axis=1)
         dist_c[[p.inside for p in prims]] = np.inf
         order = np.argsort(dist_c, kind="stable")
         keep = [int(k) for k in order if bbs[k] is not None]
@@ -209,7 +207,7 @@ class Renderer:
 
     def _pack(self, prims: list[Primitive], Tcw: np.ndarray) -> tuple[np.ndarray, ...]:
         P = len(prims)
-        fp = np.zeros((P, 26))
+        fp = np.zeros((P, 40))
         ip = np.full((P, 10), -1, np.int64)
         face = np.zeros((P, 6, 4))
         textures: list[np.ndarray] = []
@@ -241,6 +239,20 @@ class Renderer:
             fp[k, 21:24] = p.color
             fp[k, 24] = p.specular
             fp[k, 25] = p.tex_px_per_m
+            Rc = fp[k, 0:9].reshape(3, 3)
+            o = -(Rc.T @ fp[k, 9:12])
+            fp[k, 26:29] = o
+            inv_s = 1.0 / np.maximum(np.abs(np.asarray(p.size, float)), 1e-12)
+            fp[k, 29:32] = inv_s
+            if p.kind == "capsule":
+                a, b = fp[k, 15:18], fp[k, 18:21]
+                ba = b - a
+                baba, baoa, oaoa = float(ba @ ba), float(-(ba @ a)), float(a @ a)
+                r = float(p.size[0])
+                fp[k, 32:36] = (baba, baoa, oaoa, baba * oaoa - baoa * baoa - r * r * baba)
+            os_ = o * inv_s
+            fp[k, 36:39] = os_
+            fp[k, 39] = float(os_ @ os_) - 1.0
             if p.kind not in kinds:
                 raise ValueError(f"unknown primitive kind {p.kind!r}")
             ip[k, :6] = (kinds[p.kind], int(p.inside), p.entity, p.part, tid(p.texture), 0)
@@ -264,11 +276,20 @@ class Renderer:
 
     # ----------------------------------------------------------------------------------- one prim
     def bboxes(self, prims: list[Primitive], Tcw: np.ndarray) -> list[tuple[int, int, int, int] | None]:
+        """Pixel windows ``(x0, y0, x1, y1)`` of the primitives (see :meth:`windows`)."""
+        return self.windows(prims, Tcw)[0]
+
+    def windows(
+        self, prims: list[Primitive], Tcw: np.ndarray
+    ) -> tuple[list[tuple[int, int, int, int] | None], np.ndarray]:
         """Pixel windows ``(x0, y0, x1, y1)`` that contain each primitive's image (None: not visible).
 
         Each primitive's oriented bounding box is sampled (corners; for a fisheye also edge midpoints and
-        face centres, since straight edges bow outwards) and all samples are projected in one call.
+        face centres, since straight edges bow outwards) and all samples are projected in one call. Also
+        returns each box centre's distance from the camera (for front-to-back drawing).
         """
+        if not prims:
+            return [], np.zeros(0)
         fisheye = self.camera.distortion_model == "equidistant"
         grid = _OBB_GRID_FISHEYE if fisheye else _OBB_GRID
         pts = np.empty((len(prims), len(grid), 3))
@@ -280,39 +301,48 @@ class Renderer:
         z = flat[:, 2].reshape(len(prims), len(grid))
         m = 2.0 + (0.012 * max(self.W, self.H) if fisheye else 0.0)
         full = (0, 0, self.W, self.H)
+        P = len(prims)
+        pk_all = flat.reshape(P, len(grid), 3)
+        # the common case for all primitives at once; the loop below only patches the exceptions
+        with np.errstate(invalid="ignore"):
+            lo = np.floor(np.nanmin(uv, axis=1) - m)
+            hi = np.ceil(np.nanmax(uv, axis=1) + m) + 1
+        finite = np.isfinite(uv).all(axis=(1, 2)).tolist()
+        in_front = (z > NEAR_M).all(axis=1).tolist()
+        behind = (z <= NEAR_M).all(axis=1).tolist()
+        close = (np.linalg.norm(pk_all, axis=2) < 0.05).any(axis=1).tolist() if fisheye else [False] * P
+        lo_l, hi_l = lo.tolist(), hi.tolist()
         out: list[tuple[int, int, int, int] | None] = []
         for k, prim in enumerate(prims):
             if prim.inside:
                 out.append(full)
                 continue
-            zk = z[k]
-            if not fisheye and np.all(zk <= NEAR_M):
+            if not fisheye and behind[k]:
                 out.append(None)
                 continue
-            uk = uv[k]
-            if not fisheye and np.any(zk <= NEAR_M):
+            if not fisheye and not in_front[k]:
                 # straddles the near plane: the visible part is the hull of the corners in front and
                 # the points where the box's edges cross the plane
-                pk = flat.reshape(len(prims), len(grid), 3)[k]
-                front = zk > NEAR_M
-                a, b = pk[_EDGES[:, 0]], pk[_EDGES[:, 1]]
+                pk = pk_all[k]
+                front = z[k] > NEAR_M
+                ea, eb = pk[_EDGES[:, 0]], pk[_EDGES[:, 1]]
                 cross = front[_EDGES[:, 0]] != front[_EDGES[:, 1]]
-                s = (NEAR_M * 1.01 - a[cross, 2]) / (b[cross, 2] - a[cross, 2])
-                cut = a[cross] + s[:, None] * (b[cross] - a[cross])
+                t = (NEAR_M * 1.01 - ea[cross, 2]) / (eb[cross, 2] - ea[cross, 2])
+                cut = ea[cross] + t[:, None] * (eb[cross] - ea[cross])
                 uk = project_points(self.camera, np.concatenate([pk[front], cut]))
-            if not np.all(np.isfinite(uk)):
+                if not np.all(np.isfinite(uk)):
+                    out.append(full)
+                    continue
+                (lx, ly), (hx, hy) = np.floor(uk.min(0) - m).tolist(), (np.ceil(uk.max(0) + m) + 1).tolist()
+            elif not finite[k] or close[k]:
                 out.append(full)
                 continue
-            if fisheye and np.any(np.linalg.norm(flat.reshape(len(prims), -1, 3)[k], axis=1) < 0.05):
-                out.append(full)
-                continue
-            u, v = uk[:, 0], uk[:, 1]
-            x0 = max(0, int(np.floor(u.min() - m)))
-            y0 = max(0, int(np.floor(v.min() - m)))
-            x1 = min(self.W, int(np.ceil(u.max() + m)) + 1)
-            y1 = min(self.H, int(np.ceil(v.max() + m)) + 1)
+            else:
+                (lx, ly), (hx, hy) = lo_l[k], hi_l[k]
+            x0, y0 = max(0, int(lx)), max(0, int(ly))
+            x1, y1 = min(self.W, int(hx)), min(self.H, int(hy))
             out.append((x0, y0, x1, y1) if x1 > x0 and y1 > y0 else None)
-        return out
+        return out, np.linalg.norm(pk_all.mean(axis=1), axis=1)
 
 
 # --------------------------------------------------------------------------------------- helpers
