@@ -12,6 +12,7 @@ into ``uint8``.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -304,7 +305,8 @@ class Renderer:
         P = len(prims)
         pk_all = flat.reshape(P, len(grid), 3)
         # the common case for all primitives at once; the loop below only patches the exceptions
-        with np.errstate(invalid="ignore"):
+        with warnings.catch_warnings():  # primitives behind the camera have all-NaN samples: patched below
+            warnings.simplefilter("ignore", RuntimeWarning)
             lo = np.floor(np.nanmin(uv, axis=1) - m)
             hi = np.ceil(np.nanmax(uv, axis=1) + m) + 1
         finite = np.isfinite(uv).all(axis=(1, 2)).tolist()
