@@ -1,7 +1,10 @@
 """``handover-studio bench-labels``: propagate a box over N frames of a recording, with a peer tracker.
 
-The issue's target: 300 frames of 640x480 in <= 5 s (CVAT's tracker runs one frame per request, seconds
-each). Times include decoding every JPEG frame from the recording and writing the keys to SQLite.
+The default propagator is the fast tracker (its Siamese matcher runs asynchronously, so not every
+frame waits for NanoTrack). The issue's target: 300 frames of 640x480 in <= 5 s (CVAT's tracker runs
+one frame per request, seconds each). Times include decoding every JPEG frame of the recording and
+writing the keys to SQLite. NanoTrack and the fast tracker need the ONNX weights (``--models-dir`` or
+``$HANDOVER_STUDIO_MODELS``).
 """
 
 from __future__ import annotations
@@ -23,9 +26,7 @@ def register(sub: Any) -> None:
     p.add_argument("--frames", type=int, default=300)
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
-    p.add_argument(
-        "--backend", default="nanotrack", help="the propagator to time (fast, nanotrack, csrt, kcf)"
-    )
+    p.add_argument("--backend", default="fast", help="the propagator to time (fast, nanotrack, csrt, kcf)")
     p.add_argument("--peer", default="csrt", help="the propagator to compare with ('' for none)")
     p.add_argument("--models-dir", default=None)
     p.add_argument("--json", action="store_true")

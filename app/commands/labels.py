@@ -58,7 +58,7 @@ def register(sub: Any) -> None:
     g.add_argument(
         "--to", dest="stop", type=int, required=True, help="last frame (smaller than --from: backward)"
     )
-    g.add_argument("--backend", default="nanotrack", help="fast, nanotrack, csrt or kcf")
+    g.add_argument("--backend", default="fast", help="fast (the fast tracker), nanotrack, csrt or kcf")
     g.add_argument(
         "--models-dir", default=None, help="folder of the ONNX weights (default $HANDOVER_STUDIO_MODELS)"
     )

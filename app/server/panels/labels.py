@@ -562,7 +562,7 @@ def build_labels_panel(client: viser.ClientHandle, app: AppState, cs: ClientStat
             tab.accept()
 
     with gui.add_folder("Propagate", expand_by_default=True):
-        tab.gui["backend"] = gui.add_dropdown("Tracker", PROPAGATORS, initial_value="nanotrack")
+        tab.gui["backend"] = gui.add_dropdown("Tracker", PROPAGATORS, initial_value="fast")
         tab.gui["direction"] = gui.add_dropdown("Direction", ("forward", "backward"), initial_value="forward")
         tab.gui["span"] = gui.add_number("Frames", 100, min=1, max=100000, step=1)
         run = gui.add_button("Propagate (P)")
