@@ -34,7 +34,9 @@ def _tracks() -> list[TrackLabels]:
 
 
 def _content(track: TrackLabels) -> list:
-    return [None if lab is None else (lab.box_xywh, lab.absent, lab.cover) for lab in track.frames(INFO.n_frames)]
+    return [
+        None if lab is None else (lab.box_xywh, lab.absent, lab.cover) for lab in track.frames(INFO.n_frames)
+    ]
 
 
 def _files(paths: list[Path]) -> dict[str, bytes]:
@@ -185,4 +187,6 @@ def test_exports_match_resolve(tmp_path: Path) -> None:
     t = _tracks()[0]
     labels = resolve(t.keys, INFO.n_frames)
     back = import_labels("mot", export_labels("mot", [t], INFO, tmp_path)[0], INFO)[0]
-    assert [lab.box_xywh if lab else None for lab in back.frames(40)][2:20] == [lab.box_xywh for lab in labels[2:20] if lab]
+    assert [lab.box_xywh if lab else None for lab in back.frames(40)][2:20] == [
+        lab.box_xywh for lab in labels[2:20] if lab
+    ]
