@@ -32,7 +32,7 @@ def _sphere_t(dx: float, dy: float, dz: float, cx: float, cy: float, cz: float, 
     return t if t > NEAR else INF
 
 
-@njit(cache=True, inline="always", fastmath=True)
+@njit(cache=True, inline="always", fastmath=True, error_model="numpy")
 def _intersect(kind: int, inside: int, f: np.ndarray, dx: float, dy: float, dz: float) -> float:
     if kind == KIND_CAPSULE:
         ax, ay, az = f[15], f[16], f[17]
@@ -115,9 +115,9 @@ def _intersect(kind: int, inside: int, f: np.ndarray, dx: float, dy: float, dz: 
     return best
 
 
-@njit(cache=True, inline="always", fastmath=True)
+@njit(cache=True, inline="always", fastmath=True, error_model="numpy")
 def _surface(
-    kind: int, inside: int, f: np.ndarray, px: float, py: float, pz: float
+    kind: int, inside: int, f: np.ndarray, px: float, py: float, pz: float, need_uv: bool
 ) -> tuple[float, float, float, float, float, int]:
     """Normal (camera frame), texture coordinates (m) and face index (boxes) at a hit point."""
     if kind == KIND_CAPSULE:
@@ -137,7 +137,7 @@ def _surface(
     face = -1
     if kind == KIND_ELLIPSOID:
         mx, my, mz = lx / (sx * sx), ly / (sy * sy), lz / (sz * sz)
-        u = math.atan2(ly, lx) * sx
+        u = math.atan2(ly, lx) * sx if need_uv else 0.0  # atan2 is dear: only for textured surfaces
         v = lz
     elif kind == KIND_BOX:
         ax_, ay_, az_ = abs(lx / sx), abs(ly / sy), abs(lz / sz)
@@ -160,7 +160,7 @@ def _surface(
         side = abs(math.sqrt(lx * lx + ly * ly) - sx) < abs(sz - abs(lz))
         if side:
             mx, my, mz = lx, ly, 0.0
-            u = math.atan2(ly, lx) * sx + math.pi * sx
+            u = (math.atan2(ly, lx) * sx + math.pi * sx) if need_uv else 0.0
             v = lz + sz
         else:
             mx, my, mz = 0.0, 0.0, (1.0 if lz > 0 else -1.0)
@@ -172,7 +172,7 @@ def _surface(
     return nx / n, ny / n, nz / n, u, v, face
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def render_kernel(
     rays: np.ndarray,
     fparams: np.ndarray,
@@ -205,6 +205,7 @@ def render_kernel(
         )
         x0, y0, x1, y1 = bboxes[k, 0], bboxes[k, 1], bboxes[k, 2], bboxes[k, 3]
         bit = (1 << ent) if (sil_bits >> ent) & 1 else 0
+        need_uv = tex_id >= 0 or has_face != 0
         for i in range(y0, y1):
             for j in range(x0, x1):
                 dx, dy, dz = rays[i, j, 0], rays[i, j, 1], rays[i, j, 2]
@@ -216,7 +217,7 @@ def render_kernel(
                 if t >= dist[i, j]:
                     continue
                 px, py, pz = t * dx, t * dy, t * dz
-                nx, ny, nz, u, v, fc = _surface(kind, inside, f, px, py, pz)
+                nx, ny, nz, u, v, fc = _surface(kind, inside, f, px, py, pz, need_uv)
                 cr, cg, cb = f[21], f[22], f[23]
                 tid = tex_id
                 if has_face and fc >= 0:
