@@ -170,7 +170,9 @@ def test_scores_panel_saves_and_summarises(tmp_path: Path) -> None:
             what="scores tab on the recording",
         )
         assert tab.gui["attr_pose"].value == "sides" and tab.gui["attr_object"].value == "basket"
-        c.set_value("Rater", "ana")
+        loads = tab.loads
+        c.set_value("Rater", "ana")  # loads ana's score of this trial (none yet) into the fields
+        c.wait_for(lambda: tab.loads > loads and tab.gui["rater"].value == "ana", what="the rater's fields")
         c.set_value("Height score", "0.75 one minor deviation")
         c.set_value("Pose score", "0 wrong")
         c.wait_for(

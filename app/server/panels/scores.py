@@ -9,6 +9,7 @@ Fig. 5 breakdowns) shows as a table and a plot, and downloads as CSV / PNG.
 from __future__ import annotations
 
 import logging
+import threading
 from typing import Any
 
 import cv2
@@ -77,6 +78,8 @@ class ScoresTab:
         self.gui: dict[str, Any] = {}
         self.rec: str | None = None
         self.loading = False
+        self.loads = 0  # how many times the fields were (re)loaded: tests wait on it
+        self._lock = threading.RLock()  # GUI callbacks run in a thread pool: one load/save at a time
 
     def metadata(self) -> dict[str, dict[str, str]]:
         shared = self.cs.recording
@@ -97,6 +100,11 @@ class ScoresTab:
         self.load()
 
     def load(self) -> None:
+        with self._lock:
+            self._load()
+            self.loads += 1
+
+    def _load(self) -> None:
         rec = self.rec
         if rec is None:
             return
@@ -123,6 +131,10 @@ class ScoresTab:
         self.gui["trial"].content = f"Trial **{rec}**" + ("" if end == WHOLE else f" frames {start}..{end}")
 
     def save(self) -> None:
+        with self._lock:
+            self._save()
+
+    def _save(self) -> None:
         if self.loading or self.cs.updating_gui:
             return
         rec = self.rec
