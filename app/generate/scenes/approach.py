@@ -69,7 +69,8 @@ class ApproachConfig:
     object_name: str | None = None  # default: drawn from the four objects
     start_distance_m: tuple[float, float] = (1.6, 3.1)
     stop_distance_m: float = 0.95  # base origin to the person when the robot stands
-    walk_speed_mps: float = 0.7
+    walk_speed_mps: float = 0.8  # preferred peak speed of the walk
+    max_walk_speed_mps: float = 1.2  # fastest trot, used when the recording is short
     camera_stop_m: float = 0.32  # closest camera-object distance the arm reaches
     arm_speed_mps: float = 0.45
     adversarial_trigger_m: float = 0.30
@@ -98,6 +99,7 @@ class Plan:
     gait: np.ndarray  # (N,) 0..1 trot amplitude
     phase: np.ndarray  # (N,) gait phase (rad)
     adversarial_frame: int = -1
+    T_world_base_nominal: np.ndarray | None = None  # (N, 4, 4) the base path without the trot's shake
 
 
 def _rot_x(a: float) -> np.ndarray:
@@ -141,7 +143,10 @@ def plan_approach(
     d0 = float(rng.uniform(*cfg.start_distance_m))
     walk = d0 - cfg.stop_distance_m
     t_walk0 = 0.3
-    t_walk = min(1.875 * walk / cfg.walk_speed_mps, 0.5 * cfg.seconds)
+    # a min-jerk walk at the preferred peak speed, hurried (up to the fastest trot) to leave time to reach
+    t_walk = max(
+        1.875 * walk / cfg.max_walk_speed_mps, min(1.875 * walk / cfg.walk_speed_mps, cfg.seconds - 1.8)
+    )
     s = min_jerk((t - t_walk0) / t_walk)
     speed = np.gradient(s, t) * walk
     gait = np.clip(speed / max(1e-6, speed.max()), 0.0, 1.0) if walk > 0 else np.zeros(n)
@@ -149,6 +154,7 @@ def plan_approach(
     f_gait = float(rng.uniform(1.3, 1.7))
     phase = 2 * np.pi * f_gait * t
     T_wb = np.tile(np.eye(4), (n, 1, 1))
+    T_nom = np.tile(np.eye(4), (n, 1, 1))  # the same path without the trot's shake
     ph = rng.uniform(0, 2 * np.pi, 4)
     for k in range(n):
         g = gait[k]
@@ -160,6 +166,8 @@ def plan_approach(
         bob = 0.012 * g * math.sin(2 * phase[k] + ph[3])
         T_wb[k, :3, :3] = rot_z(yaw) @ _rot_y(pitch) @ _rot_x(roll)
         T_wb[k, :3, 3] = (x, y, 0.487 + bob)
+        T_nom[k, :3, :3] = rot_z(-math.atan2(y0, d0) * (1 - s[k]))
+        T_nom[k, :3, 3] = (x, y, 0.487)
     t_stop = t_walk0 + t_walk
     # the person's right palm: hold -> hand-over (person-local x forward, y left, z up; person faces -x)
     Rp = rot_z(math.pi)
@@ -180,12 +188,13 @@ def plan_approach(
         local = hold + (give - hold) * b + 0.008 * np.sin(2 * np.pi * sway_f * t[k] + sway_p)
         palm[k] = Rp @ local
         R_obj[k] = rot_z(math.pi / 2 + yaw_obj0) @ _rot_x(tilt)  # object y (depth) towards the robot (-x)
-    # camera: carried ahead of the base while walking, then reaching towards the object
+    # camera: carried ahead of the base while walking (aimed at the object, relative to the unshaken
+    # base, so the trot still shakes it), then reaching towards the object
     carry = np.array([0.32, 0.0, 0.52])
     cam_target = np.zeros((n, 3))
     look = np.zeros((n, 3))
     reaching = t >= t_stop + 0.15
-    cam = T_wb[0, :3, :3] @ carry + T_wb[0, :3, 3]
+    cam = T_nom[0, :3, :3] @ carry + T_nom[0, :3, 3]
     adv_frame = -1
     adv_shift = np.zeros(3)
     adv_yaw = 0.0
@@ -198,7 +207,7 @@ def plan_approach(
             palm_out[k] = palm[k] + Rp @ (adv_shift * b)
             R_obj[k] = rot_z(adv_yaw * b) @ R_obj[k]
         obj_c = palm_out[k] - R_obj[k] @ palm_obj
-        carry_w = T_wb[k, :3, :3] @ carry + T_wb[k, :3, 3]
+        carry_w = T_nom[k, :3, :3] @ carry + T_nom[k, :3, 3]
         if reaching[k]:
             to_obj = obj_c - cam
             dist = float(np.linalg.norm(to_obj))
@@ -224,10 +233,10 @@ def plan_approach(
         else:
             cam = carry_w
         cam_target[k] = cam
-        look[k] = obj_c if reaching[k] else carry_w + T_wb[k, :3, :3] @ np.array([2.0, 0.0, 0.12])
+        look[k] = obj_c
     # the object pose follows the (possibly displaced) palm
     p_obj = np.stack([palm_out[k] - R_obj[k] @ palm_obj for k in range(n)])
-    return Plan(t, T_wb, palm_out, R_obj, p_obj, cam_target, look, reaching, gait, phase, adv_frame)
+    return Plan(t, T_wb, palm_out, R_obj, p_obj, cam_target, look, reaching, gait, phase, adv_frame, T_nom)
 
 
 def _leg_joints(profile_ref: dict[str, float], gait: float, phase: float) -> dict[str, float]:
@@ -329,49 +338,43 @@ class ApproachScene:
         for k in range(n):
             T_wc_goal[k, :3, :3] = _look_rotation(plan.look_at[k] - plan.cam_target[k])
             T_wc_goal[k, :3, 3] = plan.cam_target[k]
-        T_be_goal = inv_rigid(plan.T_world_base) @ T_wc_goal @ T_cam_ee
-        k0 = int(np.flatnonzero(~plan.reaching)[0]) if (~plan.reaching).any() else 0
-        q_carry, _ = arm.ik(
-            T_be_goal[k0, :3, 3],
+        T_nom = plan.T_world_base_nominal if plan.T_world_base_nominal is not None else plan.T_world_base
+        T_be_goal = inv_rigid(T_nom) @ T_wc_goal @ T_cam_ee
+        q_start, _ = arm.ik(
+            T_be_goal[0, :3, 3],
             arm.home,
-            target_rotation=T_be_goal[k0, :3, :3],
+            target_rotation=T_be_goal[0, :3, :3],
             tol_m=0.005,
             tol_rad=0.05,
             restarts=8,
         )
-        self.Q = np.tile(q_carry, (n, 1))
-        reach = np.flatnonzero(plan.reaching)
-        if len(reach):
-            Qr, _ = arm.ik_batch(
-                T_be_goal[reach, :3, 3],
-                q_carry,
-                target_rotations=T_be_goal[reach, :3, :3],
+        Q, _ = arm.ik_batch(
+            T_be_goal[:, :3, 3],
+            q_start,
+            target_rotations=T_be_goal[:, :3, :3],
+            tol_m=0.003,
+            tol_rad=0.03,
+            restarts=2,
+            max_iterations=30,
+        )
+        # a second, wider search where the aim or the position missed
+        T_try = arm.fk_batch(Q)
+        miss = np.flatnonzero(
+            (np.linalg.norm(T_try[:, :3, 3] - T_be_goal[:, :3, 3], axis=1) > 0.01)
+            | (np.einsum("ij,ij->i", T_try[:, :3, 2], T_be_goal[:, :3, 2]) < math.cos(math.radians(3)))
+        )
+        if len(miss):
+            Qm, _ = arm.ik_batch(
+                T_be_goal[miss, :3, 3],
+                Q[miss],
+                target_rotations=T_be_goal[miss, :3, :3],
                 tol_m=0.003,
                 tol_rad=0.03,
-                restarts=2,
-                max_iterations=30,
+                restarts=8,
+                max_iterations=60,
             )
-            # a second, wider search where the aim or the position missed
-            T_try = arm.fk_batch(Qr)
-            miss = np.flatnonzero(
-                (np.linalg.norm(T_try[:, :3, 3] - T_be_goal[reach, :3, 3], axis=1) > 0.01)
-                | (
-                    np.einsum("ij,ij->i", T_try[:, :3, 2], T_be_goal[reach, :3, 2])
-                    < math.cos(math.radians(3))
-                )
-            )
-            if len(miss):
-                Qm, _ = arm.ik_batch(
-                    T_be_goal[reach[miss], :3, 3],
-                    Qr[miss],
-                    target_rotations=T_be_goal[reach[miss], :3, :3],
-                    tol_m=0.003,
-                    tol_rad=0.03,
-                    restarts=8,
-                    max_iterations=60,
-                )
-                Qr[miss] = Qm
-            self.Q[reach] = Qr
+            Q[miss] = Qm
+        self.Q = Q
         self.T_be = arm.fk_batch(self.Q)
         self.T_world_cam = plan.T_world_base @ self.T_be @ inv_rigid(T_cam_ee)
         self.leg_names = [f"{leg}_{j}" for leg in ("LF", "RF", "LH", "RH") for j in ("HAA", "HFE", "KFE")]
