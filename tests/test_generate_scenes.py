@@ -153,7 +153,7 @@ def test_grid_recording_has_joint_ground_truth(tmp_path: Path) -> None:
         assert fr.camera.distortion_model == "equidistant"
         assert fr.extras["gt_object"]["pose"] == "one_side"
         kp = fr.keypoints
-        assert kp is None or len(kp.names) == 33
+        assert kp is None or len(kp.names) in (0, 33)  # 0: a failed detection
 
 
 def test_generate_command_writes_an_approach(tmp_path: Path) -> None:
