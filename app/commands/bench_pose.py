@@ -141,7 +141,12 @@ def time_dnn(model: Any, data: Any, n: int = 200) -> float:
 def time_mediapipe(
     paths: list[Path], test_recordings: set[str], model_path: Path, args: argparse.Namespace
 ) -> dict[str, Any]:
-    """Stage latencies of the full pipeline with mediapipe keypoints on up to ``--rt-frames`` test frames."""
+    """Stage latencies of the full pipeline with mediapipe keypoints on test frames.
+
+    Frames are tried evenly over the test recordings until ``--rt-frames`` of them ran the whole pipeline
+    (mediapipe found the person, not filtered) or ten times that many were tried; medians are over the
+    frames that ran the whole pipeline (a frame where mediapipe finds nobody stops after the keypoints).
+    """
     from app.recording.reader import Recording
     from pipelines.occlusion_pose.runner import PosePipeline
 
@@ -150,9 +155,9 @@ def time_mediapipe(
     lat: list[dict[str, float]] = []
     cpu_s: list[float] = []
     sizes: set[tuple[int, int]] = set()
-    found = 0
+    tried = found = 0
     test_paths = [p for p in paths if p.stem in test_recordings]
-    per_rec = max(1, args.rt_frames // max(1, len(test_paths)))
+    per_rec = max(1, (10 * args.rt_frames) // max(1, len(test_paths)))
     for p in test_paths:
         with Recording.open(p) as rec:
             for i in np.linspace(0, len(rec) - 1, min(per_rec, len(rec))).astype(int):
@@ -161,18 +166,21 @@ def time_mediapipe(
                     sizes.add((frame.color.shape[1], frame.color.shape[0]))
                 c0 = time.process_time()
                 r = pipe.step(frame)
-                cpu_s.append(
-                    time.process_time() - c0
-                )  # all threads of this process: robust to a busy machine
+                c1 = time.process_time() - c0  # all threads of this process: robust to a busy machine
+                tried += 1
                 found += r.keypoints_raw is not None
-                lat.append(r.latency_ms)
+                if not r.filtered:
+                    lat.append(r.latency_ms)
+                    cpu_s.append(c1)
+                if len(lat) >= args.rt_frames:
+                    break
         if len(lat) >= args.rt_frames:
             break
     med = {k: float(np.median([d.get(k, 0.0) for d in lat])) for k in lat[0]} if lat else {}
     rt = {br: float(np.median([sum(d.get(s, 0.0) for s in st) for d in lat]) / 1000.0) if lat else float("nan")
           for br, st in RT_STAGES.items()}  # fmt: skip
-    return {"frames": len(lat), "image_sizes": sorted(sizes), "keypoints_found": found, "stage_ms_median": med,
-            "rt_s_median": rt, "total_s_median": med.get("total", float("nan")) / 1000.0,
+    return {"frames": len(lat), "tried": tried, "image_sizes": sorted(sizes), "keypoints_found": found,
+            "stage_ms_median": med, "rt_s_median": rt, "total_s_median": med.get("total", float("nan")) / 1000.0,
             "cpu_s_median": float(np.median(cpu_s)) if cpu_s else float("nan")}  # fmt: skip
 
 
@@ -297,8 +305,17 @@ def format_tables(results: dict[str, Any]) -> str:
     lines += [
         "",
         f"MAE gain of the full model over pose only: {results['gain_vs_pose_only_pct']:.1f}% (paper: 17.7%)",
-        "",
     ]
+    rtm = results.get("rt_mediapipe")
+    if rtm:
+        lines += [
+            "",
+            f"Full pipeline with mediapipe: it found the person in {rtm['keypoints_found']}/{rtm.get('tried', '?')} "
+            f"test frames tried; over {rtm['frames']} full runs {rtm['image_sizes']}: wall "
+            f"{rtm['total_s_median']:.3f} s median, CPU {rtm['cpu_s_median']:.3f} s median; stages (ms): "
+            + ", ".join(f"{k} {v:.1f}" for k, v in rtm["stage_ms_median"].items()),
+        ]
+    lines.append("")
     for b in BREAKDOWNS:
         first = results["models"][ABLATIONS[0][0]]["breakdown"].get(b)
         if not first:
