@@ -161,12 +161,17 @@ def _first_box(seq: Sequence_) -> int:
 
 
 def run_ours(
-    seq: Sequence_, ablation: str, matcher: str, models_dir: Path | None
+    seq: Sequence_, ablation: str, matcher: str, models_dir: Path | None, period: int = 3
 ) -> tuple[np.ndarray, list[float]]:
     from pipelines.fast_tracking.runner import FastTracker, TrackerConfig
 
     cfg = TrackerConfig(
-        matcher=matcher, ablation=ablation, siamese_mode="lockstep", detector=None, keypoints=None
+        matcher=matcher,
+        ablation=ablation,
+        siamese_mode="lockstep",
+        siamese_period=period,
+        detector=None,
+        keypoints=None,
     )
     tracker = FastTracker(cfg, models_dir=models_dir)
     out = np.full((len(seq.frames), 4), np.nan)
@@ -332,7 +337,7 @@ def run(args: argparse.Namespace) -> int:
         for m in methods:
             t0 = time.perf_counter()
             boxes, ms = (
-                run_ours(seq, OURS[m], args.matcher, models_dir)
+                run_ours(seq, OURS[m], args.matcher, models_dir, args.siamese_period)
                 if m in OURS
                 else run_peer(seq, m, models_dir)
             )
