@@ -90,6 +90,18 @@ def test_user_weight_backends_say_how_to_supply_weights(tmp_path: Path) -> None:
         KEYPOINT_BACKENDS.create("onnx-pose", weights=tmp_path / "missing.onnx")
     with pytest.raises(MissingDependencyError, match="YOLO-pose"):
         KEYPOINT_BACKENDS.create("ultralytics", weights=tmp_path / "missing.pt")
+    bad = tmp_path / "bad.onnx"
+    bad.write_bytes(b"not onnx")
+    from pipelines.common.errors import HandoverStudioError
+
+    with pytest.raises(HandoverStudioError, match="bad.onnx is not a loadable ONNX model"):
+        KEYPOINT_BACKENDS.create("onnx-pose", weights=bad)
+    try:
+        import ultralytics  # noqa: F401
+    except ImportError:  # the weights file exists, the package does not: say how to install it
+        (tmp_path / "y.pt").write_bytes(b"")
+        with pytest.raises(MissingDependencyError, match="pip install ultralytics"):
+            KEYPOINT_BACKENDS.create("ultralytics", weights=tmp_path / "y.pt")
 
 
 @pytest.mark.shared

@@ -88,6 +88,12 @@ def test_fastsam_needs_weights(tmp_path: Path) -> None:
         SEGMENTERS.create("fastsam")
     with pytest.raises(MissingDependencyError, match="segmenter-weights"):
         SEGMENTERS.create("fastsam", weights=tmp_path / "FastSAM-s.pt")
+    try:
+        import ultralytics  # noqa: F401
+    except ImportError:
+        (tmp_path / "FastSAM-s.pt").write_bytes(b"")
+        with pytest.raises(MissingDependencyError, match="pip install ultralytics"):
+            SEGMENTERS.create("fastsam", weights=tmp_path / "FastSAM-s.pt")
 
 
 @pytest.mark.shared

@@ -122,7 +122,10 @@ class OnnxPose:
             ) from e
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
-        self._session: Any = ort.InferenceSession(str(weights), opts, providers=["CPUExecutionProvider"])
+        try:
+            self._session: Any = ort.InferenceSession(str(weights), opts, providers=["CPUExecutionProvider"])
+        except Exception as e:  # onnxruntime raises its own exception types
+            raise HandoverStudioError(f"onnx-pose: {weights} is not a loadable ONNX model: {e}") from e
         inp = self._session.get_inputs()[0]
         self._input_name = inp.name
         shape = inp.shape
