@@ -115,6 +115,8 @@ def test_wrist_box_and_detection_choice() -> None:
     assert pick_detection([near, far, person], np.array([100.0, 80])) is near
     assert pick_detection([near, far, person]) is far
     assert pick_detection([person]) is None
+    # with a wrist, a detection far from the hand is not the handed object
+    assert pick_detection([far, person], np.array([100.0, 80]), max_wrist_distance_px=90) is None
 
 
 @pytest.mark.slow

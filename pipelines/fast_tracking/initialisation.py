@@ -73,10 +73,18 @@ def pick_detection(
     *,
     classes: frozenset[str] = HANDOVER_CLASSES,
     min_score: float = 0.2,
+    max_wrist_distance_px: float | None = None,
 ) -> Detection | None:
     """The handover-class detection to track: the best scoring, or with a wrist, the best of
-    score / (1 + distance to the wrist in box diagonals)."""
+    score / (1 + distance to the wrist in box diagonals) among those whose centre is within
+    ``max_wrist_distance_px`` of the wrist (the object is in the hand; a detection elsewhere is not it)."""
     cands = [d for d in detections if d.label in classes and d.score >= min_score]
+    if wrist_xy is not None and max_wrist_distance_px is not None:
+        cands = [
+            d
+            for d in cands
+            if float(np.linalg.norm(d.box_xywh[:2] + d.box_xywh[2:] / 2 - wrist_xy)) <= max_wrist_distance_px
+        ]
     if not cands:
         return None
     if wrist_xy is None:
@@ -141,9 +149,12 @@ class Initialiser:
         kp = self._get_keypoints(frame)
         wb = wrist_box(kp, w, h) if kp is not None else None
         wrist_xy = None if wb is None else wb[0][:2] + wb[0][2:] / 2
+        reach = None if wb is None else 2.0 * float(max(wb[0][2], wb[0][3]))
         det = self._get_detector()
         if det is not None:
-            d = pick_detection(det(frame.color), wrist_xy, min_score=self.min_score)
+            d = pick_detection(
+                det(frame.color), wrist_xy, min_score=self.min_score, max_wrist_distance_px=reach
+            )
             if d is not None:
                 return InitResult(d.box_xywh.copy(), "detector", d.score, d.label)
         if wb is not None:
