@@ -73,6 +73,11 @@ class TrackerConfig:
     ltm_size: int = 2
     stm_update_every: int = 2
     thor_iou_threshold: float = 0.5
+    thor_update_score: float = 0.95
+    """A Siamese box becomes a template only above this score. cv2.TrackerNano needs a tracker per
+    template, each keeping its own search state; on the generated approaches updating templates at
+    NanoTrack's usual 0.85-0.93 scores cost up to 30 IoU points (drift), so by default only near-perfect
+    matches are kept."""
     siamese_min_score: float = 0.3
     detector: str | None = "yolox"
     keypoints: str | None = "mediapipe"
@@ -168,6 +173,7 @@ class FastTracker:
             update_every=config.stm_update_every,
             iou_threshold=config.thor_iou_threshold,
             min_score=config.siamese_min_score,
+            update_score=config.thor_update_score,
         )
         self.worker = SiameseWorker(memory, mode=config.siamese_mode, period=config.siamese_period)
         self.initialiser = Initialiser(
