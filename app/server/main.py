@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import viser
 
 from app.server.panels import overlays as overlays_panel
@@ -145,6 +146,12 @@ class Dashboard:
         self.server = server
         self.app.server = server
         self._configure_theme(server)
+        # New tabs start already facing the 2D image plane: a fit sent while the browser is still
+        # setting up its own default camera can be lost, which left the first view black.
+        d = View2D.fit_distance(4.0 / 3.0, 16.0 / 9.0, float(np.deg2rad(75.0)))
+        server.initial_camera.up = (0.0, 0.0, 1.0)
+        server.initial_camera.look_at = (0.0, 0.0, 0.0)
+        server.initial_camera.position = (0.0, -d, 0.0)
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
         return self

@@ -630,6 +630,14 @@ class View2D:
     def visible(self, value: bool) -> None:
         self.root.visible = value
 
+    @staticmethod
+    def fit_distance(width_m: float, aspect: float, fov_rad: float) -> float:
+        """How far in front of the image plane the camera must stand to show all of it (letterboxed)."""
+        half = np.tan(fov_rad / 2.0)
+        d_h = (PLANE_HEIGHT_M / 2.0) / half
+        d_w = (width_m / 2.0) / (half * aspect)
+        return float(max(d_h, d_w) * 1.03)
+
     def fit_camera(self, aspect: float | None = None, fov_rad: float | None = None) -> None:
         """Point the tab's camera straight at the image so that it fills the view (letterboxed)."""
         cam = self.client.camera
@@ -642,10 +650,7 @@ class View2D:
             aspect = 16 / 9
         if not np.isfinite(fov) or fov <= 0:
             fov = float(np.deg2rad(50.0))
-        half = np.tan(fov / 2.0)
-        d_h = (PLANE_HEIGHT_M / 2.0) / half
-        d_w = (self.width_m / 2.0) / (half * aspect)
-        d = max(d_h, d_w) * 1.03
+        d = self.fit_distance(self.width_m, aspect, fov)
         self.fitted = self.size != (0, 0)
         with self.client.atomic():
             cam.up_direction = (0.0, 0.0, 1.0)
