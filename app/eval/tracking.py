@@ -126,7 +126,11 @@ def predictions_from_file(path: Path, n_frames: int) -> np.ndarray:
 def run_fast_tracker(
     rec: Any, gt: GroundTruth, *, ablation: str = "full", models_dir: Path | None = None
 ) -> np.ndarray:
-    """Track a recording with the fast tracker (``TrackerConfig(ablation=...)``), initialised on the first GT box."""
+    """Track a recording with the fast tracker (``TrackerConfig(ablation=...)``), initialised on the first GT box.
+
+    The Siamese worker runs in ``lockstep`` (every ``siamese_period`` frames, delivered that many frames
+    late), so an evaluation gives the same numbers on any machine; the dashboard uses the real thread.
+    """
     from pipelines.fast_tracking.runner import FastTracker, TrackerConfig
 
     first = next(
@@ -134,7 +138,7 @@ def run_fast_tracker(
     )
     if first is None:
         raise LabelError(f"{rec.path}: no ground-truth box to initialise the tracker on")
-    tracker = FastTracker(TrackerConfig(ablation=ablation), models_dir=models_dir)
+    tracker = FastTracker(TrackerConfig(ablation=ablation, siamese_mode="lockstep"), models_dir=models_dir)
     out = np.full((len(rec), 4), np.nan)
     try:
         x, y, w, h = (float(v) for v in gt.boxes[first])
