@@ -13,26 +13,30 @@ from pipelines.common.errors import HandoverStudioError
 
 # Order is the order shown in --help. Module names use underscores; commands use dashes.
 COMMANDS: tuple[str, ...] = (
+    # recordings
     "info",
     "convert",
     "import_video",
-    "bench_recording",
+    "generate",
+    "contact_sheet",
+    # the dashboard and the pipelines
     "serve",
-    "bench_dashboard",
+    "track",
+    "pose",
+    "train_pose",
+    # labels, scores, evaluation
     "labels",
     "scores",
     "eval",
-    "bench_labels",
-    "pose",
-    "train_pose",
-    "bench_pose",
-    "generate",
-    "contact_sheet",
-    "bench_generate",
     "robots",
+    # benchmarks (each prints a peer measured in the same run)
+    "bench_recording",
+    "bench_generate",
     "bench_geometry",
-    "track",
     "bench_tracking",
+    "bench_pose",
+    "bench_dashboard",
+    "bench_labels",
 )
 
 
