@@ -101,6 +101,7 @@ class LabelTab:
         self.armed_new = False  # N pressed: the next plain drag draws a new track
         self.drag: dict[str, Any] = {}
         self.handles: dict[str, Any] = {}
+        self._nodes_lock = threading.Lock()
         self.gui: dict[str, Any] = {}
         self.busy = threading.Lock()
         self.drawn: tuple[Any, ...] = ()  # (recording, revision, track) the overlay last drew
@@ -173,19 +174,22 @@ class LabelTab:
         v = self.view2d
         if v is None or v.plane is None or v.size == (0, 0):
             return False
-        if not self.handles:
-            size = HANDLE_PX / max(v.size[1], 1)
-            for name in ("tl", "tr", "br", "bl", "center"):
-                h = self.client.scene.add_box(
-                    f"/view2d/labels/handle_{name}",
-                    color=(255, 255, 255) if name != "center" else (90, 160, 255),
-                    dimensions=(size, size, size * 0.3),
-                    cast_shadow=False,
-                    receive_shadow=False,
-                    visible=False,
-                )
-                self._bind_handle(h, name)
-                self.handles[name] = h
+        with self._nodes_lock:  # the render thread and GUI callbacks both get here
+            if not self.handles:
+                size = HANDLE_PX / max(v.size[1], 1)
+                handles: dict[str, Any] = {}
+                for name in ("tl", "tr", "br", "bl", "center"):
+                    h = self.client.scene.add_box(
+                        f"/view2d/labels/handle_{name}",
+                        color=(255, 255, 255) if name != "center" else (90, 160, 255),
+                        dimensions=(size, size, size * 0.3),
+                        cast_shadow=False,
+                        receive_shadow=False,
+                        visible=False,
+                    )
+                    self._bind_handle(h, name)
+                    handles[name] = h
+                self.handles = handles  # all five at once: a reader never sees a partial set
         return True
 
     def _overlay_on(self) -> bool:
