@@ -98,29 +98,37 @@ def boundary_mask(
     # normals from a smoothed point grid (cross product of differences over 2 px), towards the camera;
     # raw sensor depth (mm steps, noise growing with z^2) would make every pixel a fold
     zs = cv2.GaussianBlur(zf, (0, 0), 1.5)
-    Ps = np.stack([(u - K[0, 2]) * zs / K[0, 0], (v - K[1, 2]) * zs / K[1, 1], zs], axis=-1)
-    dPx = np.zeros_like(Ps)
-    dPy = np.zeros_like(Ps)
-    dPx[:, 2:-2] = Ps[:, 4:] - Ps[:, :-4]
-    dPy[2:-2, :] = Ps[4:, :] - Ps[:-4, :]
-    n = np.cross(dPx, dPy)
-    n /= np.linalg.norm(n, axis=-1, keepdims=True) + 1e-12
-    n *= np.where(n[..., 2:3] > 0, -1.0, 1.0)
-    P = Ps
+    # one plane per coordinate (x, y, z): numpy's reductions over a trailing axis of 3 cost several
+    # times the same arithmetic written out per plane
+    P = ((u - K[0, 2]) * zs / K[0, 0], (v - K[1, 2]) * zs / K[1, 1], zs)
+    dPx = [np.zeros_like(zs) for _ in range(3)]
+    dPy = [np.zeros_like(zs) for _ in range(3)]
+    for c in range(3):
+        dPx[c][:, 2:-2] = P[c][:, 4:] - P[c][:, :-4]
+        dPy[c][2:-2, :] = P[c][4:, :] - P[c][:-4, :]
+    n = [
+        dPx[1] * dPy[2] - dPx[2] * dPy[1],
+        dPx[2] * dPy[0] - dPx[0] * dPy[2],
+        dPx[0] * dPy[1] - dPx[1] * dPy[0],
+    ]
+    norm = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]) + 1e-12
+    sign = np.where(n[2] > 0, -1.0, 1.0).astype(np.float32)
+    n = [(nc / norm) * sign for nc in n]
     # concave: neighbour normals diverge and the neighbour is in front of this pixel's tangent plane
     s = 2  # compare at a 2-pixel stride, steadier on noisy depth
     for axis in (0, 1):
         sl_a = (slice(None, -s), slice(None)) if axis == 0 else (slice(None), slice(None, -s))
         sl_b = (slice(s, None), slice(None)) if axis == 0 else (slice(None), slice(s, None))
-        na, nb = n[sl_a], n[sl_b]
-        d = P[sl_b] - P[sl_a]
-        cosang = np.sum(na * nb, axis=-1)
-        dn = np.linalg.norm(d, axis=-1) + 1e-9
+        na = [nc[sl_a] for nc in n]
+        nb = [nc[sl_b] for nc in n]
+        d = [Pc[sl_b] - Pc[sl_a] for Pc in P]
+        cosang = na[0] * nb[0] + na[1] * nb[1] + na[2] * nb[2]
+        rise = concave_rise * (np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) + 1e-9)
         # a fold: normals diverge, and each point lies clearly in front of the other's tangent plane
         concave = (
             (cosang < concave_cos)
-            & (np.sum(d * na, axis=-1) > concave_rise * dn)
-            & (np.sum(-d * nb, axis=-1) > concave_rise * dn)
+            & (d[0] * na[0] + d[1] * na[1] + d[2] * na[2] > rise)
+            & (-(d[0] * nb[0] + d[1] * nb[1] + d[2] * nb[2]) > rise)
         )
         edge[sl_a] |= concave
         edge[sl_b] |= concave
@@ -155,33 +163,55 @@ def segment_object(
     sub = patch[::st, ::st]
     edge = boundary_mask(sub, camera.K, (x0, y0), stride=st)
     n, labels, stats, _ = cv2.connectedComponentsWithStats((~edge).astype(np.uint8), connectivity=4)
+    # the segment of the highest (distance-weighted) overlap, the first one on ties; the weight is at
+    # most 1, so a segment whose overlap does not beat the best weighted score needs no median
     best, best_score = -1, 0.0
+    cand: list[tuple[float, int]] = []
     for j in range(1, n):
         if stats[j, cv2.CC_STAT_AREA] * st * st < min_pixels:
             continue
         bx, by, bw, bh = stats[j, :4] * st
         score = _iou1((bx + x0, by + y0, bw, bh), predicted_box_xywh)
-        if expected_distance_m is not None and score > best_score:
-            zj = float(np.median(sub[labels == j]))
+        if score > 0:
+            cand.append((score, j))
+    cand.sort(key=lambda c: (-c[0], c[1]))
+    for score, j in cand:
+        if score < best_score:
+            break
+        if expected_distance_m is not None:
+            cx, cy, cw, ch = (int(v) for v in stats[j, :4])
+            zj = float(np.median(sub[cy : cy + ch, cx : cx + cw][labels[cy : cy + ch, cx : cx + cw] == j]))
             score *= float(np.exp(-(((zj - expected_distance_m) / distance_tolerance_m) ** 2)))
-        if score > best_score:
+        if score > best_score or (score == best_score and score > 0 and j < best):
             best, best_score = j, score
     if best < 0:
         return None
-    mask_sub = (labels == best).astype(np.uint8)
+    # work on the segment's own rectangle (grown by the dilation below), not the whole ROI: at full
+    # resolution the ROI of a near object is ~100k pixels, the segment a fraction of them
+    sh, sw = labels.shape
+    bx, by, bw, bh = (int(v) for v in stats[best, :4])
+    sx0, sy0, sx1, sy1 = max(bx - 1, 0), max(by - 1, 0), min(bx + bw + 1, sw), min(by + bh + 1, sh)
+    mask_sub = (labels[sy0:sy1, sx0:sx1] == best).astype(np.uint8)
     # the boundary ring eaten by the edge test belongs to the segment: grow it back by one pixel
-    mask_sub = cv2.dilate(mask_sub, np.ones((3, 3), np.uint8))
+    # (the rectangle has a one-pixel margin around the segment, so this is the ROI-wide dilation)
+    mask_sub = cv2.dilate(mask_sub, np.ones((3, 3), np.uint8))  # outside the image: no growth
+    fx0, fy0 = sx0 * st, sy0 * st
+    fx1, fy1 = min(sx1 * st, w), min(sy1 * st, h)
     if st > 1:
         mask_sub = cv2.resize(
-            mask_sub, (sub.shape[1] * st, sub.shape[0] * st), interpolation=cv2.INTER_NEAREST
+            mask_sub, (mask_sub.shape[1] * st, mask_sub.shape[0] * st), interpolation=cv2.INTER_NEAREST
         )
-    mask = mask_sub[:h, :w].astype(bool) & (patch > 0)
+    ppatch = patch[fy0:fy1, fx0:fx1]
+    mrect = mask_sub[: fy1 - fy0, : fx1 - fx0].astype(bool) & (ppatch > 0)
     if st > 1:  # keep pixels at the segment's depth (the upsampled edge is blocky)
-        zmed = float(np.median(patch[mask])) if mask.any() else 0.0
-        mask &= np.abs(patch - zmed) < max(0.1, 0.15 * zmed)
-    if not mask.any():
+        zmed = float(np.median(ppatch[mrect])) if mrect.any() else 0.0
+        mrect &= np.abs(ppatch - zmed) < max(0.1, 0.15 * zmed)
+    if not mrect.any():
         return None
-    ys, xs = np.nonzero(mask)
+    mask = np.zeros((h, w), bool)
+    mask[fy0:fy1, fx0:fx1] = mrect
+    ys, xs = np.nonzero(mrect)
+    xs, ys = xs + fx0, ys + fy0
     box = np.array([xs.min() + x0, ys.min() + y0, xs.max() - xs.min() + 1, ys.max() - ys.min() + 1], float)
     if len(xs) > max_points:  # the point cloud (and the oriented box) need not every pixel
         sel = np.linspace(0, len(xs) - 1, max_points).astype(int)

@@ -174,9 +174,21 @@ class FlowTracker:
         With a depth image and the object's distance, features whose depth is not the object's (a
         hand passing in front, the background behind) score badly: they are dropped and not re-seeded.
         """
-        depth_ok: np.ndarray | None = None
-        if depth_m is not None and object_distance_m is not None and depth_m.shape == gray.shape:
-            depth_ok = np.abs(depth_m - object_distance_m) < depth_tolerance_m
+        use_depth = depth_m is not None and object_distance_m is not None and depth_m.shape == gray.shape
+
+        def depth_ok(box: np.ndarray) -> np.ndarray | None:
+            """Image-sized mask of the object's depth, filled inside ``box`` only (all a seeding needs)."""
+            if not use_depth:
+                return None
+            assert depth_m is not None and object_distance_m is not None
+            h, w = gray.shape[:2]
+            x0, y0 = int(max(np.floor(box[0]), 0)), int(max(np.floor(box[1]), 0))
+            x1, y1 = int(min(np.ceil(box[0] + box[2]), w)), int(min(np.ceil(box[1] + box[3]), h))
+            m = np.zeros((h, w), bool)
+            if x1 > x0 and y1 > y0:
+                m[y0:y1, x0:x1] = np.abs(depth_m[y0:y1, x0:x1] - object_distance_m) < depth_tolerance_m
+            return m
+
         if self._prev is None or self.box_xywh is None:
             self.reset(gray, filter_box_xywh)
             return FlowResult(None, self._pts, 0, "initialised")
@@ -214,7 +226,7 @@ class FlowTracker:
         if box is None:
             self._prev = gray
             self.box_xywh = np.asarray(filter_box_xywh, np.float64).copy()
-            self._pts = select_features(gray, self.box_xywh, self.n_features, mask=depth_ok)
+            self._pts = select_features(gray, self.box_xywh, self.n_features, mask=depth_ok(self.box_xywh))
             return FlowResult(None, self._pts, 0, reason)
         self.box_xywh = box
         kept = new[good]
@@ -225,12 +237,13 @@ class FlowTracker:
             & (kept[:, 1] <= box[1] + box[3])
         )
         kept = kept[inside]
-        if depth_ok is not None and len(kept):
+        if use_depth and len(kept):
+            assert depth_m is not None and object_distance_m is not None
             iy = kept[:, 1].astype(int).clip(0, gray.shape[0] - 1)
             ix = kept[:, 0].astype(int).clip(0, gray.shape[1] - 1)
-            kept = kept[depth_ok[iy, ix]]
+            kept = kept[np.abs(depth_m[iy, ix] - object_distance_m) < depth_tolerance_m]
         if len(kept) < 0.7 * self.n_features:  # re-seed the features that scored badly
-            fresh = select_features(gray, box, self.n_features, mask=depth_ok)
+            fresh = select_features(gray, box, self.n_features, mask=depth_ok(box))
             if len(kept) and len(fresh):
                 d = np.min(np.linalg.norm(fresh[:, None] - kept[None], axis=-1), axis=1)
                 fresh = fresh[d > 3.0]

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 
@@ -113,6 +114,18 @@ def _surface_score(local: np.ndarray, half: np.ndarray, tol: float) -> float:
     return float(np.mean(dist <= tol))
 
 
+def _percentiles_axis1(a: np.ndarray, qs: tuple[float, ...]) -> np.ndarray:
+    """``np.percentile(a, qs, axis=1)`` (linear interpolation) for a 3-D array, from one partition."""
+    n = a.shape[1]
+    ranks = []
+    for q in qs:
+        pos = (n - 1) * q / 100.0
+        i = int(np.floor(pos))
+        ranks.append((i, min(i + 1, n - 1), pos - i))
+    s = np.partition(a, sorted({r for i, j, _ in ranks for r in (i, j)}), axis=1)
+    return np.stack([s[:, i] * (1 - f) + s[:, j] * f for i, j, f in ranks])
+
+
 def fit_cuboid(points_m: np.ndarray, *, tol_m: float = 0.01, n_angles: int = 12) -> Cuboid | None:
     """Best-fitting cuboid of ``(N, 3)`` points (None below 10 points). See the module docstring."""
     pts = np.asarray(points_m, float)
@@ -121,9 +134,12 @@ def fit_cuboid(points_m: np.ndarray, *, tol_m: float = 0.01, n_angles: int = 12)
         return None
     c0 = np.median(pts, axis=0)
     X = pts - c0
-    _, _, Vt = np.linalg.svd(X - X.mean(axis=0), full_matrices=False)
-    R0 = Vt.T
-    if np.linalg.det(R0) < 0:
+    # principal axes: eigenvectors of the 3x3 scatter, largest first (cv2.eigen, not numpy's LAPACK,
+    # whose threaded calls cost far more than the arithmetic on a loaded machine)
+    Xc = X - X.mean(axis=0)
+    _ok, _vals, vecs = cv2.eigen(Xc.T @ Xc)
+    R0 = np.ascontiguousarray(vecs.T, dtype=np.float64)
+    if np.dot(np.cross(R0[:, 0], R0[:, 1]), R0[:, 2]) < 0:
         R0[:, 2] *= -1
     # the third PCA axis is the least spread (the view direction for a seen face): search about it,
     # all angles at once
@@ -132,8 +148,8 @@ def fit_cuboid(points_m: np.ndarray, *, tol_m: float = 0.01, n_angles: int = 12)
     Rz = np.zeros((n_angles, 3, 3))
     Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = ca, -sa, sa, ca, 1.0
     Rs = np.einsum("ij,ajk->aik", R0, Rz)
-    local = np.einsum("nj,ajk->ank", X, Rs)  # (A, N, 3)
-    lo_hi = np.percentile(local, [2, 98], axis=1)  # (2, A, 3)
+    local = np.matmul(X[None], Rs)  # (A, N, 3)
+    lo_hi = _percentiles_axis1(local, (2.0, 98.0))  # (2, A, 3)
     vols = np.prod(np.maximum(lo_hi[1] - lo_hi[0], 1e-4), axis=1)
     i = int(np.argmin(vols))
     R, lo, hi = Rs[i], lo_hi[0, i], lo_hi[1, i]

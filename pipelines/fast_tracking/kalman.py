@@ -6,8 +6,8 @@ measurements are ``y = [cx, cy, w, h]`` with the same ``H`` (``H1 = H2 = H3``).
 - eq. 2, augmented observation: the measurements that arrived at step k are stacked into one
   update, ``H' = [H; H; ...]``, ``R' = diag(R_1, R_2, ...)``. The prediction is
   ``filterpy.kalman.predict``; the update is filterpy's Joseph-form update written with
-  ``np.linalg.solve`` (filterpy's ``update`` inverts S with ``inv`` and computes a log-likelihood with
-  scipy, ten times the cost here); the tests hold both to filterpy's ``KalmanFilter``.
+  a Cholesky solve, ``solve_spd`` (filterpy's ``update`` inverts S with ``inv`` and computes a
+  log-likelihood with scipy, ten times the cost here); the tests hold both to filterpy's ``KalmanFilter``.
 - eqs. 3-6, delay compensation (Larsen et al. 1998): a measurement of step ``s = k - n`` is fused at
   k with the gain ``K = M P_s H^T (H P_s H^T + R)^-1`` where
   ``M = prod_{i=0}^{n-1} (I - K_{k-i} H'_{k-i}) A_{k-i-1}`` and the innovation ``y_s - H x_s`` (the
@@ -28,9 +28,11 @@ measurements are ``y = [cx, cy, w, h]`` with the same ``H`` (``H1 = H2 = H3``).
 
 from __future__ import annotations
 
+import functools
 from collections import deque
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import predict as kf_predict
@@ -47,6 +49,25 @@ H_BOX = np.array(
 CHI2_4DOF_999 = 18.47  # 99.9 % gate on a 4-dof innovation
 
 
+def solve_spd(S: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``S^-1 B`` for a small symmetric positive-definite ``S`` (Cholesky, LU if that fails).
+
+    OpenCV's solver, not numpy's LAPACK: on a loaded machine OpenBLAS costs up to ~1.7 ms a call for
+    these 4x4 / 8x8 systems (its threads contend with OpenCV's), against ~20 us here.
+    """
+    S = np.ascontiguousarray(S, dtype=np.float64)
+    Bm = np.ascontiguousarray(B, dtype=np.float64)
+    vec = Bm.ndim == 1
+    if vec:
+        Bm = Bm.reshape(-1, 1)
+    ok, X = cv2.solve(S, Bm, flags=cv2.DECOMP_CHOLESKY)
+    if not ok:
+        ok, X = cv2.solve(S, Bm, flags=cv2.DECOMP_LU)
+        if not ok:
+            X = np.linalg.lstsq(S, Bm, rcond=None)[0]
+    return X.reshape(-1) if vec else X
+
+
 def kf_update(
     x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, H: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -57,7 +78,7 @@ def kf_update(
     y = z - H @ x
     PHT = P @ H.T
     S = H @ PHT + R
-    K = np.linalg.solve(S, PHT.T).T  # S is symmetric: (S^-1 (P H^T)^T)^T = P H^T S^-1
+    K = solve_spd(S, PHT.T).T  # S is symmetric: (S^-1 (P H^T)^T)^T = P H^T S^-1
     x = x + K @ y
     I_KH = np.eye(len(x)) - K @ H
     P = I_KH @ P @ I_KH.T + K @ R @ K.T
@@ -73,6 +94,12 @@ def transition(dt_s: float) -> np.ndarray:
 
 def process_noise(dt_s: float, accel_std_px_s2: float, size_std_px_s: float) -> np.ndarray:
     """Model ``Q`` (6x6): white-noise acceleration on the centre (filterpy), random walk on the size."""
+    return _process_noise(float(dt_s), float(accel_std_px_s2), float(size_std_px_s)).copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _process_noise(dt_s: float, accel_std_px_s2: float, size_std_px_s: float) -> np.ndarray:
+    # cached: the frame interval is nearly always the same, and filterpy's construction is slow
     Q = np.zeros((6, 6))
     q = Q_discrete_white_noise(dim=2, dt=dt_s, var=accel_std_px_s2**2)
     for pos, vel in ((0, 2), (1, 3)):
@@ -194,7 +221,7 @@ class AdaptiveBoxKalman:
     def _gated(self, z: np.ndarray, R: np.ndarray, x: np.ndarray, P: np.ndarray) -> bool:
         y = z - H_BOX @ x
         S = H_BOX @ P @ H_BOX.T + R
-        return float(y @ np.linalg.solve(S, y)) > CHI2_4DOF_999
+        return float(y @ solve_spd(S, y)) > CHI2_4DOF_999
 
     def _state_at(self, step: int) -> tuple[_History, list[_History]] | None:
         """The kept entry of ``step`` and the later ones (oldest first), or None if it fell out."""
@@ -263,13 +290,13 @@ class AdaptiveBoxKalman:
             R = self._faded_R(m)
             S = H_BOX @ hs.P @ H_BOX.T + R
             innovation = np.asarray(m.z, dtype=np.float64) - H_BOX @ hs.x  # = y_exp - H x_k (eq. 4)
-            if m.gate and float(innovation @ np.linalg.solve(S, innovation)) > CHI2_4DOF_999:
+            if m.gate and float(innovation @ solve_spd(S, innovation)) > CHI2_4DOF_999:
                 rejected.append(m.source)
                 continue
             if s < self._last_late_fused_step:  # overlaps the previous late measurement
                 rejected.append(m.source)
                 continue
-            K = np.linalg.solve(S, (M @ hs.P @ H_BOX.T).T).T  # eq. 6: M P_s H^T S^-1
+            K = solve_spd(S, (M @ hs.P @ H_BOX.T).T).T  # eq. 6: M P_s H^T S^-1
             dq = K @ innovation
             self.x = self.x + dq
             self.P = self.P - K @ H_BOX @ hs.P @ M.T
@@ -321,6 +348,4 @@ def flow_noise_scale(blur_var: float, *, sharp_var: float = 100.0) -> float:
 
 def laplacian_variance(gray: np.ndarray) -> float:
     """The blur measure: variance of the Laplacian of a grey image (higher = sharper)."""
-    import cv2
-
     return float(cv2.Laplacian(gray, cv2.CV_64F).var())
