@@ -73,3 +73,14 @@ def test_boundaries_and_padding() -> None:
     ridge = (0.8 + 0.01 * np.abs(u - 20)).astype(np.float32)
     assert boundary_mask(valley, K, (140, 100))[5:-5, 19:22].any(axis=1).all()
     assert not boundary_mask(ridge, K, (140, 100))[5:-5, 8:32].any()
+
+
+def test_iou_pair_is_metrics_iou_for_one_pair() -> None:
+    from pipelines.fast_tracking.depth_segmentation import iou_pair
+
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        a, b = rng.normal(100, 50, 4), rng.normal(100, 50, 4)
+        assert iou_pair(a, b) == float(iou(a, b))
+    assert iou_pair(np.array([0, 0, 10, 10]), np.array([5, 0, 10, 10])) == 50 / 150
+    assert iou_pair(np.array([np.nan, 0, 10, 10]), np.array([5, 0, 10, 10])) == 0.0

@@ -91,3 +91,14 @@ def test_grasp_is_on_the_lower_half_and_aligned() -> None:
     np.testing.assert_allclose(g.rotation[:, 2], [0, 0, 1])  # approach along the camera axis
     assert abs(np.linalg.det(g.rotation) - 1) < 1e-9
     assert g.width_m == 0.07
+
+
+def test_percentiles_axis1_equal_numpy_percentile() -> None:
+    from pipelines.fast_tracking.grasp import _percentiles_axis1
+
+    rng = np.random.default_rng(2)
+    for n in (10, 17, 300, 2001):
+        a = rng.normal(size=(12, n, 3))
+        np.testing.assert_allclose(
+            _percentiles_axis1(a, (2.0, 98.0)), np.percentile(a, [2, 98], axis=1), rtol=0, atol=1e-12
+        )

@@ -167,3 +167,18 @@ def test_gate_rejects_an_outlier() -> None:
         f.step([Measurement("siamese", np.array([10.0, 10.0, 20.0, 20.0]), np.eye(4))])
     info = f.step([Measurement("flow", np.array([300.0, 10.0, 20.0, 20.0]), np.eye(4), gate=True)])
     assert info.rejected == ("flow",) and abs(f.x[0] - 10) < 1
+
+
+def test_solve_spd_matches_numpy_and_falls_back_when_not_positive_definite() -> None:
+    from pipelines.fast_tracking.kalman import solve_spd
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(8, 8))
+    S = A @ A.T + 8 * np.eye(8)
+    B = rng.normal(size=(8, 6))
+    np.testing.assert_allclose(solve_spd(S, B), np.linalg.solve(S, B), rtol=1e-10, atol=1e-12)
+    y = rng.normal(size=8)
+    assert solve_spd(S, y).shape == (8,)
+    np.testing.assert_allclose(solve_spd(S, y), np.linalg.solve(S, y), rtol=1e-10, atol=1e-12)
+    indefinite = np.diag([2.0, -1.0, 3.0, 0.5])  # Cholesky fails: LU takes over
+    np.testing.assert_allclose(solve_spd(indefinite, np.ones(4)), [0.5, -1.0, 1 / 3, 2.0], rtol=1e-12)

@@ -14,13 +14,13 @@ Points use the pinhole ``K`` of the depth camera (the ROI is small; distortion i
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from pipelines.common.types import CameraModel
-from pipelines.metrics import iou
 
 
 @dataclass(frozen=True)
@@ -58,6 +58,19 @@ def _iou1(a: tuple[float, float, float, float] | np.ndarray, b: np.ndarray) -> f
         return 0.0
     inter = iw * ih
     return float(inter / (a[2] * a[3] + b[2] * b[3] - inter))
+
+
+def iou_pair(a_xywh: np.ndarray, b_xywh: np.ndarray) -> float:
+    """``float(pipelines.metrics.iou(a, b))`` for one pair of boxes, the same arithmetic in Python floats
+    (the vectorised version costs ~0.1 ms a call, several calls a frame)."""
+    ax1, ay1, aw, ah = (float(v) for v in a_xywh)
+    bx1, by1, bw, bh = (float(v) for v in b_xywh)
+    iw = max(min(ax1 + aw, bx1 + bw) - max(ax1, bx1), 0.0)
+    ih = max(min(ay1 + ah, by1 + bh) - max(ay1, by1), 0.0)
+    inter = iw * ih
+    union = max(aw, 0.0) * max(ah, 0.0) + max(bw, 0.0) * max(bh, 0.0) - inter
+    out = inter / union if union > 0 else 0.0
+    return 0.0 if math.isnan(out) else out
 
 
 def boundary_mask(
@@ -247,7 +260,7 @@ class DepthSegmenter:
     def step(
         self, depth_m: np.ndarray, camera: CameraModel, filter_box_xywh: np.ndarray, dt_s: float
     ) -> DepthSegment | None:
-        if self.box_xywh is None or float(iou(self.box_xywh, filter_box_xywh)) < self.reset_iou:
+        if self.box_xywh is None or iou_pair(self.box_xywh, filter_box_xywh) < self.reset_iou:
             if self.box_xywh is not None:
                 self.resets += 1
             self.box_xywh = np.asarray(filter_box_xywh, float).copy()

@@ -29,7 +29,9 @@ def anms(points: np.ndarray, responses: np.ndarray, n: int, robustness: float = 
     m = len(points)
     if m <= n:
         return np.arange(m)
-    d2 = np.sum((points[:, None, :] - points[None, :, :]) ** 2, axis=-1)
+    dx = points[:, None, 0] - points[None, :, 0]
+    dy = points[:, None, 1] - points[None, :, 1]
+    d2 = dx * dx + dy * dy  # = the sum over the last axis of the squared differences, bit for bit
     stronger = responses[None, :] * robustness > responses[:, None]
     d2 = np.where(stronger, d2, np.inf)
     radius = d2.min(axis=1)

@@ -25,7 +25,7 @@ import numpy as np
 from pipelines.common.errors import HandoverStudioError
 from pipelines.common.types import CameraModel, Frame
 from pipelines.fast_tracking.approach_state import ApproachStateMachine, end_effector_distance
-from pipelines.fast_tracking.depth_segmentation import DepthSegment, DepthSegmenter
+from pipelines.fast_tracking.depth_segmentation import DepthSegment, DepthSegmenter, iou_pair
 from pipelines.fast_tracking.flow import FlowTracker
 from pipelines.fast_tracking.grasp import Cuboid, CuboidParticleFilter, Grasp, fit_cuboid, grasp_from_cuboid
 from pipelines.fast_tracking.initialisation import Initialiser, InitResult
@@ -40,7 +40,6 @@ from pipelines.fast_tracking.kalman import (
     xywh_to_cxcywh,
 )
 from pipelines.fast_tracking.siamese import MATCHERS, SiameseResult, SiameseWorker, ThorMemory
-from pipelines.metrics import iou
 
 ABLATIONS: tuple[str, ...] = (
     "full",
@@ -147,7 +146,7 @@ def _plausible(
     """A measured box is the object only if its area is within ``max_area_ratio`` of the filter's
     prediction and it overlaps it."""
     ratio = float(box[2] * box[3]) / max(float(prior[2] * prior[3]), 1.0)
-    return 1 / max_area_ratio <= ratio <= max_area_ratio and float(iou(box, prior)) >= min_iou
+    return 1 / max_area_ratio <= ratio <= max_area_ratio and iou_pair(box, prior) >= min_iou
 
 
 def _clip_box(box: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -343,7 +342,7 @@ class FastTracker:
         assert kf.k == k
         box = _clip_box(kf.box_xywh(), W, H)
         lat["kalman"] = (time.perf_counter() - t0) * 1e3
-        if use_flow and self.flow.box_xywh is not None and float(iou(self.flow.box_xywh, box)) < 0.6:
+        if use_flow and self.flow.box_xywh is not None and iou_pair(self.flow.box_xywh, box) < 0.6:
             self.flow.resync(box)
 
         # grasp from the object's point cloud
