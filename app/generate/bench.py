@@ -67,27 +67,14 @@ def _time_grid(frames: int, depth: bool, tmp: Path) -> dict[str, float]:
 
 
 def _time_approach(frames: int, tmp: Path) -> dict[str, float]:
-    from app.generate.output import SequenceOutput
-    from app.generate.scenes.approach import ApproachConfig, ApproachScene
+    from app.generate.scenes.approach import ApproachConfig, ApproachScene, write_approach
 
     t0 = time.perf_counter()
     scene = ApproachScene("simple", 0, ApproachConfig(seconds=frames / 30.0))
     setup = time.perf_counter() - t0
     scene.render(0)
     t0, c0 = time.perf_counter(), time.process_time()
-    with SequenceOutput(tmp / "approach.mcap", scene.camera) as seq:
-        for k in range(scene.n):
-            fr = scene.render(k)
-            seq.frame(
-                fr.t_ns,
-                jpeg=scene.sensor.jpeg(fr.rgb),
-                depth_m=fr.depth_m,
-                gt_box=fr.gt_box,
-                gt_object=fr.gt_object,
-                transforms=fr.transforms,
-                joints=fr.joints,
-                keypoints=fr.keypoints,
-            )
+    write_approach(scene, tmp / "approach.mcap")  # the same code path as `generate approach`
     dt, dc = time.perf_counter() - t0, time.process_time() - c0
     return {"setup_s": setup, "frames": scene.n, "fps": scene.n / dt, "cpu_fps": scene.n / dc}
 

@@ -507,6 +507,13 @@ def generate_approach(
     )
     scene = ApproachScene(scenario, seed, cfg)
     out = Path(out)
+    write_approach(scene, out)
+    log.info("wrote %s (%d frames, %s, %s)", out, scene.n, scenario, scene.object_name)
+    return out
+
+
+def write_approach(scene: ApproachScene, out: Path) -> None:
+    """Render every frame of ``scene`` and write it, with its ground truth, to ``out`` (and ``NAME.gt/``)."""
     with SequenceOutput(out, scene.camera) as seq:
         seq.metadata(META_SCENARIO, scene.metadata())
         for k in range(scene.n):
@@ -521,5 +528,3 @@ def generate_approach(
                 joints=fr.joints,
                 keypoints=fr.keypoints,
             )
-    log.info("wrote %s (%d frames, %s, %s)", out, scene.n, scenario, scene.object_name)
-    return out
