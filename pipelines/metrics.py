@@ -6,7 +6,9 @@ which scores IoU 0 and an infinite centre error.
 
 Definitions (FACTS.md):
 - ``iou_mean`` (the fast-perception paper's IoU, the GOT-10k ``ao``): mean per-frame IoU.
-- ``iou_min``: the lowest per-frame IoU; over a scenario's runs take the minimum of the runs'.
+- ``iou_min`` of one run: its lowest per-frame IoU (a per-run diagnostic). The paper's *min IoU* of a
+  scenario is different: "the minimum value of the IoU among all the experiments in the specific
+  scenario", the lowest of the runs' mean IoU (:func:`scenario_min_iou`); the tables use that.
 - ``precision`` (P) and ``sr50``: share of frames with IoU > 0.5.
 - ``ncle``: RMSE of the centre location error normalised per axis by the ground-truth box size,
   ``sqrt(mean((dx / w_gt)^2 + (dy / h_gt)^2))`` over the frames with a prediction (lost frames are
@@ -80,6 +82,13 @@ def valid_gt_mask(gt_xywh: np.ndarray, absent: np.ndarray | Sequence[bool] | Non
     if absent is not None:
         ok &= ~np.asarray(absent, dtype=bool).reshape(-1)
     return ok
+
+
+def scenario_min_iou(run_iou_means: Sequence[float] | np.ndarray) -> float:
+    """The paper's min IoU of a scenario: the lowest mean IoU over its runs (NaN runs are skipped)."""
+    v = np.asarray(run_iou_means, float)
+    v = v[np.isfinite(v)]
+    return float(v.min()) if v.size else float("nan")
 
 
 def tracking_metrics(

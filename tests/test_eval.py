@@ -41,7 +41,7 @@ def test_tracking_table_aggregates_runs_like_the_paper() -> None:
     assert ours["IoU"] == pytest.approx(
         100 * (1 + 7 / 8) / 2
     )  # mean of the runs' mean IoU over 8 counted frames
-    assert ours["min IoU"] == 0.0  # the lowest frame over all the scenario's runs
+    assert ours["min IoU"] == pytest.approx(100 * 7 / 8)  # the lowest of the scenario's runs' IoU
     assert ours["P"] == pytest.approx(100 * (1 + 7 / 8) / 2)
     assert ours["nCLE"] == pytest.approx(0.0)
     base = rows[("simple", "base")]

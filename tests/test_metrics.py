@@ -7,7 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from pipelines.metrics import center_error, iou, joint_errors_deg, tracking_metrics
+from pipelines.metrics import (
+    center_error,
+    iou,
+    joint_errors_deg,
+    scenario_min_iou,
+    tracking_metrics,
+)
 
 
 def test_iou_hand_cases() -> None:
@@ -47,6 +53,12 @@ def test_tracking_metrics_hand_computed() -> None:
     assert m["ncle"] == pytest.approx(math.sqrt((0 + 0.25 + 9) / 3))
     # success curve: thresholds 0, .05, ..., 1; IoU 1 beats all but 1.0 (20/21), IoU 1/3 beats 0..0.3 (7/21)
     assert m["auc"] == pytest.approx((20 + 7) / 21 / 4)
+
+
+def test_scenario_min_iou_is_the_worst_runs_mean() -> None:
+    # the paper: "the minimum value of the IoU among all the experiments in the specific scenario"
+    assert scenario_min_iou([0.7, 0.4, float("nan"), 0.9]) == pytest.approx(0.4)
+    assert math.isnan(scenario_min_iou([]))
 
 
 def test_tracking_metrics_skips_invalid_gt_and_checks_lengths() -> None:

@@ -225,6 +225,8 @@ def run_peer(seq: Sequence_, name: str, models_dir: Path | None) -> tuple[np.nda
 
 # --- tables ---------------------------------------------------------------------------------------------
 def aggregate(runs: list[dict[str, Any]], scenario: str, method: str) -> dict[str, float] | None:
+    from pipelines.metrics import scenario_min_iou
+
     rs = [r for r in runs if r["scenario"] == scenario and r["method"] == method]
     if not rs:
         return None
@@ -235,7 +237,7 @@ def aggregate(runs: list[dict[str, Any]], scenario: str, method: str) -> dict[st
 
     return {
         "IoU": 100 * mean("iou_mean"),
-        "min IoU": 100 * float(min(r["metrics"]["iou_min"] for r in rs)),
+        "min IoU": 100 * scenario_min_iou([r["metrics"]["iou_mean"] for r in rs]),
         "P": 100 * mean("precision"),
         "nCLE": mean("ncle"),
         "runs": float(len(rs)),

@@ -2,8 +2,8 @@
 
 Per run (a recording tracked by one method): IoU (mean), P (share of frames with IoU > 0.5) and nCLE
 from :func:`pipelines.metrics.tracking_metrics`. Per scenario and method the table reports the mean
-of the runs' IoU, P and nCLE, and min IoU = the lowest per-frame IoU over all of the scenario's runs
-(the paper's definition); IoU, min IoU and P in %.
+of the runs' IoU, P and nCLE, and min IoU = the lowest of the runs' IoU (the paper: "the minimum value of
+the IoU among all the experiments in the specific scenario"); IoU, min IoU and P in %.
 
 Ground truth comes from the label store when the recording has labels there, else from the
 generator's ``NAME.gt/groundtruth.txt`` (+ ``absence.label``), else from the recording's gt_box topic.
@@ -21,7 +21,7 @@ import numpy as np
 
 from app.constants import META_SCENARIO, ROLE_GT_BOX
 from app.labels.boxes import LabelError
-from pipelines.metrics import iou, tracking_metrics
+from pipelines.metrics import iou, scenario_min_iou, tracking_metrics
 
 TABLE_COLUMNS = ("scenario", "method", "runs", "IoU", "min IoU", "P", "nCLE")
 
@@ -170,7 +170,6 @@ def table_rows(runs: Sequence[Run]) -> list[dict[str, Any]]:
     keys = sorted({(r.scenario, r.method) for r in runs}, key=lambda k: (k[0], k[1]))
     for scenario, method in keys:
         rs = [r for r in runs if r.scenario == scenario and r.method == method]
-        ious = np.concatenate([r.ious for r in rs]) if rs else np.zeros(0)
 
         def mean(name: str, rs: list[Run] = rs) -> float:
             vals = [r.metrics[name] for r in rs if not math.isnan(r.metrics[name])]
@@ -182,7 +181,7 @@ def table_rows(runs: Sequence[Run]) -> list[dict[str, Any]]:
                 "method": method,
                 "runs": len(rs),
                 "IoU": 100 * mean("iou_mean"),
-                "min IoU": 100 * float(ious.min()) if ious.size else float("nan"),
+                "min IoU": 100 * scenario_min_iou([r.metrics["iou_mean"] for r in rs]),
                 "P": 100 * mean("precision"),
                 "nCLE": mean("ncle"),
             }
