@@ -51,3 +51,29 @@ def test_grid_attributes_per_frame() -> None:
     assert scenario_attrs({}, 0) == {k: "" for k in ("participant", "pose", "object", "height", "depth")}
     with pytest.raises(HandoverStudioError, match="variations"):
         scenario_attrs({META_SCENARIO: {"variations": "[1, 2"}}, 0)
+
+
+def test_training_options_reach_train_config() -> None:
+    from app.cli import build_parser
+    from app.commands.train_pose import train_config
+    from pipelines.occlusion_pose.train import TrainConfig
+
+    parser = build_parser()
+    args = parser.parse_args(["bench-pose", "--epochs", "7", "--dropout", "0.2", "--weight-decay", "1e-4",
+                              "--input-noise", "0.1", "--batch-norm", "--descriptor-blocks", "32,6",
+                              "--cv-folds", "5"])  # fmt: skip
+    tc = train_config(args)
+    assert (tc.epochs, tc.dropout, tc.weight_decay, tc.input_noise, tc.batch_norm) == (
+        7,
+        0.2,
+        1e-4,
+        0.1,
+        True,
+    )
+    assert tc.descriptor_blocks == (32, 6) and args.cv_folds == 5
+    assert (tc.lr, tc.batch_size) == (1e-3, 16)  # the paper's settings stay
+    defaults = train_config(parser.parse_args(["train-pose", "--train", "x", "--out", "m.pt"]))
+    assert defaults == TrainConfig()
+    args = parser.parse_args(["bench-pose", "--descriptor-blocks", "32,x"])
+    with pytest.raises(HandoverStudioError, match="descriptor-blocks"):
+        train_config(args)

@@ -12,12 +12,13 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from app.commands.train_pose import add_pipeline_args, pipeline_config
+from app.commands.train_pose import add_pipeline_args, add_train_args, pipeline_config, train_config
 
 ABLATIONS: tuple[tuple[str, str], ...] = (
     ("Pose Only", "angles"),
@@ -65,6 +66,15 @@ def register(sub: Any) -> None:
     p.add_argument("--rt-frames", type=int, default=40, help="test frames timed with mediapipe keypoints")
     p.add_argument("--corsmal", default="../shared/data/corsmal/handover_c1.mp4", metavar="MP4")
     p.add_argument("--save-default", default=None, metavar="MODEL.pt", help="also save the full model here")
+    p.add_argument(
+        "--cv-folds",
+        type=int,
+        default=0,
+        metavar="K",
+        help="instead of the test run: K-fold cross-validation of the four models over the training "
+        "participants only (grouped by participant), written to OUT/cv.json and OUT/cv.md",
+    )
+    add_train_args(p)
     add_pipeline_args(p, default_keypoints="topic")
     p.set_defaults(func=run)
 
@@ -227,7 +237,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from app.commands._pose_data import DEFAULT_CACHE, expand_recordings, extract_features
-    from pipelines.occlusion_pose.train import TrainConfig, joint_errors_deg, predict, train_model
+    from pipelines.occlusion_pose.train import joint_errors_deg, predict, train_model
 
     grid = Path(args.grid)
     if not grid.is_dir() or not any(grid.rglob("*.mcap")):
@@ -257,7 +267,10 @@ def run(args: argparse.Namespace) -> int:
     }  # fmt: skip
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    tc = TrainConfig(epochs=args.epochs, seed=args.seed)
+    tc = train_config(args)
+    results["train_config"] = asdict(tc)
+    if args.cv_folds:
+        return run_cv(train, tc, args.cv_folds, out, results)
     full_model = None
     for name, branches in ABLATIONS:
         t = time.perf_counter()
@@ -269,7 +282,8 @@ def run(args: argparse.Namespace) -> int:
                "final_mse": hist[-1], "dnn_ms": time_dnn(model, test),
                "breakdown": {b: breakdown(pred, test.target, test.attrs[b]) for b in BREAKDOWNS if b in test.attrs}}  # fmt: skip
         results["models"][name] = res
-        model.save(out / f"model_{branches.replace(',', '_')}.pt", extra={"train_participants": train_p})
+        model.save(out / f"model_{branches.replace(',', '_')}.pt",
+                   extra={"train_participants": train_p, "train_config": asdict(tc)})  # fmt: skip
         if branches == "angles,mask,descriptor":
             full_model = out / "model_angles_mask_descriptor.pt"
         print(f"{name:22s} MAE {res['mae_deg']:6.2f}  RMSE {res['rmse_deg']:6.2f}  train {t_train:5.0f} s")
@@ -290,6 +304,49 @@ def run(args: argparse.Namespace) -> int:
     print(table)
     print(f"written: {out / 'results.json'}, {out / 'tables.md'}, {out / 'fig3.png'}")
     return 0
+
+
+def run_cv(train: Any, tc: Any, n_folds: int, out: Path, results: dict[str, Any]) -> int:
+    """``--cv-folds``: the four models cross-validated over the training participants only."""
+    from tqdm import tqdm
+
+    from pipelines.occlusion_pose.train import cross_validate
+
+    cv: dict[str, Any] = {
+        "train_participants": results["train_participants"], "folds": n_folds,
+        "train_config": results["train_config"], "models": {},
+    }  # fmt: skip
+    for name, branches in ABLATIONS:
+        t = time.perf_counter()
+        with tqdm(total=n_folds * tc.epochs, desc=f"cv {name}", unit="epoch", leave=False) as bar:
+            r = cross_validate(train, branches, tc, n_folds, progress=lambda f, e, l: bar.update(1))  # noqa: E741
+        cv["models"][name] = {**r, "branches": branches, "time_s": time.perf_counter() - t}
+        print(f"{name:22s} CV MAE {r['mae_deg']:6.2f}  RMSE {r['rmse_deg']:6.2f}  "
+              f"folds {' '.join(f'{m:.2f}' for m in r['fold_mae_deg'])}")  # fmt: skip
+    po, full = cv["models"]["Pose Only"]["mae_deg"], cv["models"]["Multimodal (full)"]["mae_deg"]
+    cv["gain_vs_pose_only_pct"] = 100.0 * (po - full) / po
+    (out / "cv.json").write_text(json.dumps(cv, indent=2, default=str) + "\n")
+    table = format_cv(cv)
+    (out / "cv.md").write_text(table)
+    print(table)
+    print(f"written: {out / 'cv.json'}, {out / 'cv.md'}")
+    return 0
+
+
+def format_cv(cv: dict[str, Any]) -> str:
+    folds = cv["models"][ABLATIONS[0][0]]["folds"]
+    lines = [f"{cv['folds']}-fold CV over the training participants ({cv['train_config']})", "",
+             "| Model | MAE | RMSE | " + " | ".join("held out " + ",".join(f) for f in folds) + " |",
+             "|---|---|---|" + "---|" * len(folds)]  # fmt: skip
+    for name, _ in ABLATIONS:
+        m = cv["models"][name]
+        lines.append(f"| {name} | {m['mae_deg']:.2f} | {m['rmse_deg']:.2f} | "
+                     + " | ".join(f"{x:.2f}" for x in m["fold_mae_deg"]) + " |")  # fmt: skip
+    lines += [
+        "",
+        f"CV MAE gain of the full model over pose only: {cv['gain_vs_pose_only_pct']:.1f}% (paper: 17.7%)",
+    ]
+    return "\n".join(lines) + "\n"
 
 
 def format_tables(results: dict[str, Any]) -> str:

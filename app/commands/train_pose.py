@@ -41,6 +41,64 @@ def pipeline_config(args: argparse.Namespace, **overrides: Any) -> Any:
     return PoseConfig(**kw)
 
 
+def add_train_args(p: argparse.ArgumentParser) -> None:
+    """Regularisation options of :class:`TrainConfig` (shared by train-pose and bench-pose); the defaults
+    are TrainConfig's, so every command trains the same way unless told otherwise."""
+    from pipelines.occlusion_pose.train import TrainConfig
+
+    d = TrainConfig()
+    p.add_argument("--weight-decay", type=float, default=d.weight_decay, help="Adam weight decay")
+    p.add_argument("--dropout", type=float, default=d.dropout, help="dropout after every hidden ReLU")
+    p.add_argument(
+        "--batch-norm",
+        action=argparse.BooleanOptionalAction,
+        default=d.batch_norm,
+        help="batch norm in the mask CNN",
+    )
+    p.add_argument(
+        "--input-noise",
+        type=float,
+        default=d.input_noise,
+        help="std of Gaussian noise on the standardised angles and descriptor while training",
+    )
+    p.add_argument(
+        "--descriptor-blocks",
+        default=",".join(map(str, d.descriptor_blocks)),
+        metavar="N,M",
+        help="standardise the descriptor with one std per block of these sizes ('' = per feature)",
+    )
+
+
+def train_config(args: argparse.Namespace, **overrides: Any) -> Any:
+    """The :class:`TrainConfig` of the parsed options (those a command lacks keep TrainConfig's default)."""
+    from pipelines.common.errors import HandoverStudioError
+    from pipelines.occlusion_pose.train import TrainConfig
+
+    kw: dict[str, Any] = {}
+    for name in (
+        "epochs",
+        "lr",
+        "batch_size",
+        "seed",
+        "weight_decay",
+        "dropout",
+        "batch_norm",
+        "input_noise",
+    ):
+        if getattr(args, name, None) is not None:
+            kw[name] = getattr(args, name)
+    blocks = getattr(args, "descriptor_blocks", None)
+    if blocks is not None:
+        try:
+            kw["descriptor_blocks"] = tuple(int(b) for b in str(blocks).split(",") if b.strip())
+        except ValueError as e:
+            raise HandoverStudioError(
+                f"--descriptor-blocks must be comma-separated sizes, got {blocks!r}"
+            ) from e
+    kw.update(overrides)
+    return TrainConfig(**kw)
+
+
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
         "train-pose",
@@ -63,18 +121,20 @@ def register(sub: Any) -> None:
         "--cache", default=None, metavar="DIR", help="feature cache folder (default ~/.cache/handover-studio)"
     )
     p.add_argument("--no-cache", action="store_true", help="do not read or write the feature cache")
+    add_train_args(p)
     add_pipeline_args(p, default_keypoints="topic")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     import time
+    from dataclasses import asdict
 
     from tqdm import tqdm
 
     from app.commands._pose_data import DEFAULT_CACHE, expand_recordings, extract_features
     from pipelines.occlusion_pose.model import parse_branches
-    from pipelines.occlusion_pose.train import TrainConfig, train_model
+    from pipelines.occlusion_pose.train import train_model
 
     branches = parse_branches(args.branches)
     paths = expand_recordings(args.train)
@@ -87,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
     usable = int(data.usable().sum())
     print(f"{len(data)} frames from {len(paths)} recordings, {int(data.filtered.sum())} filtered "
           f"(keypoints failed), {usable} used; features {t_feat:.1f} s")  # fmt: skip
-    tc = TrainConfig(epochs=args.epochs, lr=args.lr, batch_size=args.batch_size, seed=args.seed)
+    tc = train_config(args)
     t1 = time.perf_counter()
     with tqdm(total=args.epochs, desc=f"train {','.join(branches)}", unit="epoch") as bar:
 
@@ -99,7 +159,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     model.save(out, extra={"train_frames": usable, "epochs": args.epochs, "seed": args.seed,
-                           "final_mse": history[-1], "keypoints": config.keypoints})  # fmt: skip
+                           "final_mse": history[-1], "keypoints": config.keypoints,
+                           "train_config": asdict(tc)})  # fmt: skip
     print(f"trained in {time.perf_counter() - t1:.1f} s, final MSE {history[-1]:.4f} -> {out} "
           f"({out.stat().st_size / 1024:.0f} KiB)")  # fmt: skip
     return 0

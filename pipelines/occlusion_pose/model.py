@@ -68,23 +68,45 @@ class ModelSpec:
     hidden: int = 64
     mask_channels: tuple[int, ...] = (8, 16, 32)
     joint_names: tuple[str, ...] = field(default_factory=default_joint_names)
+    #: dropout after every hidden ReLU (branches and head); 0 adds no layers
+    dropout: float = 0.0
+    #: batch norm after every convolution of the mask CNN
+    batch_norm: bool = False
 
 
 class MaskCNN(nn.Module):
-    """A small CNN: stride-2 3x3 convolutions with ReLU, global average pooling -> ``channels[-1]``."""
+    """A small CNN: stride-2 3x3 convolutions (optionally batch-normed) with ReLU, global average pooling
+    -> ``channels[-1]``."""
 
-    def __init__(self, channels: tuple[int, ...]) -> None:
+    def __init__(self, channels: tuple[int, ...], *, batch_norm: bool = False) -> None:
         super().__init__()
         layers: list[nn.Module] = []
         c_in = 1
         for c in channels:
-            layers += [nn.Conv2d(c_in, c, 3, stride=2, padding=1), nn.ReLU(inplace=True)]
+            layers.append(nn.Conv2d(c_in, c, 3, stride=2, padding=1))
+            if batch_norm:
+                layers.append(nn.BatchNorm2d(c))
+            layers.append(nn.ReLU(inplace=True))
             c_in = c
         self.body = nn.Sequential(*layers)
         self.out_dim = c_in
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.body(x).mean(dim=(2, 3))
+
+
+def _mlp(sizes: list[int], dropout: float, *, last_relu: bool = True) -> nn.Sequential:
+    """Linear layers ``sizes[0] -> ... -> sizes[-1]``, ReLU (+ dropout when > 0) after each hidden one
+    (and after the last when ``last_relu``). Without dropout the layer indices are those of the original
+    ``Linear, ReLU, ...`` stacks, so checkpoints from before the option load unchanged."""
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2 or last_relu:
+            layers.append(nn.ReLU())
+            if dropout > 0:
+                layers.append(nn.Dropout(dropout))
+    return nn.Sequential(*layers)
 
 
 class PoseNet(nn.Module):
@@ -102,25 +124,20 @@ class PoseNet(nn.Module):
         self.angles_branch: nn.Module | None = None
         self.mask_branch: nn.Module | None = None
         self.descriptor_branch: nn.Module | None = None
+        p = spec.dropout
         if "angles" in spec.branches:
-            self.angles_branch = nn.Sequential(
-                nn.Linear(spec.n_angles, h // 2), nn.ReLU(), nn.Linear(h // 2, h // 2), nn.ReLU()
-            )
+            self.angles_branch = _mlp([spec.n_angles, h // 2, h // 2], p)
             width += h // 2
         if "mask" in spec.branches:
-            cnn = MaskCNN(spec.mask_channels)
-            self.mask_branch = nn.Sequential(cnn, nn.Linear(cnn.out_dim, h // 2), nn.ReLU())
+            cnn = MaskCNN(spec.mask_channels, batch_norm=spec.batch_norm)
+            self.mask_branch = nn.Sequential(cnn, *_mlp([cnn.out_dim, h // 2], p))
             width += h // 2
         if "descriptor" in spec.branches:
-            self.descriptor_branch = nn.Sequential(
-                nn.Linear(spec.descriptor_dim, h), nn.ReLU(), nn.Linear(h, h // 2), nn.ReLU()
-            )
+            self.descriptor_branch = _mlp([spec.descriptor_dim, h, h // 2], p)
             width += h // 2
         if width == 0:
             raise HandoverStudioError("PoseNet needs at least one branch")
-        self.head = nn.Sequential(
-            nn.Linear(width, h), nn.ReLU(), nn.Linear(h, h), nn.ReLU(), nn.Linear(h, spec.n_joints)
-        )
+        self.head = _mlp([width, h, h, spec.n_joints], p, last_relu=False)
 
     def forward(
         self, angles: torch.Tensor | None, mask: torch.Tensor | None, descriptor: torch.Tensor | None
@@ -150,11 +167,32 @@ class Normaliser:
     target_std: np.ndarray
 
     @classmethod
-    def fit(cls, angles: np.ndarray, descriptor: np.ndarray, target: np.ndarray) -> Normaliser:
+    def fit(
+        cls,
+        angles: np.ndarray,
+        descriptor: np.ndarray,
+        target: np.ndarray,
+        *,
+        descriptor_blocks: tuple[int, ...] = (),
+    ) -> Normaliser:
+        """Per-feature mean and std; with ``descriptor_blocks`` (sizes summing to the descriptor width)
+        the descriptor's std is shared within each block (the RMS of the block's per-feature stds), which
+        keeps the relative scale of the features inside a block."""
+
         def ms(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             return x.mean(axis=0).astype(np.float32), np.maximum(x.std(axis=0), 1e-3).astype(np.float32)
 
         (am, asd), (dm, dsd), (tm, tsd) = ms(angles), ms(descriptor), ms(target)
+        if descriptor_blocks:
+            if sum(descriptor_blocks) != descriptor.shape[1] or min(descriptor_blocks) < 1:
+                raise HandoverStudioError(
+                    f"descriptor_blocks {descriptor_blocks} must be positive sizes summing to the "
+                    f"descriptor width {descriptor.shape[1]}"
+                )
+            sd = descriptor.std(axis=0)
+            edges = np.cumsum((0, *descriptor_blocks))
+            for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+                dsd[lo:hi] = max(float(np.sqrt(np.mean(sd[lo:hi] ** 2))), 1e-3)
         return cls(am, asd, dm, dsd, tm, tsd)
 
     def to_dict(self) -> dict[str, list[float]]:

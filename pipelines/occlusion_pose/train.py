@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -115,7 +116,15 @@ def _tensors(
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """The paper's training settings (III-D) and the seed."""
+    """The paper's training settings (III-D), the seed, and regularisation the paper leaves open.
+
+    The regularisation options apply to whichever branches are enabled, so every ablation gets the same
+    treatment: ``weight_decay`` (Adam's L2 term), ``dropout`` (after every hidden ReLU), ``batch_norm``
+    (in the mask CNN), ``input_noise`` (Gaussian noise of this std added to the standardised angles and
+    descriptor while training) and ``descriptor_blocks`` (standardise the descriptor with one std per
+    block of these sizes, e.g. ``(32, 6)`` for the Fourier part and the pose vector, instead of one per
+    feature, which blows the near-constant high-frequency Fourier terms up to unit variance).
+    """
 
     epochs: int = 100
     lr: float = 1e-3
@@ -123,6 +132,11 @@ class TrainConfig:
     seed: int = 0
     hidden: int = 64
     mask_channels: tuple[int, ...] = (8, 16, 32)
+    weight_decay: float = 0.0
+    dropout: float = 0.0
+    batch_norm: bool = False
+    input_noise: float = 0.0
+    descriptor_blocks: tuple[int, ...] = ()
 
 
 def train_model(
@@ -151,12 +165,16 @@ def train_model(
             branches=br, n_angles=train.angles.shape[1], mask_size=train.masks.shape[1],
             descriptor_dim=train.descriptor.shape[1], n_joints=train.target.shape[1], hidden=config.hidden,
             mask_channels=tuple(config.mask_channels), joint_names=train.joint_names,
+            dropout=config.dropout, batch_norm=config.batch_norm,
         )  # fmt: skip
         net = PoseNet(spec)
-        norm = Normaliser.fit(train.angles, train.descriptor, train.target)
+        norm = Normaliser.fit(
+            train.angles, train.descriptor, train.target, descriptor_blocks=config.descriptor_blocks
+        )
         a, m, d, y = _tensors(train, norm)
         use_a, use_m, use_d = ("angles" in br), ("mask" in br), ("descriptor" in br)
-        opt = torch.optim.Adam(net.parameters(), lr=config.lr)
+        noise = float(config.input_noise)
+        opt = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
         loss_fn = nn.MSELoss()
         n = len(train)
         history: list[float] = []
@@ -166,7 +184,12 @@ def train_model(
             total = 0.0
             for s in range(0, n, config.batch_size):
                 idx = perm[s : s + config.batch_size]
-                pred = net(a[idx] if use_a else None, m[idx] if use_m else None, d[idx] if use_d else None)
+                ai = a[idx] if use_a else None
+                di = d[idx] if use_d else None
+                if noise > 0:
+                    ai = None if ai is None else ai + noise * torch.randn(ai.shape, generator=gen)
+                    di = None if di is None else di + noise * torch.randn(di.shape, generator=gen)
+                pred = net(ai, m[idx] if use_m else None, di)
                 loss = loss_fn(pred, y[idx])
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
@@ -197,3 +220,47 @@ def joint_errors_deg(pred: np.ndarray, gt: np.ndarray) -> dict[str, float]:
     if e.size == 0:
         return {"mae_deg": float("nan"), "rmse_deg": float("nan")}
     return {"mae_deg": float(np.mean(np.abs(e))), "rmse_deg": float(np.sqrt(np.mean(e**2)))}
+
+
+def participant_folds(participants: np.ndarray, n_folds: int) -> list[list[str]]:
+    """The distinct participants (sorted naturally) in ``n_folds`` contiguous groups of near-equal size."""
+    names = sorted({str(p) for p in participants}, key=lambda t: (len(t), t))
+    if not 2 <= n_folds <= len(names):
+        raise HandoverStudioError(f"need 2..{len(names)} folds for {len(names)} participants, got {n_folds}")
+    return [[str(n) for n in g] for g in np.array_split(np.array(names, dtype=object), n_folds)]
+
+
+def cross_validate(
+    data: FeatureSet,
+    branches: str | tuple[str, ...],
+    config: TrainConfig = TrainConfig(),
+    n_folds: int = 5,
+    *,
+    progress: Callable[[int, int, float], None] | None = None,
+) -> dict[str, Any]:
+    """Participant-grouped k-fold cross-validation of one model configuration on ``data``.
+
+    Each fold holds out a group of participants (:func:`participant_folds`), trains on the rest with
+    ``config`` and predicts the held-out usable frames. Returns ``mae_deg`` / ``rmse_deg`` pooled over all
+    held-out frames, ``fold_mae_deg`` per fold, ``folds`` (the held-out participants) and
+    ``final_mse`` (training loss of each fold). ``progress(fold, epoch, loss)`` is called every epoch.
+    Meant for choosing options on the training participants only, never on the test ones.
+    """
+    if "participant" not in data.attrs:
+        raise HandoverStudioError("cross-validation needs the participant attribute of every frame")
+    part = data.attrs["participant"]
+    folds = participant_folds(part, n_folds)
+    usable = data.usable()
+    preds, gts, fold_mae, final_mse = [], [], [], []
+    for f, held in enumerate(folds):
+        is_held = np.isin(part, held)
+        step = None if progress is None else (lambda e, loss, f=f: progress(f, e, loss))
+        model, hist = train_model(data.subset(~is_held), branches, config, progress=step)
+        val = data.subset(is_held & usable)
+        pred = predict(model, val)
+        preds.append(pred)
+        gts.append(val.target)
+        fold_mae.append(joint_errors_deg(pred, val.target)["mae_deg"])
+        final_mse.append(hist[-1])
+    pooled = joint_errors_deg(np.concatenate(preds), np.concatenate(gts))
+    return {**pooled, "fold_mae_deg": fold_mae, "folds": folds, "final_mse": final_mse}
