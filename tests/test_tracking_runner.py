@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -135,3 +137,46 @@ def test_end_to_end_on_a_generated_recording(tmp_path) -> None:  # type: ignore[
     src.close()
     m = tracking_metrics(boxes, gt[0], gt[1])
     assert m["iou_mean"] > 0.6, m
+
+
+def _jump_sequence(n: int = 30, jump_at: int = 12) -> tuple[list[Frame], np.ndarray]:
+    """A textured square on a static textured background that jumps 45 px sideways at ``jump_at``
+    (an object thrown across the view by a swing): flow and depth see only the background there."""
+    rng = np.random.default_rng(5)
+    bg = cv2.GaussianBlur((rng.random((240, 320, 3)) * 255).astype(np.uint8), (0, 0), 2)
+    obj = (rng.random((36, 36, 3)) * 255).astype(np.uint8)
+    obj[::6] = 255
+    frames, gt = [], []
+    for i in range(n):
+        x, y = (100 + i, 100) if i < jump_at else (145 + i, 100)
+        img = bg.copy()
+        img[y : y + 36, x : x + 36] = obj
+        frames.append(Frame(index=i, t_ns=i * 33_333_333, color=img))
+        gt.append((x, y, 36, 36))
+    return frames, np.array(gt, float)
+
+
+def test_a_confident_disagreeing_siamese_result_reanchors_the_filter(models_dir: Path) -> None:
+    frames, gt = _jump_sequence()
+    ious = {}
+    for after in (0, 1):
+        cfg = _cfg(matcher="nanotrack-thor", ablation="siamese_flow", reanchor_after=after)
+        tr = FastTracker(cfg, models_dir=models_dir)
+        tr.reset(tuple(gt[0]))
+        res = [tr.step(f) for f in frames]
+        ious[after] = [float(iou(r.box_xywh, g)) for r, g in zip(res, gt, strict=True)]
+        if after:
+            assert any(r.init_source == "siamese" for r in res[12:])
+        tr.close()
+    assert np.mean(ious[1][-8:]) > 0.7, ious[1]
+    assert np.mean(ious[1][-8:]) > np.mean(ious[0][-8:]) + 0.3, ious
+
+
+def test_depth_segments_of_another_shape_are_not_plausible() -> None:
+    from pipelines.fast_tracking.runner import _plausible
+
+    prior = np.array([100.0, 100, 40, 40])
+    tall = np.array([100.0, 90, 34, 60])  # the object merged with the forearm above it
+    assert _plausible(tall, prior)  # area and overlap alone let it through
+    assert not _plausible(tall, prior, max_aspect_ratio=1.3)
+    assert _plausible(np.array([102.0, 101, 42, 38]), prior, max_aspect_ratio=1.3)

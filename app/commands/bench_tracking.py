@@ -72,7 +72,11 @@ def register(sub: Any) -> None:
     p.add_argument("--seconds", type=float, default=4.0, help="length of each generated recording")
     p.add_argument("--cache", default="recordings/bench_tracking", help="where generated recordings are kept")
     p.add_argument("--extra", action="append", default=[], help="a further labelled recording (repeatable)")
-    p.add_argument("--matcher", default="nanotrack", help="our Siamese matcher: nanotrack or ncc")
+    p.add_argument(
+        "--matcher",
+        default="nanotrack-thor",
+        help="our Siamese matcher: nanotrack-thor (default), nanotrack (cv2.TrackerNano) or ncc",
+    )
     p.add_argument(
         "--siamese-period",
         type=int,

@@ -51,7 +51,11 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--models-dir", default=None, help="model weights folder (default: $HANDOVER_STUDIO_MODELS)"
     )
-    p.add_argument("--matcher", default="nanotrack", help="Siamese matcher: nanotrack (ONNX weights) or ncc")
+    p.add_argument(
+        "--matcher",
+        default="nanotrack-thor",
+        help="Siamese matcher: nanotrack-thor (NanoTrack v2 ONNX, shared search), nanotrack (cv2.TrackerNano) or ncc",
+    )
     p.add_argument(
         "--ablation", default="full", choices=ABLATION_CHOICES, help="tracker variant (paper Table 2)"
     )

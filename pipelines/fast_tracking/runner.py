@@ -56,8 +56,12 @@ SOURCES: tuple[str, ...] = ("detector", "skeleton", "flow", "depth", "siamese")
 class TrackerConfig:
     """Settings of the fast tracker (defaults: the full method, NanoTrack, a real worker thread)."""
 
-    matcher: str = "nanotrack"
-    """Siamese matcher backend: ``nanotrack`` (ONNX weights) or ``ncc`` (weight-free)."""
+    matcher: str = "nanotrack-thor"
+    """Siamese matcher backend (``MATCHERS``): ``nanotrack-thor`` (NanoTrack v2 networks run directly,
+    templates share one search around the filter's box), ``nanotrack`` (``cv2.TrackerNano``, a tracker
+    per template) or ``ncc`` (weight-free)."""
+    matcher_options: tuple[tuple[str, Any], ...] = ()
+    """Keyword arguments of the matcher backend, as (name, value) pairs (e.g. ``(("size_lr", 1.0),)``)."""
     ablation: str = "full"
     """One of ABLATIONS."""
     alpha: float = 0.7
@@ -73,13 +77,23 @@ class TrackerConfig:
     stm_update_every: int = 2
     thor_iou_threshold: float = 0.5
     thor_update_score: float = 0.95
-    """A Siamese box becomes a template only above this score. cv2.TrackerNano needs a tracker per
-    template, each keeping its own search state; on the generated approaches updating templates at
-    NanoTrack's usual 0.85-0.93 scores cost up to 30 IoU points (drift), so by default only near-perfect
-    matches are kept."""
+    """A Siamese box becomes a template only above this score. With ``nanotrack`` (cv2.TrackerNano: a
+    tracker per template, each keeping its own search state) updating templates at NanoTrack's usual
+    0.85-0.93 scores cost up to 30 IoU points (drift) on the generated approaches; with
+    ``nanotrack-thor`` 0.85 and 0.95 give the same boxes there (its scores are near 1 when it matches)."""
     siamese_min_score: float = 0.3
     detector: str | None = "yolox"
     keypoints: str | None = "mediapipe"
+    reanchor_after: int = 1
+    """Consecutive confident Siamese results (``reanchor_score``) that disagree with the filter's box of
+    their frame (IoU below ``reanchor_iou``) after which the filter restarts on the Siamese box: flow and
+    depth follow whatever the filter box covers, so once a fast swing has thrown all three off only the
+    Siamese search (wide, template-based) finds the object again. 0 = never."""
+    reanchor_score: float = 0.9
+    reanchor_iou: float = 0.2
+    depth_max_aspect_change: float = 1.3
+    """A depth segment whose aspect ratio differs from the predicted box's by more than this factor is
+    the object merged with the hand or the arm, and is not used."""
     reinit_after_failures: int = 4
     """Consecutive failed Siamese results before the detector is re-triggered."""
     flow_features: int = 40
@@ -141,12 +155,24 @@ def _camera_for(frame: Frame, width: int, height: int, hfov_deg: float) -> Camer
 
 
 def _plausible(
-    box: np.ndarray, prior: np.ndarray, *, max_area_ratio: float = 2.0, min_iou: float = 0.2
+    box: np.ndarray,
+    prior: np.ndarray,
+    *,
+    max_area_ratio: float = 2.0,
+    min_iou: float = 0.2,
+    max_aspect_ratio: float = float("inf"),
 ) -> bool:
     """A measured box is the object only if its area is within ``max_area_ratio`` of the filter's
-    prediction and it overlaps it."""
+    prediction, its aspect (w/h) within ``max_aspect_ratio`` of the prediction's, and it overlaps it."""
     ratio = float(box[2] * box[3]) / max(float(prior[2] * prior[3]), 1.0)
-    return 1 / max_area_ratio <= ratio <= max_area_ratio and iou_pair(box, prior) >= min_iou
+    aspect = (float(box[2]) / max(float(box[3]), 1e-6)) / max(
+        float(prior[2]) / max(float(prior[3]), 1e-6), 1e-6
+    )
+    return (
+        1 / max_area_ratio <= ratio <= max_area_ratio
+        and 1 / max_aspect_ratio <= aspect <= max_aspect_ratio
+        and iou_pair(box, prior) >= min_iou
+    )
 
 
 def _clip_box(box: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -164,7 +190,7 @@ class FastTracker:
         self.config = config
         self.models_dir = models_dir
         self._lock = threading.Lock()
-        matcher = MATCHERS.create(config.matcher, models_dir=models_dir)
+        matcher = MATCHERS.create(config.matcher, models_dir=models_dir, **dict(config.matcher_options))
         memory = ThorMemory(
             matcher,
             stm_size=config.stm_size,
@@ -188,6 +214,7 @@ class FastTracker:
         self.pf = CuboidParticleFilter()
         self.state_machine = ApproachStateMachine()
         self._failures = 0
+        self._disagree = 0
         self._last_t_ns: int | None = None
         self._step = 0
 
@@ -231,6 +258,13 @@ class FastTracker:
         self.worker.reset(rgb, res.box_xywh, self._step)
         self._failures = 0
         return res
+
+    def _reanchor(self, kf: AdaptiveBoxKalman, gray: np.ndarray, box_xywh: np.ndarray, k: int) -> None:
+        """Move the filter (at rest) and the flow and depth stages onto ``box_xywh``."""
+        kf.x[[0, 1, 4, 5]] = xywh_to_cxcywh(box_xywh)
+        kf.x[2:4] = 0.0
+        self.flow.reset(gray, box_xywh)
+        self.depth.reset(box_xywh)
 
     def step(self, frame: Frame) -> TrackResult:
         with self._lock:
@@ -287,7 +321,23 @@ class FastTracker:
             siamese_score = sres.score
             siamese_delay = k - sres.step
             lat["siamese_worker"] = sres.compute_ms
-            if sres.box_xywh is not None and sres.score >= cfg.siamese_min_score:
+            if (
+                cfg.reanchor_after > 0
+                and sres.box_xywh is not None
+                and sres.hint_xywh is not None
+                and sres.score >= cfg.reanchor_score
+                and iou_pair(sres.box_xywh, sres.hint_xywh) < cfg.reanchor_iou
+            ):
+                self._disagree += 1
+            else:
+                self._disagree = 0
+            if self._disagree >= cfg.reanchor_after > 0 and sres.box_xywh is not None:
+                self._disagree = 0
+                self._reanchor(kf, gray, sres.box_xywh, k)
+                prior = _clip_box(kf.predicted_box_xywh(dt), W, H)
+                side = float(np.sqrt(max(prior[2] * prior[3], 1.0)))
+                init_source = "siamese"
+            elif sres.box_xywh is not None and sres.score >= cfg.siamese_min_score:
                 self._failures = 0
                 sources["siamese"] = sres.box_xywh
                 R = box_R(sres.box_xywh, *cfg.siamese_std)
@@ -308,7 +358,9 @@ class FastTracker:
                 depth = cv2.resize(depth, (W, H), interpolation=cv2.INTER_NEAREST)
             cam = _camera_for(frame, W, H, cfg.default_hfov_deg)
             seg = self.depth.step(depth, cam, prior, dt)
-            if seg is not None and not _plausible(seg.box_xywh, prior):
+            if seg is not None and not _plausible(
+                seg.box_xywh, prior, max_aspect_ratio=cfg.depth_max_aspect_change
+            ):
                 seg = None  # a segment of another size or place is the hand, the arm or the body
                 self.depth.box_xywh = prior.copy()
             if seg is not None:
@@ -382,10 +434,7 @@ class FastTracker:
                 self._failures = 0
                 sources[res.source] = res.box_xywh
                 init_source = res.source
-                kf.x[[0, 1, 4, 5]] = xywh_to_cxcywh(res.box_xywh)
-                kf.x[2:4] = 0.0
-                self.flow.reset(gray, res.box_xywh)
-                self.depth.reset(res.box_xywh)
+                self._reanchor(kf, gray, res.box_xywh, k)
                 self.worker.reset(rgb, res.box_xywh, k)
                 box = res.box_xywh.copy()
 

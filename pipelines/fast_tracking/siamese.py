@@ -68,9 +68,13 @@ class Template:
 
 
 class Matcher(Protocol):
-    """``init`` makes a template handle; ``match`` finds it in ``rgb`` near ``hint_xywh``: (box | None, score)."""
+    """``init`` makes a template handle; ``match`` finds it in ``rgb`` near ``hint_xywh``: (box | None, score).
+
+    ``stateful``: a handle carries its own search state (cv2.TrackerNano), so one handle cannot sit in
+    both memories and the hint is ignored."""
 
     name: str
+    stateful: bool
 
     def init(self, rgb: np.ndarray, box_xywh: np.ndarray) -> Any: ...
 
@@ -86,6 +90,7 @@ class NCCMatcher:
     """Weight-free colour template matcher (``cv2.matchTemplate``, TM_CCOEFF_NORMED) at five scales."""
 
     name = "ncc"
+    stateful = False
 
     def __init__(
         self,
@@ -140,6 +145,7 @@ class NanoTrackMatcher:
     """``cv2.TrackerNano`` (NanoTrack v2): each template is its own tracker, initialised on its frame."""
 
     name = "nanotrack"
+    stateful = True  # a handle is a live tracker with its own search state
 
     def __init__(
         self,
@@ -188,6 +194,16 @@ def _make_nanotrack(**kwargs: Any) -> Matcher:
     return NanoTrackMatcher(**kwargs)
 
 
+@MATCHERS.register(
+    "nanotrack-thor",
+    help="NanoTrack v2 networks run directly: feature templates, one shared search around the filter's box",
+)
+def _make_nanotrack_thor(**kwargs: Any) -> Matcher:
+    from pipelines.fast_tracking.nanotrack import SharedSearchNanoTrack
+
+    return SharedSearchNanoTrack(**kwargs)
+
+
 def gram_diversity(features: list[np.ndarray]) -> float:
     """THOR's diversity gamma of a buffer: 1 minus the mean pairwise similarity (0 = all alike)."""
     n = len(features)
@@ -214,6 +230,7 @@ class SiameseResult:
     score: float
     memory: str
     compute_ms: float
+    hint_xywh: np.ndarray | None = None  # the caller's box for frame ``step`` (the search centre)
 
 
 class ThorMemory:
@@ -255,7 +272,7 @@ class ThorMemory:
         base = self._template(rgb, box_xywh, step)
         self.ltm = [base]
         self.stm.clear()
-        self.stm.append(self._template(rgb, box_xywh, step) if self.matcher.name == "nanotrack" else base)
+        self.stm.append(self._template(rgb, box_xywh, step) if self.matcher.stateful else base)
         self.calls = 0
         self.last_box = np.asarray(box_xywh, float).copy()
 
@@ -289,7 +306,7 @@ class ThorMemory:
         t = self._template(rgb, box_xywh, step)
         self.stm.append(t)
         if len(self.stm) >= 2 and gram_diversity([m.feature for m in self.stm]) < self.stm_consistent_gamma:
-            if self.matcher.name == "nanotrack":  # its handle is a live tracker: the LTM gets its own
+            if self.matcher.stateful:  # its handle is a live tracker: the LTM gets its own
                 t = self._template(rgb, box_xywh, step)
             self.consider_for_ltm(t)
 
@@ -358,7 +375,14 @@ class SiameseWorker:
     def _run(self, step: int, rgb: np.ndarray, hint: np.ndarray | None) -> SiameseResult:
         t0 = time.perf_counter()
         box, score, which = self.memory.track(rgb, hint, step)
-        return SiameseResult(step, box, score, which, (time.perf_counter() - t0) * 1e3)
+        return SiameseResult(
+            step,
+            box,
+            score,
+            which,
+            (time.perf_counter() - t0) * 1e3,
+            None if hint is None else np.asarray(hint),
+        )
 
     def busy(self) -> bool:
         with self._lock:
