@@ -68,7 +68,11 @@ def register(sub: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated scenarios")
-    p.add_argument("--seeds", default="0,1", help="comma-separated generator seeds per scenario")
+    p.add_argument(
+        "--seeds",
+        default="0,1,2,3,4,5",
+        help="comma-separated generator seeds per scenario (constants were chosen looking at 0-5; 6,7 held out)",
+    )
     p.add_argument("--seconds", type=float, default=4.0, help="length of each generated recording")
     p.add_argument("--cache", default="recordings/bench_tracking", help="where generated recordings are kept")
     p.add_argument("--extra", action="append", default=[], help="a further labelled recording (repeatable)")
@@ -352,7 +356,7 @@ def run(args: argparse.Namespace) -> int:
             runs.append({"recording": seq.name, "scenario": seq.scenario, "method": m, "metrics": met,
                          "latency_ms_median": float(np.median(ms)) if ms else float("nan")})  # fmt: skip
             print(
-                f"  {m:<30} IoU {met['iou_mean']:.3f} min {met['iou_min']:.3f} P {met['precision']:.3f} "
+                f"  {m:<30} IoU {met['iou_mean']:.3f} worst frame {met['iou_min']:.3f} P {met['precision']:.3f} "
                 f"nCLE {met['ncle']:.3f} lost {int(met['n_lost'])}  {np.median(ms) if ms else float('nan'):.1f} ms/frame "
                 f"({time.perf_counter() - t0:.0f} s)",
                 flush=True,
