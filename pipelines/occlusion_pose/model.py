@@ -187,7 +187,7 @@ class Normaliser:
             if sum(descriptor_blocks) != descriptor.shape[1] or min(descriptor_blocks) < 1:
                 raise HandoverStudioError(
                     f"descriptor_blocks {descriptor_blocks} must be positive sizes summing to the "
-                    f"descriptor width {descriptor.shape[1]}"
+                    f"descriptor width {descriptor.shape[1]} (train-pose / bench-pose --descriptor-blocks)"
                 )
             sd = descriptor.std(axis=0)
             edges = np.cumsum((0, *descriptor_blocks))

@@ -122,8 +122,12 @@ class TrainConfig:
     treatment: ``weight_decay`` (Adam's L2 term), ``dropout`` (after every hidden ReLU), ``batch_norm``
     (in the mask CNN), ``input_noise`` (Gaussian noise of this std added to the standardised angles and
     descriptor while training) and ``descriptor_blocks`` (standardise the descriptor with one std per
-    block of these sizes, e.g. ``(32, 6)`` for the Fourier part and the pose vector, instead of one per
-    feature, which blows the near-constant high-frequency Fourier terms up to unit variance).
+    block of these sizes instead of one per feature, which blows the near-constant high-frequency
+    Fourier terms up to unit variance; ``()`` = per feature).
+
+    Defaults: dropout 0.1 and blocks ``(32, 6)`` (the Fourier part of ``PoseConfig``'s default 8
+    coefficients, and the 6-keypoint pose vector), chosen by 5-fold participant-grouped cross-validation
+    over the 10 training participants of the grid (README, occlusion-pose section).
     """
 
     epochs: int = 100
@@ -133,10 +137,10 @@ class TrainConfig:
     hidden: int = 64
     mask_channels: tuple[int, ...] = (8, 16, 32)
     weight_decay: float = 0.0
-    dropout: float = 0.0
+    dropout: float = 0.1
     batch_norm: bool = False
     input_noise: float = 0.0
-    descriptor_blocks: tuple[int, ...] = ()
+    descriptor_blocks: tuple[int, ...] = (32, 6)
 
 
 def train_model(
