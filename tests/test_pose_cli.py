@@ -71,3 +71,24 @@ def test_cli_errors_name_the_problem(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert "nope: no such recording" in capsys.readouterr().err
     assert main(["train-pose", "--train", str(tmp_path), "--out", "m.pt", "--branches", "angles,x"]) == 2
     assert "subset of angles,mask,descriptor" in capsys.readouterr().err
+
+
+def test_pose_on_the_real_clip_as_a_video_file(
+    shared_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    clip = shared_dir / "data" / "corsmal" / "handover_c1.mp4"
+    if not clip.is_file():
+        pytest.skip(f"{clip} not found")
+    out = tmp_path / "out"
+    assert main(["pose", str(clip), "--out", str(out), "--every", "25"]) == 0  # frames 0, 25, 50, 75
+    with (out / "stages.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["frame"]) for r in rows] == [0, 25, 50, 75]
+    assert all(int(r["keypoints_found"]) >= 6 and r["mask_found"] == "1" for r in rows), rows
+    with (out / "predictions.csv").open() as f:
+        assert len(list(csv.DictReader(f))) == 4
+    assert not (out / "metrics.json").exists() or "mae_deg" not in json.loads(
+        (out / "metrics.json").read_text()
+    )
+    assert main(["pose", str(tmp_path / "missing.mp4"), "--out", str(out)]) == 2
+    assert "missing.mp4: video file not found" in capsys.readouterr().err

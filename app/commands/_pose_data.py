@@ -112,14 +112,14 @@ def features_of(results: list[PoseResult], gts: list[np.ndarray], attrs: list[di
 def run_recording(
     path: Path, pipeline: PosePipeline, *, every: int = 1, on_result: Any = None
 ) -> tuple[list[PoseResult], list[np.ndarray], list[dict[str, str]]]:
-    """Step ``pipeline`` through every ``every``-th frame of ``path``."""
-    from app.recording.reader import Recording
+    """Step ``pipeline`` through every ``every``-th frame of ``path`` (an MCAP recording or a video file)."""
+    from app.recording.sources import open_source
 
     joint_names = pipeline.model.joint_names if pipeline.model is not None else default_joint_names()
     results: list[PoseResult] = []
     gts: list[np.ndarray] = []
     attrs: list[dict[str, str]] = []
-    with Recording.open(path) as rec:
+    with open_source(path) as rec:
         if len(rec) == 0:
             raise HandoverStudioError(f"{path}: recording has no colour frames")
         for i in range(0, len(rec), every):

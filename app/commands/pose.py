@@ -29,7 +29,7 @@ def register(sub: Any) -> None:
         "frame; write DIR/predictions.csv, DIR/stages.csv and, when the recording has joint ground truth, "
         "DIR/metrics.json (mae_deg, rmse_deg, rt_s_median, filtered_frames).",
     )
-    p.add_argument("recording", help="an .mcap file")
+    p.add_argument("recording", help="an .mcap recording, or a video file (colour only: mediapipe keypoints)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--model", default=None, metavar="MODEL.pt", help="default: the project's trained model")
     p.add_argument("--every", type=int, default=1, help="process every N-th frame")
@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from app.commands._pose_data import run_recording
-    from app.recording.reader import Recording
+    from app.recording.sources import open_source
     from pipelines.occlusion_pose.runner import PosePipeline
 
     config = pipeline_config(args)
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         from pipelines.common.errors import HandoverStudioError
 
         raise HandoverStudioError("no pose model: pass --model MODEL.pt (train one with train-pose)")
-    with Recording.open(args.recording) as rec:
+    with open_source(Path(args.recording)) as rec:
         n = len(rec)
     with tqdm(total=(n + args.every - 1) // args.every, desc="pose", unit="frame") as bar:
         results, gts, _ = run_recording(

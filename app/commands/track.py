@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from app.recording.sources import VIDEO_SUFFIXES, VideoSource, open_source  # noqa: F401 (re-exported)
+
 log = logging.getLogger(__name__)
 
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
 LATENCY_COLUMNS = ("init", "flow", "depth", "kalman", "grasp", "fused", "siamese_worker")
 
 
@@ -86,49 +87,6 @@ def parse_box(text: str) -> tuple[float, float, float, float]:
     if len(vals) != 4 or vals[2] <= 0 or vals[3] <= 0:
         raise HandoverStudioError(f"--init-box must be x,y,w,h with w, h > 0, got {text!r}")
     return (vals[0], vals[1], vals[2], vals[3])
-
-
-class VideoSource:
-    """A video file as a sequence of colour-only frames (30 fps timeline when the file says nothing)."""
-
-    def __init__(self, path: Path) -> None:
-        import cv2
-
-        from pipelines.common.errors import HandoverStudioError
-
-        cap = cv2.VideoCapture(str(path))
-        if not cap.isOpened():
-            raise HandoverStudioError(f"{path}: cannot open the video")
-        self.path = path
-        self.fps = float(cap.get(cv2.CAP_PROP_FPS) or 30.0) or 30.0
-        self._frames: list[np.ndarray] = []
-        while True:
-            ok, bgr = cap.read()
-            if not ok:
-                break
-            self._frames.append(np.ascontiguousarray(bgr[..., ::-1]))
-        cap.release()
-        if not self._frames:
-            raise HandoverStudioError(f"{path}: no frames could be decoded")
-
-    def __len__(self) -> int:
-        return len(self._frames)
-
-    def frame(self, i: int) -> Any:
-        from pipelines.common.types import Frame
-
-        return Frame(index=i, t_ns=int(round(i * 1e9 / self.fps)), color=self._frames[i])
-
-    def close(self) -> None:
-        self._frames = []
-
-
-def open_source(path: Path, roles: dict[str, str] | None = None) -> Any:
-    if path.suffix.lower() in VIDEO_SUFFIXES:
-        return VideoSource(path)
-    from app.recording.reader import Recording
-
-    return Recording.open(path, roles=roles or None)
 
 
 def load_ground_truth(
