@@ -61,8 +61,9 @@ def test_training_options_reach_train_config() -> None:
     parser = build_parser()
     args = parser.parse_args(["bench-pose", "--epochs", "7", "--dropout", "0.2", "--weight-decay", "1e-4",
                               "--input-noise", "0.1", "--batch-norm", "--descriptor-blocks", "32,6",
-                              "--cv-folds", "5"])  # fmt: skip
+                              "--cv-folds", "5", "--hidden", "32"])  # fmt: skip
     tc = train_config(args)
+    assert tc.hidden == 32
     assert (tc.epochs, tc.dropout, tc.weight_decay, tc.input_noise, tc.batch_norm) == (
         7,
         0.2,

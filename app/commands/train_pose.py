@@ -47,6 +47,7 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
     from pipelines.occlusion_pose.train import TrainConfig
 
     d = TrainConfig()
+    p.add_argument("--hidden", type=int, default=d.hidden, help="width of the branch MLPs and the dense head")
     p.add_argument("--weight-decay", type=float, default=d.weight_decay, help="Adam weight decay")
     p.add_argument("--dropout", type=float, default=d.dropout, help="dropout after every hidden ReLU")
     p.add_argument(
@@ -80,6 +81,7 @@ def train_config(args: argparse.Namespace, **overrides: Any) -> Any:
         "lr",
         "batch_size",
         "seed",
+        "hidden",
         "weight_decay",
         "dropout",
         "batch_norm",

@@ -126,15 +126,16 @@ class TrainConfig:
     Fourier terms up to unit variance; ``()`` = per feature).
 
     Defaults: dropout 0.1 and blocks ``(32, 6)`` (the Fourier part of ``PoseConfig``'s default 8
-    coefficients, and the 6-keypoint pose vector), chosen by 5-fold participant-grouped cross-validation
-    over the 10 training participants of the grid (README, occlusion-pose section).
+    coefficients, and the 6-keypoint pose vector), then width 128 (``hidden``; was 64), each chosen by
+    5-fold participant-grouped cross-validation over the 10 training participants of the grid (README,
+    occlusion-pose section).
     """
 
     epochs: int = 100
     lr: float = 1e-3
     batch_size: int = 16
     seed: int = 0
-    hidden: int = 64
+    hidden: int = 128
     mask_channels: tuple[int, ...] = (8, 16, 32)
     weight_decay: float = 0.0
     dropout: float = 0.1
