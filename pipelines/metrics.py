@@ -23,6 +23,7 @@ skipped.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -89,6 +90,50 @@ def scenario_min_iou(run_iou_means: Sequence[float] | np.ndarray) -> float:
     v = np.asarray(run_iou_means, float)
     v = v[np.isfinite(v)]
     return float(v.min()) if v.size else float("nan")
+
+
+@dataclass(frozen=True)
+class PairedDifference:
+    """``b - a`` over paired runs: mean, a bootstrap confidence interval of the mean, and wins of b."""
+
+    mean: float
+    lo: float
+    hi: float
+    wins: int
+    n: int
+
+    @property
+    def resolved(self) -> bool:
+        """The interval excludes zero: the runs tell the two apart."""
+        return self.n > 1 and (self.lo > 0 or self.hi < 0)
+
+
+def paired_difference(
+    a: Sequence[float] | np.ndarray,
+    b: Sequence[float] | np.ndarray,
+    *,
+    confidence: float = 0.95,
+    n_boot: int = 4000,
+    seed: int = 0,
+) -> PairedDifference:
+    """How much ``b`` beats ``a`` on the same runs (e.g. two trackers' mean IoU per recording).
+
+    Percentile bootstrap over runs of the mean paired difference (pairs with a NaN are dropped);
+    deterministic for a given ``seed``. With one pair the interval is that difference.
+    """
+    d = np.asarray(b, float) - np.asarray(a, float)
+    d = d[np.isfinite(d)]
+    if d.size == 0:
+        nan = float("nan")
+        return PairedDifference(nan, nan, nan, 0, 0)
+    wins = int((d > 0).sum())
+    if d.size == 1:
+        return PairedDifference(float(d[0]), float(d[0]), float(d[0]), wins, 1)
+    rng = np.random.default_rng(seed)
+    means = d[rng.integers(0, d.size, size=(n_boot, d.size))].mean(axis=1)
+    tail = 100 * (1 - confidence) / 2
+    lo, hi = np.percentile(means, [tail, 100 - tail])
+    return PairedDifference(float(d.mean()), float(lo), float(hi), wins, int(d.size))
 
 
 def tracking_metrics(

@@ -76,3 +76,20 @@ def test_joint_errors_deg() -> None:
     e = joint_errors_deg(pred, gt)
     assert e["mae_deg"] == pytest.approx((10 + 2 + 0 + 4) / 4)
     assert e["rmse_deg"] == pytest.approx(math.sqrt((100 + 4 + 0 + 16) / 4))
+
+
+def test_paired_difference_on_hand_computed_runs() -> None:
+    from pipelines.metrics import paired_difference
+
+    # b beats a by 2, 4 and 6 points: mean 4, every run won; the bootstrap means lie in [2, 6]
+    d = paired_difference([50.0, 60.0, 70.0], [52.0, 64.0, 76.0])
+    assert d.mean == pytest.approx(4.0) and d.wins == 3 and d.n == 3
+    assert 2.0 <= d.lo <= d.mean <= d.hi <= 6.0 and d.resolved
+    # the same spread around zero is not resolved; NaN pairs are dropped
+    d = paired_difference([50.0, 60.0, 70.0, 1.0], [48.0, 61.0, 71.0, float("nan")])
+    assert d.n == 3 and d.wins == 2 and d.mean == pytest.approx(0.0)
+    assert d.lo < 0 < d.hi and not d.resolved
+    # deterministic for a seed; one pair is its own interval
+    assert paired_difference([1.0, 2.0], [2.0, 2.5]) == paired_difference([1.0, 2.0], [2.0, 2.5])
+    one = paired_difference([1.0], [3.0])
+    assert (one.mean, one.lo, one.hi, one.n, one.resolved) == (2.0, 2.0, 2.0, 1, False)

@@ -110,8 +110,10 @@ def test_tracker_stays_on_the_cup_in_the_real_clip(
 
 def test_bench_tracking_on_synthetic_scenes(capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(["bench-tracking", "--synthetic", "--scenarios", "fast", "--seeds", "0", "--seconds", "1",
-               "--matcher", "ncc", "--methods", "full,siamese only,csrt,kcf"])  # fmt: skip
+               "--matcher", "ncc", "--methods", "full,siamese only,+flow,csrt,kcf"])  # fmt: skip
     assert rc == 0
     text = capsys.readouterr().out
     assert "Table 1" in text and "Table 2" in text and "THOR-fod (ours, full)" in text and "CSRT" in text
     assert "ours / CSRT" in text
+    # the ablation step of the two ours-methods run, as a paired difference with its interval
+    assert "Ablation steps, paired" in text and "THOR-f -> THOR-fo" in text and "THOR-fo -> THOR-fod" in text

@@ -71,7 +71,7 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--seeds",
         default="0,1,2,3,4,5",
-        help="comma-separated generator seeds per scenario (constants were chosen looking at 0-5; 6,7 held out)",
+        help="comma-separated generator seeds per scenario (constants were chosen looking at 0-5; 6-11 held out)",
     )
     p.add_argument("--seconds", type=float, default=4.0, help="length of each generated recording")
     p.add_argument("--cache", default="recordings/bench_tracking", help="where generated recordings are kept")
@@ -282,6 +282,58 @@ def print_tables(runs: list[dict[str, Any]], scenarios: list[str], methods: list
                 print(f"{lt} |{rt}")
 
 
+STEPS = (  # (scenario-independent) ablation steps of Table 2, each expected to raise IoU
+    ("THOR-f (siamese only)", "THOR-fo (+flow)"),
+    ("THOR-fo (+flow)", "THOR-fod (ours, full)"),
+    ("simple KF", "compensated (no adaptation)"),
+    ("compensated (no adaptation)", "THOR-fod (ours, full)"),
+)
+
+
+def step_difference(runs: list[dict[str, Any]], scenario: str, a: str, b: str) -> Any:
+    """``pipelines.metrics.PairedDifference`` of ``b - a`` in IoU points over the recordings both ran."""
+    from pipelines.metrics import paired_difference
+
+    def per_run(m: str) -> dict[str, float]:
+        return {
+            r["recording"]: 100 * r["metrics"]["iou_mean"]
+            for r in runs
+            if r["scenario"] == scenario and r["method"] == m
+        }
+
+    ra, rb = per_run(a), per_run(b)
+    common = [k for k in ra if k in rb]
+    return paired_difference([ra[k] for k in common], [rb[k] for k in common])
+
+
+def _short(m: str) -> str:
+    return m.split(" (")[0] if m.startswith("THOR") else m.split(" (")[0].replace(" KF", "")
+
+
+def format_difference(d: Any) -> str:
+    return f"{d.mean:+.1f} [{d.lo:+.1f}, {d.hi:+.1f}] points, {d.wins}/{d.n} runs"
+
+
+def print_steps(runs: list[dict[str, Any]], scenarios: list[str], methods: list[str]) -> None:
+    """Each ablation step as a paired difference with its bootstrap interval: whether the runs resolve it."""
+    print(
+        "\nAblation steps, paired over recordings (b - a in mean IoU points, 95 % bootstrap CI, runs b won):"
+    )
+    for sc in scenarios:
+        for a, b in STEPS:
+            if a in methods and b in methods:
+                d = step_difference(runs, sc, a, b)
+                verdict = "resolved" if d.resolved else "within run-to-run noise"
+                print(f"  {sc:<12} {_short(a):>10} -> {_short(b):<12} {format_difference(d)}  ({verdict})")
+
+
+def _worst_run(runs: list[dict[str, Any]], scenario: str, method: str) -> str:
+    """The recording whose mean IoU is the method's min IoU in the scenario."""
+    rs = [r for r in runs if r["scenario"] == scenario and r["method"] == method]
+    rs = [r for r in rs if not math.isnan(r["metrics"]["iou_mean"])]
+    return min(rs, key=lambda r: r["metrics"]["iou_mean"])["recording"] if rs else "-"
+
+
 def check_targets(runs: list[dict[str, Any]], scenarios: list[str], lat: dict[str, list[float]]) -> list[str]:
     out = []
     ours = "THOR-fod (ours, full)"
@@ -312,7 +364,8 @@ def check_targets(runs: list[dict[str, Any]], scenarios: list[str], lat: dict[st
         if best is not None:
             ok = a["min IoU"] > best[1]
             out.append(
-                f"{sc}: min IoU ours {a['min IoU']:.1f} vs best peer {best[0]} {best[1]:.1f}: {'met' if ok else 'MISSED'}"
+                f"{sc}: min IoU ours {a['min IoU']:.1f} ({_worst_run(runs, sc, ours)}) vs best peer {best[0]} "
+                f"{best[1]:.1f} ({_worst_run(runs, sc, best[0])}): {'met' if ok else 'MISSED'}"
             )
         chain = [aggregate(runs, sc, m) for m in ("THOR-f (siamese only)", "THOR-fo (+flow)", ours)]
         if all(v is not None for v in chain):
@@ -321,10 +374,17 @@ def check_targets(runs: list[dict[str, Any]], scenarios: list[str], lat: dict[st
             kf = [aggregate(runs, sc, m) for m in ("simple KF", "compensated (no adaptation)", ours)]
             kious = [v["IoU"] for v in kf if v is not None]
             ok_kf = len(kious) == 3 and kious[0] <= kious[1] <= kious[2]
+            why = [
+                f"{_short(sa)} -> {_short(sb)} {format_difference(d)}"
+                + ("" if d.resolved else ", within noise")
+                for sa, sb in STEPS
+                if (d := step_difference(runs, sc, sa, sb)).n and d.mean < 0
+            ]
             out.append(
                 f"{sc}: ablation IoU siamese {ious[0]:.1f} <= +flow {ious[1]:.1f} <= +depth {ious[2]:.1f}: "
                 f"{'met' if ok else 'MISSED'}; simple {kious[0] if kious else float('nan'):.1f} <= compensated "
                 f"{kious[1] if len(kious) > 1 else float('nan'):.1f} <= adaptive: {'met' if ok_kf else 'MISSED'}"
+                + (f" ({'; '.join(why)})" if why else "")
             )
     return out
 
@@ -370,6 +430,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"  paper (Jetson Xavier): ours {PAPER_LATENCY_S['ours'] * 1e3:.1f} ms, THOR {PAPER_LATENCY_S['THOR'] * 1e3:.1f} ms"
     )
+    print_steps(runs, scenarios, methods)
     print("\nTargets:")
     for line in check_targets(runs, scenarios, lat):
         print(f"  {line}")
