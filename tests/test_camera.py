@@ -13,6 +13,7 @@ from pipelines.common.camera import (
     Undistorter,
     cached_undistorter,
     camera_from_ros,
+    camera_to_foxglove_fields,
     camera_to_ros_fields,
     depth_to_points,
     fisheye_camera,
@@ -285,6 +286,10 @@ def test_camera_from_ros_field_spellings() -> None:
         np.testing.assert_allclose(back.K, c.K)
         uv = pixel_grid(c, 7)
         assert np.abs(project(back, unproject(c, uv, 1.0)) - uv).max() < 1e-6
+        assert back.distortion_model == c.distortion_model  # "none" stays "none" ("" on the wire)
+        fox = camera_to_foxglove_fields(c)
+        assert fox["K"] == fields["k"] and fox["D"] == fields["d"] and fox["frame_id"] == c.frame_id
+        assert camera_from_ros(fox).distortion_model == c.distortion_model
 
 
 def test_camera_from_ros_bad_input() -> None:

@@ -26,6 +26,7 @@ from app.recording.decoders import foxglove
 from app.recording.decoders.images import RAW_ENCODINGS, encode_compressed_depth
 from app.recording.decoders.project import keypoints_to_json
 from app.recording.errors import RecordingError
+from pipelines.common.camera import camera_to_foxglove_fields, camera_to_ros_fields
 from pipelines.common.types import CameraModel, JointState, Keypoints, Transform
 
 PROFILES = ("ros2", "foxglove-protobuf", "foxglove-json")
@@ -318,35 +319,11 @@ class RecordingWriter:
             )
 
     def write_camera_info(self, topic: str, t_ns: int, camera: CameraModel) -> None:
-        K = np.asarray(camera.K, np.float64).reshape(3, 3)
-        P = np.zeros((3, 4))
-        P[:, :3] = K
-        model = "" if camera.distortion_model == "none" else camera.distortion_model
-        d = [float(x) for x in np.asarray(camera.D, np.float64).ravel()]
         if self.profile == "ros2":
-            msg = {
-                "header": _header(t_ns, camera.frame_id),
-                "height": int(camera.height),
-                "width": int(camera.width),
-                "distortion_model": model,
-                "d": d,
-                "k": [float(x) for x in K.ravel()],
-                "r": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                "p": [float(x) for x in P.ravel()],
-            }
+            msg = {**camera_to_ros_fields(camera), "header": _header(t_ns, camera.frame_id)}
             self.write_ros2(topic, t_ns, "sensor_msgs/msg/CameraInfo", msg)
         else:
-            fields = {
-                "frame_id": camera.frame_id,
-                "width": int(camera.width),
-                "height": int(camera.height),
-                "distortion_model": model,
-                "D": d,
-                "K": [float(x) for x in K.ravel()],
-                "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                "P": [float(x) for x in P.ravel()],
-            }
-            self._write_foxglove(topic, t_ns, "foxglove.CameraCalibration", fields)
+            self._write_foxglove(topic, t_ns, "foxglove.CameraCalibration", camera_to_foxglove_fields(camera))
 
     def write_joint_state(self, topic: str, t_ns: int, joints: JointState) -> None:
         msg = {

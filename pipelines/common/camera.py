@@ -662,23 +662,40 @@ def camera_to_ros_fields(camera: CameraModel) -> dict[str, Any]:
     """The fields of a ROS 2 ``sensor_msgs/msg/CameraInfo`` for ``camera`` (lowercase names, lists of floats).
 
     ``header`` carries ``frame_id`` and a zero stamp (writers set the stamp); ``r`` is identity and
-    ``p`` is ``[K | 0]`` (a monocular camera).
+    ``p`` is ``[K | 0]`` (a monocular camera). An ideal pinhole (model ``"none"``) is written with an
+    empty ``distortion_model`` and no coefficients, which :func:`camera_from_ros` reads back as ``"none"``.
     """
     camera = _checked(camera)
     K = np.asarray(camera.K, dtype=np.float64).reshape(3, 3)
     P = np.concatenate([K, np.zeros((3, 1))], axis=1)
+    none = camera.distortion_model == "none"
     return {
         "header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": camera.frame_id},
         "height": int(camera.height),
         "width": int(camera.width),
-        "distortion_model": "plumb_bob" if camera.distortion_model == "none" else camera.distortion_model,
-        "d": [float(x) for x in camera.D] if camera.distortion_model != "none" else [0.0] * 5,
+        "distortion_model": "" if none else camera.distortion_model,
+        "d": [] if none else [float(x) for x in np.asarray(camera.D, np.float64).ravel()],
         "k": [float(x) for x in K.ravel()],
         "r": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
         "p": [float(x) for x in P.ravel()],
         "binning_x": 0,
         "binning_y": 0,
         "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0, "do_rectify": False},
+    }
+
+
+def camera_to_foxglove_fields(camera: CameraModel) -> dict[str, Any]:
+    """The fields of a ``foxglove.CameraCalibration`` for ``camera`` (the ROS fields, Foxglove's names)."""
+    ros = camera_to_ros_fields(camera)
+    return {
+        "frame_id": ros["header"]["frame_id"],
+        "width": ros["width"],
+        "height": ros["height"],
+        "distortion_model": ros["distortion_model"],
+        "D": ros["d"],
+        "K": ros["k"],
+        "R": ros["r"],
+        "P": ros["p"],
     }
 
 
