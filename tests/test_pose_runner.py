@@ -114,7 +114,7 @@ def test_failed_keypoints_are_filtered_and_counted() -> None:
     r = pipe.step(Frame(index=0, t_ns=0, color=draw_scene(), keypoints=keypoints(few)))
     assert r.filtered and r.reason.startswith("keypoints failed: 3/8") and r.features is None
     r2 = pipe.step(Frame(index=1, t_ns=1, color=draw_scene()))
-    assert r2.filtered and r2.reason == "no person detected"
+    assert r2.filtered and r2.reason == "no person detected by topic"
     low = keypoints(PTS, conf=0.1)  # all present but below min_confidence
     assert pipe.step(Frame(index=2, t_ns=2, color=draw_scene(), keypoints=low)).filtered
 
@@ -157,3 +157,14 @@ def test_pipeline_undoes_the_fisheye() -> None:
     inter, union = (r.mask & obj_fish).sum(), (r.mask | obj_fish).sum()
     assert inter / union > 0.6  # the mask lands on the object in the recorded (fisheye) image
     np.testing.assert_allclose(r.keypoints_raw.get("left_wrist"), fish_pts["left_wrist"], atol=0.5)  # type: ignore[union-attr,arg-type]
+
+
+def test_no_person_names_the_backend_and_points_to_a_recorded_keypoint_topic() -> None:
+    # mediapipe (the default backend) on an empty grey image finds nobody; the frame carries recorded keypoints
+    pipe = PosePipeline(PoseConfig(keypoints="mediapipe"), load_model=False)
+    blank = np.full((240, 320, 3), 128, np.uint8)
+    r = pipe.step(Frame(index=0, t_ns=0, color=blank, keypoints=keypoints(PTS)))
+    assert r.filtered and r.reason.startswith("no person detected by mediapipe")
+    assert "choose the 'topic' keypoint backend" in r.reason
+    r = pipe.step(Frame(index=1, t_ns=1, color=blank))
+    assert r.reason == "no person detected by mediapipe"

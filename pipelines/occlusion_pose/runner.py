@@ -273,7 +273,12 @@ class PosePipeline:
             return self.defisheye.to_frame(cam, xy)
 
         if kp is None:
-            return done("no person detected", defisheye_applied=rect.applied)
+            reason = f"no person detected by {self.config.keypoints}"
+            if frame.keypoints is not None and self.config.keypoints != "topic":
+                reason += (
+                    "; this recording carries a keypoint topic: choose the 'topic' keypoint backend to use it"
+                )
+            return done(reason, defisheye_applied=rect.applied)
         pts, found, imputed = _points_from(kp, cfg.min_confidence)
         kp_raw_frame = _with_points(kp, {}, to_frame)
         if "left_shoulder" not in pts or "right_shoulder" not in pts or found < cfg.min_found:
