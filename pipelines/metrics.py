@@ -94,13 +94,14 @@ def scenario_min_iou(run_iou_means: Sequence[float] | np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class PairedDifference:
-    """``b - a`` over paired runs: mean, a bootstrap confidence interval of the mean, and wins of b."""
+    """``b - a`` over paired runs: mean, a bootstrap confidence interval of the mean, runs b won and tied."""
 
     mean: float
     lo: float
     hi: float
     wins: int
     n: int
+    ties: int = 0
 
     @property
     def resolved(self) -> bool:
@@ -126,14 +127,15 @@ def paired_difference(
     if d.size == 0:
         nan = float("nan")
         return PairedDifference(nan, nan, nan, 0, 0)
-    wins = int((d > 0).sum())
+    wins = int((d > 1e-9).sum())
+    ties = int((np.abs(d) <= 1e-9).sum())  # the same boxes (e.g. an ablation whose source never fired)
     if d.size == 1:
-        return PairedDifference(float(d[0]), float(d[0]), float(d[0]), wins, 1)
+        return PairedDifference(float(d[0]), float(d[0]), float(d[0]), wins, 1, ties)
     rng = np.random.default_rng(seed)
     means = d[rng.integers(0, d.size, size=(n_boot, d.size))].mean(axis=1)
     tail = 100 * (1 - confidence) / 2
     lo, hi = np.percentile(means, [tail, 100 - tail])
-    return PairedDifference(float(d.mean()), float(lo), float(hi), wins, int(d.size))
+    return PairedDifference(float(d.mean()), float(lo), float(hi), wins, int(d.size), ties)
 
 
 def tracking_metrics(

@@ -89,6 +89,7 @@ def test_paired_difference_on_hand_computed_runs() -> None:
     d = paired_difference([50.0, 60.0, 70.0, 1.0], [48.0, 61.0, 71.0, float("nan")])
     assert d.n == 3 and d.wins == 2 and d.mean == pytest.approx(0.0)
     assert d.lo < 0 < d.hi and not d.resolved
+    assert paired_difference([1.0, 2.0, 3.0], [1.0, 2.5, 3.0]).ties == 2
     # deterministic for a seed; one pair is its own interval
     assert paired_difference([1.0, 2.0], [2.0, 2.5]) == paired_difference([1.0, 2.0], [2.0, 2.5])
     one = paired_difference([1.0], [3.0])

@@ -311,7 +311,8 @@ def _short(m: str) -> str:
 
 
 def format_difference(d: Any) -> str:
-    return f"{d.mean:+.1f} [{d.lo:+.1f}, {d.hi:+.1f}] points, {d.wins}/{d.n} runs"
+    tied = f", {d.ties} tied" if d.ties else ""
+    return f"{d.mean:+.1f} [{d.lo:+.1f}, {d.hi:+.1f}] points, won {d.wins}/{d.n} runs{tied}"
 
 
 def print_steps(runs: list[dict[str, Any]], scenarios: list[str], methods: list[str]) -> None:
