@@ -94,6 +94,10 @@ class TrackerConfig:
     depth_max_aspect_change: float = 1.3
     """A depth segment whose aspect ratio differs from the predicted box's by more than this factor is
     the object merged with the hand or the arm, and is not used."""
+    depth_max_area_change: float = 2.0
+    depth_min_iou: float = 0.2
+    """A depth segment is used only when its area is within this factor of the predicted box's and it
+    overlaps the prediction by at least this IoU."""
     reinit_after_failures: int = 4
     """Consecutive failed Siamese results before the detector is re-triggered."""
     flow_features: int = 40
@@ -359,7 +363,11 @@ class FastTracker:
             cam = _camera_for(frame, W, H, cfg.default_hfov_deg)
             seg = self.depth.step(depth, cam, prior, dt)
             if seg is not None and not _plausible(
-                seg.box_xywh, prior, max_aspect_ratio=cfg.depth_max_aspect_change
+                seg.box_xywh,
+                prior,
+                max_area_ratio=cfg.depth_max_area_change,
+                min_iou=cfg.depth_min_iou,
+                max_aspect_ratio=cfg.depth_max_aspect_change,
             ):
                 seg = None  # a segment of another size or place is the hand, the arm or the body
                 self.depth.box_xywh = prior.copy()
