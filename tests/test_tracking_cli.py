@@ -117,3 +117,24 @@ def test_bench_tracking_on_synthetic_scenes(capsys: pytest.CaptureFixture[str]) 
     assert "ours / CSRT" in text
     # the ablation step of the two ours-methods run, as a paired difference with its interval
     assert "Ablation steps, paired" in text and "THOR-f -> THOR-fo" in text and "THOR-fo -> THOR-fod" in text
+
+
+@pytest.mark.slow
+def test_bench_tracking_takes_a_labelled_real_clip(
+    shared_dir: Path, models_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # the real clip with a label folder beside it elsewhere (../shared is read-only): the red cup's
+    # colour-threshold boxes stand in for an operator's labels, written as GOT-10k
+    video = shared_dir / "data/corsmal/handover_c1.mp4"
+    gt = tmp_path / "handover_c1.gt"
+    gt.mkdir()
+    np.savetxt(gt / "groundtruth.txt", _red_cup_boxes(video), delimiter=",", fmt="%.1f")
+    rc = main(["bench-tracking", "--scenarios", "", "--extra", f"{video}={gt}", "--max-frames", "20",
+               "--models-dir", str(models_dir), "--methods", "full,csrt"])  # fmt: skip
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "handover_c1 (real, 20 frames, " in text
+    row = next(line for line in text.splitlines() if line.strip().startswith("THOR-fod (ours, full)"))
+    assert float(row.split("IoU ")[1].split()[0]) > 0.3  # scored against the given labels
+    assert main(["bench-tracking", "--scenarios", "", "--extra", f"{video}={tmp_path / 'none'}"]) == 2
+    assert "no groundtruth.txt" in capsys.readouterr().err

@@ -75,7 +75,15 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--seconds", type=float, default=4.0, help="length of each generated recording")
     p.add_argument("--cache", default="recordings/bench_tracking", help="where generated recordings are kept")
-    p.add_argument("--extra", action="append", default=[], help="a further labelled recording (repeatable)")
+    p.add_argument(
+        "--extra",
+        action="append",
+        default=[],
+        metavar="REC[=GT]",
+        help="a further labelled recording or video (repeatable); =GT names its ground truth like `track --gt` "
+        "(a GOT-10k folder or groundtruth.txt, e.g. from `labels export --format got10k`), else its gt topic "
+        "or REC.gt/",
+    )
     p.add_argument(
         "--matcher",
         default="nanotrack-thor",
@@ -107,19 +115,23 @@ class Sequence_:
         self.name, self.scenario, self.frames, self.gt, self.absent = name, scenario, frames, gt, absent
 
 
-def _load_recording(path: Path, scenario: str | None, max_frames: int | None) -> Sequence_:
+def _load_recording(
+    path: Path, scenario: str | None, max_frames: int | None, gt_arg: str | None = None
+) -> Sequence_:
     from app.commands.track import load_ground_truth, open_source
     from app.eval.tracking import scenario_of
     from pipelines.common.errors import HandoverStudioError
 
     src = open_source(path)
     try:
-        gt = load_ground_truth(path, src, None)
+        gt = load_ground_truth(path, src, gt_arg)
         if gt is None:
             raise HandoverStudioError(f"{path}: no ground truth (gt topic or {path.with_suffix('.gt')}/)")
         n = len(src) if max_frames is None else min(len(src), max_frames)
         frames = [src.frame(i) for i in range(n)]
-        sc = scenario or (scenario_of(src) if hasattr(src, "metadata") else "real")
+        # a recording without the generator's scenario (a robot bag, a video) is a row of its own
+        sc = scenario or (scenario_of(src) if hasattr(src, "metadata") else "all")
+        sc = "real" if sc == "all" else sc
     finally:
         src.close()
     return Sequence_(path.stem, sc, frames, gt[0][:n], gt[1][:n])
@@ -156,7 +168,8 @@ def load_sequences(args: argparse.Namespace) -> list[Sequence_]:
                 print(f"generated {path} in {time.perf_counter() - t0:.0f} s", flush=True)
             seqs.append(_load_recording(path, sc, args.max_frames))
     for extra in args.extra:
-        seqs.append(_load_recording(Path(extra), None, args.max_frames))
+        rec, _, gt_arg = extra.partition("=")
+        seqs.append(_load_recording(Path(rec), None, args.max_frames, gt_arg or None))
     return seqs
 
 
