@@ -150,6 +150,9 @@ def test_library_refuses_paths_outside_the_folder(tmp_path: Path) -> None:
     (root / "link.mcap").symlink_to(tmp_path / "outside.mcap")
     with pytest.raises(DashboardError, match="outside"):
         lib.resolve("link.mcap")
+    assert lib.resolve("a") == (root / "a.mcap").resolve()  # the stem names the one recording
+    with pytest.raises(DashboardError, match="outside the recordings folder"):
+        lib.resolve("../outside")
     a = lib.acquire("a.mcap")
     b = lib.acquire(str(root / "a.mcap"))
     assert a is b and a.refcount == 2 and a.n_frames == 3

@@ -507,6 +507,10 @@ class RecordingLibrary:
         if not p.is_absolute():
             p = self.root / p
         resolved = p.resolve()
+        if not resolved.exists() and not resolved.suffix:  # "sample_approach" for sample_approach.mcap
+            found = [resolved.with_suffix(x) for x in RECORDING_SUFFIXES if resolved.with_suffix(x).is_file()]
+            if len(found) == 1:
+                resolved = found[0]
         if resolved != self.root and self.root not in resolved.parents:
             raise DashboardError(f"{text}: refused, outside the recordings folder {self.root}")
         if not resolved.exists():
