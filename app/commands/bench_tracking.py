@@ -16,9 +16,12 @@ import logging
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from pipelines.metrics import PairedDifference
 
 log = logging.getLogger(__name__)
 
@@ -303,7 +306,7 @@ STEPS = (  # (scenario-independent) ablation steps of Table 2, each expected to 
 )
 
 
-def step_difference(runs: list[dict[str, Any]], scenario: str, a: str, b: str) -> Any:
+def step_difference(runs: list[dict[str, Any]], scenario: str, a: str, b: str) -> PairedDifference:
     """``pipelines.metrics.PairedDifference`` of ``b - a`` in IoU points over the recordings both ran."""
     from pipelines.metrics import paired_difference
 
@@ -323,7 +326,7 @@ def _short(m: str) -> str:
     return m.split(" (")[0] if m.startswith("THOR") else m.split(" (")[0].replace(" KF", "")
 
 
-def format_difference(d: Any) -> str:
+def format_difference(d: PairedDifference) -> str:
     tied = f", {d.ties} tied" if d.ties else ""
     return f"{d.mean:+.1f} [{d.lo:+.1f}, {d.hi:+.1f}] points, won {d.wins}/{d.n} runs{tied}"
 
