@@ -340,7 +340,13 @@ def print_steps(runs: list[dict[str, Any]], scenarios: list[str], methods: list[
         for a, b in STEPS:
             if a in methods and b in methods:
                 d = step_difference(runs, sc, a, b)
-                verdict = "resolved" if d.resolved else "within run-to-run noise"
+                verdict = (
+                    "resolved"
+                    if d.resolved
+                    else "within run-to-run noise"
+                    if d.n > 1
+                    else "one run: no interval"
+                )
                 print(f"  {sc:<12} {_short(a):>10} -> {_short(b):<12} {format_difference(d)}  ({verdict})")
 
 
@@ -393,7 +399,7 @@ def check_targets(runs: list[dict[str, Any]], scenarios: list[str], lat: dict[st
             ok_kf = len(kious) == 3 and kious[0] <= kious[1] <= kious[2]
             why = [
                 f"{_short(sa)} -> {_short(sb)} {format_difference(d)}"
-                + ("" if d.resolved else ", within noise")
+                + ("" if d.resolved or d.n < 2 else ", within noise")
                 for sa, sb in STEPS
                 if (d := step_difference(runs, sc, sa, sb)).n and d.mean < 0
             ]
