@@ -230,13 +230,15 @@ def test_keypoints_are_lifted_to_3d_with_depth() -> None:
 
 
 class CountingTracker:
-    """Records which frames it was reset on (and with which box)."""
+    """Records which frames it stepped and which it was reset on (and with which box)."""
 
     resets: list[tuple[int, object]] = []
+    stepped: list[int] = []
 
     def __init__(self, config: SlowConfig = SlowConfig()) -> None:
         self._next_reset: object = None
         CountingTracker.resets = []
+        CountingTracker.stepped = []
 
     def reset(self, init_box_xywh=None) -> None:
         self._pending = init_box_xywh
@@ -245,6 +247,7 @@ class CountingTracker:
         if hasattr(self, "_pending"):
             CountingTracker.resets.append((frame.index, self._pending))
             del self._pending
+        CountingTracker.stepped.append(frame.index)
         return SlowResult(frame.index, {})
 
 
@@ -268,13 +271,18 @@ def test_tracker_state_continues_over_small_gaps_and_resets_on_seeks(tmp_path: P
         on_result=lambda w, i, r: done.append(i),
     )
     try:
-        for i in (0, 3, 10, 2, 40):  # +3 and +7 continue; back to 2 and +38 re-initialise
+        for i in (0, 3, 10, 2, 40, 35):  # +3 and +7 continue; +30 and back to 35 re-initialise
             w.request(1, i)
             deadline = time.monotonic() + 5
-            while time.monotonic() < deadline and i not in done:
+            while time.monotonic() < deadline and not (w.done(i) and not w.busy()):
                 time.sleep(0.01)
-        assert done == [0, 3, 10, 2, 40]
-        assert [i for i, _ in CountingTracker.resets] == [0, 2, 40]
+        # with nothing newer waiting, the frames a small forward jump skipped are stepped first (and
+        # cached: going back to 2 shows the sequential result), so the tracker sees what a sequential
+        # run sees; a seek does not catch up
+        assert done == [0, 3, 10, 40, 35]
+        assert CountingTracker.stepped == [*range(0, 11), 40, 35]
+        assert [i for i, _ in CountingTracker.resets] == [0, 40, 35]
+        assert w.done(7) and not w.done(20)
         # initialised from the recording's ground-truth box, as GOT-10k gives the first frame's box
         box0 = CountingTracker.resets[0][1]
         assert box0 is not None and len(box0) == 4 and box0[2] > 0

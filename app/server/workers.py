@@ -325,6 +325,24 @@ class PipelineWorker:
             del self._pending[cid]
             return cid, idx
 
+    def _catch_up(self, index: int) -> None:
+        """Step the frames between the last one and ``index`` (caching their results) until a newer
+        request arrives; an error there ends the catch-up and the frame itself is tried as usual."""
+        assert self._last_index is not None
+        for j in range(self._last_index + 1, index):
+            with self._cond:
+                if self._pending or self._stop:
+                    return
+            rkey = self.key.result_key(j)
+            try:
+                result = step_runner(self.spec, self._runner, self.recording.frame(j), continues=True)
+            except Exception:
+                log.debug("catching up on frame %d failed", j, exc_info=True)
+                return
+            self._last_index = j
+            self.cache.put(rkey, result)
+            self.processed += 1
+
     def _run(self) -> None:
         while True:
             item = self._next()
@@ -342,8 +360,12 @@ class PipelineWorker:
                     self.status = "running"
                 frame = self.recording.frame(index)
                 # Frames skipped while the pipeline is slower than playback are what a robot would skip
-                # too: keep the tracker's state across small forward gaps; reset on a seek.
+                # too: keep the tracker's state across small forward gaps; reset on a seek. When nothing
+                # newer waits (paused, stepping +10), the skipped frames are stepped first, so the result
+                # is the one a sequential run (`track`) gives.
                 continues = self._last_index is not None and 0 < index - self._last_index <= MAX_GAP_FRAMES
+                if continues and self.spec.stateful:
+                    self._catch_up(index)
                 t0 = time.perf_counter()
                 result = step_runner(self.spec, self._runner, frame, continues=continues)
                 total_ms = (time.perf_counter() - t0) * 1e3
