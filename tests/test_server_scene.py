@@ -184,7 +184,10 @@ def test_playback_with_pipelines_shows_only_computed_frames(dash) -> None:
     c.trigger("Play / pause")
     time.sleep(2.0)
     c.trigger("Play / pause")
-    time.sleep(0.4)
+    # paused, the frame shows at once and its result follows (after the worker steps the frames it
+    # skipped while playing, so that it is the sequential result)
+    c.wait_for(lambda: not w.busy(), what="pipeline idle after pause")
+    time.sleep(0.2)
     played = sorted(set(shown))
     assert len(played) >= 2
     # every frame shown while playing had its result (the replay ran at the pipeline's rate: ~0.15 s
