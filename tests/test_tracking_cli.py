@@ -5,11 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 
 from app.cli import main
+from app.commands.bench_tracking import REAL_LABELS
 from app.commands.track import ABLATION_CHOICES
 from app.constants import SCHEMA_GT_BOX, TOPIC_COLOR, TOPIC_COLOR_INFO, TOPIC_DEPTH, TOPIC_GT_BOX
 from pipelines.fast_tracking.runner import ABLATIONS
@@ -72,44 +72,31 @@ def test_track_reports_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert "x,y,w,h" in capsys.readouterr().err
 
 
-def _red_cup_boxes(video: Path) -> np.ndarray:
-    """The red part of the cup in each frame (colour threshold): a reference, not a label."""
-    cap = cv2.VideoCapture(str(video))
-    out = []
-    while True:
-        ok, bgr = cap.read()
-        if not ok:
-            break
-        hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
-        m = ((hsv[..., 0] < 8) | (hsv[..., 0] > 172)) & (hsv[..., 1] > 120) & (hsv[..., 2] > 70)
-        m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_OPEN, np.ones((5, 5), np.uint8))
-        _, _, st, _ = cv2.connectedComponentsWithStats(m)
-        out.append(st[1 + int(np.argmax(st[1:, 4]))][:4])
-    return np.asarray(out, float)
-
-
 @pytest.mark.slow
-def test_tracker_stays_on_the_cup_in_the_real_clip(
-    shared_dir: Path, models_dir: Path, tmp_path: Path
+@pytest.mark.parametrize("clip", ["handover_c1", "handover_c2"])
+def test_tracker_stays_on_the_cup_in_the_real_clips(
+    shared_dir: Path, models_dir: Path, tmp_path: Path, clip: str
 ) -> None:
-    video = shared_dir / "data/corsmal/handover_c1.mp4"
+    # scored against the project's labels of the clip (recordings/labels/corsmal, see its README)
+    video = shared_dir / "data/corsmal" / f"{clip}.mp4"
     out = tmp_path / "real"
-    rc = main(["track", str(video), "--out", str(out), "--init-box", "676,518,58,91", "--models-dir",
-               str(models_dir), "--detector", "none", "--keypoints", "none"])  # fmt: skip
+    rc = main(["track", str(video), "--out", str(out), "--init-box", "gt", "--gt", str(REAL_LABELS / clip),
+               "--models-dir", str(models_dir), "--detector", "none", "--keypoints", "none"])  # fmt: skip
     assert rc == 0
+    met = json.loads((out / "metrics.json").read_text())
+    assert met["iou_mean"] > 0.7 and met["precision"] > 0.6, met
     boxes = np.loadtxt(out / "boxes.txt", delimiter=",")
-    red = _red_cup_boxes(video)
-    assert len(boxes) == len(red) == 77
+    gt = np.loadtxt(REAL_LABELS / clip / "groundtruth.txt", delimiter=",")
+    assert len(boxes) == len(gt) == 77
     c = boxes[:, :2] + boxes[:, 2:] / 2
-    # the box centre stays on the cup (its red body, or the white rim just above it) in every frame
-    inside = (c[:, 0] > red[:, 0]) & (c[:, 0] < red[:, 0] + red[:, 2])
-    inside &= (c[:, 1] > red[:, 1] - 20) & (c[:, 1] < red[:, 1] + red[:, 3])
+    # the box centre stays on the cup in every frame
+    inside = (c[:, 0] > gt[:, 0]) & (c[:, 0] < gt[:, 0] + gt[:, 2])
+    inside &= (c[:, 1] > gt[:, 1]) & (c[:, 1] < gt[:, 1] + gt[:, 3])
     assert inside.all(), np.flatnonzero(~inside)
-    assert np.all(boxes[:, 2] < 3 * red[:, 2]) and np.all(boxes[:, 3] < 3 * red[:, 3])
 
 
 def test_bench_tracking_on_synthetic_scenes(capsys: pytest.CaptureFixture[str]) -> None:
-    rc = main(["bench-tracking", "--synthetic", "--scenarios", "fast", "--seeds", "0", "--seconds", "1",
+    rc = main(["bench-tracking", "--synthetic", "--real", "none", "--scenarios", "fast", "--seeds", "0", "--seconds", "1",
                "--matcher", "ncc", "--methods", "full,siamese only,+flow,csrt,kcf"])  # fmt: skip
     assert rc == 0
     text = capsys.readouterr().out
@@ -120,21 +107,26 @@ def test_bench_tracking_on_synthetic_scenes(capsys: pytest.CaptureFixture[str]) 
 
 
 @pytest.mark.slow
-def test_bench_tracking_takes_a_labelled_real_clip(
+def test_bench_tracking_takes_the_labelled_real_clips(
     shared_dir: Path, models_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    # the real clip with a label folder beside it elsewhere (../shared is read-only): the red cup's
-    # colour-threshold boxes stand in for an operator's labels, written as GOT-10k
-    video = shared_dir / "data/corsmal/handover_c1.mp4"
-    gt = tmp_path / "handover_c1.gt"
-    gt.mkdir()
-    np.savetxt(gt / "groundtruth.txt", _red_cup_boxes(video), delimiter=",", fmt="%.1f")
-    rc = main(["bench-tracking", "--scenarios", "", "--extra", f"{video}={gt}", "--max-frames", "20",
+    real = shared_dir / "data/corsmal"
+    rc = main(["bench-tracking", "--scenarios", "", "--real", str(real), "--max-frames", "20",
                "--models-dir", str(models_dir), "--methods", "full,csrt"])  # fmt: skip
     assert rc == 0
     text = capsys.readouterr().out
-    assert "handover_c1 (real, 20 frames, " in text
+    assert "handover_c1 (real, 20 frames, 1280x720)" in text and "handover_c2 (real, 20 frames, " in text
     row = next(line for line in text.splitlines() if line.strip().startswith("THOR-fod (ours, full)"))
-    assert float(row.split("IoU ")[1].split()[0]) > 0.3  # scored against the given labels
-    assert main(["bench-tracking", "--scenarios", "", "--extra", f"{video}={tmp_path / 'none'}"]) == 2
+    assert float(row.split("IoU ")[1].split()[0]) > 0.7  # scored against the project's labels
+    # any other labelled recording or video joins with --extra, its labels by path
+    video = real / "handover_c1.mp4"
+    rc = main(["bench-tracking", "--scenarios", "", "--real", "none", "--extra", f"{video}={REAL_LABELS / 'handover_c1'}",
+               "--max-frames", "10", "--models-dir", str(models_dir), "--methods", "full"])  # fmt: skip
+    assert rc == 0 and "handover_c1 (real, 10 frames, " in capsys.readouterr().out
+    assert (
+        main(
+            ["bench-tracking", "--scenarios", "", "--real", "none", "--extra", f"{video}={tmp_path / 'none'}"]
+        )
+        == 2
+    )
     assert "no groundtruth.txt" in capsys.readouterr().err

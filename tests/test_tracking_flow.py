@@ -4,8 +4,16 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 
-from pipelines.fast_tracking.flow import FlowTracker, anms, select_features
+from pipelines.fast_tracking.flow import (
+    MOTIONS,
+    FlowTracker,
+    anms,
+    box_motion,
+    select_features,
+    similarity_motion,
+)
 
 
 def _texture(h: int = 240, w: int = 320, seed: int = 0) -> np.ndarray:
@@ -65,3 +73,39 @@ def test_select_features_stay_in_the_box() -> None:
     pts = select_features(img, box, 30)
     assert 10 <= len(pts) <= 30
     assert np.all((pts[:, 0] >= 50) & (pts[:, 0] <= 130) & (pts[:, 1] >= 40) & (pts[:, 1] <= 100))
+
+
+def _two_motions(n_obj: int = 30, n_left: int = 12, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Features of an object lifted 4 px (and moved 2 px left) and, on the box's lower edge, features
+    of the table left behind: the CORSMAL cup as it leaves the table."""
+    rng = np.random.default_rng(seed)
+    obj = np.column_stack([rng.uniform(100, 160, n_obj), rng.uniform(80, 150, n_obj)])
+    table = np.column_stack([rng.uniform(100, 160, n_left), rng.uniform(152, 160, n_left)])
+    old = np.vstack([obj, table]).astype(np.float32)
+    new = np.vstack([obj + (-2.0, -4.0), table]).astype(np.float32)
+    return old, new
+
+
+def test_the_similarity_moves_the_box_with_the_object_where_the_homography_stretches_it() -> None:
+    old, new = _two_motions()
+    box = np.array([100.0, 80.0, 60.0, 80.0])
+    sim, inl = similarity_motion(old, new, box)
+    assert sim is not None
+    np.testing.assert_allclose(sim, box + (-2.0, -4.0, 0.0, 0.0), atol=0.3)
+    assert inl[:30].all() and not inl[30:].any()  # the table's features are the outliers
+    hom, _ = box_motion(old, new, box)
+    assert hom is not None and hom[3] > box[3] + 1.5  # the homography takes both groups: taller
+
+
+def test_median_flow_motion_and_motion_names() -> None:
+    rng = np.random.default_rng(1)
+    old = rng.uniform(0, 100, (40, 2)).astype(np.float32)
+    c = np.array([50.0, 50.0])
+    new = ((old - c) * 1.1 + c + (3.0, -1.0)).astype(np.float32)  # scaled 10 % about the centre, moved
+    box = np.array([20.0, 30.0, 60.0, 40.0])
+    mb, inl = MOTIONS["median"](old, new, box)
+    assert mb is not None
+    np.testing.assert_allclose(mb[2:], box[2:] * 1.1, rtol=1e-3)
+    assert set(MOTIONS) == {"similarity", "homography", "median"}
+    with pytest.raises(ValueError, match="unknown flow motion model 'affine'"):
+        FlowTracker(motion="affine")

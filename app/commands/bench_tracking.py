@@ -1,7 +1,9 @@
 """``handover-studio bench-tracking``: the fast tracker, its ablations and OpenCV's trackers, side by side.
 
 On generated approach recordings (``app.generate``; cached under ``recordings/bench_tracking/``), all
-four scenarios x ``--seeds``, plus any labelled recording given with ``--extra``: every method runs in
+four scenarios x ``--seeds``, the real CORSMAL clips with the project's labels (``recordings/labels/corsmal``,
+when ``../shared/data/corsmal`` is there; scenario ``real``), plus any labelled recording given with
+``--extra``: every method runs in
 this process on the same decoded frames, initialised on the first ground-truth box (one-pass
 evaluation). Prints the paper's Table 1 and Table 2 as published next to the same tables measured
 here, and the fused tracker's per-frame latency (everything but the asynchronous Siamese worker)
@@ -88,6 +90,12 @@ def register(sub: Any) -> None:
         "or REC.gt/",
     )
     p.add_argument(
+        "--real",
+        default="../shared/data/corsmal",
+        metavar="DIR",
+        help="folder of the CORSMAL clips labelled in recordings/labels/corsmal (scenario 'real'); 'none' skips",
+    )
+    p.add_argument(
         "--matcher",
         default="nanotrack-thor",
         help="our Siamese matcher: nanotrack-thor (default), nanotrack (cv2.TrackerNano) or ncc",
@@ -170,10 +178,33 @@ def load_sequences(args: argparse.Namespace) -> list[Sequence_]:
                 gen(path, scenario=sc, seed=seed, seconds=args.seconds)
                 print(f"generated {path} in {time.perf_counter() - t0:.0f} s", flush=True)
             seqs.append(_load_recording(path, sc, args.max_frames))
+    for video, labels in real_clips(args.real):
+        seqs.append(_load_recording(video, None, args.max_frames, str(labels)))
     for extra in args.extra:
         rec, _, gt_arg = extra.partition("=")
         seqs.append(_load_recording(Path(rec), None, args.max_frames, gt_arg or None))
     return seqs
+
+
+REAL_LABELS = Path(__file__).resolve().parents[2] / "recordings" / "labels" / "corsmal"
+"""The project's GOT-10k labels of the CORSMAL clips, one folder per clip (see its README)."""
+
+
+def real_clips(real_dir: str) -> list[tuple[Path, Path]]:
+    """(video, label folder) of every labelled clip found in ``real_dir`` ('none': none)."""
+    if real_dir == "none":
+        return []
+    if not Path(real_dir).is_dir():
+        log.warning("%s not found: the real clips are left out (pass --real DIR, or --real none)", real_dir)
+        return []
+    out = []
+    for labels in sorted(p for p in REAL_LABELS.glob("*") if (p / "groundtruth.txt").is_file()):
+        video = Path(real_dir) / f"{labels.name}.mp4"
+        if video.is_file():
+            out.append((video, labels))
+        else:
+            log.warning("%s has labels but %s is missing", labels.name, video)
+    return out
 
 
 # --- methods ----------------------------------------------------------------------------------------------
@@ -435,7 +466,8 @@ def run(args: argparse.Namespace) -> int:
                 else run_peer(seq, m, models_dir)
             )
             met = tracking_metrics(boxes, seq.gt, seq.absent)
-            lat[m] += ms
+            if (w, h) == (640, 480):  # the latency target's image size
+                lat[m] += ms
             runs.append({"recording": seq.name, "scenario": seq.scenario, "method": m, "metrics": met,
                          "latency_ms_median": float(np.median(ms)) if ms else float("nan")})  # fmt: skip
             print(
@@ -446,7 +478,9 @@ def run(args: argparse.Namespace) -> int:
             )
     scenarios = list(dict.fromkeys(s.scenario for s in seqs))
     print_tables(runs, scenarios, methods)
-    print("\nPer-frame latency, median over all frames (ms; ours = fused, without the async Siamese worker):")
+    print(
+        "\nPer-frame latency at 640x480, median over all frames (ms; ours = fused, without the async Siamese worker):"
+    )
     for m in methods:
         if lat[m]:
             print(f"  {m:<30} {np.median(lat[m]):7.2f}")

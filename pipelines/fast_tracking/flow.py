@@ -2,9 +2,10 @@
 
 Good features inside the box, spread over the object by adaptive non-maximal suppression (ANMS, the
 paper's reference [4]); tracked forward and backward with pyramidal LK and scored by the
-forward-backward error; bad features are re-seeded; a RANSAC homography between old and new good
-features moves the previous box. On anomalies (too few features, a degenerate homography) the
-measurement is withheld and the features are re-seeded on the filter's estimate.
+forward-backward error; bad features are re-seeded; a RANSAC fit between old and new good features
+moves the previous box (``MOTIONS``: a similarity by default, the paper's homography, or MedianFlow's
+median). On anomalies (too few features, a degenerate fit) the measurement is withheld and the
+features are re-seeded on the filter's estimate.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 LK_WIN = (15, 15)
 LK_LEVELS = 3
 LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+RANSAC_PX = 2.0  # reprojection threshold of the homography / similarity fits
 
 
 def anms(points: np.ndarray, responses: np.ndarray, n: int, robustness: float = 0.9) -> np.ndarray:
@@ -106,34 +108,84 @@ def warp_box(H: np.ndarray, box_xywh: np.ndarray) -> np.ndarray:
     return np.array([c[0, 0] - nw / 2, c[0, 1] - nh / 2, nw, nh])
 
 
-def box_motion(
-    old_pts: np.ndarray, new_pts: np.ndarray, box_xywh: np.ndarray, *, max_scale_change: float = 1.3
+def _moved_box(
+    H: np.ndarray, box_xywh: np.ndarray, inliers: np.ndarray, max_scale_change: float
 ) -> tuple[np.ndarray | None, np.ndarray]:
-    """The previous box moved by the RANSAC homography of the point pairs, or None on an anomaly.
-
-    Returns ``(box | None, inlier mask)``. Anomalies: fewer than 5 pairs, no homography, a box whose
-    area changes by more than ``max_scale_change`` squared, or a strongly non-affine homography.
-    """
-    n = len(old_pts)
-    if n < 5:
-        return None, np.zeros(n, bool)
-    H, inl = cv2.findHomography(old_pts, new_pts, cv2.RANSAC, 2.0)
-    if H is None or abs(H[2, 2]) < 1e-9:
-        return None, np.zeros(n, bool)
-    H = H / H[2, 2]
-    inliers = inl.reshape(-1).astype(bool)
-    if inliers.sum() < 4 or np.abs(H[2, :2]).max() * max(box_xywh[2], box_xywh[3]) > 0.1:
-        # too perspective for a small box over one frame: fall back to a similarity of the inliers
-        A, inl2 = cv2.estimateAffinePartial2D(old_pts, new_pts, method=cv2.RANSAC, ransacReprojThreshold=2.0)
-        if A is None:
-            return None, np.zeros(n, bool)
-        H = np.vstack([A, [0, 0, 1]])
-        inliers = inl2.reshape(-1).astype(bool)
+    """``box_xywh`` warped by ``H``, or None when that is not finite or changes the area too much."""
     box = warp_box(H, box_xywh)
     ratio = (box[2] * box[3]) / max(box_xywh[2] * box_xywh[3], 1e-6)
     if not np.all(np.isfinite(box)) or not (1 / max_scale_change**2 <= ratio <= max_scale_change**2):
         return None, inliers
     return box, inliers
+
+
+def similarity_motion(
+    old_pts: np.ndarray, new_pts: np.ndarray, box_xywh: np.ndarray, *, max_scale_change: float = 1.3
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """The previous box moved by a RANSAC similarity (rotation, one scale, translation) of the point
+    pairs, or None on an anomaly; returns ``(box | None, inlier mask)``.
+
+    Four degrees of freedom cannot stretch the box between two groups of features on different
+    motions, which a homography can: on the real CORSMAL clip, features left on the table's edge as
+    the cup is lifted stretched the homography's box to twice the cup's height in 20 frames.
+    """
+    n = len(old_pts)
+    if n < 5:
+        return None, np.zeros(n, bool)
+    A, inl = cv2.estimateAffinePartial2D(old_pts, new_pts, method=cv2.RANSAC, ransacReprojThreshold=RANSAC_PX)
+    if A is None:
+        return None, np.zeros(n, bool)
+    return _moved_box(np.vstack([A, [0, 0, 1]]), box_xywh, inl.reshape(-1).astype(bool), max_scale_change)
+
+
+def box_motion(
+    old_pts: np.ndarray, new_pts: np.ndarray, box_xywh: np.ndarray, *, max_scale_change: float = 1.3
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """The previous box moved by the RANSAC homography of the point pairs (the paper's), or None on an
+    anomaly; returns ``(box | None, inlier mask)``. Anomalies: fewer than 5 pairs, no homography, a
+    box whose area changes by more than ``max_scale_change`` squared. A strongly non-affine homography
+    falls back to the similarity.
+    """
+    n = len(old_pts)
+    if n < 5:
+        return None, np.zeros(n, bool)
+    H, inl = cv2.findHomography(old_pts, new_pts, cv2.RANSAC, RANSAC_PX)
+    if H is None or abs(H[2, 2]) < 1e-9:
+        return None, np.zeros(n, bool)
+    H = H / H[2, 2]
+    inliers = inl.reshape(-1).astype(bool)
+    if inliers.sum() < 4 or np.abs(H[2, :2]).max() * max(box_xywh[2], box_xywh[3]) > 0.1:
+        # too perspective for a small box over one frame
+        return similarity_motion(old_pts, new_pts, box_xywh, max_scale_change=max_scale_change)
+    return _moved_box(H, box_xywh, inliers, max_scale_change)
+
+
+def median_motion(
+    old_pts: np.ndarray, new_pts: np.ndarray, box_xywh: np.ndarray, *, max_scale_change: float = 1.3
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """MedianFlow's box motion (Kalal et al. 2010): the median displacement and the median ratio of
+    pairwise distances (one scale for both sides); inliers move within ``RANSAC_PX`` of the median."""
+    n = len(old_pts)
+    if n < 5:
+        return None, np.zeros(n, bool)
+    d = new_pts - old_pts
+    med = np.median(d, axis=0)
+    iu = np.triu_indices(n, 1)
+    d0 = np.linalg.norm(old_pts[:, None] - old_pts[None], axis=-1)[iu]
+    d1 = np.linalg.norm(new_pts[:, None] - new_pts[None], axis=-1)[iu]
+    ok = d0 > 4.0
+    if ok.sum() < 3:
+        return None, np.zeros(n, bool)
+    scale = float(np.median(d1[ok] / d0[ok]))
+    if not (1 / max_scale_change <= scale <= max_scale_change):
+        return None, np.zeros(n, bool)
+    x, y, w, h = box_xywh
+    cx, cy = x + w / 2 + med[0], y + h / 2 + med[1]
+    box = np.array([cx - w * scale / 2, cy - h * scale / 2, w * scale, h * scale])
+    return box, np.linalg.norm(d - med, axis=1) < RANSAC_PX
+
+
+MOTIONS = {"similarity": similarity_motion, "homography": box_motion, "median": median_motion}
 
 
 @dataclass(frozen=True)
@@ -149,7 +201,17 @@ class FlowResult:
 class FlowTracker:
     """The stateful wrapper: keeps the previous grey image, the features and the flow's own box."""
 
-    def __init__(self, *, n_features: int = 40, min_good: int = 8, max_fb_error_px: float = 1.0) -> None:
+    def __init__(
+        self,
+        *,
+        n_features: int = 40,
+        min_good: int = 8,
+        max_fb_error_px: float = 1.0,
+        motion: str = "similarity",
+    ) -> None:
+        if motion not in MOTIONS:
+            raise ValueError(f"unknown flow motion model {motion!r}; choose from {sorted(MOTIONS)}")
+        self.motion = MOTIONS[motion]
         self.n_features = n_features
         self.min_good = min_good
         self.max_fb_error_px = max_fb_error_px
@@ -218,7 +280,7 @@ class FlowTracker:
         if good.sum() < self.min_good:
             reason = f"{int(good.sum())} good features"
         else:
-            box, inl = box_motion(self._pts[good], new[good], self.box_xywh)
+            box, inl = self.motion(self._pts[good], new[good], self.box_xywh)
             if box is None:
                 reason = "degenerate motion"
             else:

@@ -101,6 +101,13 @@ class TrackerConfig:
     reinit_after_failures: int = 4
     """Consecutive failed Siamese results before the detector is re-triggered."""
     flow_features: int = 40
+    flow_resync_iou: float = 0.6
+    flow_motion: str = "similarity"
+    """How the tracked features move the box (``flow.MOTIONS``): ``similarity`` (RANSAC rotation + one
+    scale + translation), ``homography`` (RANSAC, the paper's; it can stretch the box between
+    features on two motions) or ``median`` (MedianFlow)."""
+    """The flow's own box moves onto the filter's estimate when their IoU falls below this (1.0 = every
+    frame: flow then measures the motion of the filter's box)."""
     accel_std_px_s2: float = 1500.0
     size_std_px_s: float = 60.0
     siamese_std: tuple[float, float] = (0.05, 0.08)
@@ -213,7 +220,10 @@ class FastTracker:
 
     def _reset_state(self) -> None:
         self.kf: AdaptiveBoxKalman | None = None
-        self.flow = FlowTracker(n_features=self.config.flow_features)
+        self.flow = FlowTracker(
+            n_features=self.config.flow_features,
+            motion=self.config.flow_motion,
+        )
         self.depth = DepthSegmenter()
         self.pf = CuboidParticleFilter()
         self.state_machine = ApproachStateMachine()
@@ -402,7 +412,11 @@ class FastTracker:
         assert kf.k == k
         box = _clip_box(kf.box_xywh(), W, H)
         lat["kalman"] = (time.perf_counter() - t0) * 1e3
-        if use_flow and self.flow.box_xywh is not None and iou_pair(self.flow.box_xywh, box) < 0.6:
+        if (
+            use_flow
+            and self.flow.box_xywh is not None
+            and iou_pair(self.flow.box_xywh, box) < cfg.flow_resync_iou
+        ):
             self.flow.resync(box)
 
         # grasp from the object's point cloud
