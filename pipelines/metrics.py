@@ -105,8 +105,14 @@ class PairedDifference:
 
     @property
     def resolved(self) -> bool:
-        """The interval excludes zero: the runs tell the two apart."""
-        return self.n > 1 and (self.lo > 0 or self.hi < 0)
+        """The interval excludes zero, over at least ``MIN_RUNS_TO_RESOLVE`` runs: the runs tell the two
+        apart."""
+        return self.n >= MIN_RUNS_TO_RESOLVE and (self.lo > 0 or self.hi < 0)
+
+
+MIN_RUNS_TO_RESOLVE = 5
+"""Below this the percentile bootstrap's resampled means take few distinct values and its interval is
+too narrow (two runs of the same sign always exclude zero), so no difference is called resolved."""
 
 
 def paired_difference(

@@ -81,10 +81,13 @@ def test_joint_errors_deg() -> None:
 def test_paired_difference_on_hand_computed_runs() -> None:
     from pipelines.metrics import paired_difference
 
-    # b beats a by 2, 4 and 6 points: mean 4, every run won; the bootstrap means lie in [2, 6]
-    d = paired_difference([50.0, 60.0, 70.0], [52.0, 64.0, 76.0])
-    assert d.mean == pytest.approx(4.0) and d.wins == 3 and d.n == 3
+    # b beats a by 2, 4, 6, 2 and 6 points: mean 4, every run won; the bootstrap means lie in [2, 6]
+    d = paired_difference([50.0, 60.0, 70.0, 55.0, 65.0], [52.0, 64.0, 76.0, 57.0, 71.0])
+    assert d.mean == pytest.approx(4.0) and d.wins == 5 and d.n == 5
     assert 2.0 <= d.lo <= d.mean <= d.hi <= 6.0 and d.resolved
+    # the first three alone are as consistent, but too few runs to call it resolved
+    few = paired_difference([50.0, 60.0, 70.0], [52.0, 64.0, 76.0])
+    assert few.lo > 0 and not few.resolved
     # the same spread around zero is not resolved; NaN pairs are dropped
     d = paired_difference([50.0, 60.0, 70.0, 1.0], [48.0, 61.0, 71.0, float("nan")])
     assert d.n == 3 and d.wins == 2 and d.mean == pytest.approx(0.0)

@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from pipelines.metrics import MIN_RUNS_TO_RESOLVE
+
 if TYPE_CHECKING:
     from pipelines.metrics import PairedDifference
 
@@ -375,8 +377,8 @@ def print_steps(runs: list[dict[str, Any]], scenarios: list[str], methods: list[
                     "resolved"
                     if d.resolved
                     else "within run-to-run noise"
-                    if d.n > 1
-                    else "one run: no interval"
+                    if d.n >= MIN_RUNS_TO_RESOLVE
+                    else f"{d.n} run(s): too few to resolve"
                 )
                 print(f"  {sc:<12} {_short(a):>10} -> {_short(b):<12} {format_difference(d)}  ({verdict})")
 
@@ -430,7 +432,7 @@ def check_targets(runs: list[dict[str, Any]], scenarios: list[str], lat: dict[st
             ok_kf = len(kious) == 3 and kious[0] <= kious[1] <= kious[2]
             why = [
                 f"{_short(sa)} -> {_short(sb)} {format_difference(d)}"
-                + ("" if d.resolved or d.n < 2 else ", within noise")
+                + ("" if d.resolved else ", within noise" if d.n >= MIN_RUNS_TO_RESOLVE else ", too few runs")
                 for sa, sb in STEPS
                 if (d := step_difference(runs, sc, sa, sb)).n and d.mean < 0
             ]

@@ -661,10 +661,13 @@ def draw_labels(canvas: np.ndarray, ctx: Any) -> None:
             tag = f"#{t.track_id}{' key' if lab.keyframe else ''}{' machine' if lab.machine else ''}"
             if lab.cover < 8:
                 tag += f" {lab.cover}/8"
+            # under the box's bottom-left corner: the pipelines caption their boxes above the top edge,
+            # and a tracker's box on a labelled object sits where this one does
+            bottom_left = pts[3 * len(pts) // 4]
             cv2.putText(
                 canvas,
                 tag,
-                (int(pts[0][0]) + 3, int(pts[0][1]) + int(14 * scale)),
+                (int(bottom_left[0]) + 3, min(int(bottom_left[1]) + int(14 * scale), canvas.shape[0] - 3)),
                 cv2.FONT_HERSHEY_SIMPLEX,
                 0.45 * scale,
                 color,
