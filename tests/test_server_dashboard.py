@@ -451,3 +451,13 @@ def test_a_stalled_browser_gets_frames_dropped_not_queued(tmp_path: Path) -> Non
     finally:
         c.close()
         dash.stop()
+
+
+def test_latency_line_shows_medians_so_one_initialisation_does_not_dominate() -> None:
+    from app.server.panels.pipelines import latency_summary
+
+    rows = [(0, {"tracker.fused": 1500.0, "tracker.init": 1490.0})]
+    rows += [(i, {"tracker.fused": 8.0 + i % 2}) for i in range(1, 8)]
+    text = latency_summary(rows)
+    assert text.startswith("median of the last 8 results")
+    assert "tracker.fused: **9.0**" in text and "tracker.init: **1490.0**" in text

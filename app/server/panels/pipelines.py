@@ -209,6 +209,16 @@ def update_pipeline_status(app: AppState, cs: ClientState, index: int) -> None:
             md.content = text
 
 
+def latency_summary(rows: list[tuple[int, dict[str, float]]]) -> str:
+    """The latency line over results ``(frame, {stage: ms})``: each stage's median, not its mean (one
+    initialisation frame, a detector's first run with its model load, would dominate a mean)."""
+    names = sorted({k for _, d in rows for k in d})
+    medians = {n: float(np.median(v)) for n in names if (v := [d[n] for _, d in rows if n in d])}
+    return f"median of the last {len(rows)} results · " + " · ".join(
+        f"{n}: **{m:.1f}**" for n, m in medians.items() if np.isfinite(m)
+    )
+
+
 def update_latency_plot(app: AppState, cs: ClientState, *, min_interval_s: float = 0.5) -> None:
     """Refresh the per-stage latency plot (at most every ``min_interval_s``)."""
     now = time.monotonic()
@@ -232,11 +242,10 @@ def update_latency_plot(app: AppState, cs: ClientState, *, min_interval_s: float
     names = sorted({k for _, d in rows for k in d})
     x = np.arange(len(rows), dtype=np.float64)
     cols = [np.array([d.get(n, np.nan) for _, d in rows], dtype=np.float64) for n in names]
-    means = {n: float(np.nanmean(col)) for n, col in zip(names, cols, strict=True)}
     # a stage that did not run on a frame (e.g. initialisation) took 0 ms there; NaN would break the plot
     data = [x] + [np.nan_to_num(col, nan=0.0) for col in cols]
     if text is not None:
-        text.content = " · ".join(f"{n}: **{m:.1f}**" for n, m in means.items() if np.isfinite(m))
+        text.content = latency_summary(rows)
     plot = cs.handles.get("latency_plot")
     if plot is not None and cs.extras.get("latency_names") == names:
         plot.data = tuple(data)
