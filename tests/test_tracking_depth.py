@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from pipelines.common.types import CameraModel
@@ -84,3 +86,28 @@ def test_iou_pair_is_metrics_iou_for_one_pair() -> None:
         assert iou_pair(a, b) == float(iou(a, b))
     assert iou_pair(np.array([0, 0, 10, 10]), np.array([5, 0, 10, 10])) == 50 / 150
     assert iou_pair(np.array([np.nan, 0, 10, 10]), np.array([5, 0, 10, 10])) == 0.0
+
+
+def test_on_the_choc_frame_the_segment_is_the_held_cup_with_the_fingers(shared_dir: Path) -> None:
+    """CHOC (rendered hand and cup over a real background, 16-bit depth): from the cup's box the
+    segment is the held object at its depth; it takes in the fingers around the cup (the paper's
+    limitation for grasped objects), so its box overlaps the cup's by ~0.6, not more."""
+    import cv2
+
+    choc = shared_dir / "data" / "choc"
+    depth = cv2.imread(str(choc / "depth.png"), cv2.IMREAD_UNCHANGED)[..., 0].astype(np.float32) / 1000.0
+    labels = cv2.imread(str(choc / "mask.png"), cv2.IMREAD_GRAYSCALE)
+    ys, xs = np.nonzero(labels == 100)  # the cup (200: the hand)
+    cup = np.array([xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1], float)
+    f = 320 / np.tan(np.radians(30))
+    cam = CameraModel(640, 480, np.array([[f, 0, 320], [0, f, 240], [0, 0, 1]]))
+    ds = DepthSegmenter()
+    ds.reset(cup)
+    seg = ds.step(depth, cam, cup, 1 / 30)
+    assert seg is not None
+    assert abs(seg.distance_m - float(np.median(depth[labels == 100]))) < 0.03
+    assert 0.5 < iou(seg.box_xywh[None], cup[None])[0] < 0.75
+    x, y, w, h = seg.box_xywh.astype(int)
+    inside = labels[y : y + h, x : x + w]
+    assert (inside == 100).sum() >= 0.9 * (labels == 100).sum()  # the whole cup, and part of the hand
+    assert (inside == 200).sum() > 0.2 * (inside == 100).sum()
