@@ -461,3 +461,12 @@ def test_latency_line_shows_medians_so_one_initialisation_does_not_dominate() ->
     text = latency_summary(rows)
     assert text.startswith("median of the last 8 results")
     assert "tracker.fused: **9.0**" in text and "tracker.init: **1490.0**" in text
+
+
+def test_the_tracker_parameters_offer_their_backends_by_name() -> None:
+    from app.server.workers import PIPELINES
+
+    params = {p.name: p for p in PIPELINES["tracker"].params()}
+    assert params["flow_motion"].kind == "choice" and params["flow_motion"].default == "similarity"
+    assert set(params["flow_motion"].choices) == {"similarity", "homography", "median"}
+    assert params["matcher"].kind == "choice" and "nanotrack-thor" in params["matcher"].choices

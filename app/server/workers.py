@@ -166,6 +166,7 @@ PIPELINES: dict[str, PipelineSpec] = {
         config="pipelines.fast_tracking.runner:TrackerConfig",
         choice_sources={
             "matcher": "pipelines.fast_tracking.siamese:MATCHERS",
+            "flow_motion": "pipelines.fast_tracking.flow:MOTIONS",
             "detector": "pipelines.common.detectors:DETECTORS",
             "keypoints": "pipelines.common.keypoints:KEYPOINT_BACKENDS",
         },

@@ -102,12 +102,12 @@ class TrackerConfig:
     """Consecutive failed Siamese results before the detector is re-triggered."""
     flow_features: int = 40
     flow_resync_iou: float = 0.6
+    """The flow's own box moves onto the filter's estimate when their IoU falls below this (1.0 = every
+    frame: flow then measures the motion of the filter's box)."""
     flow_motion: str = "similarity"
     """How the tracked features move the box (``flow.MOTIONS``): ``similarity`` (RANSAC rotation + one
     scale + translation), ``homography`` (RANSAC, the paper's; it can stretch the box between
     features on two motions) or ``median`` (MedianFlow)."""
-    """The flow's own box moves onto the filter's estimate when their IoU falls below this (1.0 = every
-    frame: flow then measures the motion of the filter's box)."""
     accel_std_px_s2: float = 1500.0
     size_std_px_s: float = 60.0
     siamese_std: tuple[float, float] = (0.05, 0.08)
