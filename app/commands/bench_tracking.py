@@ -486,6 +486,8 @@ def run(args: argparse.Namespace) -> int:
     for m in methods:
         if lat[m]:
             print(f"  {m:<30} {np.median(lat[m]):7.2f}")
+    if not any(lat.values()):
+        print("  (no 640x480 recording in this run)")
     print(
         f"  paper (Jetson Xavier): ours {PAPER_LATENCY_S['ours'] * 1e3:.1f} ms, THOR {PAPER_LATENCY_S['THOR'] * 1e3:.1f} ms"
     )
