@@ -163,11 +163,11 @@ def test_scores_panel_saves_and_summarises(tmp_path: Path) -> None:
                 (
                     cs.extras.get("scores")
                     for cs in d.app.client_states()
-                    if cs.extras.get("scores") and cs.extras["scores"].rec
+                    if cs.extras.get("scores") and cs.extras["scores"].rec and cs.extras["scores"].loads
                 ),
                 None,
             ),
-            what="scores tab on the recording",
+            what="scores tab on the recording, its fields loaded",
         )
         assert tab.gui["attr_pose"].value == "sides" and tab.gui["attr_object"].value == "basket"
         loads = tab.loads
