@@ -350,6 +350,9 @@ class ThorMemory:
         return box, score, which
 
 
+WORKER_MODES: tuple[str, ...] = ("thread", "lockstep")
+
+
 class SiameseWorker:
     """Runs ``ThorMemory.track`` on a worker thread (``"thread"``) or in lockstep (``"lockstep"``).
 
@@ -360,8 +363,10 @@ class SiameseWorker:
     """
 
     def __init__(self, memory: ThorMemory, *, mode: str = "thread", period: int = 3) -> None:
-        if mode not in ("thread", "lockstep"):
-            raise HandoverStudioError(f"unknown Siamese worker mode {mode!r}; valid: thread, lockstep")
+        if mode not in WORKER_MODES:
+            raise HandoverStudioError(
+                f"unknown Siamese worker mode {mode!r}; valid: {', '.join(WORKER_MODES)}"
+            )
         self.memory = memory
         self.mode = mode
         self.period = max(1, int(period))
