@@ -73,16 +73,22 @@ def test_track_reports_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[s
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("clip", ["handover_c1", "handover_c2"])
+@pytest.mark.parametrize(
+    ("clip", "init"), [("handover_c1", "gt"), ("handover_c2", "gt"), ("handover_c1", "detector")]
+)
 def test_tracker_stays_on_the_cup_in_the_real_clips(
-    shared_dir: Path, models_dir: Path, tmp_path: Path, clip: str
+    shared_dir: Path, models_dir: Path, tmp_path: Path, clip: str, init: str
 ) -> None:
-    # scored against the project's labels of the clip (recordings/labels/corsmal, see its README)
+    # scored against the project's labels of the clip (recordings/labels/corsmal, see its README);
+    # started from the first label, or (the default) by the YOLOX detector on the first frame
     video = shared_dir / "data/corsmal" / f"{clip}.mp4"
     out = tmp_path / "real"
-    rc = main(["track", str(video), "--out", str(out), "--init-box", "gt", "--gt", str(REAL_LABELS / clip),
-               "--models-dir", str(models_dir), "--detector", "none", "--keypoints", "none"])  # fmt: skip
+    start = ["--init-box", "gt", "--detector", "none"] if init == "gt" else ["--detector", "yolox"]
+    rc = main(["track", str(video), "--out", str(out), *start, "--gt", str(REAL_LABELS / clip),
+               "--models-dir", str(models_dir), "--keypoints", "none"])  # fmt: skip
     assert rc == 0
+    first = (out / "stages.csv").read_text().splitlines()[1]
+    assert ("detector" in first) == (init == "detector")
     met = json.loads((out / "metrics.json").read_text())
     assert met["iou_mean"] > 0.7 and met["precision"] > 0.6, met
     boxes = np.loadtxt(out / "boxes.txt", delimiter=",")
