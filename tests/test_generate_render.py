@@ -185,8 +185,12 @@ def test_keypoint_noise_misplaces_occluded_elbows_and_fails_sometimes() -> None:
 
 def test_objects_have_their_sizes() -> None:
     assert len(GRID_OBJECTS) == 5 and len(APPROACH_OBJECTS) == 4
+    from app.commands.generate import OBJECT_CHOICES
+    from app.generate.objects import PLAIN_OBJECTS
+
+    assert [*APPROACH_OBJECTS, *PLAIN_OBJECTS] == OBJECT_CHOICES
     rng = np.random.default_rng(0)
-    for name in GRID_OBJECTS + APPROACH_OBJECTS:
+    for name in GRID_OBJECTS + APPROACH_OBJECTS + PLAIN_OBJECTS:
         obj = make_object(name, rng)
         assert np.allclose(obj.size_m, SIZES_M[name], rtol=0.06)
     assert SIZES_M["cushion"][2] < 0.5 * min(SIZES_M["cushion"][:2])  # held flat

@@ -136,3 +136,17 @@ def test_bench_tracking_takes_the_labelled_real_clips(
         == 2
     )
     assert "no groundtruth.txt" in capsys.readouterr().err
+
+
+def test_bench_tracking_generates_approaches_with_a_plain_object(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from app.recording import Recording
+
+    rc = main(["bench-tracking", "--scenarios", "simple", "--seeds", "0", "--seconds", "0.3", "--object", "cup",
+               "--real", "none", "--cache", str(tmp_path), "--matcher", "ncc", "--methods", "full"])  # fmt: skip
+    assert rc == 0
+    (rec,) = tmp_path.glob("approach_simple_s0_0.3s_cup.mcap")
+    with Recording.open(rec) as r:
+        assert r.metadata["handover_studio.scenario"]["object"] == "cup"
+    assert "approach_simple_s0_0.3s_cup (simple" in capsys.readouterr().out

@@ -81,6 +81,11 @@ def register(sub: Any) -> None:
         help="comma-separated generator seeds per scenario (constants were chosen looking at 0-5; 6-11 held out)",
     )
     p.add_argument("--seconds", type=float, default=4.0, help="length of each generated recording")
+    p.add_argument(
+        "--object",
+        default=None,
+        help="generate every approach with this object (e.g. 'cup': plain, untextured); default: drawn by the seed",
+    )
     p.add_argument("--cache", default="recordings/bench_tracking", help="where generated recordings are kept")
     p.add_argument(
         "--extra",
@@ -173,11 +178,12 @@ def load_sequences(args: argparse.Namespace) -> list[Sequence_]:
                 )
                 seqs.append(Sequence_(f"synthetic_{sc}_s{seed}", sc, s.frames, s.gt_xywh, s.absent))
                 continue
-            path = Path(args.cache) / f"approach_{sc}_s{seed}_{args.seconds:g}s.mcap"
+            obj = f"_{args.object}" if args.object else ""
+            path = Path(args.cache) / f"approach_{sc}_s{seed}_{args.seconds:g}s{obj}.mcap"
             if not path.is_file():
                 path.parent.mkdir(parents=True, exist_ok=True)
                 t0 = time.perf_counter()
-                gen(path, scenario=sc, seed=seed, seconds=args.seconds)
+                gen(path, scenario=sc, seed=seed, seconds=args.seconds, object_name=args.object)
                 print(f"generated {path} in {time.perf_counter() - t0:.0f} s", flush=True)
             seqs.append(_load_recording(path, sc, args.max_frames))
     for video, labels in real_clips(args.real):

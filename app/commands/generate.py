@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+# app.generate.objects' APPROACH_OBJECTS + PLAIN_OBJECTS, written out: importing it loads numba (0.3 s
+# on every command's start); tests/test_generate_render.py keeps the two equal
+OBJECT_CHOICES = ["bottle", "block", "joystick", "toy", "cup"]
+
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -43,8 +47,8 @@ def register(sub: Any) -> None:
     a.add_argument(
         "--object",
         default=None,
-        choices=["bottle", "block", "joystick", "toy"],
-        help="default: drawn by the seed",
+        choices=OBJECT_CHOICES,
+        help="default: drawn by the seed from the first four; 'cup' (plain, untextured) only by name",
     )
     a.add_argument("--width", type=int, default=640)
     a.add_argument("--height", type=int, default=480)

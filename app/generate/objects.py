@@ -17,6 +17,11 @@ from app.generate.renderer import ENTITY_OBJECT, Primitive
 
 GRID_OBJECTS: tuple[str, ...] = ("suitcase", "basket", "box1", "box2", "cushion")
 APPROACH_OBJECTS: tuple[str, ...] = ("bottle", "block", "joystick", "toy")
+"""Drawn by an approach recording's seed."""
+PLAIN_OBJECTS: tuple[str, ...] = ("cup",)
+"""Approach objects only asked for by name (``--object``), so that adding one leaves every seed's draw
+as it was: a plain plastic cup, one colour and no texture, like the real CORSMAL clips' (the tracking
+paper's user study hands over a cup too). Optical flow finds corners on its rim and silhouette only."""
 
 SIZES_M: dict[str, tuple[float, float, float]] = {
     "suitcase": (0.46, 0.20, 0.36),
@@ -28,6 +33,7 @@ SIZES_M: dict[str, tuple[float, float, float]] = {
     "block": (0.10, 0.06, 0.15),
     "joystick": (0.12, 0.10, 0.13),
     "toy": (0.12, 0.15, 0.13),
+    "cup": (0.09, 0.09, 0.12),
 }
 
 
@@ -179,6 +185,29 @@ def make_object(name: str, rng: np.random.Generator) -> ObjectModel:
                 _jitter(rng, (0.9, 0.9, 0.9), 0.1),
                 center=np.array([0, 0, h / 2 - (h - body_h) * 0.1]),
                 size=np.array([w * 0.25, w * 0.25, (h - body_h) * 0.1]),
+                entity=ENTITY_OBJECT,
+            )
+        )
+    elif name == "cup":
+        palette = [(0.72, 0.06, 0.07), (0.12, 0.25, 0.7), (0.1, 0.5, 0.2)]
+        col = _jitter(rng, palette[int(rng.integers(len(palette)))], 0.03)
+        rim_h = h * 0.05
+        parts.append(
+            Primitive(
+                "cylinder",
+                col,
+                center=np.array([0, 0, -rim_h / 2]),
+                size=np.array([w / 2 * 0.9, w / 2 * 0.9, (h - rim_h) / 2]),
+                specular=0.25,
+                entity=ENTITY_OBJECT,
+            )
+        )
+        parts.append(
+            Primitive(
+                "cylinder",
+                _jitter(rng, (0.93, 0.93, 0.93), 0.03),
+                center=np.array([0, 0, h / 2 - rim_h / 2]),
+                size=np.array([w / 2, w / 2, rim_h / 2]),
                 entity=ENTITY_OBJECT,
             )
         )

@@ -26,7 +26,7 @@ from app.constants import META_SCENARIO
 from app.generate.camera_rays import pinhole_camera, project_points
 from app.generate.keypoints import noisy_keypoints, true_keypoints
 from app.generate.noise import Sensor, SensorParams, blur_entity, blur_frame
-from app.generate.objects import APPROACH_OBJECTS, make_object
+from app.generate.objects import APPROACH_OBJECTS, PLAIN_OBJECTS, make_object
 from app.generate.output import T0_NS, SequenceOutput, gt_box_from_mask, quat_xyzw, transform
 from app.generate.people import (
     BodyPose,
@@ -305,9 +305,9 @@ class ApproachScene:
         cfg = ApproachConfig(**{**(config or ApproachConfig()).__dict__, "scenario": scenario})
         if cfg.seconds <= 0:
             raise HandoverStudioError(f"approach: --seconds must be positive, got {cfg.seconds}")
-        if cfg.object_name is not None and cfg.object_name not in APPROACH_OBJECTS:
+        if cfg.object_name is not None and cfg.object_name not in APPROACH_OBJECTS + PLAIN_OBJECTS:
             raise HandoverStudioError(
-                f"approach: unknown object {cfg.object_name!r}; valid: {', '.join(APPROACH_OBJECTS)}"
+                f"approach: unknown object {cfg.object_name!r}; valid: {', '.join(APPROACH_OBJECTS + PLAIN_OBJECTS)}"
             )
         self.cfg, self.scenario, self.seed = cfg, scenario, seed
         rng = np.random.default_rng([seed, SCENARIOS.index(scenario)])
