@@ -85,6 +85,18 @@ def _box(
     )  # type: ignore[arg-type]
 
 
+def _cylinder(color: Any, z: float, radius: float, half_height: float, **kw: Any) -> Primitive:
+    """An upright cylinder of the object centred at height ``z`` on its axis."""
+    return Primitive(
+        "cylinder",
+        color,
+        center=np.array([0, 0, z]),
+        size=np.array([radius, radius, half_height]),
+        entity=ENTITY_OBJECT,
+        **kw,
+    )
+
+
 def make_object(name: str, rng: np.random.Generator) -> ObjectModel:
     """Build ``name`` (one of :data:`GRID_OBJECTS` or :data:`APPROACH_OBJECTS`) with varied colour/texture."""
     if name not in SIZES_M:
@@ -157,60 +169,28 @@ def make_object(name: str, rng: np.random.Generator) -> ObjectModel:
         palette = [(0.2, 0.55, 0.3), (0.25, 0.4, 0.7), (0.85, 0.85, 0.9), (0.6, 0.15, 0.15)]
         col = _jitter(rng, palette[int(rng.integers(len(palette)))], 0.05)
         body_h = h * 0.72
+        label = textures.label(rng, _jitter(rng, (0.9, 0.8, 0.3), 0.1))
         parts.append(
-            Primitive(
-                "cylinder",
+            _cylinder(
                 col,
-                center=np.array([0, 0, -h / 2 + body_h / 2]),
-                size=np.array([w / 2, w / 2, body_h / 2]),
-                texture=textures.label(rng, _jitter(rng, (0.9, 0.8, 0.3), 0.1)),
+                -h / 2 + body_h / 2,
+                w / 2,
+                body_h / 2,
+                texture=label,
                 tex_px_per_m=float(128 / (np.pi * w)),
                 specular=0.35,
-                entity=ENTITY_OBJECT,
             )
         )
-        parts.append(
-            Primitive(
-                "cylinder",
-                col,
-                center=np.array([0, 0, -h / 2 + body_h + (h - body_h) * 0.4]),
-                size=np.array([w * 0.22, w * 0.22, (h - body_h) * 0.4]),
-                specular=0.3,
-                entity=ENTITY_OBJECT,
-            )
-        )
-        parts.append(
-            Primitive(
-                "cylinder",
-                _jitter(rng, (0.9, 0.9, 0.9), 0.1),
-                center=np.array([0, 0, h / 2 - (h - body_h) * 0.1]),
-                size=np.array([w * 0.25, w * 0.25, (h - body_h) * 0.1]),
-                entity=ENTITY_OBJECT,
-            )
-        )
+        neck_h = (h - body_h) * 0.4
+        parts.append(_cylinder(col, -h / 2 + body_h + neck_h, w * 0.22, neck_h, specular=0.3))
+        cap_h = (h - body_h) * 0.1
+        parts.append(_cylinder(_jitter(rng, (0.9, 0.9, 0.9), 0.1), h / 2 - cap_h, w * 0.25, cap_h))
     elif name == "cup":
         palette = [(0.72, 0.06, 0.07), (0.12, 0.25, 0.7), (0.1, 0.5, 0.2)]
         col = _jitter(rng, palette[int(rng.integers(len(palette)))], 0.03)
         rim_h = h * 0.05
-        parts.append(
-            Primitive(
-                "cylinder",
-                col,
-                center=np.array([0, 0, -rim_h / 2]),
-                size=np.array([w / 2 * 0.9, w / 2 * 0.9, (h - rim_h) / 2]),
-                specular=0.25,
-                entity=ENTITY_OBJECT,
-            )
-        )
-        parts.append(
-            Primitive(
-                "cylinder",
-                _jitter(rng, (0.93, 0.93, 0.93), 0.03),
-                center=np.array([0, 0, h / 2 - rim_h / 2]),
-                size=np.array([w / 2, w / 2, rim_h / 2]),
-                entity=ENTITY_OBJECT,
-            )
-        )
+        parts.append(_cylinder(col, -rim_h / 2, w / 2 * 0.9, (h - rim_h) / 2, specular=0.25))
+        parts.append(_cylinder(_jitter(rng, (0.93, 0.93, 0.93), 0.03), h / 2 - rim_h / 2, w / 2, rim_h / 2))
     elif name == "block":
         col = _jitter(rng, (0.78, 0.6, 0.38), 0.06)
         parts.append(
