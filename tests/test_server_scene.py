@@ -295,6 +295,34 @@ def test_tracker_state_continues_over_small_gaps_and_resets_on_seeks(tmp_path: P
         lib.release(rec)
 
 
+def test_a_stateless_pipeline_does_not_catch_up_on_skipped_frames(tmp_path: Path) -> None:
+    from app.server.workers import PIPELINES
+
+    assert PIPELINES["tracker"].stateful and not PIPELINES["pose"].stateful  # pose: frame by frame
+    write_recording(tmp_path / "r.mcap", frames=20, width=64, height=48, with_depth=False)
+    lib = RecordingLibrary(tmp_path, frame_cache_bytes=1 << 20, recording_cache_bytes=4 << 20)
+    rec = lib.acquire("r.mcap")
+    spec = PipelineSpec(
+        name="counting",
+        title="Counting",
+        runner="tests.test_server_scene:CountingTracker",
+        config="tests.test_server_scene:SlowConfig",
+        stateful=False,
+    )
+    w = PipelineWorker(WorkerKey(rec.key, "counting", ()), spec, {}, rec, ResultCache(1 << 20))
+    try:
+        for i in (0, 10):
+            w.request(1, i)
+            deadline = time.monotonic() + 5
+            while time.monotonic() < deadline and not (w.done(i) and not w.busy()):
+                time.sleep(0.01)
+        assert CountingTracker.stepped == [0, 10] and not w.done(5)
+    finally:
+        w.stop()
+        w.join(2)
+        lib.release(rec)
+
+
 @dataclass(frozen=True)
 class JointsResult:
     index: int

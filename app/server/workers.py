@@ -156,7 +156,7 @@ PIPELINES: dict[str, PipelineSpec] = {
             "keypoints": "pipelines.common.keypoints:KEYPOINT_BACKENDS",
             "segmenter": "pipelines.common.segmenters:SEGMENTERS",
         },
-        stateful=True,
+        stateful=False,  # each frame on its own: a +10 step must not run the 9 frames in between first
         description="Keypoints, arm correction, upper-body polygon, object mask, 14-joint robot pose.",
     ),
     "tracker": PipelineSpec(
