@@ -469,6 +469,7 @@ def test_the_tracker_parameters_offer_their_backends_by_name() -> None:
     params = {p.name: p for p in PIPELINES["tracker"].params()}
     assert params["flow_motion"].kind == "choice" and params["flow_motion"].default == "similarity"
     assert set(params["flow_motion"].choices) == {"similarity", "homography", "median"}
+    assert params["flow_measure"].choices == ("auto", "box", "motion")
     assert params["matcher"].kind == "choice" and "nanotrack-thor" in params["matcher"].choices
     assert params["ablation"].choices[0] == "full" and "simple" in params["ablation"].choices
     assert params["siamese_mode"].choices == ("thread", "lockstep")

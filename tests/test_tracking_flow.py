@@ -11,6 +11,7 @@ from pipelines.fast_tracking.flow import (
     FlowTracker,
     anms,
     box_motion,
+    interior_fraction,
     select_features,
     similarity_motion,
 )
@@ -109,3 +110,29 @@ def test_median_flow_motion_and_motion_names() -> None:
     assert set(MOTIONS) == {"similarity", "homography", "median"}
     with pytest.raises(ValueError, match="unknown flow motion model 'affine'"):
         FlowTracker(motion="affine")
+
+
+def test_interior_fraction_tells_a_textured_object_from_a_plain_one() -> None:
+    pts = np.array([[50.0, 50.0], [40.0, 40.0], [21.0, 50.0], [50.0, 79.0]])  # 2 inside the inner half
+    assert interior_fraction(pts, np.array([20.0, 20.0, 60.0, 60.0])) == 0.5
+    assert interior_fraction(np.zeros((0, 2)), np.array([0.0, 0, 10, 10])) == 0.0
+    # a textured square and a plain one (one grey, as a textureless cup) on a textured background,
+    # both moved: the plain square's features are on its outline and the background around it
+    bg = _texture(seed=1) // 2
+    box = np.array([114.0, 74.0, 92.0, 92.0])  # the square and a 6 px margin
+    fractions, moved = {}, {}
+    for name, patch in (("textured", _texture(80, 80, seed=2)), ("plain", np.full((80, 80), 230, np.uint8))):
+        frames = []
+        for dx in (0, 2, 4, 6):
+            img = bg.copy()
+            img[80:160, 120 + dx : 200 + dx] = patch
+            frames.append(img)
+        ft = FlowTracker()
+        ft.reset(frames[0], box)
+        results = [ft.step(f, box + (dx, 0, 0, 0)) for f, dx in zip(frames[1:], (2, 4, 6), strict=True)]
+        assert all(r.box_xywh is not None for r in results)
+        fractions[name] = np.mean([r.interior for r in results])
+        moved[name] = float(results[-1].box_xywh[0] - box[0])  # type: ignore[index]
+    assert fractions["plain"] < 0.05 < 0.2 < fractions["textured"], fractions
+    # and the plain square's box lags behind it (its features half on the still background)
+    assert abs(moved["textured"] - 6.0) < 0.5 and moved["plain"] < 4.5, moved

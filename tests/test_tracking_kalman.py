@@ -8,11 +8,13 @@ from filterpy.kalman import KalmanFilter
 
 from pipelines.fast_tracking.kalman import (
     H_BOX,
+    H_MOTION,
     AdaptiveBoxKalman,
     Measurement,
     box_R,
     flow_noise_scale,
     laplacian_variance,
+    motion_measurement,
     process_noise,
     siamese_noise_scale,
     transition,
@@ -50,6 +52,64 @@ def test_matches_filterpy_reference() -> None:
         ref.update(z)
         np.testing.assert_allclose(ours.x, ref.x, atol=1e-9)
         np.testing.assert_allclose(ours.P, ref.P, atol=1e-9)
+
+
+def test_box_and_motion_measurements_stack_as_in_filterpy() -> None:
+    # a box and a motion measurement ([vx, vy, w, h]) in one augmented update, against filterpy's
+    # filter with the stacked H and the block-diagonal R
+    rng = np.random.default_rng(3)
+    box = np.array([100.0, 80.0, 40.0, 30.0])
+    ours = _plain(box)
+    ref = KalmanFilter(dim_x=6, dim_z=8)
+    ref.x, ref.P, ref.F = ours.x.copy(), ours.P.copy(), transition(DT)
+    ref.Q = process_noise(DT, ours.accel_std_px_s2, ours.size_std_px_s)
+    ref.H = np.vstack([H_BOX, H_MOTION])
+    Rb, Rm = np.diag([4.0, 4.0, 9.0, 9.0]), np.diag([400.0, 400.0, 4.0, 4.0])
+    ref.R = np.block([[Rb, np.zeros((4, 4))], [np.zeros((4, 4)), Rm]])
+    for k in range(30):
+        zb = np.array([120 + 3 * k, 95 - k, 40, 30]) + rng.normal(0, 2, 4)
+        zm = np.array([90.0, -30.0, 40, 30]) + rng.normal(0, 5, 4)
+        info = ours.step([Measurement("siamese", zb, Rb), Measurement("flow", zm, Rm, H=H_MOTION)])
+        assert info.fused == ("siamese", "flow")
+        ref.predict()
+        ref.update(np.concatenate([zb, zm]))
+        np.testing.assert_allclose(ours.x, ref.x, atol=1e-8)
+        np.testing.assert_allclose(ours.P, ref.P, atol=1e-8)
+
+
+def test_motion_measurement_does_not_follow_a_drifting_box() -> None:
+    # an object at rest; a tracker whose box creeps down 1 px a frame (as the flow's box on a
+    # textureless object, its features on the table) and a noisy absolute box every third frame. As a
+    # box the creeping tracker drags the estimate 60 px down with it; as a motion its error does not
+    # add up: the absolute box holds the estimate within a few pixels.
+    truth = np.array([200.0, 150.0, 40.0, 60.0])  # cx, cy, w, h
+    rng = np.random.default_rng(0)
+    errors = {}
+    for as_motion in (False, True):
+        f = AdaptiveBoxKalman(np.array([180.0, 120.0, 40.0, 60.0]), dt_s=DT)
+        before = np.array([180.0, 120.0, 40.0, 60.0])
+        for k in range(60):
+            after = before + (0.0, 1.0, 0.0, 0.0)
+            ms = []
+            if as_motion:
+                prior = f.predicted_box_xywh(DT)
+                ms.append(
+                    motion_measurement("flow", before, after, prior, DT, (0.5 / DT) ** 2, np.eye(2) * 4)
+                )
+            else:
+                ms.append(
+                    Measurement("flow", np.array([after[0] + 20, after[1] + 30, 40, 60]), np.eye(4) * 4)
+                )
+            if k % 3 == 0:
+                ms.append(Measurement("siamese", truth + rng.normal(0, 2, 4), np.eye(4) * 16))
+            f.step(ms, DT)
+            before = after
+        errors[as_motion] = float(np.hypot(*(f.x[:2] - truth[:2])))
+    assert errors[True] < 6.0 and errors[False] > 50.0, errors
+    m = motion_measurement("flow", np.array([0, 0, 10, 20.0]), np.array([3, -1, 11, 22.0]),
+                           np.array([5, 5, 20, 40.0]), 0.5, 1.0, np.eye(2))  # fmt: skip
+    np.testing.assert_allclose(m.z, [(3 + 5.5 - 5) / 0.5, (-1 + 11 - 10) / 0.5, 22.0, 44.0])
+    assert m.gate and m.H is H_MOTION
 
 
 def test_augmented_observation_equals_sequential_updates() -> None:

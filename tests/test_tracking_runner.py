@@ -180,3 +180,27 @@ def test_depth_segments_of_another_shape_are_not_plausible() -> None:
     assert _plausible(tall, prior)  # area and overlap alone let it through
     assert not _plausible(tall, prior, max_aspect_ratio=1.3)
     assert _plausible(np.array([102.0, 101, 42, 38]), prior, max_aspect_ratio=1.3)
+
+
+@pytest.mark.slow
+def test_flow_measures_only_motion_on_the_real_textureless_cup(shared_dir: Path, models_dir: Path) -> None:
+    # the CORSMAL cup is one red colour: the flow's features sit on its outline and the table behind
+    # it, and as the cup is lifted its box stays on the table (IoU 0.40 at the end as a box
+    # measurement). `auto` sees the features on the outline and fuses only the flow's motion.
+    from app.commands.bench_tracking import REAL_LABELS, load_recording
+
+    seq = load_recording(
+        shared_dir / "data/corsmal/handover_c1.mp4", None, None, str(REAL_LABELS / "handover_c1")
+    )
+    scores, used = {}, {}
+    for measure in ("box", "auto"):
+        tr = FastTracker(_cfg(matcher="nanotrack-thor", flow_measure=measure), models_dir=models_dir)
+        tr.reset(tuple(float(v) for v in seq.gt[0]))
+        res = [tr.step(f) for f in seq.frames]
+        tr.close()
+        scores[measure] = tracking_metrics(np.array([r.box_xywh for r in res]), seq.gt, seq.absent)
+        used[measure] = [r.flow_measure for r in res[1:]]
+    assert set(used["box"]) == {"box"}
+    assert used["auto"][:3] == ["box"] * 3 and used["auto"].count("motion") > 30, used["auto"]
+    assert scores["box"]["iou_mean"] < 0.8 < scores["auto"]["iou_mean"], scores
+    assert scores["auto"]["iou_min"] > scores["box"]["iou_min"] + 0.1, scores

@@ -133,9 +133,11 @@ class Sequence_:
         self.name, self.scenario, self.frames, self.gt, self.absent = name, scenario, frames, gt, absent
 
 
-def _load_recording(
+def load_recording(
     path: Path, scenario: str | None, max_frames: int | None, gt_arg: str | None = None
 ) -> Sequence_:
+    """A recording or video with its ground truth (``gt_arg``: a GOT-10k folder, or the recording's
+    own), its frames decoded into memory; scenario ``real`` when it has none of the generator's."""
     from app.commands.track import load_ground_truth, open_source
     from app.eval.tracking import scenario_of
     from pipelines.common.errors import HandoverStudioError
@@ -185,12 +187,12 @@ def load_sequences(args: argparse.Namespace) -> list[Sequence_]:
                 t0 = time.perf_counter()
                 gen(path, scenario=sc, seed=seed, seconds=args.seconds, object_name=args.object)
                 print(f"generated {path} in {time.perf_counter() - t0:.0f} s", flush=True)
-            seqs.append(_load_recording(path, sc, args.max_frames))
+            seqs.append(load_recording(path, sc, args.max_frames))
     for video, labels in real_clips(args.real):
-        seqs.append(_load_recording(video, None, args.max_frames, str(labels)))
+        seqs.append(load_recording(video, None, args.max_frames, str(labels)))
     for extra in args.extra:
         rec, _, gt_arg = extra.partition("=")
-        seqs.append(_load_recording(Path(rec), None, args.max_frames, gt_arg or None))
+        seqs.append(load_recording(Path(rec), None, args.max_frames, gt_arg or None))
     return seqs
 
 

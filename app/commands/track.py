@@ -185,6 +185,7 @@ def run(args: argparse.Namespace) -> int:
             "siamese_delay_frames",
             "fused",
             "rejected",
+            "flow_measure",
             "init_source",
             "approach_state",
         ]
@@ -205,6 +206,7 @@ def run(args: argparse.Namespace) -> int:
                         "" if r.siamese_delay_frames is None else r.siamese_delay_frames,
                         "+".join(r.fused),
                         "+".join(r.rejected),
+                        r.flow_measure,
                         r.init_source,
                         r.approach_state,
                     ]

@@ -185,6 +185,15 @@ def median_motion(
     return box, np.linalg.norm(d - med, axis=1) < RANSAC_PX
 
 
+def interior_fraction(points: np.ndarray, box_xywh: np.ndarray) -> float:
+    """Fraction of ``points`` inside the inner half of ``box_xywh`` (half its width and height)."""
+    if len(points) == 0:
+        return 0.0
+    x, y, w, h = box_xywh
+    inner = (np.abs(points[:, 0] - (x + w / 2)) <= w / 4) & (np.abs(points[:, 1] - (y + h / 2)) <= h / 4)
+    return float(inner.mean())
+
+
 MOTIONS = {"similarity": similarity_motion, "homography": box_motion, "median": median_motion}
 
 
@@ -196,6 +205,9 @@ class FlowResult:
     points: np.ndarray
     n_good: int
     reason: str = ""
+    interior: float = 1.0
+    """Fraction of the tracked features in the box's inner half (each side): features on the outline
+    slide along it (the aperture problem) and half of them sit on the background."""
 
 
 class FlowTracker:
@@ -314,7 +326,7 @@ class FlowTracker:
             kept = np.vstack([kept, fresh[: self.n_features - len(kept)]]).astype(np.float32)
         self._pts = kept
         self._prev = gray
-        return FlowResult(box, new[good], int(good.sum()), reason)
+        return FlowResult(box, new[good], int(good.sum()), reason, interior_fraction(new[good], box))
 
     def resync(self, box_xywh: np.ndarray) -> None:
         """Move the flow's own box to the filter estimate (it drifts between Siamese corrections)."""

@@ -1,7 +1,9 @@
 """Adaptive Kalman filter over a 2D box with delay compensation (fast-perception paper, section 3.2.4).
 
-State ``x = [cx, cy, vx, vy, w, h]`` (pixels, pixels per second), constant-velocity model (eq. 1). All
-measurements are ``y = [cx, cy, w, h]`` with the same ``H`` (``H1 = H2 = H3``).
+State ``x = [cx, cy, vx, vy, w, h]`` (pixels, pixels per second), constant-velocity model (eq. 1). The
+paper's measurements are boxes ``y = [cx, cy, w, h]`` with the same ``H`` (``H1 = H2 = H3``); ours add
+the motion measurement ``[vx, vy, w, h]`` (``H_MOTION``, :func:`motion_measurement`) for a tracker whose
+box drifts: the optical flow on a textureless object.
 
 - eq. 2, augmented observation: the measurements that arrived at step k are stacked into one
   update, ``H' = [H; H; ...]``, ``R' = diag(R_1, R_2, ...)``. The prediction is
@@ -46,7 +48,18 @@ H_BOX = np.array(
     ],
     dtype=np.float64,
 )
+H_MOTION = np.array(
+    [
+        [0, 0, 1, 0, 0, 0],
+        [0, 0, 0, 1, 0, 0],
+        [0, 0, 0, 0, 1, 0],
+        [0, 0, 0, 0, 0, 1],
+    ],
+    dtype=np.float64,
+)
+"""A box's motion: ``[vx, vy, w, h]`` (see :func:`motion_measurement`)."""
 CHI2_4DOF_999 = 18.47  # 99.9 % gate on a 4-dof innovation
+CHI2_GATE_999 = {1: 10.83, 2: 13.82, 3: 16.27, 4: CHI2_4DOF_999}  # 99.9 % gates by dimension
 
 
 def solve_spd(S: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -131,6 +144,11 @@ class Measurement:
     R: np.ndarray
     step: int | None = None
     gate: bool = False
+    H: np.ndarray | None = None
+    """Observation matrix (rows x 6); None = ``H_BOX`` (a box). Late measurements must be boxes."""
+
+    def observation(self) -> np.ndarray:
+        return H_BOX if self.H is None else self.H
 
 
 @dataclass
@@ -218,10 +236,11 @@ class AdaptiveBoxKalman:
         self.R[m.source] = R
         return R
 
-    def _gated(self, z: np.ndarray, R: np.ndarray, x: np.ndarray, P: np.ndarray) -> bool:
-        y = z - H_BOX @ x
-        S = H_BOX @ P @ H_BOX.T + R
-        return float(y @ solve_spd(S, y)) > CHI2_4DOF_999
+    def _gated(self, m: Measurement, R: np.ndarray, x: np.ndarray, P: np.ndarray) -> bool:
+        H = m.observation()
+        y = np.asarray(m.z, dtype=np.float64) - H @ x
+        S = H @ P @ H.T + R
+        return float(y @ solve_spd(S, y)) > CHI2_GATE_999[len(y)]
 
     def _state_at(self, step: int) -> tuple[_History, list[_History]] | None:
         """The kept entry of ``step`` and the later ones (oldest first), or None if it fell out."""
@@ -251,21 +270,24 @@ class AdaptiveBoxKalman:
             current, late = current + late, []
 
         # eq. 2: augmented observation of everything that is current
-        zs, Rs, names = [], [], []
+        zs, Rs, Hs, names = [], [], [], []
         for m in current:
             R = self._faded_R(m)
-            if m.gate and self._gated(m.z, R, x_prior, P_prior):
+            if m.gate and self._gated(m, R, x_prior, P_prior):
                 rejected.append(m.source)
                 continue
             zs.append(np.asarray(m.z, dtype=np.float64))
             Rs.append(R)
+            Hs.append(m.observation())
             names.append(m.source)
         Q_star = np.zeros((6, 6))
         if zs:
-            Hp = np.vstack([H_BOX] * len(zs))
-            Rp = np.zeros((4 * len(zs), 4 * len(zs)))
-            for i, R in enumerate(Rs):
-                Rp[4 * i : 4 * i + 4, 4 * i : 4 * i + 4] = R
+            Hp = np.vstack(Hs)
+            Rp = np.zeros((len(Hp), len(Hp)))
+            i = 0
+            for R in Rs:
+                Rp[i : i + len(R), i : i + len(R)] = R
+                i += len(R)
             x_post, P_post, eps, K, _S = kf_update(x_prior, P_prior, np.concatenate(zs), Rp, Hp)
             T = (np.eye(6) - K @ Hp) @ A
             dq = K @ eps  # eq. 8: q_k = K eps
@@ -314,6 +336,30 @@ class AdaptiveBoxKalman:
         self.x[4] = max(self.x[4], 2.0)
         self.x[5] = max(self.x[5], 2.0)
         return KalmanStepInfo(tuple(fused), tuple(rejected), delays)
+
+
+def motion_measurement(
+    source: str,
+    before_xywh: np.ndarray,
+    after_xywh: np.ndarray,
+    prior_xywh: np.ndarray,
+    dt_s: float,
+    shift_var_px2_s2: float,
+    size_R: np.ndarray,
+) -> Measurement:
+    """A box's motion over one frame as a measurement of ``[vx, vy, w, h]`` (``H_MOTION``), gated.
+
+    The velocity is the displacement of the box's centre over ``dt_s`` (variance ``shift_var``); the
+    size is the predicted box's scaled by the box's own size change (``size_R``, 2x2). A tracker whose
+    box drifts (its error a random walk, not white noise) is fused without pulling the filter onto
+    its drift: the position comes from the absolute sources.
+    """
+    z0, z1, zp = xywh_to_cxcywh(before_xywh), xywh_to_cxcywh(after_xywh), xywh_to_cxcywh(prior_xywh)
+    z = np.concatenate([(z1[:2] - z0[:2]) / dt_s, zp[2:] * z1[2:] / np.maximum(z0[2:], 1e-6)])
+    R = np.zeros((4, 4))
+    R[0, 0] = R[1, 1] = shift_var_px2_s2
+    R[2:, 2:] = size_R
+    return Measurement(source, z, R, gate=True, H=H_MOTION)
 
 
 # --- measurement-noise models R* (eq. 7's "determined experimentally") -------------------------------

@@ -36,6 +36,7 @@ from pipelines.fast_tracking.kalman import (
     depth_noise_scale,
     flow_noise_scale,
     laplacian_variance,
+    motion_measurement,
     siamese_noise_scale,
     xywh_to_cxcywh,
 )
@@ -49,6 +50,7 @@ ABLATIONS: tuple[str, ...] = (
     "compensated",
     "simple",
 )
+FLOW_MEASURES: tuple[str, ...] = ("auto", "box", "motion")
 SOURCES: tuple[str, ...] = ("detector", "skeleton", "flow", "depth", "siamese")
 
 
@@ -113,6 +115,18 @@ class TrackerConfig:
     siamese_std: tuple[float, float] = (0.05, 0.08)
     """Siamese R* standard deviations (centre, size) as fractions of the box side."""
     flow_std: tuple[float, float] = (0.04, 0.12)
+    flow_measure: str = "auto"
+    """What the flow tells the filter (``FLOW_MEASURES``): ``box`` (its own box, the paper's), ``motion``
+    (only the box's motion this frame: velocity and scale change), or ``auto``: the box while its
+    features lie inside the object's outline (``flow_interior_min``), the motion when they sit on the
+    outline. Features on a textureless object's outline slide along it and half of them lie on the
+    background, so the box they carry drifts: on the real CORSMAL clip it stayed on the table as the
+    cup was lifted (IoU 0.40), and an absolute measurement at 30 Hz outvotes the Siamese box at 10 Hz."""
+    flow_interior_min: float = 0.1
+    """``auto``: the flow measures its box while at least this fraction of its features (a running
+    mean, ``FlowResult.interior``) lie in the inner half of the box."""
+    flow_shift_std: float = 0.01
+    """``motion``: standard deviation of the flow's per-frame box displacement, a fraction of the side."""
     depth_std: tuple[float, float] = (0.05, 0.06)
     use_grasp: bool = True
     ee_offset_cam_m: tuple[float, float, float] = (0.0, 0.08, 0.12)
@@ -147,6 +161,7 @@ class TrackResult:
     init_source: str = ""  # "detector" / "skeleton" / "given" when (re)initialised this frame
     fused: tuple[str, ...] = ()
     rejected: tuple[str, ...] = ()
+    flow_measure: str = ""  # what the flow measured this frame: "box", "motion" ("" = nothing)
     object_points_m: np.ndarray | None = None  # depth segment's point cloud (camera frame)
     object_distance_m: float | None = None
     extras: dict[str, Any] = field(default_factory=dict)
@@ -198,6 +213,10 @@ class FastTracker:
     def __init__(self, config: TrackerConfig = TrackerConfig(), *, models_dir: Path | None = None) -> None:
         if config.ablation not in ABLATIONS:
             raise HandoverStudioError(f"unknown ablation {config.ablation!r}; valid: {', '.join(ABLATIONS)}")
+        if config.flow_measure not in FLOW_MEASURES:
+            raise HandoverStudioError(
+                f"unknown flow measure {config.flow_measure!r}; valid: {', '.join(FLOW_MEASURES)}"
+            )
         self.config = config
         self.models_dir = models_dir
         self._lock = threading.Lock()
@@ -229,6 +248,7 @@ class FastTracker:
         self.state_machine = ApproachStateMachine()
         self._failures = 0
         self._disagree = 0
+        self._flow_interior = 0.3  # running mean of FlowResult.interior (auto flow measure)
         self._last_t_ns: int | None = None
         self._step = 0
 
@@ -390,20 +410,33 @@ class FastTracker:
             lat["depth"] = (time.perf_counter() - t0) * 1e3
 
         # optical flow
+        flow_measure = ""
         if use_flow:
             t0 = time.perf_counter()
+            flow_before = None if self.flow.box_xywh is None else self.flow.box_xywh.copy()
             fr = self.flow.step(
                 gray, prior, depth_m=depth, object_distance_m=None if seg is None else seg.distance_m
             )
             if fr.box_xywh is not None:
                 sources["flow"] = fr.box_xywh
-                R = box_R(fr.box_xywh, *cfg.flow_std)
+                noise = 1.0
                 if adapt:
                     x0, y0 = max(int(prior[0]), 0), max(int(prior[1]), 0)
                     patch = gray[y0 : y0 + max(int(prior[3]), 4), x0 : x0 + max(int(prior[2]), 4)]
-                    blur = laplacian_variance(patch) if patch.size >= 16 else 0.0
-                    R = R * flow_noise_scale(blur)
-                measurements.append(Measurement("flow", xywh_to_cxcywh(fr.box_xywh), R, gate=True))
+                    noise = flow_noise_scale(laplacian_variance(patch) if patch.size >= 16 else 0.0)
+                R = box_R(fr.box_xywh, *cfg.flow_std) * noise
+                self._flow_interior = 0.8 * self._flow_interior + 0.2 * fr.interior
+                measure = cfg.flow_measure
+                if measure == "auto":
+                    measure = "box" if self._flow_interior >= cfg.flow_interior_min else "motion"
+                flow_measure = measure if flow_before is not None else "box"
+                if flow_measure == "motion" and flow_before is not None:
+                    shift_var = (cfg.flow_shift_std * side / dt) ** 2 * noise
+                    measurements.append(
+                        motion_measurement("flow", flow_before, fr.box_xywh, prior, dt, shift_var, R[2:, 2:])
+                    )
+                else:
+                    measurements.append(Measurement("flow", xywh_to_cxcywh(fr.box_xywh), R, gate=True))
             lat["flow"] = (time.perf_counter() - t0) * 1e3
 
         # the filter
@@ -476,6 +509,7 @@ class FastTracker:
             init_source=init_source,
             fused=info.fused,
             rejected=info.rejected,
+            flow_measure=flow_measure,
             object_points_m=None if seg is None else seg.points_m,
             object_distance_m=None if seg is None else seg.distance_m,
         )
