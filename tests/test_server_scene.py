@@ -44,6 +44,25 @@ def test_gt_box_is_drawn_where_the_defisheye_puts_it() -> None:
     assert np.allclose(back, [[x, y], [x + w, y + h]], atol=0.05)
 
 
+def test_the_flow_box_is_dashed_when_only_its_motion_is_fused() -> None:
+    from app.server.scene.image2d import SOURCE_COLORS
+    from pipelines.fast_tracking.runner import SOURCES, TrackResult
+
+    frame = Frame(index=0, t_ns=0, color=np.full((240, 320, 3), 40, np.uint8))
+    box = np.array([60.0, 50.0, 200.0, 140.0])
+    on = {"source_flow": True}
+    painted = {}
+    for measure in ("box", "motion"):
+        tr = TrackResult(0, 0, None, None, {s: (box if s == "flow" else None) for s in SOURCES}, {},
+                         flow_measure=measure)  # fmt: skip
+        img = render_2d(frame, {"tracker": tr}, on, undistort=False)
+        assert img is not None
+        top = img.image[48:53, 70:250]  # along the top edge (y = 50)
+        hit = np.abs(top.astype(int) - np.array(SOURCE_COLORS["flow"])).sum(axis=2) < 60
+        painted[measure] = float(hit.any(axis=0).mean())  # share of the top edge's columns drawn
+    assert painted["box"] > 0.95 and 0.3 < painted["motion"] < 0.8, painted
+
+
 def test_box_corners_follow_the_mapping() -> None:
     frame = Frame(index=0, t_ns=0)
     ctx = DrawContext(frame, {}, lambda uv: uv * 2.0, lambda m: m)

@@ -71,7 +71,14 @@ OVERLAYS: list[OverlaySpec] = [
         "recorded_keypoints", "Recorded keypoints", C_RECORDED, False, "Recording", "the keypoint topic"
     ),
     *[
-        OverlaySpec(f"source_{name}", f"Tracker: {name}", color, True, "Tracker")
+        OverlaySpec(
+            f"source_{name}",
+            f"Tracker: {name}",
+            color,
+            True,
+            "Tracker",
+            "dashed: only its motion is fused (features on the outline)" if name == "flow" else "",
+        )
         for name, color in SOURCE_COLORS.items()
     ],
     OverlaySpec("kalman", "Kalman box ± 2σ", C_KALMAN, True, "Tracker", "fused box and its uncertainty"),
@@ -324,7 +331,10 @@ def _draw_tracker(canvas: np.ndarray, ctx: DrawContext) -> None:
         b = np.asarray(box, dtype=np.float64).reshape(-1)[:4]
         if not np.all(np.isfinite(b)) or b[2] <= 0 or b[3] <= 0:
             continue
-        _poly(canvas, ctx.box_corners(b), color, max(th - 1, 1))
+        if name == "flow" and _get(tr, "flow_measure") == "motion":  # its box is not fused, its motion is
+            _dashed_polyline(canvas, ctx.box_corners(b), color, max(th - 1, 1), 6.0 * ctx.scale)
+        else:
+            _poly(canvas, ctx.box_corners(b), color, max(th - 1, 1))
     box = _get(tr, "box_xywh")
     if box is not None and ctx.on("kalman"):
         b = np.asarray(box, dtype=np.float64).reshape(-1)[:4]
