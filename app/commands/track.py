@@ -26,6 +26,7 @@ LATENCY_COLUMNS = ("init", "flow", "depth", "kalman", "grasp", "fused", "siamese
 
 # pipelines.fast_tracking.runner.ABLATIONS, spelled here so --help needs no heavy import (a test checks)
 ABLATION_CHOICES = ("full", "siamese", "siamese_flow", "siamese_flow_depth", "compensated", "simple")
+FLOW_MEASURE_CHOICES = ("auto", "box", "motion")  # = runner.FLOW_MEASURES, likewise
 
 
 def register(sub: Any) -> None:
@@ -59,6 +60,13 @@ def register(sub: Any) -> None:
     )
     p.add_argument(
         "--ablation", default="full", choices=ABLATION_CHOICES, help="tracker variant (paper Table 2)"
+    )
+    p.add_argument(
+        "--flow-measure",
+        default="auto",
+        choices=FLOW_MEASURE_CHOICES,
+        help="what the flow gives the filter: its box, its motion only, or auto (the box while its "
+        "features lie inside the object, the motion when they sit on its outline)",
     )
     p.add_argument(
         "--siamese-mode",
@@ -169,6 +177,7 @@ def run(args: argparse.Namespace) -> int:
         cfg = TrackerConfig(
             matcher=args.matcher,
             ablation=args.ablation,
+            flow_measure=args.flow_measure,
             siamese_mode=args.siamese_mode,
             siamese_period=args.siamese_period,
             detector=None if args.detector in none else args.detector,
