@@ -202,5 +202,5 @@ def test_flow_measures_only_motion_on_the_real_textureless_cup(shared_dir: Path,
         used[measure] = [r.flow_measure for r in res[1:]]
     assert set(used["box"]) == {"box"}
     assert used["auto"][:3] == ["box"] * 3 and used["auto"].count("motion") > 30, used["auto"]
-    assert scores["box"]["iou_mean"] < 0.8 < scores["auto"]["iou_mean"], scores
-    assert scores["auto"]["iou_min"] > scores["box"]["iou_min"] + 0.1, scores
+    assert scores["box"]["iou_mean"] < 0.8 < 0.9 < scores["auto"]["iou_mean"], scores
+    assert scores["auto"]["iou_min"] > scores["box"]["iou_min"] + 0.3, scores

@@ -105,7 +105,7 @@ class TrackerConfig:
     flow_features: int = 40
     flow_resync_iou: float = 0.6
     """The flow's own box moves onto the filter's estimate when their IoU falls below this (1.0 = every
-    frame: flow then measures the motion of the filter's box)."""
+    frame: flow then measures the motion of the filter's box); every frame while it measures motion."""
     flow_motion: str = "similarity"
     """How the tracked features move the box (``flow.MOTIONS``): ``similarity`` (RANSAC rotation + one
     scale + translation), ``homography`` (RANSAC, the paper's; it can stretch the box between
@@ -121,7 +121,8 @@ class TrackerConfig:
     features lie inside the object's outline (``flow_interior_min``), the motion when they sit on the
     outline. Features on a textureless object's outline slide along it and half of them lie on the
     background, so the box they carry drifts: on the real CORSMAL clip it stayed on the table as the
-    cup was lifted (IoU 0.40), and an absolute measurement at 30 Hz outvotes the Siamese box at 10 Hz."""
+    cup was lifted (IoU 0.40), and an absolute measurement at 30 Hz outvotes the Siamese box at 10 Hz.
+    While it measures motion, the flow's box is moved onto the filter's every frame."""
     flow_interior_min: float = 0.1
     """``auto``: the flow measures its box while at least this fraction of its features (a running
     mean, ``FlowResult.interior``) lie in the inner half of the box."""
@@ -448,7 +449,9 @@ class FastTracker:
         if (
             use_flow
             and self.flow.box_xywh is not None
-            and iou_pair(self.flow.box_xywh, box) < cfg.flow_resync_iou
+            # measuring only motion, the flow's box just carries the features: kept on the filter's,
+            # the features it keeps (those inside it) stay on the object, not on the background
+            and (flow_measure == "motion" or iou_pair(self.flow.box_xywh, box) < cfg.flow_resync_iou)
         ):
             self.flow.resync(box)
 
