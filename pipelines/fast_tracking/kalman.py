@@ -39,24 +39,9 @@ import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import predict as kf_predict
 
-H_BOX = np.array(
-    [
-        [1, 0, 0, 0, 0, 0],
-        [0, 1, 0, 0, 0, 0],
-        [0, 0, 0, 0, 1, 0],
-        [0, 0, 0, 0, 0, 1],
-    ],
-    dtype=np.float64,
-)
-H_MOTION = np.array(
-    [
-        [0, 0, 1, 0, 0, 0],
-        [0, 0, 0, 1, 0, 0],
-        [0, 0, 0, 0, 1, 0],
-        [0, 0, 0, 0, 0, 1],
-    ],
-    dtype=np.float64,
-)
+H_BOX = np.eye(6)[[0, 1, 4, 5]]
+"""A box: ``[cx, cy, w, h]`` of the state ``[cx, cy, vx, vy, w, h]``."""
+H_MOTION = np.eye(6)[[2, 3, 4, 5]]
 """A box's motion: ``[vx, vy, w, h]`` (see :func:`motion_measurement`)."""
 CHI2_4DOF_999 = 18.47  # 99.9 % gate on a 4-dof innovation
 CHI2_GATE_999 = {1: 10.83, 2: 13.82, 3: 16.27, 4: CHI2_4DOF_999}  # 99.9 % gates by dimension
