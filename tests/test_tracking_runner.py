@@ -185,7 +185,7 @@ def test_depth_segments_of_another_shape_are_not_plausible() -> None:
 @pytest.mark.slow
 def test_flow_measures_only_motion_on_the_real_textureless_cup(shared_dir: Path, models_dir: Path) -> None:
     # the CORSMAL cup is one red colour: the flow's features sit on its outline and the table behind
-    # it, and as the cup is lifted its box stays on the table (IoU 0.40 at the end as a box
+    # it, and as the cup is lifted its box stays on the table (IoU 0.37 at the end as a box
     # measurement). `auto` sees the features on the outline and fuses only the flow's motion.
     from app.commands.bench_tracking import REAL_LABELS, load_recording
 

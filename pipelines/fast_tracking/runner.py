@@ -121,7 +121,7 @@ class TrackerConfig:
     features lie inside the object's outline (``flow_interior_min``), the motion when they sit on the
     outline. Features on a textureless object's outline slide along it and half of them lie on the
     background, so the box they carry drifts: on the real CORSMAL clip it stayed on the table as the
-    cup was lifted (IoU 0.40), and an absolute measurement at 30 Hz outvotes the Siamese box at 10 Hz.
+    cup was lifted (IoU 0.37), and an absolute measurement at 30 Hz outvotes the Siamese box at 10 Hz.
     While it measures motion, the flow's box is moved onto the filter's every frame."""
     flow_interior_min: float = 0.1
     """``auto``: the flow measures its box while at least this fraction of its features (a running
