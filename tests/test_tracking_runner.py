@@ -204,3 +204,10 @@ def test_flow_measures_only_motion_on_the_real_textureless_cup(shared_dir: Path,
     assert used["auto"][:3] == ["box"] * 3 and used["auto"].count("motion") > 30, used["auto"]
     assert scores["box"]["iou_mean"] < 0.8 < 0.9 < scores["auto"]["iou_mean"], scores
     assert scores["auto"]["iou_min"] > scores["box"]["iou_min"] + 0.3, scores
+
+
+def test_unknown_ablation_or_flow_measure_is_refused_by_name() -> None:
+    with pytest.raises(HandoverStudioError, match="unknown ablation 'fancy'; valid: full, siamese"):
+        FastTracker(_cfg(ablation="fancy"))
+    with pytest.raises(HandoverStudioError, match="unknown flow measure 'both'; valid: auto, box, motion"):
+        FastTracker(_cfg(flow_measure="both"))
