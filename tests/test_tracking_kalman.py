@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 from filterpy.kalman import KalmanFilter
 
 from pipelines.fast_tracking.kalman import (
@@ -110,6 +111,9 @@ def test_motion_measurement_does_not_follow_a_drifting_box() -> None:
                            np.array([5, 5, 20, 40.0]), 0.5, 1.0, np.eye(2))  # fmt: skip
     np.testing.assert_allclose(m.z, [(3 + 5.5 - 5) / 0.5, (-1 + 11 - 10) / 0.5, 22.0, 44.0])
     assert m.gate and m.H is H_MOTION
+    late = Measurement("flow", m.z, m.R, step=f.k - 2, H=H_MOTION)
+    with pytest.raises(ValueError, match="a late measurement must be a box"):
+        f.step([late], DT)
 
 
 def test_augmented_observation_equals_sequential_updates() -> None:

@@ -249,6 +249,8 @@ class AdaptiveBoxKalman:
 
         current = [m for m in measurements if m.step is None or m.step >= self.k]
         late = [m for m in measurements if m.step is not None and m.step < self.k]
+        if any(m.H is not None for m in late):
+            raise ValueError("a late measurement must be a box (delay compensation extrapolates boxes)")
         if not self.compensate_delay:  # "simple" filter: a late measurement is taken as current
             for m in late:
                 delays[m.source] = self.k - int(m.step or 0)
