@@ -48,19 +48,22 @@ def test_the_flow_box_is_dashed_when_only_its_motion_is_fused() -> None:
     from app.server.scene.image2d import SOURCE_COLORS
     from pipelines.fast_tracking.runner import SOURCES, TrackResult
 
-    frame = Frame(index=0, t_ns=0, color=np.full((240, 320, 3), 40, np.uint8))
-    box = np.array([60.0, 50.0, 200.0, 140.0])
+    frame = Frame(index=0, t_ns=0, color=np.full((480, 640, 3), 40, np.uint8))
     on = {"source_flow": True}
-    painted = {}
-    for measure in ("box", "motion"):
-        tr = TrackResult(0, 0, None, None, {s: (box if s == "flow" else None) for s in SOURCES}, {},
-                         flow_measure=measure)  # fmt: skip
-        img = render_2d(frame, {"tracker": tr}, on, undistort=False)
-        assert img is not None
-        top = img.image[48:53, 70:250]  # along the top edge (y = 50)
-        hit = np.abs(top.astype(int) - np.array(SOURCE_COLORS["flow"])).sum(axis=2) < 60
-        painted[measure] = float(hit.any(axis=0).mean())  # share of the top edge's columns drawn
-    assert painted["box"] > 0.95 and 0.3 < painted["motion"] < 0.8, painted
+    # a large box and a small one (its edges' 8 samples each shorter than a dash)
+    for box in (np.array([120.0, 100.0, 400.0, 280.0]), np.array([300.0, 200.0, 48.0, 60.0])):
+        painted = {}
+        for measure in ("box", "motion"):
+            tr = TrackResult(0, 0, None, None, {s: (box if s == "flow" else None) for s in SOURCES}, {},
+                             flow_measure=measure)  # fmt: skip
+            img = render_2d(frame, {"tracker": tr}, on, undistort=False)
+            assert img is not None
+            x, y, w, h = box.astype(int)
+            top = img.image[y - 2 : y + 3, x + 4 : x + w - 4]  # along the top edge
+            hit = np.abs(top.astype(int) - 40).sum(axis=2) > 60  # drawn on the plain background
+            assert np.abs(top[hit].astype(int) - np.array(SOURCE_COLORS["flow"])).sum(axis=1).min() < 60
+            painted[measure] = float(hit.any(axis=0).mean())  # share of the top edge's columns drawn
+        assert painted["box"] > 0.95 and 0.3 < painted["motion"] < 0.8, (box, painted)
 
 
 def test_box_corners_follow_the_mapping() -> None:

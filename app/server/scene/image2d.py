@@ -102,7 +102,7 @@ class DrawContext:
         return bool(self.enabled.get(key, False))
 
     def box_corners(self, box_xywh: np.ndarray | tuple[float, ...]) -> np.ndarray:
-        """Display-pixel polygon (4, 2) of a frame-pixel box (a quadrilateral once de-fisheyed)."""
+        """Display-pixel polygon (32, 2) of a frame-pixel box, 8 points an edge (it bends once de-fisheyed)."""
         x, y, w, h = (float(v) for v in box_xywh)
         # Sample the edges so a de-fisheyed box bends as the image does.
         n = 8
@@ -204,17 +204,27 @@ def _draw_edges(
 
 
 def _dashed_polyline(canvas: np.ndarray, pts: np.ndarray, color: RGB, th: int, dash: float = 10.0) -> None:
-    closed = np.concatenate([pts, pts[:1]])
-    for p, q in zip(closed[:-1], closed[1:], strict=True):
-        seg = q - p
-        length = float(np.hypot(*seg))
-        if not np.isfinite(length) or length < 1e-6:
-            continue
-        n = max(int(length // dash), 1)
-        for k in range(0, n, 2):
-            a = p + seg * (k / n)
-            b = p + seg * (min(k + 1, n) / n)
-            cv2.line(canvas, _pt(a), _pt(b), color, th, cv2.LINE_AA)
+    """A closed polyline drawn in dashes of ``dash`` px with gaps as long, by length along the whole line
+    (``box_corners`` samples each edge in 8 pieces, often shorter than a dash)."""
+    closed = np.concatenate([pts, pts[:1]]).astype(np.float64)
+    if not np.all(np.isfinite(closed)):
+        return
+    seg_len = np.hypot(*(closed[1:] - closed[:-1]).T)
+    start = np.concatenate([[0.0], np.cumsum(seg_len)])  # arc length at each vertex
+    total = float(start[-1])
+    if total < 1e-6:
+        return
+    for a_s in np.arange(0.0, total, 2 * dash):  # dash k covers [a_s, a_s + dash]
+        b_s = min(a_s + dash, total)
+        # the vertices inside the dash, and its two ends on their segments
+        inner = [closed[i] for i in range(len(closed)) if a_s < start[i] < b_s]
+        ends = []
+        for s_at in (a_s, b_s):
+            i = int(np.clip(np.searchsorted(start, s_at, side="right") - 1, 0, len(seg_len) - 1))
+            f = 0.0 if seg_len[i] < 1e-9 else (s_at - start[i]) / seg_len[i]
+            ends.append(closed[i] + (closed[i + 1] - closed[i]) * min(max(f, 0.0), 1.0))
+        piece = np.array([ends[0], *inner, ends[1]])
+        cv2.polylines(canvas, [np.round(piece).astype(np.int32)], False, color, th, cv2.LINE_AA)
 
 
 def _poly(canvas: np.ndarray, pts: np.ndarray, color: RGB, th: int) -> None:
@@ -361,7 +371,10 @@ def _draw_tracker(canvas: np.ndarray, ctx: DrawContext) -> None:
             _poly(canvas, corners, (20, 20, 20), th + 2)
             _poly(canvas, corners, C_KALMAN, th)
             state = _get(tr, "approach_state")
-            _tag(canvas, f"object{'  ' + str(state) if state else ''}", corners[0], C_KALMAN, ctx.scale)
+            tag = f"object{'  ' + str(state) if state else ''}"
+            if _get(tr, "flow_measure") == "motion":
+                tag += "  flow: motion"  # its (dashed) box lies under this one
+            _tag(canvas, tag, corners[0], C_KALMAN, ctx.scale)
 
 
 def _draw_gt(canvas: np.ndarray, ctx: DrawContext) -> None:
