@@ -204,8 +204,9 @@ def _draw_edges(
 
 
 def _dashed_polyline(canvas: np.ndarray, pts: np.ndarray, color: RGB, th: int, dash: float = 10.0) -> None:
-    """A closed polyline drawn in dashes of ``dash`` px with gaps as long, by length along the whole line
-    (``box_corners`` samples each edge in 8 pieces, often shorter than a dash)."""
+    """A closed polyline drawn in dashes of ``dash`` px with gaps as long (the round caps of a ``th`` px
+    line included), by length along the whole line (``box_corners`` samples each edge in 8 pieces, often
+    shorter than a dash)."""
     closed = np.concatenate([pts, pts[:1]]).astype(np.float64)
     if not np.all(np.isfinite(closed)):
         return
@@ -214,8 +215,8 @@ def _dashed_polyline(canvas: np.ndarray, pts: np.ndarray, color: RGB, th: int, d
     total = float(start[-1])
     if total < 1e-6:
         return
-    for a_s in np.arange(0.0, total, 2 * dash):  # dash k covers [a_s, a_s + dash]
-        b_s = min(a_s + dash, total)
+    for a_s in np.arange(0.0, total, 2 * dash):  # dash k covers [a_s, a_s + dash], less its round caps
+        b_s = min(a_s + max(dash - th, 1.0), total)
         # the vertices inside the dash, and its two ends on their segments
         inner = [closed[i] for i in range(len(closed)) if a_s < start[i] < b_s]
         ends = []
@@ -342,7 +343,7 @@ def _draw_tracker(canvas: np.ndarray, ctx: DrawContext) -> None:
         if not np.all(np.isfinite(b)) or b[2] <= 0 or b[3] <= 0:
             continue
         if name == "flow" and _get(tr, "flow_measure") == "motion":  # its box is not fused, its motion is
-            _dashed_polyline(canvas, ctx.box_corners(b), color, max(th - 1, 1), 6.0 * ctx.scale)
+            _dashed_polyline(canvas, ctx.box_corners(b), color, max(th - 1, 2), 6.0 * ctx.scale)
         else:
             _poly(canvas, ctx.box_corners(b), color, max(th - 1, 1))
     box = _get(tr, "box_xywh")
@@ -386,7 +387,8 @@ def _draw_gt(canvas: np.ndarray, ctx: DrawContext) -> None:
     b = np.asarray(gt["box_xywh"], dtype=np.float64).reshape(-1)[:4]
     if not np.all(np.isfinite(b)) or b[2] <= 0 or b[3] <= 0:
         return
-    th = max(int(round(2 * ctx.scale)), 1)
+    # 2 px at least: a 1 px dashed line does not survive the JPEG the browser gets (chroma subsampling)
+    th = max(int(round(2 * ctx.scale)), 2)
     corners = ctx.box_corners(b)
     _dashed_polyline(canvas, corners, C_GT, th, 9.0 * ctx.scale)
     cover = gt.get("cover")
