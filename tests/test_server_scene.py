@@ -5,8 +5,11 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -276,8 +279,12 @@ class CountingTracker:
         return SlowResult(frame.index, {})
 
 
-def test_tracker_state_continues_over_small_gaps_and_resets_on_seeks(tmp_path: Path) -> None:
-    write_recording(tmp_path / "r.mcap", frames=60, width=64, height=48, with_depth=False)
+@contextmanager
+def _counting_worker(
+    tmp_path: Path, frames: int, *, stateful: bool = True, on_result: Any = None
+) -> Iterator[PipelineWorker]:
+    """A pipeline worker running ``CountingTracker`` over a small generated recording."""
+    write_recording(tmp_path / "r.mcap", frames=frames, width=64, height=48, with_depth=False)
     lib = RecordingLibrary(tmp_path, frame_cache_bytes=1 << 20, recording_cache_bytes=4 << 20)
     rec = lib.acquire("r.mcap")
     spec = PipelineSpec(
@@ -285,22 +292,32 @@ def test_tracker_state_continues_over_small_gaps_and_resets_on_seeks(tmp_path: P
         title="Counting",
         runner="tests.test_server_scene:CountingTracker",
         config="tests.test_server_scene:SlowConfig",
+        stateful=stateful,
     )
-    done: list[int] = []
     w = PipelineWorker(
-        WorkerKey(rec.key, "tracker", ()),
-        spec,
-        {},
-        rec,
-        ResultCache(1 << 20),
-        on_result=lambda w, i, r: done.append(i),
+        WorkerKey(rec.key, "tracker", ()), spec, {}, rec, ResultCache(1 << 20), on_result=on_result
     )
     try:
-        for i in (0, 3, 10, 2, 40, 35):  # +3 and +7 continue; +30 and back to 35 re-initialise
-            w.request(1, i)
-            deadline = time.monotonic() + 5
-            while time.monotonic() < deadline and not (w.done(i) and not w.busy()):
-                time.sleep(0.01)
+        yield w
+    finally:
+        w.stop()
+        w.join(2)
+        lib.release(rec)
+
+
+def _request_each(w: PipelineWorker, indices: tuple[int, ...]) -> None:
+    """Ask for each frame in turn, waiting until the worker has it and is idle."""
+    for i in indices:
+        w.request(1, i)
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and not (w.done(i) and not w.busy()):
+            time.sleep(0.01)
+
+
+def test_tracker_state_continues_over_small_gaps_and_resets_on_seeks(tmp_path: Path) -> None:
+    done: list[int] = []
+    with _counting_worker(tmp_path, 60, on_result=lambda w, i, r: done.append(i)) as w:
+        _request_each(w, (0, 3, 10, 2, 40, 35))  # +3 and +7 continue; +30 and back to 35 re-initialise
         # with nothing newer waiting, the frames a small forward jump skipped are stepped first (and
         # cached: going back to 2 shows the sequential result), so the tracker sees what a sequential
         # run sees; a seek does not catch up
@@ -311,38 +328,15 @@ def test_tracker_state_continues_over_small_gaps_and_resets_on_seeks(tmp_path: P
         # initialised from the recording's ground-truth box, as GOT-10k gives the first frame's box
         box0 = CountingTracker.resets[0][1]
         assert box0 is not None and len(box0) == 4 and box0[2] > 0
-    finally:
-        w.stop()
-        w.join(2)
-        lib.release(rec)
 
 
 def test_a_stateless_pipeline_does_not_catch_up_on_skipped_frames(tmp_path: Path) -> None:
     from app.server.workers import PIPELINES
 
     assert PIPELINES["tracker"].stateful and not PIPELINES["pose"].stateful  # pose: frame by frame
-    write_recording(tmp_path / "r.mcap", frames=20, width=64, height=48, with_depth=False)
-    lib = RecordingLibrary(tmp_path, frame_cache_bytes=1 << 20, recording_cache_bytes=4 << 20)
-    rec = lib.acquire("r.mcap")
-    spec = PipelineSpec(
-        name="counting",
-        title="Counting",
-        runner="tests.test_server_scene:CountingTracker",
-        config="tests.test_server_scene:SlowConfig",
-        stateful=False,
-    )
-    w = PipelineWorker(WorkerKey(rec.key, "counting", ()), spec, {}, rec, ResultCache(1 << 20))
-    try:
-        for i in (0, 10):
-            w.request(1, i)
-            deadline = time.monotonic() + 5
-            while time.monotonic() < deadline and not (w.done(i) and not w.busy()):
-                time.sleep(0.01)
+    with _counting_worker(tmp_path, 20, stateful=False) as w:
+        _request_each(w, (0, 10))
         assert CountingTracker.stepped == [0, 10] and not w.done(5)
-    finally:
-        w.stop()
-        w.join(2)
-        lib.release(rec)
 
 
 @dataclass(frozen=True)
