@@ -13,6 +13,7 @@ from pipelines.fast_tracking.kalman import (
     AdaptiveBoxKalman,
     Measurement,
     box_R,
+    depth_noise_scale,
     flow_noise_scale,
     laplacian_variance,
     motion_measurement,
@@ -209,6 +210,11 @@ def test_noise_models_react_to_blur_and_speed() -> None:
     assert siamese_noise_scale(10.0, 50.0, 0.3) > slow  # a weak match is trusted less
     R = box_R(np.array([0, 0, 100, 100]), 0.05, 0.1)
     np.testing.assert_allclose(np.diag(R), [25, 25, 100, 100])
+    # depth: worse far away, and for a segment of another size than the predicted box, either way
+    assert depth_noise_scale(2.0) > 10 * depth_noise_scale(0.5)
+    assert depth_noise_scale(0.8, 1.5) == pytest.approx(depth_noise_scale(0.8, 1 / 1.5))
+    assert depth_noise_scale(0.8, 1.5) == pytest.approx(1.5**4 * depth_noise_scale(0.8))
+    assert depth_noise_scale(0.8, 2.0, area_power=0.0) == depth_noise_scale(0.8)
 
 
 def test_process_noise_grows_after_a_sudden_manoeuvre() -> None:

@@ -367,11 +367,16 @@ def siamese_noise_scale(
     return (1.0 + v * v) / max(score, 0.05)
 
 
-def depth_noise_scale(distance_m: float, *, ref_distance_m: float = 0.8) -> float:
+def depth_noise_scale(
+    distance_m: float, area_ratio: float = 1.0, *, ref_distance_m: float = 0.8, area_power: float = 4.0
+) -> float:
     """Depth segmentation is good close up and degrades fast with distance: depth noise grows ~ z^2
-    and the object covers ~ 1/z^2 pixels, so far away its segment is often the hand or the body."""
+    and the object covers ~ 1/z^2 pixels, so far away its segment is often the hand or the body. A
+    segment whose area is ``area_ratio`` times the predicted box's (either way) is less likely the
+    object alone: held in a hand, the object's segment takes in the fingers."""
     d = max(distance_m, 0.05) / ref_distance_m
-    return 0.5 + d**3
+    r = max(area_ratio, 1e-6)
+    return (0.5 + d**3) * max(r, 1 / r) ** area_power
 
 
 def flow_noise_scale(blur_var: float, *, sharp_var: float = 100.0) -> float:

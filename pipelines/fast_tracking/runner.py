@@ -129,6 +129,11 @@ class TrackerConfig:
     flow_shift_std: float = 0.01
     """``motion``: standard deviation of the flow's per-frame box displacement, a fraction of the side."""
     depth_std: tuple[float, float] = (0.05, 0.06)
+    depth_area_power: float = 4.0
+    """Depth's R* grows with ``max(r, 1/r) ** depth_area_power``, r the segment's area over the predicted
+    box's: a segment larger than the object is most often the object merged with the hand holding it.
+    Chosen on seeds 0-5 with the plain cup (mean IoU 0.657 -> 0.702 at 4; 0.684 at 2, 0.705 at 8, where
+    the textured seeds lose: 0.738 at 0 and 4, 0.716 at 8); 0 = off."""
     use_grasp: bool = True
     ee_offset_cam_m: tuple[float, float, float] = (0.0, 0.08, 0.12)
     """End effector in the camera frame when the recording has no transform for it (camera on the arm)."""
@@ -406,7 +411,10 @@ class FastTracker:
                 sources["depth"] = seg.box_xywh
                 R = box_R(seg.box_xywh, *cfg.depth_std)
                 if adapt:
-                    R = R * depth_noise_scale(seg.distance_m)
+                    area_ratio = float(seg.box_xywh[2] * seg.box_xywh[3]) / max(
+                        float(prior[2] * prior[3]), 1.0
+                    )
+                    R = R * depth_noise_scale(seg.distance_m, area_ratio, area_power=cfg.depth_area_power)
                 measurements.append(Measurement("depth", xywh_to_cxcywh(seg.box_xywh), R, gate=True))
             lat["depth"] = (time.perf_counter() - t0) * 1e3
 
