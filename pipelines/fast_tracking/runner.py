@@ -186,6 +186,11 @@ def _camera_for(frame: Frame, width: int, height: int, hfov_deg: float) -> Camer
     return CameraModel(width, height, np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]]))
 
 
+def _area_ratio(box: np.ndarray, prior: np.ndarray) -> float:
+    """Area of ``box`` over the area of ``prior`` (both xywh)."""
+    return float(box[2] * box[3]) / max(float(prior[2] * prior[3]), 1.0)
+
+
 def _plausible(
     box: np.ndarray,
     prior: np.ndarray,
@@ -196,7 +201,7 @@ def _plausible(
 ) -> bool:
     """A measured box is the object only if its area is within ``max_area_ratio`` of the filter's
     prediction, its aspect (w/h) within ``max_aspect_ratio`` of the prediction's, and it overlaps it."""
-    ratio = float(box[2] * box[3]) / max(float(prior[2] * prior[3]), 1.0)
+    ratio = _area_ratio(box, prior)
     aspect = (float(box[2]) / max(float(box[3]), 1e-6)) / max(
         float(prior[2]) / max(float(prior[3]), 1e-6), 1e-6
     )
@@ -411,10 +416,8 @@ class FastTracker:
                 sources["depth"] = seg.box_xywh
                 R = box_R(seg.box_xywh, *cfg.depth_std)
                 if adapt:
-                    area_ratio = float(seg.box_xywh[2] * seg.box_xywh[3]) / max(
-                        float(prior[2] * prior[3]), 1.0
-                    )
-                    R = R * depth_noise_scale(seg.distance_m, area_ratio, area_power=cfg.depth_area_power)
+                    ratio = _area_ratio(seg.box_xywh, prior)
+                    R = R * depth_noise_scale(seg.distance_m, ratio, area_power=cfg.depth_area_power)
                 measurements.append(Measurement("depth", xywh_to_cxcywh(seg.box_xywh), R, gate=True))
             lat["depth"] = (time.perf_counter() - t0) * 1e3
 
@@ -438,13 +441,14 @@ class FastTracker:
                 measure = cfg.flow_measure
                 if measure == "auto":
                     measure = "box" if self._flow_interior >= cfg.flow_interior_min else "motion"
-                flow_measure = measure if flow_before is not None else "box"
-                if flow_measure == "motion" and flow_before is not None:
+                if flow_before is not None and measure == "motion":
+                    flow_measure = "motion"
                     shift_var = (cfg.flow_shift_std * side / dt) ** 2 * noise
                     measurements.append(
                         motion_measurement("flow", flow_before, fr.box_xywh, prior, dt, shift_var, R[2:, 2:])
                     )
-                else:
+                else:  # the box (also on the first flow frame, when there is no motion yet)
+                    flow_measure = "box"
                     measurements.append(Measurement("flow", xywh_to_cxcywh(fr.box_xywh), R, gate=True))
             lat["flow"] = (time.perf_counter() - t0) * 1e3
 
