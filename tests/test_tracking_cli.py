@@ -113,6 +113,33 @@ def test_bench_tracking_on_synthetic_scenes(capsys: pytest.CaptureFixture[str]) 
     assert "Ablation steps, paired" in text and "THOR-f -> THOR-fo" in text and "THOR-fo -> THOR-fod" in text
 
 
+def test_bench_tracking_reports_saved_runs_merged(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # seeds run in two processes, then one report over both: the paired steps see all the runs
+    for seed in ("0", "1"):
+        rc = main(["bench-tracking", "--synthetic", "--real", "none", "--scenarios", "fast", "--seeds", seed,
+                   "--seconds", "0.5", "--matcher", "ncc", "--methods", "siamese only,+flow",
+                   "--json", str(tmp_path / f"s{seed}.json")])  # fmt: skip
+        assert rc == 0
+    capsys.readouterr()
+    a, b = str(tmp_path / "s0.json"), str(tmp_path / "s1.json")
+    assert main(["bench-tracking", "--load", a, "--load", b]) == 0
+    text = capsys.readouterr().out
+    assert "4 runs of 2 methods" in text
+    step = next(line for line in text.splitlines() if "THOR-f -> THOR-fo" in line)
+    assert "/2 runs" in step  # paired over both files' recordings
+    lat = text.split("Per-frame latency")[1]
+    row = next(line for line in lat.splitlines() if line.strip().startswith("THOR-fo (+flow)"))
+    assert float(row.split()[-1]) > 0  # per-frame latencies were saved with the runs
+    # the same runs twice, a missing file and a file of something else are refused by name
+    assert main(["bench-tracking", "--load", a, "--load", a]) == 2
+    assert "is also in" in capsys.readouterr().err
+    assert main(["bench-tracking", "--load", str(tmp_path / "none.json")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    (tmp_path / "other.json").write_text("[1, 2]")
+    assert main(["bench-tracking", "--load", str(tmp_path / "other.json")]) == 2
+    assert "not a bench-tracking --json file" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_bench_tracking_takes_the_labelled_real_clips(
     shared_dir: Path, models_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]

@@ -17,11 +17,13 @@ import json
 import logging
 import math
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from pipelines.common.errors import HandoverStudioError
 from pipelines.metrics import MIN_RUNS_TO_RESOLVE
 
 if TYPE_CHECKING:
@@ -122,6 +124,14 @@ def register(sub: Any) -> None:
         "--synthetic", action="store_true", help="use the built-in synthetic scenes, not the generator"
     )
     p.add_argument("--json", default=None, help="also write every run's metrics to this JSON file")
+    p.add_argument(
+        "--load",
+        action="append",
+        default=[],
+        metavar="JSON",
+        help="print the tables from runs saved with --json instead of running anything (repeatable: the runs "
+        "of several files, e.g. seeds run in two processes, are merged)",
+    )
     p.set_defaults(func=run)
 
 
@@ -140,7 +150,6 @@ def load_recording(
     own), its frames decoded into memory; scenario ``real`` when it has none of the generator's."""
     from app.commands.track import load_ground_truth, open_source
     from app.eval.tracking import scenario_of
-    from pipelines.common.errors import HandoverStudioError
 
     src = open_source(path)
     try:
@@ -157,10 +166,15 @@ def load_recording(
     return Sequence_(path.stem, sc, frames, gt[0][:n], gt[1][:n])
 
 
-def load_sequences(args: argparse.Namespace) -> list[Sequence_]:
+def load_sequences(args: argparse.Namespace) -> Iterator[Sequence_]:
+    """The bench's recordings, one at a time (a 4 s recording decoded is ~250 MB with its depth, so
+    only the one being run is kept in memory), generated into ``--cache`` when missing."""
     scenarios = [s for s in args.scenarios.split(",") if s]
     seeds = [int(s) for s in args.seeds.split(",") if s]
-    seqs: list[Sequence_] = []
+    extras = [e.partition("=") for e in args.extra]
+    for rec, _, _gt in extras:  # a wrong path is reported before anything runs
+        if not Path(rec).exists():
+            raise HandoverStudioError(f"--extra {rec}: no such file")
     gen = None
     if not args.synthetic:
         try:
@@ -178,7 +192,7 @@ def load_sequences(args: argparse.Namespace) -> list[Sequence_]:
                 s = make_sequence(
                     sc, seed=seed, n_frames=n if args.max_frames is None else min(n, args.max_frames)
                 )
-                seqs.append(Sequence_(f"synthetic_{sc}_s{seed}", sc, s.frames, s.gt_xywh, s.absent))
+                yield Sequence_(f"synthetic_{sc}_s{seed}", sc, s.frames, s.gt_xywh, s.absent)
                 continue
             obj = f"_{args.object}" if args.object else ""
             path = Path(args.cache) / f"approach_{sc}_s{seed}_{args.seconds:g}s{obj}.mcap"
@@ -187,13 +201,11 @@ def load_sequences(args: argparse.Namespace) -> list[Sequence_]:
                 t0 = time.perf_counter()
                 gen(path, scenario=sc, seed=seed, seconds=args.seconds, object_name=args.object)
                 print(f"generated {path} in {time.perf_counter() - t0:.0f} s", flush=True)
-            seqs.append(load_recording(path, sc, args.max_frames))
+            yield load_recording(path, sc, args.max_frames)
     for video, labels in real_clips(args.real):
-        seqs.append(load_recording(video, None, args.max_frames, str(labels)))
-    for extra in args.extra:
-        rec, _, gt_arg = extra.partition("=")
-        seqs.append(load_recording(Path(rec), None, args.max_frames, gt_arg or None))
-    return seqs
+        yield load_recording(video, None, args.max_frames, str(labels))
+    for rec, _, gt_arg in extras:
+        yield load_recording(Path(rec), None, args.max_frames, gt_arg or None)
 
 
 REAL_LABELS = Path(__file__).resolve().parents[2] / "recordings" / "labels" / "corsmal"
@@ -454,39 +466,20 @@ def check_targets(runs: list[dict[str, Any]], scenarios: list[str], lat: dict[st
 
 
 def run(args: argparse.Namespace) -> int:
-    from pipelines.metrics import tracking_metrics
-
-    models_dir = Path(args.models_dir) if args.models_dir else None
     t_start = time.perf_counter()
-    seqs = load_sequences(args)
     methods = list(OURS) + list(PEERS)
     if args.methods:
         keys = [k.strip().lower() for k in args.methods.split(",") if k.strip()]
         methods = [m for m in methods if any(k in m.lower() for k in keys)]
-    runs: list[dict[str, Any]] = []
-    lat: dict[str, list[float]] = {m: [] for m in methods}
-    for seq in seqs:
-        h, w = seq.frames[0].color.shape[:2]
-        print(f"{seq.name} ({seq.scenario}, {len(seq.frames)} frames, {w}x{h})", flush=True)
-        for m in methods:
-            t0 = time.perf_counter()
-            boxes, ms = (
-                run_ours(seq, OURS[m], args.matcher, models_dir, args.siamese_period)
-                if m in OURS
-                else run_peer(seq, m, models_dir)
-            )
-            met = tracking_metrics(boxes, seq.gt, seq.absent)
-            if (w, h) == (640, 480):  # the latency target's image size
-                lat[m] += ms
-            runs.append({"recording": seq.name, "scenario": seq.scenario, "method": m, "metrics": met,
-                         "latency_ms_median": float(np.median(ms)) if ms else float("nan")})  # fmt: skip
-            print(
-                f"  {m:<30} IoU {met['iou_mean']:.3f} worst frame {met['iou_min']:.3f} P {met['precision']:.3f} "
-                f"nCLE {met['ncle']:.3f} lost {int(met['n_lost'])}  {np.median(ms) if ms else float('nan'):.1f} ms/frame "
-                f"({time.perf_counter() - t0:.0f} s)",
-                flush=True,
-            )
-    scenarios = list(dict.fromkeys(s.scenario for s in seqs))
+    if args.load:
+        runs = load_runs([Path(p) for p in args.load])
+        methods = [m for m in methods if any(r["method"] == m for r in runs)]
+        runs = [r for r in runs if r["method"] in methods]
+        print(f"{len(runs)} runs of {len(methods)} methods from {', '.join(args.load)}")
+    else:
+        runs = run_all(args, methods)
+    lat = {m: [v for r in runs if r["method"] == m for v in r.get("latency_ms_frames", [])] for m in methods}
+    scenarios = list(dict.fromkeys(r["scenario"] for r in runs))
     print_tables(runs, scenarios, methods)
     print(
         "\nPer-frame latency at 640x480, median over all frames (ms; ours = fused, without the async Siamese worker):"
@@ -504,6 +497,60 @@ def run(args: argparse.Namespace) -> int:
     for line in check_targets(runs, scenarios, lat):
         print(f"  {line}")
     print(f"\nbench-tracking took {time.perf_counter() - t_start:.0f} s (shared CPU: timings are noisy)")
-    if args.json:
+    if args.json and not args.load:
         Path(args.json).write_text(json.dumps({"runs": runs}, indent=1, default=float) + "\n")
     return 0
+
+
+def run_all(args: argparse.Namespace, methods: list[str]) -> list[dict[str, Any]]:
+    """Every method on every recording (one recording in memory at a time); one dict per run."""
+    from pipelines.metrics import tracking_metrics
+
+    models_dir = Path(args.models_dir) if args.models_dir else None
+    runs: list[dict[str, Any]] = []
+    for seq in load_sequences(args):
+        h, w = seq.frames[0].color.shape[:2]
+        print(f"{seq.name} ({seq.scenario}, {len(seq.frames)} frames, {w}x{h})", flush=True)
+        for m in methods:
+            t0 = time.perf_counter()
+            boxes, ms = (
+                run_ours(seq, OURS[m], args.matcher, models_dir, args.siamese_period)
+                if m in OURS
+                else run_peer(seq, m, models_dir)
+            )
+            met = tracking_metrics(boxes, seq.gt, seq.absent)
+            run = {"recording": seq.name, "scenario": seq.scenario, "method": m, "metrics": met,
+                   "latency_ms_median": float(np.median(ms)) if ms else float("nan")}  # fmt: skip
+            if (w, h) == (640, 480):  # the latency target's image size
+                run["latency_ms_frames"] = [round(float(v), 4) for v in ms]
+            runs.append(run)
+            print(
+                f"  {m:<30} IoU {met['iou_mean']:.3f} worst frame {met['iou_min']:.3f} P {met['precision']:.3f} "
+                f"nCLE {met['ncle']:.3f} lost {int(met['n_lost'])}  {np.median(ms) if ms else float('nan'):.1f} ms/frame "
+                f"({time.perf_counter() - t0:.0f} s)",
+                flush=True,
+            )
+        del seq  # the next recording replaces it
+    return runs
+
+
+def load_runs(paths: list[Path]) -> list[dict[str, Any]]:
+    """The runs saved with ``--json``, merged; a run of the same recording and method twice is an error."""
+    runs: list[dict[str, Any]] = []
+    seen: dict[tuple[str, str], Path] = {}
+    for p in paths:
+        try:
+            data = json.loads(p.read_text())
+            file_runs = data["runs"]
+            for r in file_runs:
+                key = (r["recording"], r["method"])
+                _ = r["scenario"], r["metrics"]["iou_mean"]
+                if key in seen:
+                    raise HandoverStudioError(f"{p}: {key[1]} on {key[0]} is also in {seen[key]}")
+                seen[key] = p
+        except FileNotFoundError:
+            raise HandoverStudioError(f"--load {p}: no such file") from None
+        except (json.JSONDecodeError, KeyError, TypeError) as e:
+            raise HandoverStudioError(f"--load {p}: not a bench-tracking --json file ({e!r})") from None
+        runs += file_runs
+    return runs
