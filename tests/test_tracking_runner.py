@@ -52,6 +52,20 @@ def test_without_depth_the_depth_stage_is_skipped() -> None:
     assert m["iou_mean"] > 0.6
 
 
+def test_depth_beyond_its_range_is_reported_but_not_fused() -> None:
+    # the object comes from 1.6 m to 0.45 m: far away depth gives its distance, not a box to fuse
+    seq = make_sequence("simple", seed=2, n_frames=60)
+    res = _run(FastTracker(_cfg(depth_max_distance_m=1.0)), seq)
+    far = [r for r in res if r.object_distance_m is not None and r.object_distance_m > 1.0]
+    near = [r for r in res if r.object_distance_m is not None and r.object_distance_m < 1.0]
+    assert far and near
+    assert all(r.sources["depth"] is not None and "depth" not in r.fused for r in far)
+    assert any("depth" in r.fused for r in near)
+    assert far[0].approach_state != "wait" or far[-1].approach_state != "wait"  # the distance still counts
+    unlimited = _run(FastTracker(_cfg(depth_max_distance_m=100.0)), seq)
+    assert any("depth" in r.fused for r in unlimited if r.object_distance_m and r.object_distance_m > 1.0)
+
+
 def test_siamese_only_ablation_uses_no_flow_or_depth() -> None:
     seq = make_sequence("simple", seed=2, n_frames=20)
     res = _run(FastTracker(_cfg(ablation="siamese")), seq)

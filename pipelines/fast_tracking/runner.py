@@ -134,6 +134,16 @@ class TrackerConfig:
     box's: a segment larger than the object is most often the object merged with the hand holding it.
     Chosen on seeds 0-5 with the plain cup (mean IoU 0.657 -> 0.702 at 4; 0.684 at 2, 0.705 at 8, where
     the textured seeds lose: 0.738 at 0 and 4, 0.716 at 8); 0 = off."""
+    depth_max_distance_m: float = 2.0
+    """Depth's box is fused, and the flow keeps only features at the object's depth, up to this distance
+    (the segment's median depth); beyond it the segment still gives the object's distance and point
+    cloud (approach state, grasp). The segmentation's discontinuity
+    threshold is 2 % of the depth (``boundary_mask``'s ``jump_rel``), 4 cm at 2 m: further away a hand
+    holding the object is no longer cut from it (a hand is 3-5 cm thick), and depth noise grows with the
+    square of the distance. Chosen on seeds 0-5 and 36-47 (18 a scenario): mean IoU textured / plain cup
+    (seeds 0-5) 0.750 / 0.702 without a limit, 0.758 / 0.708 at 2.0 m (paired +0.8 [-0.2, +2.3] points,
+    occlusion +2.0); with the segment dropped altogether beyond the limit (no distance either): 1.2 /
+    1.5 / 1.75 / 2.0 / 2.5 m 0.758 / 0.763 / 0.763 / 0.763 / 0.753 textured."""
     use_grasp: bool = True
     ee_offset_cam_m: tuple[float, float, float] = (0.0, 0.08, 0.12)
     """End effector in the camera frame when the recording has no transform for it (camera on the arm)."""
@@ -395,6 +405,7 @@ class FastTracker:
 
         # depth segmentation
         seg: DepthSegment | None = None
+        near = False  # depth close enough to tell the object from the hand (depth_max_distance_m)
         depth: np.ndarray | None = None
         if use_depth and frame.depth_m is not None:
             t0 = time.perf_counter()
@@ -414,6 +425,8 @@ class FastTracker:
                 self.depth.box_xywh = prior.copy()
             if seg is not None:
                 sources["depth"] = seg.box_xywh
+            near = seg is not None and seg.distance_m <= cfg.depth_max_distance_m
+            if seg is not None and near:
                 R = box_R(seg.box_xywh, *cfg.depth_std)
                 if adapt:
                     ratio = _area_ratio(seg.box_xywh, prior)
@@ -427,7 +440,10 @@ class FastTracker:
             t0 = time.perf_counter()
             flow_before = None if self.flow.box_xywh is None else self.flow.box_xywh.copy()
             fr = self.flow.step(
-                gray, prior, depth_m=depth, object_distance_m=None if seg is None else seg.distance_m
+                gray,
+                prior,
+                depth_m=depth,
+                object_distance_m=seg.distance_m if seg is not None and near else None,
             )
             if fr.box_xywh is not None:
                 sources["flow"] = fr.box_xywh
