@@ -544,7 +544,7 @@ def load_runs(paths: list[Path]) -> list[dict[str, Any]]:
             file_runs = data["runs"]
             for r in file_runs:
                 key = (r["recording"], r["method"])
-                _ = r["scenario"], r["metrics"]["iou_mean"]
+                _ = r["scenario"], r["metrics"]["iou_mean"]  # what the tables read: fail here, by name
                 if key in seen:
                     raise HandoverStudioError(f"{p}: {key[1]} on {key[0]} is also in {seen[key]}")
                 seen[key] = p
