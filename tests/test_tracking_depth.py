@@ -111,3 +111,48 @@ def test_on_the_choc_frame_the_segment_is_the_held_cup_with_the_fingers(shared_d
     inside = labels[y : y + h, x : x + w]
     assert (inside == 100).sum() >= 0.9 * (labels == 100).sum()  # the whole cup, and part of the hand
     assert (inside == 200).sum() > 0.2 * (inside == 100).sum()
+
+
+def test_a_surface_that_spans_the_roi_is_not_the_object() -> None:
+    """After a blurred swing the filter's box sits half on the body behind the held object: the body's
+    segment overlaps the prediction best, but it spans the ROI (the last box padded by the farthest the
+    object can move), so it is skipped and the object is chosen. The image border is not a side of the
+    ROI: an object as wide as the image is kept."""
+    rng = np.random.default_rng(2)
+    v, u = np.mgrid[0:H, 0:W].astype(np.float32)
+    obj = (150, 90, 30, 30)
+    depth = np.full((H, W), 1.5, np.float32)
+    depth[40:, 60:260] = 0.75  # the torso, down to the image's bottom
+    depth[obj[1] : obj[1] + obj[3], obj[0] : obj[0] + obj[2]] = 0.6
+    depth = (depth + rng.normal(0, 0.002, depth.shape)).astype(np.float32)
+    prior = np.array([140.0, 110, 50, 50])  # IoU 0.1 with the object, on the torso
+
+    def segment(skip_roi_spanning: bool) -> np.ndarray:
+        seg = DepthSegmenter(skip_roi_spanning=skip_roi_spanning)
+        seg.reset(prior)
+        out = seg.step(depth, CAM, prior, 1 / 30)
+        assert out is not None
+        return out.box_xywh
+
+    assert float(iou(segment(False), np.array(obj, float))) < 0.2  # any segment: the torso
+    assert float(iou(segment(True), np.array(obj, float))) > 0.8
+    # a near object as wide as the image reaches the ROI's left and right sides, which are the image's
+    wide = np.full((H, W), 1.5, np.float32)
+    wide[100:150, :] = 0.4
+    wide = (wide + rng.normal(0, 0.002, wide.shape)).astype(np.float32)
+    seg = DepthSegmenter()
+    seg.reset(np.array([0.0, 100, W, 50]))
+    out = seg.step(wide, CAM, np.array([0.0, 100, W, 50]), 1 / 30)
+    assert out is not None and float(iou(out.box_xywh, np.array([0.0, 100, W, 50]))) > 0.8
+
+
+def test_the_roi_holds_the_prediction_when_the_last_segment_was_a_part() -> None:
+    """The hand covered the object's top and bottom last frame, so its segment was the middle third; this
+    frame the object is whole and the filter predicts its box. The ROI holds the prediction too, so the
+    whole object is inside it (it does not span it) and is found."""
+    rng = np.random.default_rng(3)
+    truth = (150, 90, 50, 70)
+    seg = DepthSegmenter()
+    seg.reset(np.array([150.0, 113, 50, 24]))
+    out = seg.step(_scene(truth, rng), CAM, np.array(truth, float), 1 / 30)
+    assert out is not None and float(iou(out.box_xywh, np.array(truth, float))) > 0.8

@@ -7,8 +7,10 @@ regions between boundaries are the segments; the object's segment is the one tha
 filter's predicted box. Its minimum oriented box (``cv2.minAreaRect``) and tight axis-aligned box are
 the measurement, and its pixels back-projected give the object's point cloud for grasping.
 
-The ROI is the previous depth box padded by the largest image displacement a 1 m/s relative motion can
-cause in one frame at the object's distance; it is reset to the filter estimate when the two diverge.
+The ROI is the previous depth box, grown to hold the filter's predicted box too, padded by the largest
+image displacement a 1 m/s relative motion can cause in one frame at the object's distance; the
+previous box is reset to the filter estimate when the two diverge. A segment that spans the ROI (reaches
+two opposite sides inside the image) is larger than the object can be and is never chosen.
 Points use the pinhole ``K`` of the depth camera (the ROI is small; distortion is neglected there).
 """
 
@@ -48,6 +50,14 @@ def _pad_box(box_xywh: np.ndarray, pad: float, width: int, height: int) -> np.nd
     x1 = min(width, int(np.ceil(box_xywh[0] + box_xywh[2] + pad)))
     y1 = min(height, int(np.ceil(box_xywh[1] + box_xywh[3] + pad)))
     return np.array([x0, y0, max(x1 - x0, 0), max(y1 - y0, 0)], dtype=np.float64)
+
+
+def _union_box(a_xywh: np.ndarray, b_xywh: np.ndarray) -> np.ndarray:
+    """The smallest xywh box holding both boxes."""
+    x0, y0 = min(a_xywh[0], b_xywh[0]), min(a_xywh[1], b_xywh[1])
+    x1 = max(a_xywh[0] + a_xywh[2], b_xywh[0] + b_xywh[2])
+    y1 = max(a_xywh[1] + a_xywh[3], b_xywh[1] + b_xywh[3])
+    return np.array([x0, y0, x1 - x0, y1 - y0], dtype=np.float64)
 
 
 def _iou1(a: tuple[float, float, float, float] | np.ndarray, b: np.ndarray) -> float:
@@ -159,11 +169,18 @@ def segment_object(
     max_points: int = 2000,
     expected_distance_m: float | None = None,
     distance_tolerance_m: float = 0.05,
+    skip_roi_spanning: bool = True,
 ) -> DepthSegment | None:
     """Segment the ROI and return the segment that best overlaps ``predicted_box_xywh`` (None if none).
 
     With ``expected_distance_m`` (the object's depth last frame) a segment's overlap is weighted by
     ``exp(-(dz / distance_tolerance_m)^2)``, so a hand passing in front of the object is not taken for it.
+
+    With ``skip_roi_spanning`` a segment that spans the ROI, reaching two of its opposite sides (of those
+    inside the image), is skipped: the ROI pads the object's last box by the farthest it can move in a
+    frame on each side, so a surface that crosses it is larger than the object (the body behind the
+    hand, a wall, the floor). A segment leaving the ROI on two adjacent sides may be the object merged
+    with the arm holding it, and is kept.
 
     ROIs larger than ``max_side_px`` are segmented at a stride (the object is then large in the image)
     and the chosen segment's mask is brought back to full resolution.
@@ -176,6 +193,10 @@ def segment_object(
     sub = patch[::st, ::st]
     edge = boundary_mask(sub, camera.K, (x0, y0), stride=st)
     n, labels, stats, _ = cv2.connectedComponentsWithStats((~edge).astype(np.uint8), connectivity=4)
+    ih, iw = depth_m.shape[:2]
+    sh, sw = labels.shape
+    # the ROI's sides that lie inside the image (a segment cut by the image border may be the object)
+    inner = (x0 > 0, y0 > 0, x0 + w < iw, y0 + h < ih)
     # the segment of the highest (distance-weighted) overlap, the first one on ties; the weight is at
     # most 1, so a segment whose overlap does not beat the best weighted score needs no median
     best, best_score = -1, 0.0
@@ -183,6 +204,12 @@ def segment_object(
     for j in range(1, n):
         if stats[j, cv2.CC_STAT_AREA] * st * st < min_pixels:
             continue
+        if skip_roi_spanning:
+            cx, cy, cw, ch = (int(v) for v in stats[j, :4])
+            left, top = cx == 0 and inner[0], cy == 0 and inner[1]
+            right, bottom = cx + cw == sw and inner[2], cy + ch == sh and inner[3]
+            if (left and right) or (top and bottom):
+                continue
         bx, by, bw, bh = stats[j, :4] * st
         score = _iou1((bx + x0, by + y0, bw, bh), predicted_box_xywh)
         if score > 0:
@@ -201,7 +228,6 @@ def segment_object(
         return None
     # work on the segment's own rectangle (grown by the dilation below), not the whole ROI: at full
     # resolution the ROI of a near object is ~100k pixels, the segment a fraction of them
-    sh, sw = labels.shape
     bx, by, bw, bh = (int(v) for v in stats[best, :4])
     sx0, sy0, sx1, sy1 = max(bx - 1, 0), max(by - 1, 0), min(bx + bw + 1, sw), min(by + bh + 1, sh)
     mask_sub = (labels[sy0:sy1, sx0:sx1] == best).astype(np.uint8)
@@ -244,8 +270,16 @@ def segment_object(
 class DepthSegmenter:
     """The stateful wrapper: keeps the ROI (previous depth box) and resets it on divergence."""
 
-    def __init__(self, *, max_speed_m_s: float = 1.0, margin_px: float = 8.0, reset_iou: float = 0.2) -> None:
+    def __init__(
+        self,
+        *,
+        max_speed_m_s: float = 1.0,
+        margin_px: float = 8.0,
+        reset_iou: float = 0.2,
+        skip_roi_spanning: bool = True,
+    ) -> None:
         self.max_speed_m_s = max_speed_m_s
+        self.skip_roi_spanning = skip_roi_spanning
         self.margin_px = margin_px
         self.reset_iou = reset_iou
         self.box_xywh: np.ndarray | None = None
@@ -270,12 +304,21 @@ class DepthSegmenter:
             + self.margin_px
         )
         H, W = depth_m.shape
-        roi = _pad_box(self.box_xywh, pad, W, H)
+        # the ROI holds both where the object was (its last segment) and where the filter expects it: an
+        # object at the predicted box does not span it (``skip_roi_spanning``) when the last segment
+        # was a part of it
+        roi = _pad_box(_union_box(self.box_xywh, np.asarray(filter_box_xywh, float)), pad, W, H)
         # the object moves at most max_speed * dt in depth too (plus a margin for depth noise)
         tol = max(0.04, 2 * self.max_speed_m_s * dt_s)
         expected = self.distance_m if self._have_distance else None
         seg = segment_object(
-            depth_m, camera, roi, filter_box_xywh, expected_distance_m=expected, distance_tolerance_m=tol
+            depth_m,
+            camera,
+            roi,
+            filter_box_xywh,
+            expected_distance_m=expected,
+            distance_tolerance_m=tol,
+            skip_roi_spanning=self.skip_roi_spanning,
         )
         if seg is not None:
             self.box_xywh = seg.box_xywh

@@ -143,6 +143,12 @@ class TrackerConfig:
     (seeds 0-5) 0.750 / 0.702 without a limit, 0.758 / 0.708 at 2.0 m (paired +0.8 [-0.2, +2.3] points,
     occlusion +2.0); with the segment dropped altogether beyond the limit (no distance either): 1.2 /
     1.5 / 1.75 / 2.0 / 2.5 m 0.758 / 0.763 / 0.763 / 0.763 / 0.753 textured."""
+    depth_skip_roi_spanning: bool = True
+    """A depth segment that spans the ROI (reaches two opposite sides inside the image) is a surface
+    larger than the object and is not chosen (``segment_object``'s ``skip_roi_spanning``). With the ROI
+    grown to hold the filter's prediction, chosen on seeds 0-5 and 36-47: mean IoU textured / plain cup
+    0.758 / 0.708 -> 0.767 / 0.709 (paired +0.9 [-0.1, +1.9], `occlusion` +2.0 [+0.4, +3.8]); the
+    skip alone 0.763 / 0.698, the grown ROI alone 0.763 / 0.710."""
     use_grasp: bool = True
     ee_offset_cam_m: tuple[float, float, float] = (0.0, 0.08, 0.12)
     """End effector in the camera frame when the recording has no transform for it (camera on the arm)."""
@@ -263,7 +269,7 @@ class FastTracker:
             n_features=self.config.flow_features,
             motion=self.config.flow_motion,
         )
-        self.depth = DepthSegmenter()
+        self.depth = DepthSegmenter(skip_roi_spanning=self.config.depth_skip_roi_spanning)
         self.pf = CuboidParticleFilter()
         self.state_machine = ApproachStateMachine()
         self._failures = 0
