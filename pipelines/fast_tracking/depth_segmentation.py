@@ -177,9 +177,9 @@ def segment_object(
     ``exp(-(dz / distance_tolerance_m)^2)``, so a hand passing in front of the object is not taken for it.
 
     With ``skip_roi_spanning`` a segment that spans the ROI, reaching two of its opposite sides (of those
-    inside the image), is skipped: the ROI pads the object's last box by the farthest it can move in a
-    frame on each side, so a surface that crosses it is larger than the object (the body behind the
-    hand, a wall, the floor). A segment leaving the ROI on two adjacent sides may be the object merged
+    inside the image), is skipped: the ROI pads the object's boxes (``DepthSegmenter``: the last segment
+    and the prediction) by the farthest it can move in a frame on each side, so a surface that crosses
+    it is larger than the object (the body behind the hand, a wall, the floor). A segment leaving the ROI on two adjacent sides may be the object merged
     with the arm holding it, and is kept.
 
     ROIs larger than ``max_side_px`` are segmented at a stride (the object is then large in the image)
@@ -268,7 +268,8 @@ def segment_object(
 
 
 class DepthSegmenter:
-    """The stateful wrapper: keeps the ROI (previous depth box) and resets it on divergence."""
+    """The stateful wrapper: keeps the previous depth box (the ROI is it and the prediction, padded) and
+    resets it on divergence."""
 
     def __init__(
         self,
