@@ -139,10 +139,11 @@ class TrackerConfig:
     (the segment's median depth); beyond it the segment still gives the object's distance and point
     cloud (approach state, grasp). The segmentation's discontinuity threshold is 2 % of the depth
     (``boundary_mask``'s ``jump_rel``), 4 cm at 2 m: further away a hand holding the object is no longer
-    cut from it (a hand is 3-5 cm thick), and depth noise grows with the square of the distance. Chosen on seeds 0-5 and 36-47 (18 a scenario): mean IoU textured / plain cup
-    (seeds 0-5) 0.750 / 0.702 without a limit, 0.758 / 0.708 at 2.0 m (paired +0.8 [-0.2, +2.3] points,
-    occlusion +2.0); with the segment dropped altogether beyond the limit (no distance either): 1.2 /
-    1.5 / 1.75 / 2.0 / 2.5 m 0.758 / 0.763 / 0.763 / 0.763 / 0.753 textured."""
+    cut from it (a hand is 3-5 cm thick), and depth noise grows with the square of the distance. Chosen
+    on seeds 0-5 and 36-47 (18 a scenario): mean IoU textured / plain cup (seeds 0-5) 0.750 / 0.702
+    without a limit, 0.758 / 0.708 at 2.0 m (paired +0.8 [-0.2, +2.3] points, occlusion +2.0); with the
+    segment dropped altogether beyond the limit (no distance either): 1.2 / 1.5 / 1.75 / 2.0 / 2.5 m
+    0.758 / 0.763 / 0.763 / 0.763 / 0.753 textured."""
     depth_skip_roi_spanning: bool = True
     """A depth segment that spans the ROI (reaches two opposite sides inside the image) is a surface
     larger than the object and is not chosen (``segment_object``'s ``skip_roi_spanning``). With the ROI
