@@ -112,6 +112,10 @@ class ArmKinematics:
         self.home = np.clip(
             np.array([self.profile.home_q.get(j, 0.0) for j in self.joint_names]), self.lower, self.upper
         )
+        self.max_velocity = np.array(
+            [_velocity_limit(urdf.joint_map[j].limit) for j in self.joint_names], dtype=np.float64
+        )
+        """Joint speed limits (rad/s) from the URDF's ``<limit velocity>``; inf where it gives none."""
         self._rng = np.random.default_rng(seed)
         self._T_base_root_t = torch.as_tensor(self.T_base_root)
         self._T_root_base = np.linalg.inv(self.T_base_root)
@@ -250,6 +254,45 @@ class ArmKinematics:
             best_q[sel], best_err[sel], best_ok[sel] = q[better], e[better], ok[better]
         return best_q, best_err
 
+    def follow(
+        self,
+        target_positions: np.ndarray,
+        q0: np.ndarray,
+        dt_s: float,
+        *,
+        target_rotations: np.ndarray | None = None,
+        tol_m: float = 1e-3,
+        tol_rad: float = 1e-2,
+        max_iterations: int = 20,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The joint trajectory of an arm that follows ``N`` targets, one every ``dt_s`` seconds, from ``q0``.
+
+        Each frame solves IK from the previous frame's joints only (no random restarts: the arm stays on
+        its branch and, where a target is out of reach, goes to the nearest pose it can), then moves at
+        most ``max_velocity * dt_s`` per joint towards that solution, as a velocity-limited joint
+        controller would. A per-frame IK (:meth:`ik_batch`) instead can land on another branch from one
+        frame to the next: a camera on the wrist then turns by tens of degrees in 1/30 s. Returns
+        ``(Q (N, dof), error_m (N,))``, the FK position error of each frame's joints.
+        """
+        P = np.asarray(target_positions, dtype=np.float64).reshape(-1, 3)
+        N = len(P)
+        use_rot = target_rotations is not None
+        T = np.tile(np.eye(4), (N, 1, 1))
+        T[:, :3, 3] = P
+        if use_rot:
+            T[:, :3, :3] = np.asarray(target_rotations, dtype=np.float64).reshape(N, 3, 3)
+        step = self.max_velocity * float(dt_s)
+        q = np.clip(np.asarray(q0, dtype=np.float64).reshape(self.dof), self.lower, self.upper)
+        Q = np.empty((N, self.dof))
+        for k in range(N):
+            sol, _, _ = self._solve_round(
+                P[k : k + 1], q[None], T[k : k + 1], use_rot, tol_m, tol_rad, 1, max_iterations, None, True
+            )
+            q = np.clip(q + np.clip(sol[0] - q, -step, step), self.lower, self.upper)
+            Q[k] = q
+        err = np.linalg.norm(self.fk_batch(Q)[:, :3, 3] - P, axis=1)
+        return Q, err
+
     def _solve_round(
         self,
         P: np.ndarray,
@@ -304,6 +347,11 @@ class ArmKinematics:
         best = np.argmin(rank, axis=1)
         idx = np.arange(N)
         return cand[idx, best], pos_err[idx, best], ok[idx, best]
+
+
+def _velocity_limit(limit: object) -> float:
+    v = getattr(limit, "velocity", None)
+    return float(v) if v is not None and v > 0 else float("inf")
 
 
 def arm_kinematics(profile: RobotProfile | str) -> dict[str, ArmKinematics]:

@@ -97,6 +97,28 @@ def _approach(tmp: Path, name: str, seed: int) -> Path:
     return generate_approach(tmp / f"{name}.mcap", scenario="occlusion", seed=seed, seconds=0.4, config=cfg)
 
 
+@pytest.mark.parametrize("scenario,seed", [("fast", 1), ("adversarial", 0)])
+def test_approach_arm_moves_within_its_speed_limits(scenario: str, seed: int) -> None:
+    """The camera rides on the arm: its joints keep to the URDF's speed limits, so the camera never
+    turns faster than a Kinova arm can turn it (per-frame IK once jumped between branches on these
+    seeds: joints at ~16000 deg/s, the camera at ~1200 deg/s)."""
+    from app.generate.scenes.approach import ApproachScene
+
+    scene = ApproachScene(scenario, seed, ApproachConfig(seconds=4.0, **SMALL))
+    fps = scene.cfg.fps
+    dq = np.abs(np.diff(scene.Q, axis=0)) * fps
+    arm_max = np.array([36.0, 36.0, 36.0, 48.0, 48.0, 48.0])  # deg/s
+    assert (np.degrees(dq) <= arm_max + 0.1).all()
+    z = scene.T_world_cam[:, :3, 2]
+    turn = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", z[1:], z[:-1]), -1, 1))) * fps
+    assert turn.max() < 150.0  # the arm's joints together, plus the trot's shake
+    # and it still looks at the object: the aim error stays inside the half field of view
+    look = scene.plan.look_at - scene.T_world_cam[:, :3, 3]
+    look /= np.linalg.norm(look, axis=1, keepdims=True)
+    aim = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", z, look), -1, 1)))
+    assert aim.max() < 25.0
+
+
 def test_same_seed_gives_identical_bytes(tmp_path: Path) -> None:
     a = _approach(tmp_path, "a", 3)
     b = _approach(tmp_path, "b", 3)

@@ -122,6 +122,28 @@ def test_ik_respects_limits_on_unreachable_targets(kin: dict[tuple[str, str], Ar
         ArmKinematics("dual_arm_humanoid", "middle")
 
 
+def test_follow_keeps_to_the_joint_speed_limits(kin: dict[tuple[str, str], ArmKinematics]) -> None:
+    k = kin[("legged_manipulator", "arm")]
+    assert np.allclose(np.degrees(k.max_velocity), [36, 36, 36, 48, 48, 48], atol=0.1)  # the URDF's
+    rng = np.random.default_rng(5)
+    q0 = k.random_q(1, rng, margin=0.2)[0]
+    # a slow path the arm can follow (each frame's pose 0.01 rad per joint from the last): tracked
+    Q_true = q0 + np.linspace(0.0, 0.3, 30)[:, None] * np.sign(rng.normal(size=k.dof))
+    T = k.fk_batch(Q_true)
+    Q, err = k.follow(T[:, :3, 3], q0, 1 / 30, target_rotations=T[:, :3, :3])
+    assert err.max() < 3e-3
+    # a target that jumps far in one frame: the joints move at most their speed limit per frame
+    far = k.fk(k.random_q(1, rng, margin=0.2)[0])
+    P = np.concatenate([T[:1, :3, 3], np.tile(far[:3, 3], (20, 1))])
+    R = np.concatenate([T[:1, :3, :3], np.tile(far[:3, :3], (20, 1, 1))])
+    Q, err = k.follow(P, q0, 1 / 30, target_rotations=R)
+    steps = np.abs(np.diff(np.concatenate([q0[None], Q]), axis=0))
+    assert (steps <= k.max_velocity / 30 + 1e-9).all()
+    assert steps.max() > 0.5 * k.max_velocity.max() / 30  # it does move towards the target
+    assert err[-1] < err[1]  # and gets closer
+    assert k.within_limits(Q).all()
+
+
 @pytest.mark.slow
 def test_browser_meshes_are_light() -> None:
     profile = get_profile("legged_manipulator")

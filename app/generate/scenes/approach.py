@@ -329,7 +329,7 @@ class ApproachScene:
         self.sensor = Sensor(cfg.width, cfg.height, seed, cfg.sensor)
         self._kp_seed = [seed, SCENARIOS.index(scenario), 7]
 
-        # the arm: one IK batch for the camera poses of the reach; the camera then follows FK exactly
+        # the arm: IK from the start pose, then the camera follows the arm's FK exactly
         self.profile = profile = get_profile(PROFILE)
         arm = ArmKinematics(profile, "arm")
         q_home = dict(zip(arm.joint_names, arm.home, strict=True))
@@ -348,32 +348,17 @@ class ApproachScene:
             tol_rad=0.05,
             restarts=8,
         )
-        Q, _ = arm.ik_batch(
+        # the arm follows the camera goals as a velocity-limited joint controller from where it starts
+        # (warm-started IK, no branch changes, the URDF's joint speed limits): a per-frame IK with
+        # restarts jumped between branches during the reach, turning the camera by up to ~1200 deg/s
+        Q, _ = arm.follow(
             T_be_goal[:, :3, 3],
             q_start,
+            1.0 / cfg.fps,
             target_rotations=T_be_goal[:, :3, :3],
             tol_m=0.003,
             tol_rad=0.03,
-            restarts=2,
-            max_iterations=30,
         )
-        # a second, wider search where the aim or the position missed
-        T_try = arm.fk_batch(Q)
-        miss = np.flatnonzero(
-            (np.linalg.norm(T_try[:, :3, 3] - T_be_goal[:, :3, 3], axis=1) > 0.01)
-            | (np.einsum("ij,ij->i", T_try[:, :3, 2], T_be_goal[:, :3, 2]) < math.cos(math.radians(3)))
-        )
-        if len(miss):
-            Qm, _ = arm.ik_batch(
-                T_be_goal[miss, :3, 3],
-                Q[miss],
-                target_rotations=T_be_goal[miss, :3, :3],
-                tol_m=0.003,
-                tol_rad=0.03,
-                restarts=8,
-                max_iterations=60,
-            )
-            Q[miss] = Qm
         self.Q = Q
         self.T_be = arm.fk_batch(self.Q)
         self.T_world_cam = plan.T_world_base @ self.T_be @ inv_rigid(T_cam_ee)
