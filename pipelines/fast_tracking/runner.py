@@ -56,7 +56,11 @@ SOURCES: tuple[str, ...] = ("detector", "skeleton", "flow", "depth", "siamese")
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """Settings of the fast tracker (defaults: the full method, NanoTrack, a real worker thread)."""
+    """Settings of the fast tracker (defaults: the full method, NanoTrack, a real worker thread).
+
+    The IoU figures quoted below were measured on the generator's approach recordings before 3276c31,
+    whose reach phases had camera jumps (the arm's IK changing branches); the constants were chosen
+    there and have not been re-chosen since (the README has the tables on the current recordings)."""
 
     matcher: str = "nanotrack-thor"
     """Siamese matcher backend (``MATCHERS``): ``nanotrack-thor`` (NanoTrack v2 networks run directly,
