@@ -169,12 +169,17 @@ def test_bench_tracking_takes_the_labelled_real_clips(
 def test_bench_tracking_generates_approaches_with_a_plain_object(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    from app.generate.scenes.approach import APPROACH_VERSION
     from app.recording import Recording
 
+    # a recording cached by an earlier generator version is not reused (it would be another recording)
+    stale = tmp_path / f"approach_simple_s0_0.3s_cup_v{APPROACH_VERSION - 1}.mcap"
+    stale.write_bytes(b"not an mcap")
     rc = main(["bench-tracking", "--scenarios", "simple", "--seeds", "0", "--seconds", "0.3", "--object", "cup",
                "--real", "none", "--cache", str(tmp_path), "--matcher", "ncc", "--methods", "full"])  # fmt: skip
     assert rc == 0
-    (rec,) = tmp_path.glob("approach_simple_s0_0.3s_cup.mcap")
+    (rec,) = tmp_path.glob(f"approach_simple_s0_0.3s_cup_v{APPROACH_VERSION}.mcap")
     with Recording.open(rec) as r:
         assert r.metadata["handover_studio.scenario"]["object"] == "cup"
-    assert "approach_simple_s0_0.3s_cup (simple" in capsys.readouterr().out
+    assert f"approach_simple_s0_0.3s_cup_v{APPROACH_VERSION} (simple" in capsys.readouterr().out
+    assert stale.read_bytes() == b"not an mcap"

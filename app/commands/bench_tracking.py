@@ -176,11 +176,14 @@ def load_sequences(args: argparse.Namespace) -> Iterator[Sequence_]:
         if not Path(rec).exists():
             raise HandoverStudioError(f"--extra {rec}: no such file")
     gen = None
+    version = 0
     if not args.synthetic:
         try:
             from app.generate.approach import generate_approach
+            from app.generate.scenes.approach import APPROACH_VERSION
 
             gen = generate_approach
+            version = APPROACH_VERSION
         except ImportError as e:
             log.warning("scenario generator unavailable (%s): using the built-in synthetic scenes", e)
     for sc in scenarios:
@@ -195,7 +198,8 @@ def load_sequences(args: argparse.Namespace) -> Iterator[Sequence_]:
                 yield Sequence_(f"synthetic_{sc}_s{seed}", sc, s.frames, s.gt_xywh, s.absent)
                 continue
             obj = f"_{args.object}" if args.object else ""
-            path = Path(args.cache) / f"approach_{sc}_s{seed}_{args.seconds:g}s{obj}.mcap"
+            # the generator's version in the name: a recording cached by another version is not reused
+            path = Path(args.cache) / f"approach_{sc}_s{seed}_{args.seconds:g}s{obj}_v{version}.mcap"
             if not path.is_file():
                 path.parent.mkdir(parents=True, exist_ok=True)
                 t0 = time.perf_counter()

@@ -54,6 +54,10 @@ log = logging.getLogger(__name__)
 SCENARIOS: tuple[str, ...] = ("simple", "fast", "occlusion", "adversarial")
 PEAK_SPEED_MPS = {"simple": 0.62, "fast": 1.06, "occlusion": 0.62, "adversarial": 0.62}
 PROFILE = "legged_manipulator"
+APPROACH_VERSION = 2
+"""Bumped whenever the same seed gives a different recording, so that caches of generated approaches
+(``bench-tracking --cache``) are not reused across versions. 2: the arm within its joint speed limits
+(3276c31); 1: per-frame IK, whose branch changes made the camera jump during the reach."""
 
 
 @dataclass(frozen=True)
