@@ -153,6 +153,8 @@ class ViserTestClient:
             self.gui[m["uuid"]] = {"type": t, **m.get("props", {}), "value": m.get("value")}
         elif t == "GuiUpdateMessage" and m.get("uuid") in self.gui:
             self.gui[m["uuid"]].update(m.get("updates", {}))
+        elif t == "GuiRemoveMessage":
+            self.gui.pop(m.get("uuid"), None)
         elif t == "RegisterCommandMessage":
             self.gui[m["uuid"]] = {"type": t, **m.get("props", {})}
 
@@ -161,12 +163,21 @@ class ViserTestClient:
         with self._lock:
             return [m for _, m in self.messages if m.get("type") == type_name]
 
-    def find(self, label: str, type_name: str | None = None) -> str:
-        with self._lock:
-            for uuid, g in self.gui.items():
-                if g.get("label") == label and (type_name is None or g["type"] == type_name):
-                    return uuid
-        raise KeyError(f"no GUI element labelled {label!r}")
+    def find(self, label: str, type_name: str | None = None, timeout: float = 10.0) -> str:
+        """The uuid of the GUI element labelled ``label``, waiting up to ``timeout`` s for it to arrive.
+
+        The server may have built an element before its message reaches this client (a browser,
+        too, only shows it once it arrives), so an element not here yet is waited for.
+        """
+        deadline = time.monotonic() + timeout
+        while True:
+            with self._lock:
+                for uuid, g in self.gui.items():
+                    if g.get("label") == label and (type_name is None or g["type"] == type_name):
+                        return uuid
+            if time.monotonic() >= deadline:
+                raise KeyError(f"no GUI element labelled {label!r} after {timeout} s")
+            time.sleep(0.02)
 
     def value(self, label: str, type_name: str | None = None) -> Any:
         uuid = self.find(label, type_name)
