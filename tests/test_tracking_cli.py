@@ -111,6 +111,7 @@ def test_bench_tracking_on_synthetic_scenes(capsys: pytest.CaptureFixture[str]) 
     assert "ours / CSRT" in text
     # the ablation step of the two ours-methods run, as a paired difference with its interval
     assert "Ablation steps, paired" in text and "THOR-f -> THOR-fo" in text and "THOR-fo -> THOR-fod" in text
+    assert "by object" not in text  # the built-in synthetic scenes have no object name
 
 
 def test_bench_tracking_reports_saved_runs_merged(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -176,10 +177,25 @@ def test_bench_tracking_generates_approaches_with_a_plain_object(
     stale = tmp_path / f"approach_simple_s0_0.3s_cup_v{APPROACH_VERSION - 1}.mcap"
     stale.write_bytes(b"not an mcap")
     rc = main(["bench-tracking", "--scenarios", "simple", "--seeds", "0", "--seconds", "0.3", "--object", "cup",
-               "--real", "none", "--cache", str(tmp_path), "--matcher", "ncc", "--methods", "full"])  # fmt: skip
+               "--real", "none", "--cache", str(tmp_path), "--matcher", "ncc", "--methods", "full",
+               "--json", str(tmp_path / "runs.json")])  # fmt: skip
     assert rc == 0
     (rec,) = tmp_path.glob(f"approach_simple_s0_0.3s_cup_v{APPROACH_VERSION}.mcap")
     with Recording.open(rec) as r:
         assert r.metadata["handover_studio.scenario"]["object"] == "cup"
-    assert f"approach_simple_s0_0.3s_cup_v{APPROACH_VERSION} (simple" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert f"approach_simple_s0_0.3s_cup_v{APPROACH_VERSION} (simple" in text
+    # each run names the recording's object, and the report has a column per object
+    (run,) = json.loads((tmp_path / "runs.json").read_text())["runs"]
+    assert run["object"] == "cup"
+    table = text.split("Mean IoU (%) by object")[1].splitlines()
+    assert table[1].split() == ["method", "cup"]
+    assert table[2].split()[:5] == [
+        "THOR-fod",
+        "(ours,",
+        "full)",
+        f"{100 * run['metrics']['iou_mean']:.1f}",
+        "(1)",
+    ]
+    assert "ours' worst run per scenario: simple cup" in text
     assert stale.read_bytes() == b"not an mcap"

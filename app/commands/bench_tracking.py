@@ -138,9 +138,16 @@ def register(sub: Any) -> None:
 # --- data ---------------------------------------------------------------------------------------------
 class Sequence_:
     def __init__(
-        self, name: str, scenario: str, frames: list[Any], gt: np.ndarray, absent: np.ndarray
+        self,
+        name: str,
+        scenario: str,
+        frames: list[Any],
+        gt: np.ndarray,
+        absent: np.ndarray,
+        obj: str = "",
     ) -> None:
         self.name, self.scenario, self.frames, self.gt, self.absent = name, scenario, frames, gt, absent
+        self.obj = obj  # the generator's object ("" when the recording does not say)
 
 
 def load_recording(
@@ -149,6 +156,7 @@ def load_recording(
     """A recording or video with its ground truth (``gt_arg``: a GOT-10k folder, or the recording's
     own), its frames decoded into memory; scenario ``real`` when it has none of the generator's."""
     from app.commands.track import load_ground_truth, open_source
+    from app.constants import META_SCENARIO
     from app.eval.tracking import scenario_of
 
     src = open_source(path)
@@ -161,9 +169,10 @@ def load_recording(
         # a recording without the generator's scenario (a robot bag, a video) is a row of its own
         sc = scenario or (scenario_of(src) if hasattr(src, "metadata") else "all")
         sc = "real" if sc == "all" else sc
+        obj = str(getattr(src, "metadata", {}).get(META_SCENARIO, {}).get("object", ""))
     finally:
         src.close()
-    return Sequence_(path.stem, sc, frames, gt[0][:n], gt[1][:n])
+    return Sequence_(path.stem, sc, frames, gt[0][:n], gt[1][:n], obj)
 
 
 def load_sequences(args: argparse.Namespace) -> Iterator[Sequence_]:
@@ -407,6 +416,35 @@ def print_steps(runs: list[dict[str, Any]], scenarios: list[str], methods: list[
                 print(f"  {sc:<12} {_short(a):>10} -> {_short(b):<12} {format_difference(d)}  ({verdict})")
 
 
+def print_by_object(runs: list[dict[str, Any]], methods: list[str]) -> None:
+    """Mean IoU (%) of each method per object, over every scenario, and the objects of ours' worst runs.
+
+    Runs saved before the object was recorded (no ``object`` key) are left out."""
+    objects = sorted({r["object"] for r in runs if r.get("object")})
+    if not objects:
+        return
+    print("\nMean IoU (%) by object, all scenarios (runs):")
+    print(f"  {'method':<30}" + "".join(f" {o:>16}" for o in objects))
+    for m in methods:
+        cells = []
+        for o in objects:
+            v = [r["metrics"]["iou_mean"] for r in runs if r["method"] == m and r.get("object") == o]
+            v = [x for x in v if not math.isnan(x)]
+            cells.append(f" {f'{100 * float(np.mean(v)):.1f} ({len(v)})':>16}" if v else f" {'-':>16}")
+        if any(c.strip() != "-" for c in cells):
+            print(f"  {m:<30}" + "".join(cells))
+    ours = "THOR-fod (ours, full)"
+    worst = []
+    for sc in dict.fromkeys(r["scenario"] for r in runs):
+        rs = [r for r in runs if r["scenario"] == sc and r["method"] == ours and r.get("object")]
+        rs = [r for r in rs if not math.isnan(r["metrics"]["iou_mean"])]
+        if rs:
+            w = min(rs, key=lambda r: r["metrics"]["iou_mean"])
+            worst.append(f"{sc} {w['object']} ({100 * w['metrics']['iou_mean']:.1f})")
+    if worst:
+        print(f"  ours' worst run per scenario: {', '.join(worst)}")
+
+
 def _worst_run(runs: list[dict[str, Any]], scenario: str, method: str) -> str:
     """The recording whose mean IoU is the method's min IoU in the scenario."""
     rs = [r for r in runs if r["scenario"] == scenario and r["method"] == method]
@@ -497,6 +535,7 @@ def run(args: argparse.Namespace) -> int:
         f"  paper (Jetson Xavier): ours {PAPER_LATENCY_S['ours'] * 1e3:.1f} ms, THOR {PAPER_LATENCY_S['THOR'] * 1e3:.1f} ms"
     )
     print_steps(runs, scenarios, methods)
+    print_by_object(runs, methods)
     print("\nTargets:")
     for line in check_targets(runs, scenarios, lat):
         print(f"  {line}")
@@ -525,6 +564,8 @@ def run_all(args: argparse.Namespace, methods: list[str]) -> list[dict[str, Any]
             met = tracking_metrics(boxes, seq.gt, seq.absent)
             run = {"recording": seq.name, "scenario": seq.scenario, "method": m, "metrics": met,
                    "latency_ms_median": float(np.median(ms)) if ms else float("nan")}  # fmt: skip
+            if seq.obj:
+                run["object"] = seq.obj
             if (w, h) == (640, 480):  # the latency target's image size
                 run["latency_ms_frames"] = [round(float(v), 4) for v in ms]
             runs.append(run)
