@@ -156,8 +156,7 @@ def load_recording(
     """A recording or video with its ground truth (``gt_arg``: a GOT-10k folder, or the recording's
     own), its frames decoded into memory; scenario ``real`` when it has none of the generator's."""
     from app.commands.track import load_ground_truth, open_source
-    from app.constants import META_SCENARIO
-    from app.eval.tracking import scenario_of
+    from app.eval.tracking import object_of, scenario_of
 
     src = open_source(path)
     try:
@@ -167,9 +166,10 @@ def load_recording(
         n = len(src) if max_frames is None else min(len(src), max_frames)
         frames = [src.frame(i) for i in range(n)]
         # a recording without the generator's scenario (a robot bag, a video) is a row of its own
-        sc = scenario or (scenario_of(src) if hasattr(src, "metadata") else "all")
+        has_meta = hasattr(src, "metadata")  # a video has none
+        sc = scenario or (scenario_of(src) if has_meta else "all")
         sc = "real" if sc == "all" else sc
-        obj = str(getattr(src, "metadata", {}).get(META_SCENARIO, {}).get("object", ""))
+        obj = object_of(src) if has_meta else ""
     finally:
         src.close()
     return Sequence_(path.stem, sc, frames, gt[0][:n], gt[1][:n], obj)

@@ -164,6 +164,11 @@ def scenario_of(rec: Any) -> str:
     return str(rec.metadata.get(META_SCENARIO, {}).get("scenario", "")) or "all"
 
 
+def object_of(rec: Any) -> str:
+    """The generator's object of a recording ("" when its metadata does not name one)."""
+    return str(rec.metadata.get(META_SCENARIO, {}).get("object", ""))
+
+
 def table_rows(runs: Sequence[Run]) -> list[dict[str, Any]]:
     """Rows of Table 1 / 2: per scenario and method, IoU, min IoU, P in % and nCLE."""
     rows = []
