@@ -10,10 +10,8 @@ from pipelines.fast_tracking.flow import (
     MOTIONS,
     FlowTracker,
     anms,
-    background_motion,
     box_motion,
     interior_fraction,
-    ring_points,
     select_features,
     similarity_motion,
 )
@@ -138,90 +136,3 @@ def test_interior_fraction_tells_a_textured_object_from_a_plain_one() -> None:
     assert fractions["plain"] < 0.05 < 0.2 < fractions["textured"], fractions
     # and the plain square's box lags behind it (its features half on the still background)
     assert abs(moved["textured"] - 6.0) < 0.5 and moved["plain"] < 4.5, moved
-
-
-def _object_on_moving_background(
-    steps: int = 6, obj_step: tuple[int, int] = (-2, 2), bg_step: int = 3
-) -> list[np.ndarray]:
-    """A textured 48 px square moving by ``obj_step`` a frame over a textured background panned
-    ``bg_step`` px to the right: in the box around the square, 1.6x its side, most of the corners are
-    on the background."""
-    bg = _texture(360, 480, seed=3)
-    obj = _texture(48, 48, seed=4)
-    frames = []
-    for i in range(steps + 1):
-        img = np.roll(bg, bg_step * i, axis=1)
-        x, y = 200 + obj_step[0] * i, 150 + obj_step[1] * i
-        img[y : y + 48, x : x + 48] = obj
-        frames.append(img)
-    return frames
-
-
-def _square_depth(frames: list[np.ndarray], obj_step: tuple[int, int] = (-2, 2)) -> list[np.ndarray]:
-    """Depth of :func:`_object_on_moving_background`: the square at 1 m, the background at 2 m."""
-    depths = []
-    for i in range(len(frames)):
-        d = np.full(frames[0].shape, 2.0, np.float32)
-        x, y = 200 + obj_step[0] * i, 150 + obj_step[1] * i
-        d[y : y + 48, x : x + 48] = 1.0
-        depths.append(d)
-    return depths
-
-
-BOX_AROUND_SQUARE = np.array([186.0, 136.0, 76.0, 76.0])
-
-
-def test_the_background_ring_keeps_the_box_off_the_background() -> None:
-    frames = _object_on_moving_background()
-    depths = _square_depth(frames)
-    box = BOX_AROUND_SQUARE
-    moved = {}
-    for ring, with_depth in ((0.0, True), (0.5, True), (0.5, False)):
-        ft = FlowTracker(background_ring=ring)
-        ft.reset(frames[0], box)
-        on_square = (np.abs(ft._pts - (224.0, 174.0)) < 24.0).all(axis=1)
-        assert 10 <= on_square.sum() < 20  # most of the 40 features on the background
-        for i, f in enumerate(frames[1:], 1):
-            r = ft.step(f, box + (-2 * i, 2 * i, 0, 0), depth_m=depths[i] if with_depth else None)
-            assert r.box_xywh is not None, r.reason
-        moved[ring, with_depth] = r.box_xywh[:2] - box[:2]  # type: ignore[index]
-    np.testing.assert_allclose(moved[0.0, True], (18.0, 0.0), atol=1.5)  # with the background
-    np.testing.assert_allclose(moved[0.5, True], (-12.0, 12.0), atol=2.5)  # with the square
-    # without depth there is no telling the background in the ring: the check is off
-    np.testing.assert_allclose(moved[0.5, False], moved[0.0, True], atol=1e-6)
-
-
-def test_the_background_ring_changes_nothing_when_the_object_moves_with_the_background() -> None:
-    frames = _object_on_moving_background(obj_step=(3, 0))
-    depths = _square_depth(frames, obj_step=(3, 0))
-    box = BOX_AROUND_SQUARE
-    boxes = []
-    for ring in (0.0, 0.5):
-        ft = FlowTracker(background_ring=ring)
-        ft.reset(frames[0], box)
-        for i, f in enumerate(frames[1:], 1):
-            r = ft.step(f, box + (3 * i, 0, 0, 0), depth_m=depths[i])
-        boxes.append(r.box_xywh)
-    np.testing.assert_allclose(boxes[0], box + (18.0, 0, 0, 0), atol=0.5)
-    np.testing.assert_allclose(boxes[1], boxes[0], atol=0.3)
-
-
-def test_ring_points_lie_around_the_box_inside_the_crop() -> None:
-    box = np.array([100.0, 100.0, 80.0, 40.0])
-    p = ring_points(box, (0, 0, 640, 480))
-    assert len(p) == 48  # 8 x 8 less the 4 x 4 over the box
-    near = (p[:, 0] > 92) & (p[:, 0] < 188) & (p[:, 1] > 92) & (p[:, 1] < 148)
-    assert not near.any()
-    assert p[:, 0].min() == 60.0 and p[:, 0].max() == 220.0  # half the box's side out, each axis
-    clipped = ring_points(box, (100, 0, 640, 480))  # a crop that starts at the box's left edge
-    assert len(clipped) < len(p) and clipped[:, 0].min() >= 108.0
-
-
-def test_background_motion_is_the_median_of_the_textured_well_tracked_points() -> None:
-    d = np.array([[3.0, 0.0], [3.2, 0.1], [2.9, -0.1], [0.0, 0.0], [3.1, 0.0], [3.0, 0.2], [2.8, 0.0]])
-    good = np.array([True, True, True, True, True, True, False])
-    eig = np.array([0.01, 0.02, 0.01, 0.0001, 0.05, 0.01, 0.01])  # the 4th on a flat wall
-    bg = background_motion(d, good, eig, min_eig_thr=1e-3, min_points=5)
-    assert bg is not None
-    np.testing.assert_allclose(bg, (3.0, 0.0))
-    assert background_motion(d, good, eig, min_eig_thr=1e-3, min_points=6) is None

@@ -78,27 +78,15 @@ def select_features(
 
 
 def track_features(
-    prev_gray: np.ndarray,
-    gray: np.ndarray,
-    pts: np.ndarray,
-    *,
-    max_fb_error_px: float = 1.0,
-    min_eig_out: list[np.ndarray] | None = None,
+    prev_gray: np.ndarray, gray: np.ndarray, pts: np.ndarray, *, max_fb_error_px: float = 1.0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """LK forward and backward: new positions ``(K, 2)``, ``good`` mask ``(K,)``, forward-backward error.
-
-    With ``min_eig_out`` (a list), the forward pass also appends each point's minimum eigenvalue of the
-    spatial gradient matrix (OpenCV's, normalised by the window's pixels): how well textured it is.
-    """
+    """LK forward and backward: new positions ``(K, 2)``, ``good`` mask ``(K,)``, forward-backward error."""
     if len(pts) == 0:
         return pts, np.zeros(0, bool), np.zeros(0)
     p0 = pts.reshape(-1, 1, 2).astype(np.float32)
-    flags = 0 if min_eig_out is None else cv2.OPTFLOW_LK_GET_MIN_EIGENVALS
-    p1, st1, err = cv2.calcOpticalFlowPyrLK(  # type: ignore[call-overload]
-        prev_gray, gray, p0, None, winSize=LK_WIN, maxLevel=LK_LEVELS, criteria=LK_CRITERIA, flags=flags
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(  # type: ignore[call-overload]
+        prev_gray, gray, p0, None, winSize=LK_WIN, maxLevel=LK_LEVELS, criteria=LK_CRITERIA
     )
-    if min_eig_out is not None:
-        min_eig_out.append(err.reshape(-1))
     p0b, st2, _ = cv2.calcOpticalFlowPyrLK(  # type: ignore[call-overload]
         gray, prev_gray, p1, None, winSize=LK_WIN, maxLevel=LK_LEVELS, criteria=LK_CRITERIA
     )
@@ -209,60 +197,6 @@ def interior_fraction(points: np.ndarray, box_xywh: np.ndarray) -> float:
 MOTIONS = {"similarity": similarity_motion, "homography": box_motion, "median": median_motion}
 
 
-def ring_points(
-    box_xywh: np.ndarray,
-    bounds: tuple[int, int, int, int],
-    width: float = 0.5,
-    n: int = 8,
-    margin: float = 8.0,
-) -> np.ndarray:
-    """An ``n`` x ``n`` grid over ``box_xywh`` grown by ``width`` of its side on every side, less the
-    points within ``margin`` px of the box (an LK window there would see the object) and those
-    outside ``bounds`` ``(x0, y0, x1, y1)``: where the background around the object is. ``(K, 2)``."""
-    x, y, w, h = (float(v) for v in box_xywh)
-    gx = np.linspace(x - width * w, x + w + width * w, n)
-    gy = np.linspace(y - width * h, y + h + width * h, n)
-    p = np.stack(np.meshgrid(gx, gy), -1).reshape(-1, 2)
-    near = (
-        (p[:, 0] > x - margin)
-        & (p[:, 0] < x + w + margin)
-        & (p[:, 1] > y - margin)
-        & (p[:, 1] < y + h + margin)
-    )
-    x0, y0, x1, y1 = bounds
-    inside = (
-        (p[:, 0] >= x0 + margin)
-        & (p[:, 0] < x1 - margin)
-        & (p[:, 1] >= y0 + margin)
-        & (p[:, 1] < y1 - margin)
-    )
-    return p[~near & inside].astype(np.float32)
-
-
-def depth_at(depth_m: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """The depth image at ``points`` ``(K, 2)`` (nearest pixel, clipped to the image)."""
-    iy = points[:, 1].astype(int).clip(0, depth_m.shape[0] - 1)
-    ix = points[:, 0].astype(int).clip(0, depth_m.shape[1] - 1)
-    return depth_m[iy, ix]
-
-
-def background_motion(
-    displacement: np.ndarray,
-    good: np.ndarray,
-    min_eig: np.ndarray,
-    *,
-    min_eig_thr: float,
-    min_points: int = 6,
-) -> np.ndarray | None:
-    """The background's displacement this frame: the median of the ring points' ``displacement``
-    ``(K, 2)`` over those tracked well (``good``) on texture (``min_eig`` at least ``min_eig_thr``);
-    None with fewer than ``min_points`` of them."""
-    ok = good & (min_eig >= min_eig_thr)
-    if ok.sum() < min_points:
-        return None
-    return np.median(displacement[ok], axis=0)
-
-
 @dataclass(frozen=True)
 class FlowResult:
     """One flow measurement: the moved box (None on an anomaly), the tracked points and why."""
@@ -286,31 +220,13 @@ class FlowTracker:
         min_good: int = 8,
         max_fb_error_px: float = 1.0,
         motion: str = "similarity",
-        background_ring: float = 0.5,
-        background_tol_px: float = 0.5,
-        background_min_eig: float = 1e-3,
-        background_depth_gap_m: float = 0.15,
     ) -> None:
-        """``background_ring`` > 0 checks the features against the background's motion, on frames with a
-        depth image: a grid of points in a ring that wide (a fraction of the box's side) around the box
-        is tracked with them, and those on texture and at least ``background_depth_gap_m`` behind the
-        object give the background's motion. When the features that do not move with it (within
-        ``background_tol_px``) move apart from it (by more than twice that) and fit a motion by
-        themselves, the box moves with theirs; those on the background are tracked on outside the fit,
-        so that re-seeding does not pick them again. A textureless object's features otherwise sit on
-        what is behind it and carry the box with the background. Without depth the ring cannot tell
-        the background from the hand and the arm around the object, which move with it (on the real
-        CORSMAL clip ``handover_c1`` the check then took the cup's features for the background)."""
         if motion not in MOTIONS:
             raise ValueError(f"unknown flow motion model {motion!r}; choose from {sorted(MOTIONS)}")
         self.motion = MOTIONS[motion]
         self.n_features = n_features
         self.min_good = min_good
         self.max_fb_error_px = max_fb_error_px
-        self.background_ring = background_ring
-        self.background_tol_px = background_tol_px
-        self.background_min_eig = background_min_eig
-        self.background_depth_gap_m = background_depth_gap_m
         self._prev: np.ndarray | None = None
         self._pts = np.zeros((0, 2), np.float32)
         self.box_xywh: np.ndarray | None = None
@@ -360,60 +276,36 @@ class FlowTracker:
         pad = max(float(np.max(hi - lo)) * 0.5, 32.0)
         x0, y0 = int(max(lo[0] - pad, 0)), int(max(lo[1] - pad, 0))
         x1, y1 = int(min(hi[0] + pad, W_img)), int(min(hi[1] + pad, H_img))
-        bg: np.ndarray | None = None
-        on_background = np.zeros(len(self._pts), bool)
         if x1 - x0 < 8 or y1 - y0 < 8 or len(self._pts) == 0:
             new, good = self._pts, np.zeros(len(self._pts), bool)
         else:
             off = np.array([x0, y0], np.float32)
-            k = len(self._pts)
-            has_depth = depth_m is not None and depth_m.shape == gray.shape
-            ring = (
-                ring_points(self.box_xywh, (x0, y0, x1, y1), self.background_ring)
-                if self.background_ring > 0 and has_depth
-                else np.zeros((0, 2), np.float32)
-            )
-            eig: list[np.ndarray] | None = [] if len(ring) else None
             new, good, _fb = track_features(
                 self._prev[y0:y1, x0:x1],
                 gray[y0:y1, x0:x1],
-                np.vstack([self._pts, ring]) - off,
+                self._pts - off,
                 max_fb_error_px=self.max_fb_error_px,
-                min_eig_out=eig,
             )
             new = new + off
-            if eig:
-                assert depth_m is not None
-                bg = self._background_motion(
-                    new[:k][good[:k]], ring, new[k:], good[k:], eig[0][k:], depth_m, object_distance_m
-                )
-            new, good = new[:k], good[:k]
         box: np.ndarray | None = None
         reason = ""
         if good.sum() < self.min_good:
             reason = f"{int(good.sum())} good features"
         else:
-            box, inl, with_bg = None, np.zeros(int(good.sum()), bool), np.zeros(int(good.sum()), bool)
-            if bg is not None:
-                box, inl, with_bg = self._off_background(self._pts[good], new[good], bg)
-            if box is None:
-                box, inl = self.motion(self._pts[good], new[good], self.box_xywh)
+            box, inl = self.motion(self._pts[good], new[good], self.box_xywh)
             if box is None:
                 reason = "degenerate motion"
             else:
                 idx = np.flatnonzero(good)
                 good = np.zeros_like(good)
                 good[idx[inl]] = True
-                on_background[idx[with_bg]] = True
         if box is None:
             self._prev = gray
             self.box_xywh = np.asarray(filter_box_xywh, np.float64).copy()
             self._pts = select_features(gray, self.box_xywh, self.n_features, mask=depth_ok(self.box_xywh))
             return FlowResult(None, self._pts, 0, reason)
         self.box_xywh = box
-        # the features on the background are tracked on, left out of the fit, so that the re-seeding does
-        # not pick the same corners again
-        kept = new[good | on_background]
+        kept = new[good]
         inside = (
             (kept[:, 0] >= box[0])
             & (kept[:, 0] <= box[0] + box[2])
@@ -423,7 +315,9 @@ class FlowTracker:
         kept = kept[inside]
         if use_depth and len(kept):
             assert depth_m is not None and object_distance_m is not None
-            kept = kept[np.abs(depth_at(depth_m, kept) - object_distance_m) < depth_tolerance_m]
+            iy = kept[:, 1].astype(int).clip(0, gray.shape[0] - 1)
+            ix = kept[:, 0].astype(int).clip(0, gray.shape[1] - 1)
+            kept = kept[np.abs(depth_m[iy, ix] - object_distance_m) < depth_tolerance_m]
         if len(kept) < 0.7 * self.n_features:  # re-seed the features that scored badly
             fresh = select_features(gray, box, self.n_features, mask=depth_ok(box))
             if len(kept) and len(fresh):
@@ -433,54 +327,6 @@ class FlowTracker:
         self._pts = kept
         self._prev = gray
         return FlowResult(box, new[good], int(good.sum()), reason, interior_fraction(new[good], box))
-
-    def _background_motion(
-        self,
-        features: np.ndarray,
-        ring_old: np.ndarray,
-        ring_new: np.ndarray,
-        ring_good: np.ndarray,
-        ring_eig: np.ndarray,
-        depth_m: np.ndarray,
-        object_distance_m: float | None,
-    ) -> np.ndarray | None:
-        """The background's displacement from the ring's points that lie behind the object by
-        ``background_depth_gap_m`` (not the hand or the arm holding it, which move with it). The
-        object's distance is the depth segment's, else the 25th percentile of the depth at the tracked
-        ``features`` (the object is in front of what its box also covers)."""
-        ref = object_distance_m
-        if ref is None:
-            d = depth_at(depth_m, features)
-            d = d[np.isfinite(d) & (d > 0)]
-            if not len(d):
-                return None
-            ref = float(np.percentile(d, 25))
-        d_ring = depth_at(depth_m, ring_new)
-        behind = np.isfinite(d_ring) & (d_ring > ref + self.background_depth_gap_m)
-        return background_motion(
-            ring_new - ring_old, ring_good & behind, ring_eig, min_eig_thr=self.background_min_eig
-        )
-
-    def _off_background(
-        self, old: np.ndarray, new: np.ndarray, bg: np.ndarray
-    ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
-        """The box moved by the features that do not move with the background ``bg``, when they move
-        apart from it and fit a motion with at least ``min_good`` inliers; else ``(None, ...)``. Also
-        returns the inlier mask and the mask of those on the background, both over all of ``old``."""
-        assert self.box_xywh is not None
-        d = new - old
-        off = np.linalg.norm(d - bg, axis=1) > self.background_tol_px
-        none = (None, np.zeros(len(old), bool), np.zeros(len(old), bool))
-        if off.all() or off.sum() < self.min_good:
-            return none  # nothing moves with the background, or too little does not
-        if np.linalg.norm(np.median(d[off], axis=0) - bg) <= 2 * self.background_tol_px:
-            return none  # the object moves with the background: every feature may be on it
-        box, inl = self.motion(old[off], new[off], self.box_xywh)
-        if box is None or inl.sum() < self.min_good:
-            return none
-        full = np.zeros(len(old), bool)
-        full[np.flatnonzero(off)[inl]] = True
-        return box, full, ~off
 
     def resync(self, box_xywh: np.ndarray) -> None:
         """Move the flow's own box to the filter estimate (it drifts between Siamese corrections)."""

@@ -114,15 +114,6 @@ class TrackerConfig:
     """How the tracked features move the box (``flow.MOTIONS``): ``similarity`` (RANSAC rotation + one
     scale + translation), ``homography`` (RANSAC, the paper's; it can stretch the box between
     features on two motions) or ``median`` (MedianFlow)."""
-    flow_background_ring: float = 0.5
-    """Width of the ring around the box (a fraction of its side) where the flow measures the background's
-    motion, from the points at least ``flow_background_depth_gap_m`` behind the object, to leave out the
-    features that move with it (``FlowTracker``; frames with depth only); 0 = off. Chosen on seeds 0-5
-    and 36-47 (18 a scenario, mean IoU 0.771 -> 0.785, paired +1.4 [+0.3, +2.5] points, the joystick
-    0.707 -> 0.739; real clips, no depth, unchanged): ring 0.75 / gap 0.08 / gap 0.3 gave 0.780 / 0.777 /
-    0.769; without depth (the ring's points all taken as background) 0.773, and `handover_c1` 0.930 ->
-    0.781; the ring's points tracked forward only (no backward check) 0.771, a 6 x 6 grid 0.777."""
-    flow_background_depth_gap_m: float = 0.15
     accel_std_px_s2: float = 1500.0
     size_std_px_s: float = 60.0
     siamese_std: tuple[float, float] = (0.05, 0.08)
@@ -282,8 +273,6 @@ class FastTracker:
         self.flow = FlowTracker(
             n_features=self.config.flow_features,
             motion=self.config.flow_motion,
-            background_ring=self.config.flow_background_ring,
-            background_depth_gap_m=self.config.flow_background_depth_gap_m,
         )
         self.depth = DepthSegmenter(skip_roi_spanning=self.config.depth_skip_roi_spanning)
         self.pf = CuboidParticleFilter()
