@@ -141,6 +141,27 @@ def test_bench_tracking_reports_saved_runs_merged(tmp_path: Path, capsys: pytest
     assert "not a bench-tracking --json file" in capsys.readouterr().err
 
 
+def test_bench_tracking_compares_against_a_baseline(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a change (here: the Siamese every frame instead of every 3rd) against the runs saved before it
+    common = ["bench-tracking", "--synthetic", "--real", "none", "--scenarios", "fast", "--seeds", "0", "--seconds",
+              "0.5", "--matcher", "ncc", "--methods", "siamese only,csrt"]  # fmt: skip
+    base = str(tmp_path / "base.json")
+    assert main([*common, "--json", base]) == 0
+    capsys.readouterr()
+    assert main([*common, "--siamese-period", "1", "--baseline", base]) == 0
+    text = capsys.readouterr().out.split("Against the baseline")[1].split("Targets:")[0]
+    siamese = [line for line in text.splitlines() if "THOR-f (siamese only)" in line]
+    assert [line.split()[3] for line in siamese] == ["all", "fast"]
+    assert "/1 runs" in siamese[0] and "too few runs" in siamese[0]
+    assert float(siamese[0].split()[4]) != 0.0  # the Siamese on every frame gives other boxes
+    assert "CSRT" in text and "unchanged on all 1 runs" in text
+    # a missing baseline is refused by name before anything runs
+    assert main([*common, "--baseline", str(tmp_path / "none.json")]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_bench_tracking_takes_the_labelled_real_clips(
     shared_dir: Path, models_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]

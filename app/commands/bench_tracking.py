@@ -132,6 +132,14 @@ def register(sub: Any) -> None:
         help="print the tables from runs saved with --json instead of running anything (repeatable: the runs "
         "of several files, e.g. seeds run in two processes, are merged)",
     )
+    p.add_argument(
+        "--baseline",
+        action="append",
+        default=[],
+        metavar="JSON",
+        help="also print each method's change against these saved runs (repeatable, merged as --load): "
+        "this run minus the baseline's, paired over the recordings both ran, by scenario and by object",
+    )
     p.set_defaults(func=run)
 
 
@@ -416,6 +424,52 @@ def print_steps(runs: list[dict[str, Any]], scenarios: list[str], methods: list[
                 print(f"  {sc:<12} {_short(a):>10} -> {_short(b):<12} {format_difference(d)}  ({verdict})")
 
 
+def print_against_baseline(
+    runs: list[dict[str, Any]], baseline: list[dict[str, Any]], methods: list[str]
+) -> None:
+    """Each method's change against ``baseline`` (saved runs of the same recordings, before a change):
+    this run's mean IoU minus the baseline's, paired over the recordings both ran, over all of them, by
+    scenario and by object, with the bootstrap interval and whether the runs resolve it."""
+    from pipelines.metrics import paired_difference
+
+    print(
+        "\nAgainst the baseline (this run - the baseline, mean IoU points, paired over the recordings both ran, "
+        "95 % bootstrap CI, runs won):"
+    )
+    any_pair = False
+    for m in methods:
+        a = {r["recording"]: r for r in baseline if r["method"] == m}
+        b = {r["recording"]: r for r in runs if r["method"] == m}
+        common = [k for k in b if k in a]
+        if not common:
+            continue
+        any_pair = True
+        if all(a[k]["metrics"]["iou_mean"] == b[k]["metrics"]["iou_mean"] for k in common):
+            print(f"  {m:<30} {'all':<12} unchanged on all {len(common)} runs")
+            continue
+        groups: list[tuple[str, list[str]]] = [("all", common)]
+        groups += [
+            (sc, [k for k in common if b[k]["scenario"] == sc])
+            for sc in dict.fromkeys(b[k]["scenario"] for k in common)
+        ]
+        objects = sorted({b[k]["object"] for k in common if b[k].get("object")})
+        groups += [(o, [k for k in common if b[k].get("object") == o]) for o in objects]
+        for name, keys in groups:
+            d = paired_difference(
+                [100 * a[k]["metrics"]["iou_mean"] for k in keys],
+                [100 * b[k]["metrics"]["iou_mean"] for k in keys],
+            )
+            verdict = (
+                "resolved" if d.resolved else "within noise" if d.n >= MIN_RUNS_TO_RESOLVE else "too few runs"
+            )
+            print(f"  {m:<30} {name:<12} {format_difference(d)}  ({verdict})")
+    if not any_pair:
+        print(
+            f"  (no recording and method in both: this run has e.g. {runs[0]['recording'] if runs else '-'}, "
+            f"the baseline {baseline[0]['recording'] if baseline else '-'})"
+        )
+
+
 def print_by_object(runs: list[dict[str, Any]], methods: list[str]) -> None:
     """Mean IoU (%) of each method per object, over every scenario, and the objects of ours' worst runs.
 
@@ -513,6 +567,8 @@ def run(args: argparse.Namespace) -> int:
     if args.methods:
         keys = [k.strip().lower() for k in args.methods.split(",") if k.strip()]
         methods = [m for m in methods if any(k in m.lower() for k in keys)]
+    # read first: a wrong path fails now, not after the runs
+    baseline = load_runs([Path(p) for p in args.baseline]) if args.baseline else None
     if args.load:
         runs = load_runs([Path(p) for p in args.load])
         methods = [m for m in methods if any(r["method"] == m for r in runs)]
@@ -536,6 +592,8 @@ def run(args: argparse.Namespace) -> int:
     )
     print_steps(runs, scenarios, methods)
     print_by_object(runs, methods)
+    if baseline is not None:
+        print_against_baseline(runs, baseline, methods)
     print("\nTargets:")
     for line in check_targets(runs, scenarios, lat):
         print(f"  {line}")
