@@ -7,7 +7,13 @@ from pathlib import Path
 import numpy as np
 
 from pipelines.common.types import CameraModel
-from pipelines.fast_tracking.depth_segmentation import DepthSegmenter, boundary_mask, roi_padding_px
+from pipelines.fast_tracking.depth_segmentation import (
+    DepthSegmenter,
+    boundary_mask,
+    image_size,
+    metric_size,
+    roi_padding_px,
+)
 from pipelines.metrics import iou
 
 W, H = 320, 240
@@ -156,3 +162,11 @@ def test_the_roi_holds_the_prediction_when_the_last_segment_was_a_part() -> None
     seg.reset(np.array([150.0, 113, 50, 24]))
     out = seg.step(_scene(truth, rng), CAM, np.array(truth, float), 1 / 30)
     assert out is not None and float(iou(out.box_xywh, np.array(truth, float))) > 0.8
+
+
+def test_metric_and_image_size_follow_the_pinhole_camera() -> None:
+    # a 10 x 20 cm object at 1 m with fx = fy = 500 px is 50 x 100 px; at 0.5 m twice that
+    size_m = metric_size(np.array([50.0, 100.0]), 1.0, 500.0, 500.0)
+    np.testing.assert_allclose(size_m, [0.1, 0.2])
+    np.testing.assert_allclose(image_size(size_m, 0.5, 500.0, 500.0), [100.0, 200.0])
+    np.testing.assert_allclose(image_size(size_m, 2.0, 600.0, 400.0), [30.0, 40.0])

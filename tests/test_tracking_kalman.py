@@ -19,6 +19,7 @@ from pipelines.fast_tracking.kalman import (
     motion_measurement,
     process_noise,
     siamese_noise_scale,
+    size_measurement,
     transition,
 )
 
@@ -77,6 +78,25 @@ def test_box_and_motion_measurements_stack_as_in_filterpy() -> None:
         ref.update(np.concatenate([zb, zm]))
         np.testing.assert_allclose(ours.x, ref.x, atol=1e-8)
         np.testing.assert_allclose(ours.P, ref.P, atol=1e-8)
+
+
+def test_size_measurement_moves_the_size_alone_and_is_gated() -> None:
+    # an approaching object: the box's size from its distance, 50 -> 80 px over 30 frames, while no
+    # other source measures the size (a box every frame at the right place with the old size is given a
+    # large size noise, as a segment merged with the hand would be)
+    f = _plain(np.array([100.0, 100.0, 50.0, 50.0]))
+    for k in range(30):
+        side = 50.0 + k
+        centre_box = Measurement(
+            "siamese", np.array([125.0, 125.0, 50.0, 50.0]), np.diag([4.0, 4.0, 1e6, 1e6])
+        )
+        info = f.step([centre_box, size_measurement("depth_size", np.array([side, side]), 2.0)])
+        assert info.fused == ("siamese", "depth_size")
+    np.testing.assert_allclose(f.x[[4, 5]], [79.0, 79.0], atol=2.0)
+    np.testing.assert_allclose(f.x[[0, 1]], [125.0, 125.0], atol=0.5)
+    # a size ten times the box's is not the object's
+    info = f.step([size_measurement("depth_size", np.array([800.0, 800.0]), 2.0)])
+    assert info.rejected == ("depth_size",) and f.x[4] < 100
 
 
 def test_motion_measurement_does_not_follow_a_drifting_box() -> None:

@@ -44,6 +44,17 @@ def roi_padding_px(fx: float, distance_m: float, dt_s: float, *, max_speed_m_s: 
     return fx * max_speed_m_s * dt_s / max(distance_m, 0.1)
 
 
+def metric_size(wh_px: np.ndarray, distance_m: float, fx: float, fy: float) -> np.ndarray:
+    """The width and height in metres of a box ``wh_px`` seen at ``distance_m`` (pinhole camera)."""
+    return np.asarray(wh_px, dtype=np.float64) * distance_m / np.array([fx, fy])
+
+
+def image_size(size_m: np.ndarray, distance_m: float, fx: float, fy: float) -> np.ndarray:
+    """The box size in pixels of an object ``size_m`` wide and high at ``distance_m``: the inverse of
+    :func:`metric_size`."""
+    return np.asarray(size_m, dtype=np.float64) * np.array([fx, fy]) / max(distance_m, 0.1)
+
+
 def _pad_box(box_xywh: np.ndarray, pad: float, width: int, height: int) -> np.ndarray:
     x0 = max(0, int(np.floor(box_xywh[0] - pad)))
     y0 = max(0, int(np.floor(box_xywh[1] - pad)))

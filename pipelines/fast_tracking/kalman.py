@@ -43,6 +43,8 @@ H_BOX = np.eye(6)[[0, 1, 4, 5]]
 """A box: ``[cx, cy, w, h]`` of the state ``[cx, cy, vx, vy, w, h]``."""
 H_MOTION = np.eye(6)[[2, 3, 4, 5]]
 """A box's motion: ``[vx, vy, w, h]`` (see :func:`motion_measurement`)."""
+H_SIZE = np.eye(6)[[4, 5]]
+"""A box's size alone: ``[w, h]`` (see :func:`size_measurement`)."""
 CHI2_4DOF_999 = 18.47  # 99.9 % gate on a 4-dof innovation
 CHI2_GATE_999 = {1: 10.83, 2: 13.82, 3: 16.27, 4: CHI2_4DOF_999}  # 99.9 % gates by dimension
 
@@ -347,6 +349,14 @@ def motion_measurement(
     R[0, 0] = R[1, 1] = shift_var_px2_s2
     R[2:, 2:] = size_R
     return Measurement(source, z, R, gate=True, H=H_MOTION)
+
+
+def size_measurement(source: str, wh_px: np.ndarray, std_px: float) -> Measurement:
+    """A box's size alone as a measurement of ``[w, h]`` (``H_SIZE``), gated: what the object's distance
+    tells (``depth_segmentation.image_size``) when its segment is not its outline."""
+    return Measurement(
+        source, np.asarray(wh_px, dtype=np.float64), np.eye(2) * std_px**2, gate=True, H=H_SIZE
+    )
 
 
 # --- measurement-noise models R* (eq. 7's "determined experimentally") -------------------------------

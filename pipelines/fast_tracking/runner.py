@@ -25,7 +25,13 @@ import numpy as np
 from pipelines.common.errors import HandoverStudioError
 from pipelines.common.types import CameraModel, Frame
 from pipelines.fast_tracking.approach_state import ApproachStateMachine, end_effector_distance
-from pipelines.fast_tracking.depth_segmentation import DepthSegment, DepthSegmenter, iou_pair
+from pipelines.fast_tracking.depth_segmentation import (
+    DepthSegment,
+    DepthSegmenter,
+    image_size,
+    iou_pair,
+    metric_size,
+)
 from pipelines.fast_tracking.flow import FlowTracker
 from pipelines.fast_tracking.grasp import Cuboid, CuboidParticleFilter, Grasp, fit_cuboid, grasp_from_cuboid
 from pipelines.fast_tracking.initialisation import Initialiser, InitResult
@@ -38,6 +44,7 @@ from pipelines.fast_tracking.kalman import (
     laplacian_variance,
     motion_measurement,
     siamese_noise_scale,
+    size_measurement,
     xywh_to_cxcywh,
 )
 from pipelines.fast_tracking.siamese import MATCHERS, SiameseResult, SiameseWorker, ThorMemory
@@ -154,6 +161,19 @@ class TrackerConfig:
     grown to hold the filter's prediction, chosen on seeds 0-5 and 36-47: mean IoU textured / plain cup
     0.758 / 0.708 -> 0.767 / 0.709 (paired +0.9 [-0.1, +1.9], `occlusion` +2.0 [+0.4, +3.8]); the
     skip alone 0.763 / 0.698, the grown ROI alone 0.763 / 0.710."""
+    depth_size_std: float = 0.1
+    """Depth also measures the box's size from the object's distance (``kalman.size_measurement``), with
+    this standard deviation as a fraction of the side; 0 = off. The object's size in metres is taken
+    from the filter's box at the first plausible segment's distance (pinhole camera,
+    ``depth_segmentation.metric_size``); afterwards every segment that overlaps the prediction within
+    ``depth_max_distance_m``, plausible or not, gives the size at its distance (``image_size``). The
+    segment of a held object is often the object merged with the hand holding it, which the gates
+    reject as a box, but it is at the object's distance; and the flow's size is a random walk that
+    grows too slowly as the object approaches. Chosen on seeds 0-5 and 36-47 (18 a scenario): mean IoU
+    0.771 -> 0.779, paired +0.8 [-0.3, +1.9] points, 43 runs won and 13 lost (0.2: 0.777); then on
+    the held-out seeds 6-11 +0.3 [-0.7, +1.3] (13 / 7) and the fresh seeds 12-35 +0.9 [+0.1, +1.7]
+    (54 / 18). Updating the metric size from every plausible segment (rate 0.05) or requiring IoU 0.2
+    with the prediction: 0.780 / 0.779."""
     use_grasp: bool = True
     ee_offset_cam_m: tuple[float, float, float] = (0.0, 0.08, 0.12)
     """End effector in the camera frame when the recording has no transform for it (camera on the arm)."""
@@ -280,6 +300,7 @@ class FastTracker:
         self._failures = 0
         self._disagree = 0
         self._flow_interior = 0.3  # running mean of FlowResult.interior (auto flow measure)
+        self._size_m: np.ndarray | None = None  # the object's width and height in metres (depth size)
         self._last_t_ns: int | None = None
         self._step = 0
 
@@ -424,6 +445,7 @@ class FastTracker:
                 depth = cv2.resize(depth, (W, H), interpolation=cv2.INTER_NEAREST)
             cam = _camera_for(frame, W, H, cfg.default_hfov_deg)
             seg = self.depth.step(depth, cam, prior, dt)
+            raw_seg = seg
             if seg is not None and not _plausible(
                 seg.box_xywh,
                 prior,
@@ -442,6 +464,22 @@ class FastTracker:
                     ratio = _area_ratio(seg.box_xywh, prior)
                     R = R * depth_noise_scale(seg.distance_m, ratio, area_power=cfg.depth_area_power)
                 measurements.append(Measurement("depth", xywh_to_cxcywh(seg.box_xywh), R, gate=True))
+            if cfg.depth_size_std > 0:
+                fx, fy = float(cam.K[0, 0]), float(cam.K[1, 1])
+                if self._size_m is None and seg is not None and near:
+                    # the object's size in metres, from the filter's box and the first plausible segment's
+                    # distance: from then on its distance alone tells the box's size
+                    self._size_m = metric_size(prior[2:], seg.distance_m, fx, fy)
+                if (
+                    self._size_m is not None
+                    and raw_seg is not None
+                    and raw_seg.distance_m <= cfg.depth_max_distance_m
+                    and iou_pair(raw_seg.box_xywh, prior) > 0
+                ):
+                    # a segment the gates reject (the object merged with the hand holding it) is still at
+                    # the object's distance
+                    wh = image_size(self._size_m, raw_seg.distance_m, fx, fy)
+                    measurements.append(size_measurement("depth_size", wh, cfg.depth_size_std * side))
             lat["depth"] = (time.perf_counter() - t0) * 1e3
 
         # optical flow
