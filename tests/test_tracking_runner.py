@@ -66,6 +66,21 @@ def test_depth_beyond_its_range_is_reported_but_not_fused() -> None:
     assert any("depth" in r.fused for r in unlimited if r.object_distance_m and r.object_distance_m > 1.0)
 
 
+def test_depth_measures_the_size_from_the_distance() -> None:
+    # the object approaches from 1.6 m to 0.45 m: after the first plausible segment, the distance of
+    # every segment near the prediction measures the box's size; off, or without depth, it never does
+    seq = make_sequence("simple", seed=2, n_frames=60)
+    on = _run(FastTracker(_cfg()), seq)
+    sized = [i for i, r in enumerate(on) if "depth_size" in r.fused]
+    assert len(sized) > 20 and sized[0] > 0  # not before a segment has given the object's metric size
+    off = _run(FastTracker(_cfg(depth_size_std=0.0)), seq)
+    assert not any("depth_size" in r.fused or "depth_size" in r.rejected for r in off)
+    flat = make_sequence("simple", seed=2, n_frames=20, with_depth=False)
+    assert not any("depth_size" in r.fused for r in _run(FastTracker(_cfg()), flat))
+    m = tracking_metrics([r.box_xywh for r in on], seq.gt_xywh, seq.absent)
+    assert m["iou_mean"] > 0.75, m
+
+
 def test_siamese_only_ablation_uses_no_flow_or_depth() -> None:
     seq = make_sequence("simple", seed=2, n_frames=20)
     res = _run(FastTracker(_cfg(ablation="siamese")), seq)
