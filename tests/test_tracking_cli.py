@@ -154,7 +154,7 @@ def test_bench_tracking_compares_against_a_baseline(
     text = capsys.readouterr().out.split("Against the baseline")[1].split("Targets:")[0]
     siamese = [line for line in text.splitlines() if "THOR-f (siamese only)" in line]
     assert [line.split()[3] for line in siamese] == ["all", "fast"]
-    assert "/1 runs" in siamese[0] and "too few runs" in siamese[0]
+    assert "/1 runs" in siamese[0] and "too few to resolve" in siamese[0]
     assert float(siamese[0].split()[4]) != 0.0  # the Siamese on every frame gives other boxes
     assert "CSRT" in text and "unchanged on all 1 runs" in text
     # a missing baseline is refused by name before anything runs

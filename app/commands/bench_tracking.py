@@ -405,6 +405,13 @@ def format_difference(d: PairedDifference) -> str:
     return f"{d.mean:+.1f} [{d.lo:+.1f}, {d.hi:+.1f}] points, won {d.wins}/{d.n} runs{tied}"
 
 
+def verdict(d: PairedDifference) -> str:
+    """Whether the runs resolve a paired difference: its interval excludes 0 over enough runs."""
+    if d.resolved:
+        return "resolved"
+    return "within run-to-run noise" if d.n >= MIN_RUNS_TO_RESOLVE else f"{d.n} run(s): too few to resolve"
+
+
 def print_steps(runs: list[dict[str, Any]], scenarios: list[str], methods: list[str]) -> None:
     """Each ablation step as a paired difference with its bootstrap interval: whether the runs resolve it."""
     print(
@@ -414,14 +421,7 @@ def print_steps(runs: list[dict[str, Any]], scenarios: list[str], methods: list[
         for a, b in STEPS:
             if a in methods and b in methods:
                 d = step_difference(runs, sc, a, b)
-                verdict = (
-                    "resolved"
-                    if d.resolved
-                    else "within run-to-run noise"
-                    if d.n >= MIN_RUNS_TO_RESOLVE
-                    else f"{d.n} run(s): too few to resolve"
-                )
-                print(f"  {sc:<12} {_short(a):>10} -> {_short(b):<12} {format_difference(d)}  ({verdict})")
+                print(f"  {sc:<12} {_short(a):>10} -> {_short(b):<12} {format_difference(d)}  ({verdict(d)})")
 
 
 def print_against_baseline(
@@ -459,10 +459,7 @@ def print_against_baseline(
                 [100 * a[k]["metrics"]["iou_mean"] for k in keys],
                 [100 * b[k]["metrics"]["iou_mean"] for k in keys],
             )
-            verdict = (
-                "resolved" if d.resolved else "within noise" if d.n >= MIN_RUNS_TO_RESOLVE else "too few runs"
-            )
-            print(f"  {m:<30} {name:<12} {format_difference(d)}  ({verdict})")
+            print(f"  {m:<30} {name:<12} {format_difference(d)}  ({verdict(d)})")
     if not any_pair:
         print(
             f"  (no recording and method in both: this run has e.g. {runs[0]['recording'] if runs else '-'}, "
@@ -548,7 +545,7 @@ def check_targets(runs: list[dict[str, Any]], scenarios: list[str], lat: dict[st
             ok_kf = len(kious) == 3 and kious[0] <= kious[1] <= kious[2]
             why = [
                 f"{_short(sa)} -> {_short(sb)} {format_difference(d)}"
-                + ("" if d.resolved else ", within noise" if d.n >= MIN_RUNS_TO_RESOLVE else ", too few runs")
+                + ("" if d.resolved else f", {verdict(d)}")
                 for sa, sb in STEPS
                 if (d := step_difference(runs, sc, sa, sb)).n and d.mean < 0
             ]
