@@ -10,6 +10,7 @@ from pipelines.common.types import CameraModel
 from pipelines.fast_tracking.depth_segmentation import (
     DepthSegmenter,
     boundary_mask,
+    box_distance,
     image_size,
     metric_size,
     roi_padding_px,
@@ -170,3 +171,24 @@ def test_metric_and_image_size_follow_the_pinhole_camera() -> None:
     np.testing.assert_allclose(size_m, [0.1, 0.2])
     np.testing.assert_allclose(image_size(size_m, 0.5, 500.0, 500.0), [100.0, 200.0])
     np.testing.assert_allclose(image_size(size_m, 2.0, 600.0, 400.0), [30.0, 40.0])
+
+
+def test_box_distance_is_the_near_depth_in_the_box_centre() -> None:
+    # a 0.6 m object in front of a 1.5 m wall, its box 20 % larger than the object on each side: the
+    # central half of the box is all object; a gap in the middle (the wall seen through it) and a few
+    # invalid returns do not move the 25th percentile off the object
+    rng = np.random.default_rng(0)
+    depth = np.full((H, W), 1.5, np.float32)
+    depth[100:140, 140:180] = 0.6 + rng.normal(0, 0.002, (40, 40))
+    box = np.array([132.0, 92, 56, 56])
+    assert abs(box_distance(depth, box) - 0.6) < 0.005
+    depth[115:125, 155:165] = 1.5  # a gap
+    depth[105:108, 145:150] = np.nan
+    depth[130:132, 160:170] = 0.0
+    assert abs(box_distance(depth, box) - 0.6) < 0.005
+    # the median of the whole box would be the wall's
+    assert abs(box_distance(depth, np.array([100.0, 60, 120, 120]), central=1.0, percentile=50) - 1.5) < 1e-6
+    # off the image, or nothing valid there: no distance
+    assert box_distance(depth, np.array([400.0, 10, 20, 20])) is None
+    depth[:] = np.nan
+    assert box_distance(depth, box) is None

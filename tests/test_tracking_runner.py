@@ -13,7 +13,7 @@ import pytest
 from pipelines.common.detectors import Detection
 from pipelines.common.errors import HandoverStudioError
 from pipelines.common.types import BLAZEPOSE_33, Frame, Keypoints
-from pipelines.fast_tracking.initialisation import Initialiser, pick_detection, wrist_box
+from pipelines.fast_tracking.initialisation import Initialiser, InitResult, pick_detection, wrist_box
 from pipelines.fast_tracking.runner import ABLATIONS, FastTracker, TrackerConfig, TrackResult
 from pipelines.fast_tracking.synthetic import make_sequence
 from pipelines.metrics import iou, tracking_metrics
@@ -66,11 +66,11 @@ def test_depth_beyond_its_range_is_reported_but_not_fused() -> None:
     assert any("depth" in r.fused for r in unlimited if r.object_distance_m and r.object_distance_m > 1.0)
 
 
-def test_depth_measures_the_size_from_the_distance() -> None:
+def test_segment_distance_measures_the_size_after_a_plausible_segment() -> None:
     # the object approaches from 1.6 m to 0.45 m: after the first plausible segment, the distance of
     # every segment near the prediction measures the box's size; off, or without depth, it never does
     seq = make_sequence("simple", seed=2, n_frames=60)
-    on = _run(FastTracker(_cfg()), seq)
+    on = _run(FastTracker(_cfg(depth_size_distance="segment")), seq)
     sized = [i for i, r in enumerate(on) if "depth_size" in r.fused]
     assert len(sized) > 20 and sized[0] > 0  # not before a segment has given the object's metric size
     off = _run(FastTracker(_cfg(depth_size_std=0.0)), seq)
@@ -79,6 +79,34 @@ def test_depth_measures_the_size_from_the_distance() -> None:
     assert not any("depth_size" in r.fused for r in _run(FastTracker(_cfg()), flat))
     m = tracking_metrics([r.box_xywh for r in on], seq.gt_xywh, seq.absent)
     assert m["iou_mean"] > 0.75, m
+
+
+def test_box_distance_sizes_the_box_from_the_given_box_on() -> None:
+    # the object starts at 1.6 m: with depth's range set at 1.0 m no segment is plausible and near
+    # until it is close, so the segment's distance sizes the box late; the depth in the box's centre
+    # sizes it from the first frame after the given box, whatever the segments
+    seq = make_sequence("simple", seed=2, n_frames=60)
+
+    def sized(**kw: object) -> list[int]:
+        res = _run(FastTracker(_cfg(depth_max_distance_m=1.0, **kw)), seq)
+        return [i for i, r in enumerate(res) if "depth_size" in r.fused or "depth_size" in r.rejected]
+
+    by_box, by_segment = sized(), sized(depth_size_distance="segment")
+    assert by_box[0] == 1 and len(by_box) > 50
+    assert by_segment and by_segment[0] > 10
+    assert not sized(depth_size_std=0.0)
+    # a skeleton's wrist box is not the object's size: the metric size waits for a plausible segment
+    skel = FastTracker(_cfg(depth_max_distance_m=1.0))
+    skel.reset(None)
+    skel.initialiser = lambda frame: InitResult(np.asarray(seq.gt_xywh[0], float), "skeleton", 1.0)  # type: ignore[method-assign]
+    res = [skel.step(f) for f in seq.frames]
+    assert res[0].init_source == "skeleton"
+    assert [i for i, r in enumerate(res) if "depth_size" in r.fused][0] > 10
+    flat = make_sequence("simple", seed=2, n_frames=20, with_depth=False)
+    res = _run(FastTracker(_cfg()), flat)
+    assert not any("depth_size" in r.fused for r in res)
+    with pytest.raises(HandoverStudioError, match="valid"):
+        FastTracker(_cfg(depth_size_distance="nope"))
 
 
 def test_siamese_only_ablation_uses_no_flow_or_depth() -> None:

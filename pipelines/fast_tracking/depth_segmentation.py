@@ -55,6 +55,27 @@ def image_size(size_m: np.ndarray, distance_m: float, fx: float, fy: float) -> n
     return np.asarray(size_m, dtype=np.float64) * np.array([fx, fy]) / max(distance_m, 0.1)
 
 
+def box_distance(
+    depth_m: np.ndarray, box_xywh: np.ndarray, *, central: float = 0.5, percentile: float = 25.0
+) -> float | None:
+    """The object's distance from the depth inside a box: the ``percentile`` of the valid depth in the
+    box's central ``central`` fraction (width and height), without segmenting. The object is what the
+    box is centred on and the nearest large thing in it, so a low percentile stays on it where the
+    centre shows background through a gap; a hand holding it is at its distance. None when fewer than
+    4 valid pixels lie there (the box off the image, or no depth returns)."""
+    x, y, w, h = (float(v) for v in box_xywh)
+    H, W = depth_m.shape[:2]
+    x0, x1 = int(max(x + w * (1 - central) / 2, 0)), int(min(x + w * (1 + central) / 2, W))
+    y0, y1 = int(max(y + h * (1 - central) / 2, 0)), int(min(y + h * (1 + central) / 2, H))
+    if x1 <= x0 or y1 <= y0:
+        return None
+    v = depth_m[y0:y1, x0:x1]
+    v = v[np.isfinite(v) & (v > 0)]
+    if v.size < 4:
+        return None
+    return float(np.percentile(v, percentile))
+
+
 def _pad_box(box_xywh: np.ndarray, pad: float, width: int, height: int) -> np.ndarray:
     x0 = max(0, int(np.floor(box_xywh[0] - pad)))
     y0 = max(0, int(np.floor(box_xywh[1] - pad)))

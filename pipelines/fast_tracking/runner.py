@@ -28,6 +28,7 @@ from pipelines.fast_tracking.approach_state import ApproachStateMachine, end_eff
 from pipelines.fast_tracking.depth_segmentation import (
     DepthSegment,
     DepthSegmenter,
+    box_distance,
     image_size,
     iou_pair,
     metric_size,
@@ -58,6 +59,7 @@ ABLATIONS: tuple[str, ...] = (
     "simple",
 )
 FLOW_MEASURES: tuple[str, ...] = ("auto", "box", "motion")
+SIZE_DISTANCES: tuple[str, ...] = ("segment", "box")
 SOURCES: tuple[str, ...] = ("detector", "skeleton", "flow", "depth", "siamese")
 
 
@@ -163,17 +165,30 @@ class TrackerConfig:
     skip alone 0.763 / 0.698, the grown ROI alone 0.763 / 0.710."""
     depth_size_std: float = 0.1
     """Depth also measures the box's size from the object's distance (``kalman.size_measurement``), with
-    this standard deviation as a fraction of the side; 0 = off. The object's size in metres is taken
-    from the filter's box at the first plausible segment's distance (pinhole camera,
-    ``depth_segmentation.metric_size``); afterwards every segment that overlaps the prediction within
-    ``depth_max_distance_m``, plausible or not, gives the size at its distance (``image_size``). The
-    segment of a held object is often the object merged with the hand holding it, which the gates
-    reject as a box, but it is at the object's distance; and the flow's size is a random walk that
-    grows too slowly as the object approaches. Chosen on seeds 0-5 and 36-47 (18 a scenario): mean IoU
-    0.771 -> 0.779, paired +0.8 [-0.3, +1.9] points, 43 runs won and 13 lost (0.2: 0.777); then on
-    the held-out seeds 6-11 +0.3 [-0.7, +1.3] (13 / 7) and the fresh seeds 12-35 +0.9 [+0.1, +1.7]
-    (54 / 18). Updating the metric size from every plausible segment (rate 0.05) or requiring IoU 0.2
-    with the prediction: 0.780 / 0.779."""
+    this standard deviation as a fraction of the side; 0 = off. The object's width and height in metres
+    come from a box and its distance (pinhole camera, ``depth_segmentation.metric_size``); afterwards
+    the distance alone gives the box's size (``image_size``), every frame with depth. Where the distance
+    comes from is ``depth_size_distance``. The flow's size is a random walk that grows too slowly as
+    the object approaches; the segment of a held object is often the object merged with the hand
+    holding it, which the gates reject as a box, but it is at the object's distance. Chosen on seeds
+    0-5 and 36-47 (18 a scenario), with the segment's distance: mean IoU 0.771 -> 0.779, paired +0.8
+    [-0.3, +1.9] points, 43 runs won and 13 lost (0.2: 0.777); then on the held-out seeds 6-11 +0.3
+    [-0.7, +1.3] (13 / 7) and the fresh seeds 12-35 +0.9 [+0.1, +1.7] (54 / 18). Updating the metric
+    size from every plausible segment (rate 0.05) or requiring IoU 0.2 with the prediction: 0.780 /
+    0.779."""
+    depth_size_distance: str = "box"
+    """Where the size measure takes the object's distance (``SIZE_DISTANCES``): ``box``, the near depth in
+    the predicted box's centre (``depth_segmentation.box_distance``: the 25th percentile of the central
+    half), with the metric size taken from the initial box when it was given or detected (a skeleton's
+    wrist box is not the object's size: then at the first plausible segment); or ``segment``, the
+    segment's median depth, the metric size at the first plausible segment within
+    ``depth_max_distance_m``, and a size from every segment overlapping the prediction within it. An
+    object that starts beyond 2 m, or whose segment merges with the hand, was sized late or not at all
+    by ``segment`` (the joystick of `simple` seed 4: from frame 102 of 120). Chosen on the 18 tuning
+    seeds (0-5, 36-47): 0.779 -> 0.797, paired +1.9 [+0.5, +3.3] points (30 won / 20 lost); then,
+    before it became the default, on the held-out seeds 6-11 +0.7 [-0.5, +2.1], the fresh 12-35 +0.6
+    [-0.1, +1.3] and the untouched 48-71 +0.7 [-0.4, +1.7]: over those 216 runs +0.6 [+0.1, +1.2]
+    (101 won / 70 lost)."""
     use_grasp: bool = True
     ee_offset_cam_m: tuple[float, float, float] = (0.0, 0.08, 0.12)
     """End effector in the camera frame when the recording has no transform for it (camera on the arm)."""
@@ -268,6 +283,10 @@ class FastTracker:
             raise HandoverStudioError(
                 f"unknown flow measure {config.flow_measure!r}; valid: {', '.join(FLOW_MEASURES)}"
             )
+        if config.depth_size_distance not in SIZE_DISTANCES:
+            raise HandoverStudioError(
+                f"unknown depth size distance {config.depth_size_distance!r}; valid: {', '.join(SIZE_DISTANCES)}"
+            )
         self.config = config
         self.models_dir = models_dir
         self._lock = threading.Lock()
@@ -343,6 +362,22 @@ class FastTracker:
         self.pf = CuboidParticleFilter()
         self.worker.reset(rgb, res.box_xywh, self._step)
         self._failures = 0
+        if (
+            cfg.depth_size_std > 0
+            and cfg.depth_size_distance == "box"
+            and res.source in ("given", "detector")
+            and frame.depth_m is not None
+            and cfg.sources()[1]
+        ):
+            # a given or detected box is the object's size: with its distance, the size in metres
+            H, W = gray.shape
+            depth = frame.depth_m
+            if depth.shape != (H, W):
+                depth = cv2.resize(depth, (W, H), interpolation=cv2.INTER_NEAREST)
+            d = box_distance(depth, res.box_xywh)
+            if d is not None:
+                cam = _camera_for(frame, W, H, cfg.default_hfov_deg)
+                self._size_m = metric_size(res.box_xywh[2:], d, float(cam.K[0, 0]), float(cam.K[1, 1]))
         return res
 
     def _reanchor(self, kf: AdaptiveBoxKalman, gray: np.ndarray, box_xywh: np.ndarray, k: int) -> None:
@@ -464,7 +499,15 @@ class FastTracker:
                     ratio = _area_ratio(seg.box_xywh, prior)
                     R = R * depth_noise_scale(seg.distance_m, ratio, area_power=cfg.depth_area_power)
                 measurements.append(Measurement("depth", xywh_to_cxcywh(seg.box_xywh), R, gate=True))
-            if cfg.depth_size_std > 0:
+            if cfg.depth_size_std > 0 and cfg.depth_size_distance == "box":
+                fx, fy = float(cam.K[0, 0]), float(cam.K[1, 1])
+                d = box_distance(depth, prior)
+                if self._size_m is None and seg is not None and near and d is not None:
+                    self._size_m = metric_size(prior[2:], d, fx, fy)
+                if self._size_m is not None and d is not None:
+                    wh = image_size(self._size_m, d, fx, fy)
+                    measurements.append(size_measurement("depth_size", wh, cfg.depth_size_std * side))
+            elif cfg.depth_size_std > 0:
                 fx, fy = float(cam.K[0, 0]), float(cam.K[1, 1])
                 if self._size_m is None and seg is not None and near:
                     # the object's size in metres, from the filter's box and the first plausible segment's
