@@ -27,6 +27,7 @@ LATENCY_COLUMNS = ("init", "flow", "depth", "kalman", "grasp", "fused", "siamese
 # pipelines.fast_tracking.runner.ABLATIONS, spelled here so --help needs no heavy import (a test checks)
 ABLATION_CHOICES = ("full", "siamese", "siamese_flow", "siamese_flow_depth", "compensated", "simple")
 FLOW_MEASURE_CHOICES = ("auto", "box", "motion")  # = runner.FLOW_MEASURES, likewise
+SIZE_DISTANCE_CHOICES = ("box", "segment")  # = runner.SIZE_DISTANCES, likewise
 
 
 def register(sub: Any) -> None:
@@ -67,6 +68,14 @@ def register(sub: Any) -> None:
         choices=FLOW_MEASURE_CHOICES,
         help="what the flow gives the filter: its box, its motion only, or auto (the box while its "
         "features lie inside the object, the motion when they sit on its outline)",
+    )
+    p.add_argument(
+        "--depth-size-distance",
+        default="box",
+        choices=SIZE_DISTANCE_CHOICES,
+        help="where depth's size measure takes the object's distance: the near depth in the predicted "
+        "box's centre (sized from the initial box on), or the depth segment's median (sized from the "
+        "first plausible segment on)",
     )
     p.add_argument(
         "--siamese-mode",
@@ -178,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
             matcher=args.matcher,
             ablation=args.ablation,
             flow_measure=args.flow_measure,
+            depth_size_distance=args.depth_size_distance,
             siamese_mode=args.siamese_mode,
             siamese_period=args.siamese_period,
             detector=None if args.detector in none else args.detector,

@@ -59,7 +59,7 @@ ABLATIONS: tuple[str, ...] = (
     "simple",
 )
 FLOW_MEASURES: tuple[str, ...] = ("auto", "box", "motion")
-SIZE_DISTANCES: tuple[str, ...] = ("segment", "box")
+SIZE_DISTANCES: tuple[str, ...] = ("box", "segment")
 SOURCES: tuple[str, ...] = ("detector", "skeleton", "flow", "depth", "siamese")
 
 
