@@ -58,7 +58,12 @@ def test_load_pick_play_step_screenshot(tmp_path: Path) -> None:
             assert stats["std"] > 15 and stats["colors"] > 30, stats
             # play for a moment, then pause
             page.get_by_role("button", name="Play").click()
-            page.wait_for_timeout(1000)
+            # playback advances: wait until it is past frame 5, however fast this machine plays
+            # (a fixed second reached frame 3 on a cold CI start), then pause
+            page.wait_for_function(
+                "() => { const m = document.body.innerText.match(/Frame (\\d+) \\//); return m && +m[1] > 5; }",
+                timeout=30_000,
+            )
             page.get_by_role("button", name="Pause").click()
             page.get_by_role("button", name="Play").wait_for(timeout=10_000)
             page.wait_for_timeout(600)  # the last frame sent before the pause has arrived
