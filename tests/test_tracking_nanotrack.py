@@ -15,6 +15,19 @@ from pipelines.fast_tracking.synthetic import make_sequence
 from pipelines.metrics import iou
 
 
+def test_mean_colour_is_numpys_mean_bit_for_bit() -> None:
+    # the padding colour must not change the crops: the same float64 as numpy's mean, faster
+    rng = np.random.default_rng(3)
+    for shape in ((480, 640, 3), (720, 1280, 3), (7, 5, 3), (4, 4, 4)):
+        img = rng.integers(0, 256, shape, dtype=np.uint8)
+        ref = img.reshape(-1, shape[2]).mean(axis=0)
+        assert np.array_equal(nt.mean_colour(img), ref), shape
+    full = np.full((480, 640, 3), 255, np.uint8)
+    assert np.array_equal(nt.mean_colour(full), [255.0, 255.0, 255.0])
+    f32 = rng.random((6, 6, 3), dtype=np.float32)  # not 8-bit: numpy's own
+    assert np.array_equal(nt.mean_colour(f32), f32.reshape(-1, 3).mean(axis=0))
+
+
 def test_context_side_and_subwindow_padding() -> None:
     # pysot's s_z: sqrt((w + p) (h + p)), p = (w + h) / 2
     assert nt.context_side(40, 20) == pytest.approx(np.sqrt(70 * 50))
