@@ -75,8 +75,8 @@ def subwindow(img: np.ndarray, center_xy: tuple[float, float], side: int, out_si
     pr, pb = max(0, x1 - W), max(0, y1 - H)
     if pl or pt or pr or pb:
         if x1 <= 0 or y1 <= 0 or x0 >= W or y0 >= H:  # wholly outside: a flat crop
-            mean = mean_colour(img)
-            return np.broadcast_to(mean.astype(img.dtype), (out_side, out_side, img.shape[2])).copy()
+            colour = mean_colour(img)
+            return np.broadcast_to(colour.astype(img.dtype), (out_side, out_side, img.shape[2])).copy()
         mean = [float(v) for v in mean_colour(img)]
         crop = img[max(y0, 0) : min(y1, H), max(x0, 0) : min(x1, W)]
         crop = cv2.copyMakeBorder(crop, pt, pb, pl, pr, cv2.BORDER_CONSTANT, value=mean)
