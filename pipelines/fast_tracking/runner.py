@@ -241,6 +241,15 @@ def _camera_for(frame: Frame, width: int, height: int, hfov_deg: float) -> Camer
     return CameraModel(width, height, np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]]))
 
 
+def _depth_and_camera(
+    frame: Frame, depth_m: np.ndarray, height: int, width: int, hfov_deg: float
+) -> tuple[np.ndarray, CameraModel]:
+    """The frame's depth at the colour image's size (nearest neighbour) and the camera of that size."""
+    if depth_m.shape != (height, width):
+        depth_m = cv2.resize(depth_m, (width, height), interpolation=cv2.INTER_NEAREST)
+    return depth_m, _camera_for(frame, width, height, hfov_deg)
+
+
 def _area_ratio(box: np.ndarray, prior: np.ndarray) -> float:
     """Area of ``box`` over the area of ``prior`` (both xywh)."""
     return float(box[2] * box[3]) / max(float(prior[2] * prior[3]), 1.0)
@@ -370,13 +379,10 @@ class FastTracker:
             and cfg.sources()[1]
         ):
             # a given or detected box is the object's size: with its distance, the size in metres
-            H, W = gray.shape
-            depth = frame.depth_m
-            if depth.shape != (H, W):
-                depth = cv2.resize(depth, (W, H), interpolation=cv2.INTER_NEAREST)
+            H, W = gray.shape[:2]
+            depth, cam = _depth_and_camera(frame, frame.depth_m, H, W, cfg.default_hfov_deg)
             d = box_distance(depth, res.box_xywh)
             if d is not None:
-                cam = _camera_for(frame, W, H, cfg.default_hfov_deg)
                 self._size_m = metric_size(res.box_xywh[2:], d, float(cam.K[0, 0]), float(cam.K[1, 1]))
         return res
 
@@ -475,10 +481,7 @@ class FastTracker:
         depth: np.ndarray | None = None
         if use_depth and frame.depth_m is not None:
             t0 = time.perf_counter()
-            depth = frame.depth_m
-            if depth.shape != (H, W):
-                depth = cv2.resize(depth, (W, H), interpolation=cv2.INTER_NEAREST)
-            cam = _camera_for(frame, W, H, cfg.default_hfov_deg)
+            depth, cam = _depth_and_camera(frame, frame.depth_m, H, W, cfg.default_hfov_deg)
             seg = self.depth.step(depth, cam, prior, dt)
             raw_seg = seg
             if seg is not None and not _plausible(
@@ -499,29 +502,28 @@ class FastTracker:
                     ratio = _area_ratio(seg.box_xywh, prior)
                     R = R * depth_noise_scale(seg.distance_m, ratio, area_power=cfg.depth_area_power)
                 measurements.append(Measurement("depth", xywh_to_cxcywh(seg.box_xywh), R, gate=True))
-            if cfg.depth_size_std > 0 and cfg.depth_size_distance == "box":
-                fx, fy = float(cam.K[0, 0]), float(cam.K[1, 1])
-                d = box_distance(depth, prior)
-                if self._size_m is None and seg is not None and near and d is not None:
-                    self._size_m = metric_size(prior[2:], d, fx, fy)
-                if self._size_m is not None and d is not None:
-                    wh = image_size(self._size_m, d, fx, fy)
-                    measurements.append(size_measurement("depth_size", wh, cfg.depth_size_std * side))
-            elif cfg.depth_size_std > 0:
-                fx, fy = float(cam.K[0, 0]), float(cam.K[1, 1])
-                if self._size_m is None and seg is not None and near:
-                    # the object's size in metres, from the filter's box and the first plausible segment's
-                    # distance: from then on its distance alone tells the box's size
-                    self._size_m = metric_size(prior[2:], seg.distance_m, fx, fy)
-                if (
-                    self._size_m is not None
-                    and raw_seg is not None
-                    and raw_seg.distance_m <= cfg.depth_max_distance_m
-                    and iou_pair(raw_seg.box_xywh, prior) > 0
-                ):
+            if cfg.depth_size_std > 0:
+                # the object's distance now, and (without a metric size yet) at a plausible near segment
+                if cfg.depth_size_distance == "box":
+                    d_now = d_first = box_distance(depth, prior)
+                else:
                     # a segment the gates reject (the object merged with the hand holding it) is still at
                     # the object's distance
-                    wh = image_size(self._size_m, raw_seg.distance_m, fx, fy)
+                    d_now = None
+                    if (
+                        raw_seg is not None
+                        and raw_seg.distance_m <= cfg.depth_max_distance_m
+                        and iou_pair(raw_seg.box_xywh, prior) > 0
+                    ):
+                        d_now = raw_seg.distance_m
+                    d_first = seg.distance_m if seg is not None else None
+                fx, fy = float(cam.K[0, 0]), float(cam.K[1, 1])
+                if self._size_m is None and seg is not None and near and d_first is not None:
+                    # the object's size in metres from the filter's box: from then on its distance alone
+                    # tells the box's size
+                    self._size_m = metric_size(prior[2:], d_first, fx, fy)
+                if self._size_m is not None and d_now is not None:
+                    wh = image_size(self._size_m, d_now, fx, fy)
                     measurements.append(size_measurement("depth_size", wh, cfg.depth_size_std * side))
             lat["depth"] = (time.perf_counter() - t0) * 1e3
 
