@@ -42,7 +42,7 @@ $(SAMPLE): $(STAMP)
 sample: $(SAMPLE)
 
 run: $(SAMPLE)
-	$(BIN)/handover-studio serve --recordings recordings --host $(HOST) --port $(PORT)
+	$(BIN)/handover-studio serve --recordings recordings --open $(notdir $(SAMPLE)) --host $(HOST) --port $(PORT)
 
 lint: $(DEVSTAMP)
 	$(BIN)/ruff check app pipelines robots tests

@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
-from pipelines.fast_tracking.approach_state import ApproachStateMachine, approach_state
+import math
+
+import pytest
+
+from pipelines.fast_tracking.approach_state import (
+    ApproachStateMachine,
+    approach_state,
+    state_agreement,
+    states_of,
+)
 
 
 def test_states_from_distance() -> None:
@@ -19,3 +28,13 @@ def test_hysteresis_and_patience() -> None:
     assert sm.step(0.2) == "move_ee"
     assert sm.step(0.92) == "move_ee" and sm.step(1.0) == "walk"
     assert [sm.step(None) for _ in range(3)] == ["walk", "walk", "wait"]
+
+
+def test_reference_states_and_agreement() -> None:
+    # the reference goes through the same machine: its hysteresis and patience included
+    ref = states_of([1.5, 0.8, 0.92, None, None, 0.5], lost_frames=2)
+    assert ref == ["walk", "move_ee", "move_ee", "move_ee", "wait", "move_ee"]
+    assert state_agreement(["walk", "walk", "move_ee", "wait", "wait", "move_ee"], ref) == 4 / 6
+    assert math.isnan(state_agreement([], []))
+    with pytest.raises(ValueError, match="2 states against 1"):
+        state_agreement(["walk", "walk"], ["walk"])

@@ -62,7 +62,7 @@ def test_track_writes_boxes_stages_and_metrics(tmp_path: Path) -> None:
         assert k in m
     assert m["iou_mean"] > 0.6
     header = (out / "stages.csv").read_text().splitlines()[0].split(",")
-    assert {"depth_x", "flow_w", "siamese_score", "ms_fused", "var_cx"} <= set(header)
+    assert {"depth_x", "flow_w", "siamese_score", "ms_fused", "var_cx", "ee_distance_m"} <= set(header)
 
 
 def test_track_reports_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -221,3 +221,7 @@ def test_bench_tracking_generates_approaches_with_a_plain_object(
     ]
     assert "ours' worst run per scenario: simple cup" in text
     assert stale.read_bytes() == b"not an mcap"
+    # the approach state is scored against the generator's object pose, frame by frame
+    assert run["approach_frames"] == 9 and 0.0 <= run["approach_agreement"] <= 1.0
+    line = text.split("against the state of the true object position:")[1].splitlines()[1]
+    assert line.split()[:4] == ["THOR-fod", "(ours,", "full)", f"{100 * run['approach_agreement']:.1f}"]

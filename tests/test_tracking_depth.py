@@ -11,6 +11,7 @@ from pipelines.fast_tracking.depth_segmentation import (
     DepthSegmenter,
     boundary_mask,
     box_distance,
+    box_point,
     image_size,
     metric_size,
     roi_padding_px,
@@ -192,3 +193,14 @@ def test_box_distance_is_the_near_depth_in_the_box_centre() -> None:
     assert box_distance(depth, np.array([400.0, 10, 20, 20])) is None
     depth[:] = np.nan
     assert box_distance(depth, box) is None
+
+
+def test_box_point_back_projects_the_box_centre_at_its_distance() -> None:
+    # the object's position without a segment: the box centre (160 + 60, 120 - 30) at the near depth
+    depth = np.full((H, W), 2.0, np.float32)
+    depth[70:110, 200:240] = 0.75
+    p = box_point(depth, K, np.array([196.0, 66, 48, 48]))
+    assert p is not None
+    np.testing.assert_allclose(p, [60 * 0.75 / 300, -30 * 0.75 / 300, 0.75], atol=1e-6)
+    depth[:] = 0.0  # no valid returns
+    assert box_point(depth, K, np.array([196.0, 66, 48, 48])) is None

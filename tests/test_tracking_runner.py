@@ -66,6 +66,34 @@ def test_depth_beyond_its_range_is_reported_but_not_fused() -> None:
     assert any("depth" in r.fused for r in unlimited if r.object_distance_m and r.object_distance_m > 1.0)
 
 
+def test_approach_state_keeps_the_object_when_no_segment_is_plausible() -> None:
+    # every depth segment rejected (an IoU with the prediction above 1 is impossible), as when the
+    # object merges with the hand holding it: the state comes from the depth at the box's centre, not
+    # "wait" for want of a segment, and its distance is the truth's within a few centimetres
+    seq = make_sequence("simple", seed=2, n_frames=40)
+    cfg = _cfg(depth_min_iou=1.01)
+    res = _run(FastTracker(cfg), seq)
+    assert all(r.sources["depth"] is None for r in res)
+    late = res[5:]
+    assert all(r.approach_state in ("walk", "move_ee") and r.ee_distance_m is not None for r in late)
+    for r, gt in zip(late, seq.gt_xywh[5:], strict=True):
+        cx, cy = gt[0] + gt[2] / 2, gt[1] + gt[3] / 2
+        z = float(
+            np.median(seq.frames[r.index].depth_m[int(cy) - 2 : int(cy) + 3, int(cx) - 2 : int(cx) + 3])
+        )
+        assert (
+            abs(r.ee_distance_m - np.linalg.norm(_centre_point(seq, cx, cy, z) - cfg.ee_offset_cam_m)) < 0.05
+        )
+    # without depth there is no distance: the state waits
+    flat = make_sequence("simple", seed=2, n_frames=20, with_depth=False)
+    assert all(r.approach_state == "wait" and r.ee_distance_m is None for r in _run(FastTracker(cfg), flat))
+
+
+def _centre_point(seq, cx: float, cy: float, z: float) -> np.ndarray:  # type: ignore[no-untyped-def]
+    K = seq.frames[0].camera.K
+    return np.array([(cx - K[0, 2]) * z / K[0, 0], (cy - K[1, 2]) * z / K[1, 1], z])
+
+
 def test_segment_distance_measures_the_size_after_a_plausible_segment() -> None:
     # the object approaches from 1.6 m to 0.45 m: after the first plausible segment, the distance of
     # every segment near the prediction measures the box's size; off, or without depth, it never does

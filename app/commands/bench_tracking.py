@@ -258,8 +258,28 @@ def _first_box(seq: Sequence_) -> int:
     return -1
 
 
+def true_distances(seq: Sequence_, ee_cam_m: tuple[float, float, float]) -> list[float | None] | None:
+    """The end effector's distance to the true object on each frame (None where it is absent), from the
+    generator's object pose in the colour camera's frame; None when the recording has no such pose."""
+    out: list[float | None] = []
+    for f, absent in zip(seq.frames, seq.absent, strict=True):
+        g = f.extras.get("gt_object") if f.extras else None
+        if not isinstance(g, dict) or g.get("position_m") is None:
+            return None
+        if f.camera is not None and g.get("frame_id") not in (None, "", f.camera.frame_id):
+            return None
+        p = np.asarray(g["position_m"], dtype=np.float64)
+        out.append(None if absent else float(np.linalg.norm(p - np.asarray(ee_cam_m))))
+    return out
+
+
 def run_ours(
-    seq: Sequence_, ablation: str, matcher: str, models_dir: Path | None, period: int = 3
+    seq: Sequence_,
+    ablation: str,
+    matcher: str,
+    models_dir: Path | None,
+    period: int = 3,
+    states: list[str] | None = None,
 ) -> tuple[np.ndarray, list[float]]:
     from pipelines.fast_tracking.runner import FastTracker, TrackerConfig
 
@@ -284,6 +304,8 @@ def run_ours(
                 out[i] = r.box_xywh
             if i > first:
                 lat.append(r.latency_ms["fused"])
+            if states is not None:
+                states.append(r.approach_state)
     finally:
         tracker.close()
     return out, lat
@@ -589,6 +611,7 @@ def run(args: argparse.Namespace) -> int:
     )
     print_steps(runs, scenarios, methods)
     print_by_object(runs, methods)
+    print_approach(runs, methods)
     if baseline is not None:
         print_against_baseline(runs, baseline, methods)
     print("\nTargets:")
@@ -611,8 +634,9 @@ def run_all(args: argparse.Namespace, methods: list[str]) -> list[dict[str, Any]
         print(f"{seq.name} ({seq.scenario}, {len(seq.frames)} frames, {w}x{h})", flush=True)
         for m in methods:
             t0 = time.perf_counter()
+            states: list[str] = []
             boxes, ms = (
-                run_ours(seq, OURS[m], args.matcher, models_dir, args.siamese_period)
+                run_ours(seq, OURS[m], args.matcher, models_dir, args.siamese_period, states)
                 if m in OURS
                 else run_peer(seq, m, models_dir)
             )
@@ -621,6 +645,8 @@ def run_all(args: argparse.Namespace, methods: list[str]) -> list[dict[str, Any]
                    "latency_ms_median": float(np.median(ms)) if ms else float("nan")}  # fmt: skip
             if seq.obj:
                 run["object"] = seq.obj
+            if states:
+                run.update(approach_metrics(seq, states))
             if (w, h) == (640, 480):  # the latency target's image size
                 run["latency_ms_frames"] = [round(float(v), 4) for v in ms]
             runs.append(run)
@@ -632,6 +658,40 @@ def run_all(args: argparse.Namespace, methods: list[str]) -> list[dict[str, Any]
             )
         del seq  # the next recording replaces it
     return runs
+
+
+def approach_metrics(seq: Sequence_, states: list[str]) -> dict[str, float]:
+    """Ours' approach states (from its first frame) against those of the true object position."""
+    from pipelines.fast_tracking.approach_state import state_agreement, states_of
+    from pipelines.fast_tracking.runner import TrackerConfig
+
+    dist = true_distances(seq, TrackerConfig().ee_offset_cam_m)
+    if dist is None:
+        return {}
+    ref = states_of(dist[_first_box(seq) :])
+    return {
+        "approach_agreement": state_agreement(states, ref),
+        "approach_wait_frames": float(sum(s == "wait" for s in states)),
+        "approach_true_wait_frames": float(sum(s == "wait" for s in ref)),
+        "approach_frames": float(len(states)),
+    }
+
+
+def print_approach(runs: list[dict[str, Any]], methods: list[str]) -> None:
+    """The approach state (section 4) of each of ours against the true object's, over all its frames."""
+    rows = [(m, [r for r in runs if r["method"] == m and "approach_agreement" in r]) for m in methods]
+    rows = [(m, rs) for m, rs in rows if rs]
+    if not rows:
+        return
+    print("\nApproach state (walk / move_ee / grasp / wait) against the state of the true object position:")
+    for m, rs in rows:
+        n = sum(r["approach_frames"] for r in rs)
+        agree = sum(r["approach_agreement"] * r["approach_frames"] for r in rs) / n
+        wait = sum(r["approach_wait_frames"] for r in rs)
+        true_wait = sum(r["approach_true_wait_frames"] for r in rs)
+        print(
+            f"  {m:<30} {100 * agree:5.1f} % of {int(n)} frames; 'wait' on {int(wait)} (the truth's: {int(true_wait)})"
+        )
 
 
 def load_runs(paths: list[Path]) -> list[dict[str, Any]]:

@@ -207,6 +207,7 @@ def run(args: argparse.Namespace) -> int:
             "flow_measure",
             "init_source",
             "approach_state",
+            "ee_distance_m",
         ]
         header += [f"ms_{c}" for c in LATENCY_COLUMNS]
         try:
@@ -228,6 +229,7 @@ def run(args: argparse.Namespace) -> int:
                         r.flow_measure,
                         r.init_source,
                         r.approach_state,
+                        "" if r.ee_distance_m is None else f"{r.ee_distance_m:.3f}",
                     ]
                     row += [f"{r.latency_ms[c]:.3f}" if c in r.latency_ms else "" for c in LATENCY_COLUMNS]
                     writer.writerow(row)

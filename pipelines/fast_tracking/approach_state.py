@@ -57,6 +57,22 @@ class ApproachStateMachine:
         return self.state
 
 
+def states_of(distances_m: list[float | None], **kw: float) -> list[str]:
+    """The states an :class:`ApproachStateMachine` (keyword arguments: its thresholds) goes through on
+    a sequence of distances: of the true object, the reference the tracker's states are scored on."""
+    machine = ApproachStateMachine(**kw)  # type: ignore[arg-type]
+    return [machine.step(d) for d in distances_m]
+
+
+def state_agreement(states: list[str], reference: list[str]) -> float:
+    """The fraction of frames whose state is the reference's (nan for none)."""
+    if len(states) != len(reference):
+        raise ValueError(f"{len(states)} states against {len(reference)} reference states")
+    if not states:
+        return float("nan")
+    return sum(a == b for a, b in zip(states, reference, strict=True)) / len(states)
+
+
 def end_effector_distance(object_cam_m: np.ndarray, ee_cam_m: np.ndarray) -> float:
     """Euclidean distance (m) between the object centre and the end effector, both in the camera frame."""
     return float(np.linalg.norm(np.asarray(object_cam_m, float) - np.asarray(ee_cam_m, float)))

@@ -76,6 +76,16 @@ def box_distance(
     return float(np.percentile(v, percentile))
 
 
+def box_point(depth_m: np.ndarray, K: np.ndarray, box_xywh: np.ndarray) -> np.ndarray | None:
+    """The object's position (camera frame, m) without a segment: the box's centre back-projected to
+    :func:`box_distance` through the pinhole ``K``; None where that has no distance."""
+    d = box_distance(depth_m, box_xywh)
+    if d is None:
+        return None
+    cx, cy = float(box_xywh[0]) + float(box_xywh[2]) / 2, float(box_xywh[1]) + float(box_xywh[3]) / 2
+    return np.array([(cx - K[0, 2]) * d / K[0, 0], (cy - K[1, 2]) * d / K[1, 1], d])
+
+
 def _pad_box(box_xywh: np.ndarray, pad: float, width: int, height: int) -> np.ndarray:
     x0 = max(0, int(np.floor(box_xywh[0] - pad)))
     y0 = max(0, int(np.floor(box_xywh[1] - pad)))

@@ -29,6 +29,7 @@ from pipelines.fast_tracking.depth_segmentation import (
     DepthSegment,
     DepthSegmenter,
     box_distance,
+    box_point,
     image_size,
     iou_pair,
     metric_size,
@@ -225,6 +226,8 @@ class TrackResult:
     flow_measure: str = ""  # what the flow measured this frame: "box", "motion" ("" = nothing)
     object_points_m: np.ndarray | None = None  # depth segment's point cloud (camera frame)
     object_distance_m: float | None = None
+    ee_distance_m: float | None = None
+    """The end effector's distance to the object that drove ``approach_state`` (None: no object)."""
     extras: dict[str, Any] = field(default_factory=dict)
 
 
@@ -479,6 +482,7 @@ class FastTracker:
         seg: DepthSegment | None = None
         near = False  # depth close enough to tell the object from the hand (depth_max_distance_m)
         depth: np.ndarray | None = None
+        cam: CameraModel | None = None
         if use_depth and frame.depth_m is not None:
             t0 = time.perf_counter()
             depth, cam = _depth_and_camera(frame, frame.depth_m, H, W, cfg.default_hfov_deg)
@@ -596,6 +600,11 @@ class FastTracker:
             obj = cuboid.position_m
         elif seg is not None and len(seg.points_m):
             obj = np.median(seg.points_m, axis=0)
+        elif depth is not None and cam is not None:
+            # no segment (the object merged with the hand holding it, or no depth edge around it): the
+            # box's centre at the near depth inside it, so the state does not fall back to wait while
+            # the object is tracked
+            obj = box_point(depth, cam.K, box)
         dist = None if obj is None else end_effector_distance(obj, np.asarray(cfg.ee_offset_cam_m))
         state = self.state_machine.step(dist if self._failures < cfg.reinit_after_failures else None)
 
@@ -636,4 +645,5 @@ class FastTracker:
             flow_measure=flow_measure,
             object_points_m=None if seg is None else seg.points_m,
             object_distance_m=None if seg is None else seg.distance_m,
+            ee_distance_m=dist,
         )

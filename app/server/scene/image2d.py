@@ -373,6 +373,9 @@ def _draw_tracker(canvas: np.ndarray, ctx: DrawContext) -> None:
             _poly(canvas, corners, C_KALMAN, th)
             state = _get(tr, "approach_state")
             tag = f"object{'  ' + str(state) if state else ''}"
+            dist = _get(tr, "ee_distance_m")
+            if state and state != "wait" and isinstance(dist, float):
+                tag += f" {dist:.2f} m"
             if _get(tr, "flow_measure") == "motion":
                 tag += "  flow: motion"  # its (dashed) box lies under this one
             _tag(canvas, tag, corners[0], C_KALMAN, ctx.scale)
