@@ -225,3 +225,24 @@ def test_bench_tracking_generates_approaches_with_a_plain_object(
     assert run["approach_frames"] == 9 and 0.0 <= run["approach_agreement"] <= 1.0
     line = text.split("against the state of the true object position:")[1].splitlines()[1]
     assert line.split()[:4] == ["THOR-fod", "(ours,", "full)", f"{100 * run['approach_agreement']:.1f}"]
+
+
+def test_true_distances_need_the_object_pose_in_the_camera_frame() -> None:
+    from app.commands.bench_tracking import Sequence_, true_distances
+    from pipelines.common.types import CameraModel, Frame
+
+    K = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])
+    cam = CameraModel(320, 240, K, frame_id="cam_optical")
+
+    def seq(poses: list, absent: list[bool]) -> Sequence_:
+        frames = [
+            Frame(i, i, camera=cam, extras={} if g is None else {"gt_object": g}) for i, g in enumerate(poses)
+        ]
+        return Sequence_("s", "simple", frames, np.zeros((len(frames), 4)), np.array(absent))
+
+    pose = {"frame_id": "cam_optical", "position_m": [0.0, 0.3, 1.0]}
+    d = true_distances(seq([pose, pose], [False, True]), (0.0, 0.3, 0.2))
+    assert d is not None and abs(d[0] - 0.8) < 1e-9 and d[1] is None  # an absent object has no distance
+    assert true_distances(seq([pose, None], [False, False]), (0.0, 0.0, 0.0)) is None  # a frame without it
+    other = {**pose, "frame_id": "world"}  # not in the camera's frame: not scored
+    assert true_distances(seq([other], [False]), (0.0, 0.0, 0.0)) is None
