@@ -199,8 +199,7 @@ def test_box_point_back_projects_the_box_centre_at_its_distance() -> None:
     # the object's position without a segment: the box centre (160 + 60, 120 - 30) at the near depth
     depth = np.full((H, W), 2.0, np.float32)
     depth[70:110, 200:240] = 0.75
-    p = box_point(depth, K, np.array([196.0, 66, 48, 48]))
-    assert p is not None
-    np.testing.assert_allclose(p, [60 * 0.75 / 300, -30 * 0.75 / 300, 0.75], atol=1e-6)
-    depth[:] = 0.0  # no valid returns
-    assert box_point(depth, K, np.array([196.0, 66, 48, 48])) is None
+    box = np.array([196.0, 66, 48, 48])
+    d = box_distance(depth, box)
+    assert d is not None
+    np.testing.assert_allclose(box_point(box, K, d), [60 * 0.75 / 300, -30 * 0.75 / 300, 0.75], atol=1e-6)

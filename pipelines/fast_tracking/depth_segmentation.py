@@ -76,13 +76,11 @@ def box_distance(
     return float(np.percentile(v, percentile))
 
 
-def box_point(depth_m: np.ndarray, K: np.ndarray, box_xywh: np.ndarray) -> np.ndarray | None:
+def box_point(box_xywh: np.ndarray, K: np.ndarray, distance_m: float) -> np.ndarray:
     """The object's position (camera frame, m) without a segment: the box's centre back-projected to
-    :func:`box_distance` through the pinhole ``K``; None where that has no distance."""
-    d = box_distance(depth_m, box_xywh)
-    if d is None:
-        return None
+    ``distance_m`` (its :func:`box_distance`) through the pinhole ``K``."""
     cx, cy = float(box_xywh[0]) + float(box_xywh[2]) / 2, float(box_xywh[1]) + float(box_xywh[3]) / 2
+    d = float(distance_m)
     return np.array([(cx - K[0, 2]) * d / K[0, 0], (cy - K[1, 2]) * d / K[1, 1], d])
 
 

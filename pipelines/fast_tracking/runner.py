@@ -483,6 +483,7 @@ class FastTracker:
         near = False  # depth close enough to tell the object from the hand (depth_max_distance_m)
         depth: np.ndarray | None = None
         cam: CameraModel | None = None
+        d_box: float | None = None  # the near depth in the predicted box's centre (box_distance)
         if use_depth and frame.depth_m is not None:
             t0 = time.perf_counter()
             depth, cam = _depth_and_camera(frame, frame.depth_m, H, W, cfg.default_hfov_deg)
@@ -509,7 +510,7 @@ class FastTracker:
             if cfg.depth_size_std > 0:
                 # the object's distance now, and (without a metric size yet) at a plausible near segment
                 if cfg.depth_size_distance == "box":
-                    d_now = d_first = box_distance(depth, prior)
+                    d_now = d_first = d_box = box_distance(depth, prior)
                 else:
                     # a segment the gates reject (the object merged with the hand holding it) is still at
                     # the object's distance
@@ -603,8 +604,9 @@ class FastTracker:
         elif depth is not None and cam is not None:
             # no segment (the object merged with the hand holding it, or no depth edge around it): the
             # box's centre at the near depth inside it, so the state does not fall back to wait while
-            # the object is tracked
-            obj = box_point(depth, cam.K, box)
+            # the object is tracked (the size measure's distance, when it took one this frame)
+            d_box = box_distance(depth, box) if d_box is None else d_box
+            obj = None if d_box is None else box_point(box, cam.K, d_box)
         dist = None if obj is None else end_effector_distance(obj, np.asarray(cfg.ee_offset_cam_m))
         state = self.state_machine.step(dist if self._failures < cfg.reinit_after_failures else None)
 
