@@ -32,7 +32,7 @@ def test_hysteresis_and_patience() -> None:
 
 def test_reference_states_and_agreement() -> None:
     # the reference goes through the same machine: its hysteresis and patience included
-    ref = states_of([1.5, 0.8, 0.92, None, None, 0.5], lost_frames=2)
+    ref = states_of([1.5, 0.8, 0.92, None, None, 0.5], ApproachStateMachine(lost_frames=2))
     assert ref == ["walk", "move_ee", "move_ee", "move_ee", "wait", "move_ee"]
     assert state_agreement(["walk", "walk", "move_ee", "wait", "wait", "move_ee"], ref) == 4 / 6
     assert math.isnan(state_agreement([], []))

@@ -57,10 +57,10 @@ class ApproachStateMachine:
         return self.state
 
 
-def states_of(distances_m: list[float | None], **kw: float) -> list[str]:
-    """The states an :class:`ApproachStateMachine` (keyword arguments: its thresholds) goes through on
-    a sequence of distances: of the true object, the reference the tracker's states are scored on."""
-    machine = ApproachStateMachine(**kw)  # type: ignore[arg-type]
+def states_of(distances_m: list[float | None], machine: ApproachStateMachine | None = None) -> list[str]:
+    """The states ``machine`` (a fresh default one when None) goes through on a sequence of distances:
+    of the true object, the reference the tracker's states are scored on."""
+    machine = ApproachStateMachine() if machine is None else machine
     return [machine.step(d) for d in distances_m]
 
 
