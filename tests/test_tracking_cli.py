@@ -10,9 +10,14 @@ import pytest
 
 from app.cli import main
 from app.commands.bench_tracking import REAL_LABELS
-from app.commands.track import ABLATION_CHOICES, FLOW_MEASURE_CHOICES, SIZE_DISTANCE_CHOICES
+from app.commands.track import (
+    ABLATION_CHOICES,
+    DEPTH_SEGMENT_CHOICES,
+    FLOW_MEASURE_CHOICES,
+    SIZE_DISTANCE_CHOICES,
+)
 from app.constants import SCHEMA_GT_BOX, TOPIC_COLOR, TOPIC_COLOR_INFO, TOPIC_DEPTH, TOPIC_GT_BOX
-from pipelines.fast_tracking.runner import ABLATIONS, FLOW_MEASURES, SIZE_DISTANCES
+from pipelines.fast_tracking.runner import ABLATIONS, DEPTH_SEGMENTS, FLOW_MEASURES, SIZE_DISTANCES
 from pipelines.fast_tracking.synthetic import make_sequence
 
 
@@ -36,6 +41,7 @@ def test_ablation_choices_match_the_runner() -> None:
     assert tuple(ABLATION_CHOICES) == tuple(ABLATIONS)
     assert tuple(FLOW_MEASURE_CHOICES) == tuple(FLOW_MEASURES)
     assert tuple(SIZE_DISTANCE_CHOICES) == tuple(SIZE_DISTANCES)
+    assert tuple(DEPTH_SEGMENT_CHOICES) == tuple(DEPTH_SEGMENTS)
 
 
 def test_track_writes_boxes_stages_and_metrics(tmp_path: Path) -> None:

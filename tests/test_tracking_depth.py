@@ -5,9 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from pipelines.common.types import CameraModel
 from pipelines.fast_tracking.depth_segmentation import (
+    DepthSegment,
     DepthSegmenter,
     boundary_mask,
     box_distance,
@@ -15,6 +17,7 @@ from pipelines.fast_tracking.depth_segmentation import (
     image_size,
     metric_size,
     roi_padding_px,
+    segment_object,
 )
 from pipelines.metrics import iou
 
@@ -164,6 +167,65 @@ def test_the_roi_holds_the_prediction_when_the_last_segment_was_a_part() -> None
     seg.reset(np.array([150.0, 113, 50, 24]))
     out = seg.step(_scene(truth, rng), CAM, np.array(truth, float), 1 / 30)
     assert out is not None and float(iou(out.box_xywh, np.array(truth, float))) > 0.8
+
+
+def _joystick(rng: np.random.Generator) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    """An object of two parts on a wall at 1.5 m: a base (the lower 60 %, 0.60 m) and a stick on it (a
+    column a fifth as wide, 3 cm further: the depth jump cuts the two apart), and, just above the box,
+    a second object at 1.0 m. Returns the depth and the object's box."""
+    x, y, w, h = truth = (130, 80, 60, 70)
+    depth = np.full((H, W), 1.5, np.float32)
+    depth[y + 28 : y + h, x : x + w] = 0.60  # base
+    depth[y : y + 28, x + 24 : x + 36] = 0.63  # stick
+    depth[y - 16 : y - 2, x : x + w] = 1.0  # something behind, above the box
+    return (depth + rng.normal(0, 0.001, depth.shape)).astype(np.float32), truth
+
+
+def test_an_object_of_parts_is_merged_within_its_depth() -> None:
+    """The depth jump between a joystick's base and its stick cuts them into two segments; the best one
+    alone (the base) is a part. With ``merge_parts`` the segments that raise the union's overlap with
+    the prediction are added, at the object's depth only: when the prediction reaches above the object,
+    the surface behind it there would raise the overlap too, but lies 0.4 m further."""
+    rng = np.random.default_rng(4)
+    depth, truth = _joystick(rng)
+    x, y, w, h = truth
+    prior = np.array(truth, float) + np.array([3.0, -2.0, -4.0, 3.0])  # the filter's box, a little off
+
+    def segment(prior: np.ndarray = prior, **kw: object) -> DepthSegment:
+        seg = DepthSegmenter(**kw)  # type: ignore[arg-type]
+        seg.reset(prior)
+        out = seg.step(depth, CAM, prior, 1 / 30)
+        assert out is not None
+        return out
+
+    part = segment()
+    assert float(iou(part.box_xywh, np.array(truth, float))) < 0.65  # the base
+    whole = segment(merge_parts=True)
+    assert float(iou(whole.box_xywh, np.array(truth, float))) > 0.9
+    assert abs(whole.distance_m - 0.60) < 0.02
+    assert whole.mask_roi.sum() == pytest.approx(28 * 12 + 42 * 60, rel=0.15)  # base and stick pixels
+    # a prediction that reaches above the object: the surface there is left out, unless the depth
+    # condition is lifted (at full resolution: at a stride the pixels far from the median are dropped;
+    # the object's depth known from the last frame, so that the wall seen around the stick is not it)
+    tall = np.array([x, y - 16, w, h + 16], float)
+    roi = np.array([x - 20, y - 36, w + 40, h + 56], float)
+
+    def top(merge_depth_m: float) -> float:
+        out = segment_object(
+            depth,
+            CAM,
+            roi,
+            tall,
+            merge_parts=True,
+            merge_depth_m=merge_depth_m,
+            max_side_px=200,
+            expected_distance_m=0.6,
+        )
+        assert out is not None
+        return float(out.box_xywh[1])
+
+    assert top(0.1) == pytest.approx(y, abs=2)
+    assert top(1.0) < y - 12
 
 
 def test_metric_and_image_size_follow_the_pinhole_camera() -> None:

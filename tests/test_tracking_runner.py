@@ -137,6 +137,16 @@ def test_box_distance_sizes_the_box_from_the_given_box_on() -> None:
         FastTracker(_cfg(depth_size_distance="nope"))
 
 
+def test_the_depth_segment_choice_reaches_the_segmenter() -> None:
+    """``parts`` (the default) merges the object's parts, ``best`` keeps the paper's single segment; an
+    unknown name is refused by name."""
+    assert FastTracker(_cfg()).depth.merge_parts
+    assert not FastTracker(_cfg(depth_segment="best")).depth.merge_parts
+    assert FastTracker(_cfg(depth_parts_depth_m=0.05)).depth.merge_depth_m == 0.05
+    with pytest.raises(HandoverStudioError, match="parts, best"):
+        FastTracker(_cfg(depth_segment="nope"))
+
+
 def test_siamese_only_ablation_uses_no_flow_or_depth() -> None:
     seq = make_sequence("simple", seed=2, n_frames=20)
     res = _run(FastTracker(_cfg(ablation="siamese")), seq)

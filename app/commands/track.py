@@ -28,6 +28,7 @@ LATENCY_COLUMNS = ("init", "flow", "depth", "kalman", "grasp", "fused", "siamese
 ABLATION_CHOICES = ("full", "siamese", "siamese_flow", "siamese_flow_depth", "compensated", "simple")
 FLOW_MEASURE_CHOICES = ("auto", "box", "motion")  # = runner.FLOW_MEASURES, likewise
 SIZE_DISTANCE_CHOICES = ("box", "segment")  # = runner.SIZE_DISTANCES, likewise
+DEPTH_SEGMENT_CHOICES = ("parts", "best")  # = runner.DEPTH_SEGMENTS, likewise
 
 
 def register(sub: Any) -> None:
@@ -76,6 +77,13 @@ def register(sub: Any) -> None:
         help="where depth's size measure takes the object's distance: the near depth in the predicted "
         "box's centre (sized from the initial box on), or the depth segment's median (sized from the "
         "first plausible segment on)",
+    )
+    p.add_argument(
+        "--depth-segment",
+        default="parts",
+        choices=DEPTH_SEGMENT_CHOICES,
+        help="which depth segments are the object: the one best overlapping the prediction and the parts "
+        "at its depth that complete it (a joystick's base and stick), or the best one alone (the paper's)",
     )
     p.add_argument(
         "--siamese-mode",
@@ -188,6 +196,7 @@ def run(args: argparse.Namespace) -> int:
             ablation=args.ablation,
             flow_measure=args.flow_measure,
             depth_size_distance=args.depth_size_distance,
+            depth_segment=args.depth_segment,
             siamese_mode=args.siamese_mode,
             siamese_period=args.siamese_period,
             detector=None if args.detector in none else args.detector,

@@ -169,6 +169,7 @@ PIPELINES: dict[str, PipelineSpec] = {
             "flow_motion": "pipelines.fast_tracking.flow:MOTIONS",
             "flow_measure": "pipelines.fast_tracking.runner:FLOW_MEASURES",
             "depth_size_distance": "pipelines.fast_tracking.runner:SIZE_DISTANCES",
+            "depth_segment": "pipelines.fast_tracking.runner:DEPTH_SEGMENTS",
             "ablation": "pipelines.fast_tracking.runner:ABLATIONS",
             "siamese_mode": "pipelines.fast_tracking.siamese:WORKER_MODES",
             "detector": "pipelines.common.detectors:DETECTORS",

@@ -210,6 +210,8 @@ def segment_object(
     expected_distance_m: float | None = None,
     distance_tolerance_m: float = 0.05,
     skip_roi_spanning: bool = True,
+    merge_parts: bool = False,
+    merge_depth_m: float = 0.1,
 ) -> DepthSegment | None:
     """Segment the ROI and return the segment that best overlaps ``predicted_box_xywh`` (None if none).
 
@@ -266,11 +268,15 @@ def segment_object(
             best, best_score = j, score
     if best < 0:
         return None
-    # work on the segment's own rectangle (grown by the dilation below), not the whole ROI: at full
+    chosen = [best]
+    if merge_parts:
+        chosen = _merge_parts(best, cand, stats, labels, sub, st, (x0, y0), predicted_box_xywh, merge_depth_m)
+    # work on the segments' own rectangle (grown by the dilation below), not the whole ROI: at full
     # resolution the ROI of a near object is ~100k pixels, the segment a fraction of them
-    bx, by, bw, bh = (int(v) for v in stats[best, :4])
+    bx, by, bw, bh = _stats_union(stats, chosen)
     sx0, sy0, sx1, sy1 = max(bx - 1, 0), max(by - 1, 0), min(bx + bw + 1, sw), min(by + bh + 1, sh)
-    mask_sub = (labels[sy0:sy1, sx0:sx1] == best).astype(np.uint8)
+    lab_rect = labels[sy0:sy1, sx0:sx1]
+    mask_sub = (lab_rect == best if len(chosen) == 1 else np.isin(lab_rect, chosen)).astype(np.uint8)
     # the boundary ring eaten by the edge test belongs to the segment: grow it back by one pixel
     # (the rectangle has a one-pixel margin around the segment, so this is the ROI-wide dilation)
     mask_sub = cv2.dilate(mask_sub, np.ones((3, 3), np.uint8))  # outside the image: no growth
@@ -307,6 +313,55 @@ def segment_object(
     return DepthSegment(box, oriented, np.asarray(roi_xywh, float), mask, pts, float(np.median(z)))
 
 
+def _stats_union(stats: np.ndarray, labels_: list[int]) -> tuple[int, int, int, int]:
+    """The bounding rectangle (x, y, w, h in the labelled image) of the components ``labels_``."""
+    r = stats[labels_, :4].astype(np.int64)
+    x0, y0 = int(r[:, 0].min()), int(r[:, 1].min())
+    return x0, y0, int((r[:, 0] + r[:, 2]).max()) - x0, int((r[:, 1] + r[:, 3]).max()) - y0
+
+
+def _merge_parts(
+    best: int,
+    cand: list[tuple[float, int]],
+    stats: np.ndarray,
+    labels: np.ndarray,
+    sub: np.ndarray,
+    st: int,
+    origin: tuple[int, int],
+    predicted_box_xywh: np.ndarray,
+    merge_depth_m: float,
+) -> list[int]:
+    """The object as several segments: an object of parts (a joystick's base and stick, cut apart by the
+    concave fold between them) or one cut by the hand across it. Starting from the best segment, the
+    overlapping segment whose addition raises the union box's IoU with the prediction most is added,
+    while one does; only segments whose median depth is within ``merge_depth_m`` of the best one's
+    (the object's parts are at its distance, the background behind it is not)."""
+    x0, y0 = origin
+
+    def med(j: int) -> float:
+        cx, cy, cw, ch = (int(v) for v in stats[j, :4])
+        v = sub[cy : cy + ch, cx : cx + cw][labels[cy : cy + ch, cx : cx + cw] == j]
+        v = v[v > 0]
+        return float(np.median(v)) if v.size else float("nan")
+
+    def iou_of(js: list[int]) -> float:
+        bx, by, bw, bh = _stats_union(stats, js)
+        return _iou1((bx * st + x0, by * st + y0, bw * st, bh * st), predicted_box_xywh)
+
+    z0 = med(best)
+    pool = [j for _, j in cand if j != best and abs(med(j) - z0) <= merge_depth_m]
+    chosen, score = [best], iou_of([best])
+    while pool:
+        gains = [(iou_of(chosen + [j]), j) for j in pool]
+        v, j = max(gains)
+        if v <= score:
+            break
+        chosen.append(j)
+        pool.remove(j)
+        score = v
+    return chosen
+
+
 class DepthSegmenter:
     """The stateful wrapper: keeps the previous depth box (the ROI is it and the prediction, padded) and
     resets it on divergence."""
@@ -318,9 +373,13 @@ class DepthSegmenter:
         margin_px: float = 8.0,
         reset_iou: float = 0.2,
         skip_roi_spanning: bool = True,
+        merge_parts: bool = False,
+        merge_depth_m: float = 0.1,
     ) -> None:
         self.max_speed_m_s = max_speed_m_s
         self.skip_roi_spanning = skip_roi_spanning
+        self.merge_parts = merge_parts
+        self.merge_depth_m = merge_depth_m
         self.margin_px = margin_px
         self.reset_iou = reset_iou
         self.box_xywh: np.ndarray | None = None
@@ -360,6 +419,8 @@ class DepthSegmenter:
             expected_distance_m=expected,
             distance_tolerance_m=tol,
             skip_roi_spanning=self.skip_roi_spanning,
+            merge_parts=self.merge_parts,
+            merge_depth_m=self.merge_depth_m,
         )
         if seg is not None:
             self.box_xywh = seg.box_xywh

@@ -61,6 +61,7 @@ ABLATIONS: tuple[str, ...] = (
 )
 FLOW_MEASURES: tuple[str, ...] = ("auto", "box", "motion")
 SIZE_DISTANCES: tuple[str, ...] = ("box", "segment")
+DEPTH_SEGMENTS: tuple[str, ...] = ("parts", "best")
 SOURCES: tuple[str, ...] = ("detector", "skeleton", "flow", "depth", "siamese")
 
 
@@ -164,6 +165,17 @@ class TrackerConfig:
     grown to hold the filter's prediction, chosen on seeds 0-5 and 36-47: mean IoU textured / plain cup
     0.758 / 0.708 -> 0.767 / 0.709 (paired +0.9 [-0.1, +1.9], `occlusion` +2.0 [+0.4, +3.8]); the
     skip alone 0.763 / 0.698, the grown ROI alone 0.763 / 0.710."""
+    depth_segment: str = "parts"
+    """Which depth segments are the object (``DEPTH_SEGMENTS``): ``best``, the segment best overlapping the
+    prediction (the paper's), or ``parts``: that segment and the segments that complete it, added while
+    one raises the union box's overlap with the prediction, within ``depth_parts_depth_m`` of its
+    median depth (``segment_object``'s ``merge_parts``). The depth jump or the concave fold between an
+    object's parts (the joystick's base and stick) or the hand across it cut it into several segments,
+    and the best one alone is a part: on `fast` seed 126 the joystick's base (IoU 0.55 with the truth
+    for 20 frames), which pulled the box flat. Chosen on the 72 tuning runs (seeds 0-5 and 36-47):
+    mean IoU +1.4 [+0.3, +2.8] points (0.05 / 0.2 m: +1.5 / +1.5), then confirmed on the unused
+    seeds 144-167 (96 runs): +1.3 [+0.0, +2.6], the worst run higher in all four scenarios."""
+    depth_parts_depth_m: float = 0.1
     depth_size_std: float = 0.1
     """Depth also measures the box's size from the object's distance (``kalman.size_measurement``), with
     this standard deviation as a fraction of the side; 0 = off. The object's width and height in metres
@@ -295,6 +307,10 @@ class FastTracker:
             raise HandoverStudioError(
                 f"unknown flow measure {config.flow_measure!r}; valid: {', '.join(FLOW_MEASURES)}"
             )
+        if config.depth_segment not in DEPTH_SEGMENTS:
+            raise HandoverStudioError(
+                f"unknown depth segment choice {config.depth_segment!r}; valid: {', '.join(DEPTH_SEGMENTS)}"
+            )
         if config.depth_size_distance not in SIZE_DISTANCES:
             raise HandoverStudioError(
                 f"unknown depth size distance {config.depth_size_distance!r}; valid: {', '.join(SIZE_DISTANCES)}"
@@ -325,7 +341,11 @@ class FastTracker:
             n_features=self.config.flow_features,
             motion=self.config.flow_motion,
         )
-        self.depth = DepthSegmenter(skip_roi_spanning=self.config.depth_skip_roi_spanning)
+        self.depth = DepthSegmenter(
+            skip_roi_spanning=self.config.depth_skip_roi_spanning,
+            merge_parts=self.config.depth_segment == "parts",
+            merge_depth_m=self.config.depth_parts_depth_m,
+        )
         self.pf = CuboidParticleFilter()
         self.state_machine = ApproachStateMachine()
         self._failures = 0
