@@ -4,8 +4,10 @@ As in the paper's reference [12] (Furrer et al.), a pixel is a segment boundary 
 (a discontinuity relative to its depth) or where the surface folds inwards (a concave edge: the normals
 of neighbours diverge and the neighbour lies in front of the pixel's tangent plane). The connected
 regions between boundaries are the segments; the object's segment is the one that best overlaps the
-filter's predicted box. Its minimum oriented box (``cv2.minAreaRect``) and tight axis-aligned box are
-the measurement, and its pixels back-projected give the object's point cloud for grasping.
+filter's predicted box, with ``merge_parts`` together with the segments at its depth that complete it
+(an object of parts, or one the hand cuts across, is several segments). Its minimum oriented box
+(``cv2.minAreaRect``) and tight axis-aligned box are the measurement, and its pixels back-projected give
+the object's point cloud for grasping.
 
 The ROI is the previous depth box, grown to hold the filter's predicted box too, padded by the largest
 image displacement a 1 m/s relative motion can cause in one frame at the object's distance; the
@@ -213,7 +215,9 @@ def segment_object(
     merge_parts: bool = False,
     merge_depth_m: float = 0.1,
 ) -> DepthSegment | None:
-    """Segment the ROI and return the segment that best overlaps ``predicted_box_xywh`` (None if none).
+    """Segment the ROI and return the segment that best overlaps ``predicted_box_xywh`` (None if none);
+    with ``merge_parts``, joined by the segments within ``merge_depth_m`` of its depth that raise the
+    union's overlap with the prediction (:func:`_merge_parts`).
 
     With ``expected_distance_m`` (the object's depth last frame) a segment's overlap is weighted by
     ``exp(-(dz / distance_tolerance_m)^2)``, so a hand passing in front of the object is not taken for it.
@@ -344,21 +348,35 @@ def _merge_parts(
         v = v[v > 0]
         return float(np.median(v)) if v.size else float("nan")
 
-    def iou_of(js: list[int]) -> float:
-        bx, by, bw, bh = _stats_union(stats, js)
-        return _iou1((bx * st + x0, by * st + y0, bw * st, bh * st), predicted_box_xywh)
+    rects = {j: tuple(int(v) for v in stats[j, :4]) for _, j in cand}
+    rects[best] = tuple(int(v) for v in stats[best, :4])
+
+    def joined(r: tuple[int, ...], j: int) -> tuple[int, int, int, int]:
+        a = rects[j]
+        u0, v0 = min(r[0], a[0]), min(r[1], a[1])
+        return u0, v0, max(r[0] + r[2], a[0] + a[2]) - u0, max(r[1] + r[3], a[1] + a[3]) - v0
+
+    def iou_of(r: tuple[int, ...]) -> float:
+        return _iou1((r[0] * st + x0, r[1] * st + y0, r[2] * st, r[3] * st), predicted_box_xywh)
 
     z0 = med(best)
-    pool = [j for _, j in cand if j != best and abs(med(j) - z0) <= merge_depth_m]
-    chosen, score = [best], iou_of([best])
+    pool = [j for _, j in cand if j != best]
+    chosen, union = [best], rects[best]
+    score = iou_of(union)
     while pool:
-        gains = [(iou_of(chosen + [j]), j) for j in pool]
-        v, j = max(gains)
-        if v <= score:
-            break
+        # the best gain among the segments at the object's depth; a median only for those that would
+        # be added (the box unions are cheap, the medians are not)
+        for v, j in sorted(((iou_of(joined(union, j)), j) for j in pool), reverse=True):
+            if v <= score:
+                return chosen
+            if abs(med(j) - z0) <= merge_depth_m:
+                break
+            pool.remove(j)  # behind or in front of the object: never a part of it
+        else:
+            return chosen
         chosen.append(j)
         pool.remove(j)
-        score = v
+        union, score = joined(union, j), v
     return chosen
 
 
