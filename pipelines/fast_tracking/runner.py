@@ -174,8 +174,12 @@ class TrackerConfig:
     and the best one alone is a part: on `fast` seed 126 the joystick's base (IoU 0.55 with the truth
     for 20 frames), which pulled the box flat. Chosen on the 72 tuning runs (seeds 0-5 and 36-47):
     mean IoU +1.4 [+0.3, +2.8] points (0.05 / 0.2 m: +1.5 / +1.5), then confirmed on the unused
-    seeds 144-167 (96 runs): +1.3 [+0.0, +2.6], the worst run higher in all four scenarios."""
+    seeds 144-167 (96 runs): +1.3 [+0.0, +2.6], the worst run higher in all four scenarios; over the
+    576 runs of the six seed sets it was not chosen on, +0.9 [+0.6, +1.4] (the joystick most; the toy,
+    whose segment then takes in the hand more often, -0.9 on one set)."""
     depth_parts_depth_m: float = 0.1
+    """``parts``: a segment is a part of the object only if its median depth is within this distance of
+    the best segment's (what is seen behind the object or in front of it is not)."""
     depth_size_std: float = 0.1
     """Depth also measures the box's size from the object's distance (``kalman.size_measurement``), with
     this standard deviation as a fraction of the side; 0 = off. The object's width and height in metres
