@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -167,6 +168,35 @@ def test_bench_tracking_compares_against_a_baseline(
     # a missing baseline is refused by name before anything runs
     assert main([*common, "--baseline", str(tmp_path / "none.json")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_bench_tracking_runs_ours_with_the_depth_segment_asked_for(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--depth-segment best`` runs ours with the paper's single segment, the default with the parts
+    merge: one bench command per version, compared with ``--baseline``, without a second checkout."""
+    import pipelines.fast_tracking.runner as runner
+
+    seen: list[str] = []
+    real_init = runner.FastTracker.__init__
+
+    def spy(
+        self: runner.FastTracker, config: runner.TrackerConfig = runner.TrackerConfig(), **kw: Any
+    ) -> None:
+        seen.append(config.depth_segment)
+        real_init(self, config, **kw)
+
+    monkeypatch.setattr(runner.FastTracker, "__init__", spy)
+    common = ["bench-tracking", "--synthetic", "--real", "none", "--scenarios", "fast", "--seeds", "0", "--seconds",
+              "0.3", "--matcher", "ncc", "--methods", "full"]  # fmt: skip
+    base = str(tmp_path / "best.json")
+    assert main([*common, "--depth-segment", "best", "--json", base]) == 0
+    assert main([*common, "--baseline", base]) == 0
+    assert seen == ["best", "parts"]
+    assert "THOR-fod (ours, full)" in capsys.readouterr().out.split("Against the baseline")[1]
+    with pytest.raises(SystemExit):  # argparse refuses an unknown choice by name
+        main([*common, "--depth-segment", "nope"])
+    assert "invalid choice: 'nope'" in capsys.readouterr().err
 
 
 @pytest.mark.slow

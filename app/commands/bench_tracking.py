@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from app.commands.track import DEPTH_SEGMENT_CHOICES
 from pipelines.common.errors import HandoverStudioError
 from pipelines.metrics import MIN_RUNS_TO_RESOLVE
 
@@ -108,6 +109,13 @@ def register(sub: Any) -> None:
         "--matcher",
         default="nanotrack-thor",
         help="our Siamese matcher: nanotrack-thor (default), nanotrack (cv2.TrackerNano) or ncc",
+    )
+    p.add_argument(
+        "--depth-segment",
+        default="parts",
+        choices=DEPTH_SEGMENT_CHOICES,
+        help="our depth segment: the best one and the parts at its depth that complete it (default), or the "
+        "best one alone (the paper's); with --json and --baseline, the two compared on the same recordings",
     )
     p.add_argument(
         "--siamese-period",
@@ -280,12 +288,14 @@ def run_ours(
     models_dir: Path | None,
     period: int = 3,
     states: list[str] | None = None,
+    depth_segment: str = "parts",
 ) -> tuple[np.ndarray, list[float]]:
     from pipelines.fast_tracking.runner import FastTracker, TrackerConfig
 
     cfg = TrackerConfig(
         matcher=matcher,
         ablation=ablation,
+        depth_segment=depth_segment,
         siamese_mode="lockstep",
         siamese_period=period,
         detector=None,
@@ -636,7 +646,9 @@ def run_all(args: argparse.Namespace, methods: list[str]) -> list[dict[str, Any]
             t0 = time.perf_counter()
             states: list[str] = []
             boxes, ms = (
-                run_ours(seq, OURS[m], args.matcher, models_dir, args.siamese_period, states)
+                run_ours(
+                    seq, OURS[m], args.matcher, models_dir, args.siamese_period, states, args.depth_segment
+                )
                 if m in OURS
                 else run_peer(seq, m, models_dir)
             )
