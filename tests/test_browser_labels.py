@@ -142,20 +142,10 @@ def test_draw_box_by_mouse_reload_and_find_it(tmp_path: Path) -> None:
             page.goto(d.url)
             tab = _wait(lambda: _tab(d, set()), 60, "the tab's 2D view", page)
             canvas = _wait(lambda: _canvas(page), 30, "the canvas")
-            refit = [time.monotonic()]
-
-            def fitted() -> bool:
-                # The browser sometimes reports a stale look-at after the dashboard's first fit (seen:
-                # look_at (-3, -3.7, -3)); pushing the fit again settles it.
-                if _fitted(tab, canvas):
-                    return True
-                if time.monotonic() - refit[0] > 2.0:
-                    refit[0] = time.monotonic()
-                    tab.view2d.fit_camera()
-                return False
-
             try:
-                _wait(fitted, 30, "the camera fitted to the image", page)
+                # the dashboard's own fit, not pushed again: a look-at lost in the fit (seen: (-3, -3.7,
+                # -3), the browser's default view direction) is a black tab for a user too
+                _wait(lambda: _fitted(tab, canvas), 30, "the camera fitted to the image", page)
             except TimeoutError:
                 cam = tab.client.camera
                 raise AssertionError(

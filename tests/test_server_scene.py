@@ -76,6 +76,43 @@ def test_box_corners_follow_the_mapping() -> None:
     assert c.min(axis=0).tolist() == [20.0, 40.0] and c.max(axis=0).tolist() == [80.0, 120.0]
 
 
+def test_fit_camera_looks_at_the_image_from_wherever_the_tab_camera_was() -> None:
+    """viser's ``CameraHandle`` moves the look-at point along with the position; a fit that set the
+    look-at first left a tab still at the browser's default camera (3, 3, 3) looking at (-3, -3.7, -3),
+    past the image: a black view in 3 of 8 new tabs."""
+    from contextlib import nullcontext
+    from types import SimpleNamespace
+
+    import viser
+    from viser import _messages
+
+    from app.server.scene.image2d import View2D
+
+    sent: list[Any] = []
+    client = SimpleNamespace(
+        _websock_connection=SimpleNamespace(queue_message=sent.append),
+        scene=SimpleNamespace(add_frame=lambda *a, **k: SimpleNamespace(visible=True)),
+        atomic=nullcontext,
+    )
+    cam = viser.CameraHandle(client)  # type: ignore[arg-type]
+    st = cam._state  # what the browser reported: its default camera
+    st.position, st.look_at, st.up_direction = (
+        np.array([3.0, 3.0, 3.0]),
+        np.zeros(3),
+        np.array([0.0, 0.0, 1.0]),
+    )
+    st.wxyz, st.fov, st.image_width, st.image_height = np.array([1.0, 0, 0, 0]), np.deg2rad(75.0), 1280, 720
+    st.update_timestamp = 1.0
+    client.camera = cam
+    view = View2D(client)  # type: ignore[arg-type]
+    view.size = (640, 480)
+    view.fit_camera()
+    assert np.allclose(cam.look_at, 0.0), cam.look_at
+    assert cam.position[0] == 0.0 and cam.position[1] < 0.0 and cam.position[2] == 0.0
+    look = [m for m in sent if isinstance(m, _messages.SetCameraLookAtMessage)]
+    assert look and np.allclose(look[-1].look_at, 0.0), look
+
+
 def test_all_toggles_have_defaults() -> None:
     t = default_toggles()
     assert t["gt_box"] and t["kalman"] and not t["recorded_keypoints"]

@@ -680,7 +680,10 @@ class View2D:
             fov = float(np.deg2rad(50.0))
         d = self.fit_distance(self.width_m, aspect, fov)
         self.fitted = self.size != (0, 0)
+        # position before look-at: viser moves the look-at point with the position (keeping the view
+        # direction), so the other order left a tab whose camera was still at the browser's default
+        # looking past the image (look-at (-3, -3.7, -3): a black view, 3 of 8 new tabs)
         with self.client.atomic():
             cam.up_direction = (0.0, 0.0, 1.0)
-            cam.look_at = (0.0, 0.0, 0.0)
             cam.position = (0.0, -float(d), 0.0)
+            cam.look_at = (0.0, 0.0, 0.0)
