@@ -44,6 +44,29 @@ def test_full_tracker_on_a_synthetic_approach() -> None:
         res[0].index = 5  # type: ignore[misc]
 
 
+def test_a_late_siamese_box_is_the_object_where_it_was_at_its_own_step() -> None:
+    """Delay compensation fuses a late box at the step it names: that step must be the frame the
+    Siamese saw. Every 6th frame, 6 late, the box lies on the object of its own frame, not the current one."""
+    seq = make_sequence("simple", seed=1, n_frames=60)
+    res = _run(FastTracker(_cfg(siamese_period=6)), seq)
+
+    def centre(b: np.ndarray) -> np.ndarray:
+        b = np.asarray(b, dtype=np.float64)
+        return b[:2] + b[2:] / 2
+
+    own, now = [], []
+    for k, r in enumerate(res):
+        box = r.sources.get("siamese")
+        if box is None or r.siamese_delay_frames is None:
+            continue
+        assert r.siamese_delay_frames == 6
+        own.append(np.linalg.norm(centre(box) - centre(seq.gt_xywh[k - 6])))
+        now.append(np.linalg.norm(centre(box) - centre(seq.gt_xywh[k])))
+    assert len(own) >= 6
+    assert max(own) < 4.0, own
+    assert np.median(now) > 10.0, now  # the object moved in between: the check can tell the steps apart
+
+
 def test_without_depth_the_depth_stage_is_skipped() -> None:
     seq = make_sequence("simple", seed=2, n_frames=30, with_depth=False)
     res = _run(FastTracker(_cfg()), seq)
