@@ -199,6 +199,38 @@ def test_bench_tracking_runs_ours_with_the_depth_segment_asked_for(
     assert "invalid choice: 'nope'" in capsys.readouterr().err
 
 
+def test_bench_tracking_sweeps_the_siamese_delay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--siamese-period 1,4`` runs ours at each period (the peers once), prints the delay sweep and
+    Tables 1-2 at the first period; the saved runs carry their period and load back the same way."""
+    common = ["bench-tracking", "--synthetic", "--real", "none", "--scenarios", "fast", "--seeds", "0", "--seconds",
+              "0.5", "--matcher", "ncc", "--methods", "compensated,simple kf,kcf"]  # fmt: skip
+    out = str(tmp_path / "sweep.json")
+    assert main([*common, "--siamese-period", "1,4", "--json", out]) == 0
+    text = capsys.readouterr().out
+    assert "compensated (no adaptation) @4" in text and "KCF @" not in text
+    assert "ours with the Siamese every 1 frames, 1 late" in text
+    sweep = text.split("Siamese delay sweep")[1].split("Targets:")[0]
+    rows = {line.split()[0]: line for line in sweep.splitlines()[2:] if line.strip()[:1].isdigit()}
+    assert set(rows) == {"1", "4"}
+    assert "fast " in rows["4"] and "[" in rows["4"]  # simple -> compensated, paired, at that period
+    runs = json.loads(Path(out).read_text())["runs"]
+    assert sorted((r["method"], r.get("siamese_period")) for r in runs) == [
+        ("KCF", None),
+        ("compensated (no adaptation)", 1),
+        ("compensated (no adaptation)", 4),
+        ("simple KF", 1),
+        ("simple KF", 4),
+    ]
+    # loaded back: the same sweep; the tables at the period asked for
+    assert main(["bench-tracking", "--load", out, "--siamese-period", "4"]) == 0
+    loaded = capsys.readouterr().out
+    assert loaded.split("Siamese delay sweep")[1].split("Targets:")[0] == sweep
+    assert "ours with the Siamese every 4 frames, 4 late" in loaded
+    for bad in ("0", "3,x", ""):
+        assert main([*common, "--siamese-period", bad]) == 2
+        assert "--siamese-period" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_bench_tracking_takes_the_labelled_real_clips(
     shared_dir: Path, models_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]

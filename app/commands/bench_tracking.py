@@ -41,6 +41,44 @@ OURS = {  # method name -> ablation; rows of the paper's Table 2
     "simple KF": "simple",
 }
 PEERS = ("CSRT", "KCF", "MIL", "NanoTrack")
+DEFAULT_SIAMESE_PERIOD = 3  # the paper's 10 Hz Siamese at 30 fps; runs saved without the field had it
+
+
+def parse_periods(text: str) -> list[int]:
+    """``--siamese-period``: ``3`` or ``1,3,15`` -> [3] / [1, 3, 15] (duplicates dropped, order kept)."""
+    try:
+        periods = [int(t) for t in str(text).split(",") if t.strip()]
+    except ValueError:
+        periods = []
+    if not periods or any(p < 1 for p in periods):
+        raise HandoverStudioError(
+            f"--siamese-period {text!r}: give whole numbers of frames >= 1, comma-separated (e.g. 3 or 1,3,15)"
+        )
+    return list(dict.fromkeys(periods))
+
+
+def period_of(run: dict[str, Any]) -> int | None:
+    """The Siamese period one of ours ran at (runs saved before the field: the default); None for a peer."""
+    if run["method"] not in OURS:
+        return None
+    return int(run.get("siamese_period", DEFAULT_SIAMESE_PERIOD))
+
+
+def at_period(runs: list[dict[str, Any]], period: int) -> list[dict[str, Any]]:
+    """Ours' runs at ``period`` and every peer's run (a peer has no Siamese period)."""
+    return [r for r in runs if period_of(r) in (None, period)]
+
+
+def main_period(runs: list[dict[str, Any]], wanted: int) -> int:
+    """The period the tables read: ``wanted`` when ours ran at it, else the one ours ran at most."""
+    counts: dict[int, int] = {}
+    for r in runs:
+        if (p := period_of(r)) is not None:
+            counts[p] = counts.get(p, 0) + 1
+    if not counts or wanted in counts:
+        return wanted
+    return max(counts, key=lambda p: counts[p])
+
 
 # The paper's tables as published (IoU %, min IoU %, P %, nCLE).
 PAPER_TABLE1 = {
@@ -119,9 +157,10 @@ def register(sub: Any) -> None:
     )
     p.add_argument(
         "--siamese-period",
-        type=int,
-        default=3,
-        help="our Siamese worker takes every Nth frame and delivers it N frames late (3 = the paper's 10 Hz at 30 fps)",
+        default=str(DEFAULT_SIAMESE_PERIOD),
+        metavar="N[,N...]",
+        help="our Siamese worker takes every Nth frame and delivers it N frames late (3 = the paper's 10 Hz at "
+        "30 fps); several (e.g. 1,3,15) run ours at each and print the delay sweep, the tables at the first",
     )
     p.add_argument("--methods", default="", help="only these methods (comma-separated substrings)")
     p.add_argument("--max-frames", type=int, default=None, help="use the first N frames of each recording")
@@ -456,6 +495,44 @@ def print_steps(runs: list[dict[str, Any]], scenarios: list[str], methods: list[
                 print(f"  {sc:<12} {_short(a):>10} -> {_short(b):<12} {format_difference(d)}  ({verdict(d)})")
 
 
+def print_delay_sweep(
+    runs: list[dict[str, Any]], scenarios: list[str], methods: list[str], periods: list[int]
+) -> None:
+    """Ours' rows at each Siamese period: mean IoU over the recordings run at every period, and delay
+    compensation's step (simple KF -> compensated) paired per scenario at each period."""
+    ours = [
+        m for m in methods if m in OURS and any(period_of(r) is not None and r["method"] == m for r in runs)
+    ]
+    keys = {(r["recording"], r["method"], period_of(r)) for r in runs}
+    recs = sorted(
+        {r["recording"] for r in runs if all((r["recording"], m, p) in keys for m in ours for p in periods)}
+    )
+    print(
+        "\nSiamese delay sweep (ours' rows; the Siamese takes every Nth frame and delivers it N frames late): "
+        f"mean IoU (%) over the {len(recs)} recordings run at every period"
+    )
+    if not recs:
+        print("  (no recording was run at every period with every one of these methods)")
+        return
+    comp = ("simple KF", "compensated (no adaptation)")
+    with_step = all(m in ours for m in comp)
+    print(f"  {'period':>6}  " + "  ".join(f"{_short(m):>12}" for m in ours)
+          + ("   simple -> compensated, by scenario" if with_step else ""))  # fmt: skip
+    for p in periods:
+        at = [r for r in runs if period_of(r) == p and r["recording"] in recs]
+        means = [np.mean([100 * r["metrics"]["iou_mean"] for r in at if r["method"] == m]) for m in ours]
+        line = f"  {p:>6}  " + "  ".join(f"{v:12.1f}" for v in means)
+        if with_step:
+            steps = []
+            for sc in scenarios:
+                d = step_difference(at, sc, *comp)
+                steps.append(f"{sc} {d.mean:+.1f} [{d.lo:+.1f}, {d.hi:+.1f}]{'*' if d.resolved else ''}")
+            line += "   " + ", ".join(steps)
+        print(line)
+    if with_step:
+        print("  (* resolved: the 95 % bootstrap interval excludes 0)")
+
+
 def print_against_baseline(
     runs: list[dict[str, Any]], baseline: list[dict[str, Any]], methods: list[str]
 ) -> None:
@@ -593,6 +670,7 @@ def check_targets(runs: list[dict[str, Any]], scenarios: list[str], lat: dict[st
 def run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     methods = list(OURS) + list(PEERS)
+    asked = parse_periods(args.siamese_period)  # a bad value fails now, not after the runs
     if args.methods:
         keys = [k.strip().lower() for k in args.methods.split(",") if k.strip()]
         methods = [m for m in methods if any(k in m.lower() for k in keys)]
@@ -605,6 +683,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"{len(runs)} runs of {len(methods)} methods from {', '.join(args.load)}")
     else:
         runs = run_all(args, methods)
+    all_runs = runs
+    present = sorted({p for r in runs if (p := period_of(r)) is not None})
+    main = main_period(runs, asked[0])
+    if main != asked[0]:
+        print(f"no run of ours at Siamese period {asked[0]} here: the tables are at period {main}")
+    runs = at_period(runs, main)
+    if len(present) > 1:
+        print(
+            f"Tables 1 and 2, the steps and the targets below: ours with the Siamese every {main} frames, {main} late"
+        )
     lat = {m: [v for r in runs if r["method"] == m for v in r.get("latency_ms_frames", [])] for m in methods}
     scenarios = list(dict.fromkeys(r["scenario"] for r in runs))
     print_tables(runs, scenarios, methods)
@@ -622,39 +710,45 @@ def run(args: argparse.Namespace) -> int:
     print_steps(runs, scenarios, methods)
     print_by_object(runs, methods)
     print_approach(runs, methods)
+    if len(present) > 1:
+        print_delay_sweep(all_runs, scenarios, methods, present)
     if baseline is not None:
-        print_against_baseline(runs, baseline, methods)
+        # the baseline at the same period, or at its own (a change of period is what it may measure)
+        print_against_baseline(runs, at_period(baseline, main_period(baseline, main)), methods)
     print("\nTargets:")
     for line in check_targets(runs, scenarios, lat):
         print(f"  {line}")
     print(f"\nbench-tracking took {time.perf_counter() - t_start:.0f} s (shared CPU: timings are noisy)")
     if args.json and not args.load:
-        Path(args.json).write_text(json.dumps({"runs": runs}, indent=1, default=float) + "\n")
+        Path(args.json).write_text(json.dumps({"runs": all_runs}, indent=1, default=float) + "\n")
     return 0
 
 
 def run_all(args: argparse.Namespace, methods: list[str]) -> list[dict[str, Any]]:
-    """Every method on every recording (one recording in memory at a time); one dict per run."""
+    """Every method on every recording (one recording in memory at a time), ours at every Siamese period
+    asked for; one dict per run."""
     from pipelines.metrics import tracking_metrics
+
+    periods = parse_periods(args.siamese_period)
 
     models_dir = Path(args.models_dir) if args.models_dir else None
     runs: list[dict[str, Any]] = []
     for seq in load_sequences(args):
         h, w = seq.frames[0].color.shape[:2]
         print(f"{seq.name} ({seq.scenario}, {len(seq.frames)} frames, {w}x{h})", flush=True)
-        for m in methods:
+        for m, period in [(name, p) for name in methods for p in (periods if name in OURS else [None])]:
             t0 = time.perf_counter()
             states: list[str] = []
             boxes, ms = (
-                run_ours(
-                    seq, OURS[m], args.matcher, models_dir, args.siamese_period, states, args.depth_segment
-                )
-                if m in OURS
+                run_ours(seq, OURS[m], args.matcher, models_dir, period, states, args.depth_segment)
+                if period is not None
                 else run_peer(seq, m, models_dir)
             )
             met = tracking_metrics(boxes, seq.gt, seq.absent)
             run = {"recording": seq.name, "scenario": seq.scenario, "method": m, "metrics": met,
                    "latency_ms_median": float(np.median(ms)) if ms else float("nan")}  # fmt: skip
+            if period is not None:
+                run["siamese_period"] = period
             if seq.obj:
                 run["object"] = seq.obj
             if states:
@@ -662,8 +756,9 @@ def run_all(args: argparse.Namespace, methods: list[str]) -> list[dict[str, Any]
             if (w, h) == (640, 480):  # the latency target's image size
                 run["latency_ms_frames"] = [round(float(v), 4) for v in ms]
             runs.append(run)
+            label = m if period is None or len(periods) == 1 else f"{m} @{period}"
             print(
-                f"  {m:<30} IoU {met['iou_mean']:.3f} worst frame {met['iou_min']:.3f} P {met['precision']:.3f} "
+                f"  {label:<30} IoU {met['iou_mean']:.3f} worst frame {met['iou_min']:.3f} P {met['precision']:.3f} "
                 f"nCLE {met['ncle']:.3f} lost {int(met['n_lost'])}  {np.median(ms) if ms else float('nan'):.1f} ms/frame "
                 f"({time.perf_counter() - t0:.0f} s)",
                 flush=True,
@@ -709,16 +804,17 @@ def print_approach(runs: list[dict[str, Any]], methods: list[str]) -> None:
 def load_runs(paths: list[Path]) -> list[dict[str, Any]]:
     """The runs saved with ``--json``, merged; a run of the same recording and method twice is an error."""
     runs: list[dict[str, Any]] = []
-    seen: dict[tuple[str, str], Path] = {}
+    seen: dict[tuple[str, str, int | None], Path] = {}
     for p in paths:
         try:
             data = json.loads(p.read_text())
             file_runs = data["runs"]
             for r in file_runs:
-                key = (r["recording"], r["method"])
+                key = (r["recording"], r["method"], period_of(r))
                 _ = r["scenario"], r["metrics"]["iou_mean"]  # what the tables read: fail here, by name
                 if key in seen:
-                    raise HandoverStudioError(f"{p}: {key[1]} on {key[0]} is also in {seen[key]}")
+                    at = "" if key[2] is None else f" at Siamese period {key[2]}"
+                    raise HandoverStudioError(f"{p}: {key[1]} on {key[0]}{at} is also in {seen[key]}")
                 seen[key] = p
         except FileNotFoundError:
             raise HandoverStudioError(f"--load {p}: no such file") from None
