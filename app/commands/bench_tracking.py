@@ -7,7 +7,8 @@ when ``../shared/data/corsmal`` is there; scenario ``real``), plus any labelled 
 this process on the same decoded frames, initialised on the first ground-truth box (one-pass
 evaluation). Prints the paper's Table 1 and Table 2 as published next to the same tables measured
 here, and the fused tracker's per-frame latency (everything but the asynchronous Siamese worker)
-against CSRT's. Timings on a shared machine are noisy: read the ratio, measured in the same run.
+against CSRT's. Timings on a shared machine are noisy: read the ratio, measured in the same run. With
+several ``--siamese-period`` values ours runs at each, and a delay sweep follows the tables.
 """
 
 from __future__ import annotations
