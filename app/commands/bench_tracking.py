@@ -683,7 +683,7 @@ def run(args: argparse.Namespace) -> int:
         runs = [r for r in runs if r["method"] in methods]
         print(f"{len(runs)} runs of {len(methods)} methods from {', '.join(args.load)}")
     else:
-        runs = run_all(args, methods)
+        runs = run_all(args, methods, asked)
     all_runs = runs
     present = sorted({p for r in runs if (p := period_of(r)) is not None})
     main = main_period(runs, asked[0])
@@ -725,12 +725,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_all(args: argparse.Namespace, methods: list[str]) -> list[dict[str, Any]]:
-    """Every method on every recording (one recording in memory at a time), ours at every Siamese period
-    asked for; one dict per run."""
+def run_all(args: argparse.Namespace, methods: list[str], periods: list[int]) -> list[dict[str, Any]]:
+    """Every method on every recording (one recording in memory at a time), ours at each of ``periods``
+    (the Siamese's); one dict per run."""
     from pipelines.metrics import tracking_metrics
-
-    periods = parse_periods(args.siamese_period)
 
     models_dir = Path(args.models_dir) if args.models_dir else None
     runs: list[dict[str, Any]] = []
@@ -803,7 +801,7 @@ def print_approach(runs: list[dict[str, Any]], methods: list[str]) -> None:
 
 
 def load_runs(paths: list[Path]) -> list[dict[str, Any]]:
-    """The runs saved with ``--json``, merged; a run of the same recording and method twice is an error."""
+    """The runs saved with ``--json``, merged; the same recording, method and Siamese period twice is an error."""
     runs: list[dict[str, Any]] = []
     seen: dict[tuple[str, str, int | None], Path] = {}
     for p in paths:
