@@ -39,6 +39,18 @@ def as_boxes(boxes: np.ndarray | Sequence[Sequence[float] | np.ndarray | None]) 
     return np.stack(rows) if rows else np.zeros((0, 4))
 
 
+def boxes_in_image(boxes_xywh: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Each box's part inside a ``width`` x ``height`` image, as the ground truth of a tracking dataset is
+    (the object's visible extent); a box wholly outside keeps zero size at the nearest border, a NaN row
+    stays NaN. One box ``(4,)`` or ``(N, 4)``."""
+    b = np.asarray(boxes_xywh, dtype=np.float64)
+    x0 = np.clip(b[..., 0], 0.0, width)
+    y0 = np.clip(b[..., 1], 0.0, height)
+    x1 = np.clip(b[..., 0] + b[..., 2], 0.0, width)
+    y1 = np.clip(b[..., 1] + b[..., 3], 0.0, height)
+    return np.stack([x0, y0, np.maximum(x1 - x0, 0.0), np.maximum(y1 - y0, 0.0)], axis=-1)
+
+
 def iou(a_xywh: np.ndarray, b_xywh: np.ndarray) -> np.ndarray:
     """Intersection over union of two boxes or two ``(N, 4)`` arrays of boxes (broadcast); NaN boxes give 0."""
     a = np.asarray(a_xywh, dtype=np.float64)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from pipelines.metrics import (
+    boxes_in_image,
     center_error,
     iou,
     joint_errors_deg,
@@ -27,6 +28,23 @@ def test_iou_hand_cases() -> None:
     # vectorised, broadcast against one box
     out = iou(np.array([[0, 0, 10, 10], [5, 5, 10, 10]], float), a)
     np.testing.assert_allclose(out, [1.0, 25 / 175])
+
+
+def test_boxes_in_image_hand_cases() -> None:
+    W, H = 100, 80
+    np.testing.assert_allclose(boxes_in_image([10.0, 10, 20, 30], W, H), [10, 10, 20, 30])  # inside: kept
+    np.testing.assert_allclose(boxes_in_image([-5.0, -10, 20, 30], W, H), [0, 0, 15, 20])  # off top-left
+    np.testing.assert_allclose(boxes_in_image([90.0, 70, 20, 30], W, H), [90, 70, 10, 10])  # off bottom-right
+    np.testing.assert_allclose(boxes_in_image([-10.0, -10, 120, 100], W, H), [0, 0, 100, 80])  # over all of it
+    np.testing.assert_allclose(boxes_in_image([120.0, 10, 20, 30], W, H), [100, 10, 0, 30])  # wholly outside
+    rows = boxes_in_image(np.array([[np.nan] * 4, [-5.0, 0, 10, 10]]), W, H)
+    assert np.isnan(rows[0]).all()
+    np.testing.assert_allclose(rows[1], [0, 0, 5, 10])
+    # against a truth inside the image the part inside never scores lower: the same overlap, less union
+    truth = np.array([0.0, 0, 30, 20])
+    whole = np.array([-20.0, -15, 45, 40])
+    assert iou(boxes_in_image(whole, W, H), truth) == pytest.approx(500 / (25 * 25 + 600 - 500))
+    assert float(iou(boxes_in_image(whole, W, H), truth)) > float(iou(whole, truth))
 
 
 def test_center_error() -> None:

@@ -199,6 +199,59 @@ def test_bench_tracking_runs_ours_with_the_depth_segment_asked_for(
     assert "invalid choice: 'nope'" in capsys.readouterr().err
 
 
+def test_bench_tracking_scores_every_box_by_its_part_in_the_image(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A peer's box that hangs off the top of the image is scored by its part inside it, as the truth
+    is; ``--raw-boxes`` scores it whole and runs ours with its whole box too. Each saved run says which."""
+    import app.commands.bench_tracking as bench
+    import pipelines.fast_tracking.runner as runner
+
+    def tall_peer(seq: Any, name: str, models_dir: Any) -> tuple[np.ndarray, list[float]]:
+        g = np.asarray(seq.gt, dtype=np.float64)
+        h = seq.frames[0].color.shape[0]
+        # from a full image height above the image down to the object's bottom edge
+        return np.stack([g[:, 0], np.full(len(g), -h), g[:, 2], g[:, 1] + g[:, 3] + h], axis=1), [1.0]
+
+    seen: list[bool] = []
+    real_init = runner.FastTracker.__init__
+
+    def spy(
+        self: runner.FastTracker, config: runner.TrackerConfig = runner.TrackerConfig(), **kw: Any
+    ) -> None:
+        seen.append(config.box_in_image)
+        real_init(self, config, **kw)
+
+    monkeypatch.setattr(bench, "run_peer", tall_peer)
+    monkeypatch.setattr(runner.FastTracker, "__init__", spy)
+    common = ["bench-tracking", "--synthetic", "--real", "none", "--scenarios", "fast", "--seeds", "0", "--seconds",
+              "0.3", "--matcher", "ncc", "--methods", "full,kcf"]  # fmt: skip
+    runs = {}
+    for raw in (False, True):
+        out = tmp_path / f"raw{raw}.json"
+        assert main([*common, "--json", str(out), *(["--raw-boxes"] if raw else [])]) == 0
+        runs[raw] = {r["method"]: r for r in json.loads(out.read_text())["runs"]}
+    assert seen == [True, False]
+    assert {r["boxes"] for r in runs[False].values()} == {"in_image"}
+    assert {r["boxes"] for r in runs[True].values()} == {"raw"}
+    kcf_part, kcf_whole = runs[False]["KCF"]["metrics"], runs[True]["KCF"]["metrics"]
+    assert kcf_part["iou_mean"] > kcf_whole["iou_mean"] + 0.1, (kcf_part, kcf_whole)
+    capsys.readouterr()
+    assert (
+        main(
+            [
+                "bench-tracking",
+                "--load",
+                str(tmp_path / "rawFalse.json"),
+                "--baseline",
+                str(tmp_path / "rawTrue.json"),
+            ]
+        )
+        == 0
+    )
+    assert "the boxes are scored differently: this run in_image, the baseline raw" in capsys.readouterr().out
+
+
 def test_bench_tracking_sweeps_the_siamese_delay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """``--siamese-period 1,4`` runs ours at each period (the peers once), prints the delay sweep and
     Tables 1-2 at the first period; the saved runs carry their period and load back the same way."""

@@ -16,7 +16,7 @@ from pipelines.common.types import BLAZEPOSE_33, Frame, Keypoints
 from pipelines.fast_tracking.initialisation import Initialiser, InitResult, pick_detection, wrist_box
 from pipelines.fast_tracking.runner import ABLATIONS, FastTracker, TrackerConfig, TrackResult
 from pipelines.fast_tracking.synthetic import make_sequence
-from pipelines.metrics import iou, tracking_metrics
+from pipelines.metrics import boxes_in_image, iou, tracking_metrics
 
 
 def _cfg(**kw: object) -> TrackerConfig:
@@ -288,6 +288,42 @@ def test_a_confident_disagreeing_siamese_result_reanchors_the_filter(models_dir:
         tr.close()
     assert np.mean(ious[1][-8:]) > 0.7, ious[1]
     assert np.mean(ious[1][-8:]) > np.mean(ious[0][-8:]) + 0.3, ious
+
+
+def test_the_reported_box_is_the_part_in_the_image_when_the_object_leaves_it() -> None:
+    """An object rising out of the top of the image (held up close to the camera): the truth is its
+    visible part; the filter keeps its whole box (the prediction carries it on upward), and the box it
+    reports is that box's part inside the image."""
+    rng = np.random.default_rng(3)
+    W, H = 320, 240
+    bg = cv2.GaussianBlur((rng.random((H, W, 3)) * 255).astype(np.uint8), (0, 0), 2)
+    obj = (rng.random((60, 50, 3)) * 255).astype(np.uint8)
+    obj[::7] = 255
+    frames, gt = [], []
+    for i in range(36):
+        x, y = 130, 120 - 6 * i  # leaves through the top from frame 20 on
+        img = bg.copy()
+        y0, y1 = max(y, 0), max(y + 60, 0)
+        if y1 > y0:
+            img[y0:y1, x : x + 50] = obj[y0 - y : y1 - y]
+        frames.append(Frame(index=i, t_ns=i * 33_333_333, color=img))
+        gt.append((x, y0, 50, y1 - y0))
+    truth = np.array(gt, float)
+    absent = truth[:, 3] <= 0
+    res = {}
+    for in_image in (True, False):
+        tr = FastTracker(_cfg(box_in_image=in_image))
+        tr.reset(tuple(truth[0]))
+        res[in_image] = np.array([tr.step(f).box_xywh for f in frames])
+        tr.close()
+    whole, part = res[False], res[True]
+    assert (whole[:, 1] < -10).any()  # the whole box hangs off the top
+    np.testing.assert_allclose(part, boxes_in_image(whole, W, H))  # the same filter, its part in the image
+    assert (part[:, :2] >= 0).all() and (part[:, 0] + part[:, 2] <= W).all() and (part[:, 1] + part[:, 3] <= H).all()
+    leaving = (truth[:, 1] == 0) & ~absent
+    m_part = tracking_metrics(part[leaving], truth[leaving])
+    m_whole = tracking_metrics(whole[leaving], truth[leaving])
+    assert m_part["iou_mean"] > m_whole["iou_mean"] + 0.05, (m_part, m_whole)
 
 
 def test_depth_segments_of_another_shape_are_not_plausible() -> None:

@@ -9,6 +9,11 @@ evaluation). Prints the paper's Table 1 and Table 2 as published next to the sam
 here, and the fused tracker's per-frame latency (everything but the asynchronous Siamese worker)
 against CSRT's. Timings on a shared machine are noisy: read the ratio, measured in the same run. With
 several ``--siamese-period`` values ours runs at each, and a delay sweep follows the tables.
+
+Every method's box is scored by its part inside the image, as the truth is the object's visible extent
+(``pipelines.metrics.boxes_in_image``; ours reports that part itself, ``TrackerConfig.box_in_image``);
+``--raw-boxes`` scores the boxes as the trackers give them, ours' whole box too, as before 2026-12-20.
+Each saved run says which (``"boxes"``: ``in_image`` or ``raw``; runs saved before have ``raw``).
 """
 
 from __future__ import annotations
@@ -162,6 +167,12 @@ def register(sub: Any) -> None:
         metavar="N[,N...]",
         help="our Siamese worker takes every Nth frame and delivers it N frames late (3 = the paper's 10 Hz at "
         "30 fps); several (e.g. 1,3,15) run ours at each and print the delay sweep, the tables at the first",
+    )
+    p.add_argument(
+        "--raw-boxes",
+        action="store_true",
+        help="score every method's boxes as the tracker gives them, ours' whole box too (the part hanging off "
+        "the image included), as the runs saved before 2026-12-20; default: each box's part inside the image",
     )
     p.add_argument("--methods", default="", help="only these methods (comma-separated substrings)")
     p.add_argument("--max-frames", type=int, default=None, help="use the first N frames of each recording")
@@ -329,6 +340,7 @@ def run_ours(
     period: int = 3,
     states: list[str] | None = None,
     depth_segment: str = "parts",
+    box_in_image: bool = True,
 ) -> tuple[np.ndarray, list[float]]:
     from pipelines.fast_tracking.runner import FastTracker, TrackerConfig
 
@@ -336,6 +348,7 @@ def run_ours(
         matcher=matcher,
         ablation=ablation,
         depth_segment=depth_segment,
+        box_in_image=box_in_image,
         siamese_mode="lockstep",
         siamese_period=period,
         detector=None,
@@ -546,6 +559,12 @@ def print_against_baseline(
         "\nAgainst the baseline (this run - the baseline, mean IoU points, paired over the recordings both ran, "
         "95 % bootstrap CI, runs won):"
     )
+    scored = {r.get("boxes", "raw") for r in runs}, {r.get("boxes", "raw") for r in baseline}
+    if scored[0] != scored[1]:
+        print(
+            f"  (the boxes are scored differently: this run {'/'.join(sorted(scored[0]))}, the baseline "
+            f"{'/'.join(sorted(scored[1]))}; --raw-boxes scores as the runs saved before 2026-12-20)"
+        )
     any_pair = False
     for m in methods:
         a = {r["recording"]: r for r in baseline if r["method"] == m}
@@ -682,6 +701,10 @@ def run(args: argparse.Namespace) -> int:
         methods = [m for m in methods if any(r["method"] == m for r in runs)]
         runs = [r for r in runs if r["method"] in methods]
         print(f"{len(runs)} runs of {len(methods)} methods from {', '.join(args.load)}")
+        if len(scored := {r.get("boxes", "raw") for r in runs}) > 1:
+            print(
+                f"  (these runs' boxes are scored in two ways, {' and '.join(sorted(scored))}: the tables mix them)"
+            )
     else:
         runs = run_all(args, methods, asked)
     all_runs = runs
@@ -728,9 +751,10 @@ def run(args: argparse.Namespace) -> int:
 def run_all(args: argparse.Namespace, methods: list[str], periods: list[int]) -> list[dict[str, Any]]:
     """Every method on every recording (one recording in memory at a time), ours at each of ``periods``
     (the Siamese's); one dict per run."""
-    from pipelines.metrics import tracking_metrics
+    from pipelines.metrics import boxes_in_image, tracking_metrics
 
     models_dir = Path(args.models_dir) if args.models_dir else None
+    scoring = "raw" if args.raw_boxes else "in_image"
     runs: list[dict[str, Any]] = []
     for seq in load_sequences(args):
         h, w = seq.frames[0].color.shape[:2]
@@ -739,12 +763,23 @@ def run_all(args: argparse.Namespace, methods: list[str], periods: list[int]) ->
             t0 = time.perf_counter()
             states: list[str] = []
             boxes, ms = (
-                run_ours(seq, OURS[m], args.matcher, models_dir, period, states, args.depth_segment)
+                run_ours(
+                    seq,
+                    OURS[m],
+                    args.matcher,
+                    models_dir,
+                    period,
+                    states,
+                    args.depth_segment,
+                    not args.raw_boxes,
+                )
                 if period is not None
                 else run_peer(seq, m, models_dir)
             )
+            if not args.raw_boxes:
+                boxes = boxes_in_image(boxes, w, h)
             met = tracking_metrics(boxes, seq.gt, seq.absent)
-            run = {"recording": seq.name, "scenario": seq.scenario, "method": m, "metrics": met,
+            run = {"recording": seq.name, "scenario": seq.scenario, "method": m, "metrics": met, "boxes": scoring,
                    "latency_ms_median": float(np.median(ms)) if ms else float("nan")}  # fmt: skip
             if period is not None:
                 run["siamese_period"] = period

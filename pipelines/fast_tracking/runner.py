@@ -50,6 +50,7 @@ from pipelines.fast_tracking.kalman import (
     xywh_to_cxcywh,
 )
 from pipelines.fast_tracking.siamese import MATCHERS, SiameseResult, SiameseWorker, ThorMemory
+from pipelines.metrics import boxes_in_image
 
 ABLATIONS: tuple[str, ...] = (
     "full",
@@ -81,6 +82,13 @@ class TrackerConfig:
     """Keyword arguments of the matcher backend, as (name, value) pairs (e.g. ``(("size_lr", 1.0),)``)."""
     ablation: str = "full"
     """One of ABLATIONS."""
+    box_in_image: bool = True
+    """The box reported (``TrackResult.box_xywh``) is the filter's box's part inside the image, as a
+    tracking dataset's truth is the object's visible extent; the filter itself keeps the whole object,
+    its part out of view too, for the prediction. Where the object leaves the image close to the camera
+    (an approach's last frames, held up high) the whole box hangs off the image edge, and its IoU with the
+    visible part falls: on the 72 tuning runs +0.8 [+0.5, +1.2] points, no run lower; the clipped box
+    also used inside (flow, Siamese search): +0.4. False: the whole box, as before."""
     alpha: float = 0.7
     """Fading factor of the measurement-noise adaptation (eq. 7)."""
     beta: float = 0.8
@@ -652,6 +660,8 @@ class FastTracker:
                 self.worker.reset(rgb, res.box_xywh, k)
                 box = res.box_xywh.copy()
 
+        if cfg.box_in_image:
+            box = boxes_in_image(box, W, H)
         lat["fused"] = (time.perf_counter() - t_start) * 1e3 - worker_ms
         return TrackResult(
             index=frame.index,
