@@ -35,7 +35,8 @@ def test_boxes_in_image_hand_cases() -> None:
     np.testing.assert_allclose(boxes_in_image([10.0, 10, 20, 30], W, H), [10, 10, 20, 30])  # inside: kept
     np.testing.assert_allclose(boxes_in_image([-5.0, -10, 20, 30], W, H), [0, 0, 15, 20])  # off top-left
     np.testing.assert_allclose(boxes_in_image([90.0, 70, 20, 30], W, H), [90, 70, 10, 10])  # off bottom-right
-    np.testing.assert_allclose(boxes_in_image([-10.0, -10, 120, 100], W, H), [0, 0, 100, 80])  # over all of it
+    over_all = boxes_in_image([-10.0, -10, 120, 100], W, H)
+    np.testing.assert_allclose(over_all, [0, 0, 100, 80])
     np.testing.assert_allclose(boxes_in_image([120.0, 10, 20, 30], W, H), [100, 10, 0, 30])  # wholly outside
     rows = boxes_in_image(np.array([[np.nan] * 4, [-5.0, 0, 10, 10]]), W, H)
     assert np.isnan(rows[0]).all()

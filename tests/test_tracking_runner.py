@@ -319,7 +319,11 @@ def test_the_reported_box_is_the_part_in_the_image_when_the_object_leaves_it() -
     whole, part = res[False], res[True]
     assert (whole[:, 1] < -10).any()  # the whole box hangs off the top
     np.testing.assert_allclose(part, boxes_in_image(whole, W, H))  # the same filter, its part in the image
-    assert (part[:, :2] >= 0).all() and (part[:, 0] + part[:, 2] <= W).all() and (part[:, 1] + part[:, 3] <= H).all()
+    assert (
+        (part[:, :2] >= 0).all()
+        and (part[:, 0] + part[:, 2] <= W).all()
+        and (part[:, 1] + part[:, 3] <= H).all()
+    )
     leaving = (truth[:, 1] == 0) & ~absent
     m_part = tracking_metrics(part[leaving], truth[leaving])
     m_whole = tracking_metrics(whole[leaving], truth[leaving])

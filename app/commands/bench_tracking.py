@@ -12,8 +12,9 @@ several ``--siamese-period`` values ours runs at each, and a delay sweep follows
 
 Every method's box is scored by its part inside the image, as the truth is the object's visible extent
 (``pipelines.metrics.boxes_in_image``; ours reports that part itself, ``TrackerConfig.box_in_image``);
-``--raw-boxes`` scores the boxes as the trackers give them, ours' whole box too, as before 2026-12-20.
-Each saved run says which (``"boxes"``: ``in_image`` or ``raw``; runs saved before have ``raw``).
+``--raw-boxes`` scores the boxes as the trackers give them, ours' whole box too, as every run saved
+before dc8e7f3 was. Each saved run says which (``"boxes"``: ``in_image`` or ``raw``; runs saved before
+have none, and count as ``raw``).
 """
 
 from __future__ import annotations
@@ -172,7 +173,7 @@ def register(sub: Any) -> None:
         "--raw-boxes",
         action="store_true",
         help="score every method's boxes as the tracker gives them, ours' whole box too (the part hanging off "
-        "the image included), as the runs saved before 2026-12-20; default: each box's part inside the image",
+        "the image included), as the runs saved before dc8e7f3; default: each box's part inside the image",
     )
     p.add_argument("--methods", default="", help="only these methods (comma-separated substrings)")
     p.add_argument("--max-frames", type=int, default=None, help="use the first N frames of each recording")
@@ -563,7 +564,7 @@ def print_against_baseline(
     if scored[0] != scored[1]:
         print(
             f"  (the boxes are scored differently: this run {'/'.join(sorted(scored[0]))}, the baseline "
-            f"{'/'.join(sorted(scored[1]))}; --raw-boxes scores as the runs saved before 2026-12-20)"
+            f"{'/'.join(sorted(scored[1]))}; --raw-boxes scores as the runs saved before dc8e7f3)"
         )
     any_pair = False
     for m in methods:
