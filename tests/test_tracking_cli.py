@@ -170,29 +170,35 @@ def test_bench_tracking_compares_against_a_baseline(
     assert "no such file" in capsys.readouterr().err
 
 
-def test_bench_tracking_runs_ours_with_the_depth_segment_asked_for(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """``--depth-segment best`` runs ours with the paper's single segment, the default with the parts
-    merge: one bench command per version, compared with ``--baseline``, without a second checkout."""
+def _spy_tracker_configs(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
+    """The ``TrackerConfig`` of every ``FastTracker`` made from now on, in order (the tracker still runs)."""
     import pipelines.fast_tracking.runner as runner
 
-    seen: list[str] = []
+    configs: list[Any] = []
     real_init = runner.FastTracker.__init__
 
     def spy(
         self: runner.FastTracker, config: runner.TrackerConfig = runner.TrackerConfig(), **kw: Any
     ) -> None:
-        seen.append(config.depth_segment)
+        configs.append(config)
         real_init(self, config, **kw)
 
     monkeypatch.setattr(runner.FastTracker, "__init__", spy)
+    return configs
+
+
+def test_bench_tracking_runs_ours_with_the_depth_segment_asked_for(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--depth-segment best`` runs ours with the paper's single segment, the default with the parts
+    merge: one bench command per version, compared with ``--baseline``, without a second checkout."""
+    configs = _spy_tracker_configs(monkeypatch)
     common = ["bench-tracking", "--synthetic", "--real", "none", "--scenarios", "fast", "--seeds", "0", "--seconds",
               "0.3", "--matcher", "ncc", "--methods", "full"]  # fmt: skip
     base = str(tmp_path / "best.json")
     assert main([*common, "--depth-segment", "best", "--json", base]) == 0
     assert main([*common, "--baseline", base]) == 0
-    assert seen == ["best", "parts"]
+    assert [c.depth_segment for c in configs] == ["best", "parts"]
     assert "THOR-fod (ours, full)" in capsys.readouterr().out.split("Against the baseline")[1]
     with pytest.raises(SystemExit):  # argparse refuses an unknown choice by name
         main([*common, "--depth-segment", "nope"])
@@ -205,7 +211,6 @@ def test_bench_tracking_scores_every_box_by_its_part_in_the_image(
     """A peer's box that hangs off the top of the image is scored by its part inside it, as the truth
     is; ``--raw-boxes`` scores it whole and runs ours with its whole box too. Each saved run says which."""
     import app.commands.bench_tracking as bench
-    import pipelines.fast_tracking.runner as runner
 
     def tall_peer(seq: Any, name: str, models_dir: Any) -> tuple[np.ndarray, list[float]]:
         g = np.asarray(seq.gt, dtype=np.float64)
@@ -213,17 +218,8 @@ def test_bench_tracking_scores_every_box_by_its_part_in_the_image(
         # from a full image height above the image down to the object's bottom edge
         return np.stack([g[:, 0], np.full(len(g), -h), g[:, 2], g[:, 1] + g[:, 3] + h], axis=1), [1.0]
 
-    seen: list[bool] = []
-    real_init = runner.FastTracker.__init__
-
-    def spy(
-        self: runner.FastTracker, config: runner.TrackerConfig = runner.TrackerConfig(), **kw: Any
-    ) -> None:
-        seen.append(config.box_in_image)
-        real_init(self, config, **kw)
-
     monkeypatch.setattr(bench, "run_peer", tall_peer)
-    monkeypatch.setattr(runner.FastTracker, "__init__", spy)
+    configs = _spy_tracker_configs(monkeypatch)
     common = ["bench-tracking", "--synthetic", "--real", "none", "--scenarios", "fast", "--seeds", "0", "--seconds",
               "0.3", "--matcher", "ncc", "--methods", "full,kcf"]  # fmt: skip
     runs = {}
@@ -231,7 +227,7 @@ def test_bench_tracking_scores_every_box_by_its_part_in_the_image(
         out = tmp_path / f"raw{raw}.json"
         assert main([*common, "--json", str(out), *(["--raw-boxes"] if raw else [])]) == 0
         runs[raw] = {r["method"]: r for r in json.loads(out.read_text())["runs"]}
-    assert seen == [True, False]
+    assert [c.box_in_image for c in configs] == [True, False]
     assert {r["boxes"] for r in runs[False].values()} == {"in_image"}
     assert {r["boxes"] for r in runs[True].values()} == {"raw"}
     kcf_part, kcf_whole = runs[False]["KCF"]["metrics"], runs[True]["KCF"]["metrics"]
