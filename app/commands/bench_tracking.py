@@ -71,6 +71,11 @@ def period_of(run: dict[str, Any]) -> int | None:
     return int(run.get("siamese_period", DEFAULT_SIAMESE_PERIOD))
 
 
+def scorings(runs: list[dict[str, Any]]) -> set[str]:
+    """How these runs' boxes were scored: ``in_image`` or ``raw`` (runs saved before the field: raw)."""
+    return {r.get("boxes", "raw") for r in runs}
+
+
 def at_period(runs: list[dict[str, Any]], period: int) -> list[dict[str, Any]]:
     """Ours' runs at ``period`` and every peer's run (a peer has no Siamese period)."""
     return [r for r in runs if period_of(r) in (None, period)]
@@ -560,7 +565,7 @@ def print_against_baseline(
         "\nAgainst the baseline (this run - the baseline, mean IoU points, paired over the recordings both ran, "
         "95 % bootstrap CI, runs won):"
     )
-    scored = {r.get("boxes", "raw") for r in runs}, {r.get("boxes", "raw") for r in baseline}
+    scored = scorings(runs), scorings(baseline)
     if scored[0] != scored[1]:
         print(
             f"  (the boxes are scored differently: this run {'/'.join(sorted(scored[0]))}, the baseline "
@@ -702,7 +707,7 @@ def run(args: argparse.Namespace) -> int:
         methods = [m for m in methods if any(r["method"] == m for r in runs)]
         runs = [r for r in runs if r["method"] in methods]
         print(f"{len(runs)} runs of {len(methods)} methods from {', '.join(args.load)}")
-        if len(scored := {r.get("boxes", "raw") for r in runs}) > 1:
+        if len(scored := scorings(runs)) > 1:
             print(
                 f"  (these runs' boxes are scored in two ways, {' and '.join(sorted(scored))}: the tables mix them)"
             )

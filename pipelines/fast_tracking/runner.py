@@ -463,6 +463,8 @@ class FastTracker:
             self.worker.submit(k, rgb, res.box_xywh)
             worker_ms += (time.perf_counter() - t0) * 1e3
             box = self.kf.box_xywh()
+            if cfg.box_in_image:  # a skeleton's wrist box can reach past the image edge
+                box = boxes_in_image(box, W, H)
             lat["fused"] = (time.perf_counter() - t_start) * 1e3 - worker_ms
             return TrackResult(
                 frame.index, frame.t_ns, box, self.kf.box_cov(), sources, lat, init_source=init_source
