@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
+from app.cache_dir import CACHEDIR_TAG, is_cache_dir, mark_cache_dir
 from app.server.main import Dashboard
 from app.server.state import (
     DashboardError,
@@ -159,6 +160,27 @@ def test_library_refuses_paths_outside_the_folder(tmp_path: Path) -> None:
     lib.release(a)
     lib.release(b)
     assert lib.open_recordings() == []
+
+
+def test_library_leaves_out_cache_folders_but_opens_their_recordings(tmp_path: Path) -> None:
+    root = tmp_path / "recs"
+    write_recording(root / "a.mcap", frames=3, width=64, height=48, with_depth=False)
+    cache = root / "bench_tracking"
+    for i in range(2):
+        write_recording(cache / f"gen_{i}.mcap", frames=2, width=64, height=48, with_depth=False)
+    lib = RecordingLibrary(root, frame_cache_bytes=1 << 20, recording_cache_bytes=1 << 20)
+    every = ["a.mcap", "bench_tracking/gen_0.mcap", "bench_tracking/gen_1.mcap"]
+    assert [e.name for e in lib.list()] == every
+    assert lib.cache_folders() == []
+    mark_cache_dir(cache, "a test")
+    assert is_cache_dir(cache)
+    assert (cache / CACHEDIR_TAG).read_text().startswith("Signature: 8a477f597d28d172")
+    assert [e.name for e in lib.list()] == ["a.mcap"]
+    assert lib.cache_folders() == [("bench_tracking", 2)]
+    assert lib.resolve("bench_tracking/gen_1.mcap") == (cache / "gen_1.mcap").resolve()
+    # a tag without the specification's signature marks nothing
+    (cache / CACHEDIR_TAG).write_text("not a tag\n")
+    assert not is_cache_dir(cache) and len(lib.list()) == 3
 
 
 # --------------------------------------------------------------------------------------------------

@@ -338,6 +338,10 @@ def test_bench_tracking_generates_approaches_with_a_plain_object(
     ]
     assert "ours' worst run per scenario: simple cup" in text
     assert stale.read_bytes() == b"not an mcap"
+    # the cache is tagged, so the dashboard's recording list leaves it out
+    from app.cache_dir import is_cache_dir
+
+    assert is_cache_dir(tmp_path)
     # the approach state is scored against the generator's object pose, frame by frame
     assert run["approach_frames"] == 9 and 0.0 <= run["approach_agreement"] <= 1.0
     line = text.split("against the state of the true object position:")[1].splitlines()[1]
@@ -359,7 +363,8 @@ def test_true_distances_need_the_object_pose_in_the_camera_frame() -> None:
 
     pose = {"frame_id": "cam_optical", "position_m": [0.0, 0.3, 1.0]}
     d = true_distances(seq([pose, pose], [False, True]), (0.0, 0.3, 0.2))
-    assert d is not None and abs(d[0] - 0.8) < 1e-9 and d[1] is None  # an absent object has no distance
+    assert d is not None and d[0] is not None and abs(d[0] - 0.8) < 1e-9
+    assert d[1] is None  # an absent object has no distance
     assert true_distances(seq([pose, None], [False, False]), (0.0, 0.0, 0.0)) is None  # a frame without it
     other = {**pose, "frame_id": "world"}  # not in the camera's frame: not scored
     assert true_distances(seq([other], [False]), (0.0, 0.0, 0.0)) is None

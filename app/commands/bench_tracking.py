@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from app.cache_dir import mark_cache_dir
 from app.commands.track import DEPTH_SEGMENT_CHOICES
 from pipelines.common.errors import HandoverStudioError
 from pipelines.metrics import MIN_RUNS_TO_RESOLVE
@@ -282,8 +283,8 @@ def load_sequences(args: argparse.Namespace) -> Iterator[Sequence_]:
             obj = f"_{args.object}" if args.object else ""
             # the generator's version in the name: a recording cached by another version is not reused
             path = Path(args.cache) / f"approach_{sc}_s{seed}_{args.seconds:g}s{obj}_v{version}.mcap"
+            mark_cache_dir(path.parent, "handover-studio bench-tracking")  # the dashboard leaves it out
             if not path.is_file():
-                path.parent.mkdir(parents=True, exist_ok=True)
                 t0 = time.perf_counter()
                 gen(path, scenario=sc, seed=seed, seconds=args.seconds, object_name=args.object)
                 print(f"generated {path} in {time.perf_counter() - t0:.0f} s", flush=True)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import builtins
 import dataclasses
 import logging
+import os
 import threading
 import time
 from collections import OrderedDict
@@ -23,6 +24,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from app.cache_dir import is_cache_dir
 from pipelines.common.errors import HandoverStudioError
 from pipelines.common.types import Frame
 
@@ -484,15 +486,34 @@ class RecordingLibrary:
         self._summaries: dict[tuple[str, float], str] = {}
 
     def list(self) -> builtins.list[RecordingEntry]:
-        """Recordings under the folder (recursively), newest name order."""
+        """Recordings under the folder (recursively), in name order, leaving out cache folders (those
+        holding a ``CACHEDIR.TAG``, as the bench's generated recordings do): they open by path."""
+        return self._scan()[0]
+
+    def cache_folders(self) -> builtins.list[tuple[str, int]]:
+        """The cache folders :meth:`list` leaves out: ``(path relative to the folder, recordings)``."""
+        return self._scan()[1]
+
+    def _scan(self) -> tuple[builtins.list[RecordingEntry], builtins.list[tuple[str, int]]]:
         if not self.root.is_dir():
-            return []
+            return [], []
         out: list[RecordingEntry] = []
-        for p in sorted(self.root.rglob("*")):
-            if p.suffix.lower() in RECORDING_SUFFIXES and p.is_file():
-                st = p.stat()
-                out.append(RecordingEntry(str(p.relative_to(self.root)), p, st.st_size, st.st_mtime))
-        return out
+        caches: list[tuple[str, int]] = []
+        for d, dirs, files in os.walk(self.root):
+            here = Path(d)
+            if here != self.root and is_cache_dir(here):
+                n = sum(1 for p in here.rglob("*") if p.suffix.lower() in RECORDING_SUFFIXES)
+                caches.append((str(here.relative_to(self.root)), n))
+                dirs[:] = []
+                continue
+            for f in files:
+                p = here / f
+                if p.suffix.lower() in RECORDING_SUFFIXES and p.is_file():
+                    st = p.stat()
+                    out.append(RecordingEntry(str(p.relative_to(self.root)), p, st.st_size, st.st_mtime))
+        out.sort(key=lambda e: e.path)
+        caches.sort()
+        return out, caches
 
     def resolve(self, name: str | Path) -> Path:
         """A GUI-typed path (relative to the folder, or absolute) -> a path inside the folder.

@@ -141,6 +141,14 @@ def _refresh_roles(cs: ClientState) -> None:
             dd.hint = f"detected: {detected}" if detected else "not detected"
 
 
+def picker_hint(app: AppState) -> str:
+    """The folder, and the cache folders the list leaves out (their recordings open by path)."""
+    hidden = [f"{name}/ ({n} recordings)" for name, n in app.library.cache_folders()]
+    if not hidden:
+        return str(app.library.root)
+    return f"{app.library.root}; not listed, caches (open by path): {', '.join(hidden)}"
+
+
 def build_recordings_panel(client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
     gui = client.gui
     entries = app.library.list()
@@ -150,7 +158,7 @@ def build_recordings_panel(client: viser.ClientHandle, app: AppState, cs: Client
     cs.extras["label_of"] = label_of
     cs.extras["name_of"] = name_of
     options = tuple(labels) or (NONE_PICKED,)
-    picker = gui.add_dropdown("Recording", options, initial_value=options[0], hint=str(app.library.root))
+    picker = gui.add_dropdown("Recording", options, initial_value=options[0], hint=picker_hint(app))
     cs.handles["picker"] = picker
 
     @picker.on_update
@@ -180,6 +188,7 @@ def build_recordings_panel(client: viser.ClientHandle, app: AppState, cs: Client
         cs.extras["name_of"] = {lab: e.name for e, lab in zip(ents, labs, strict=True)}
         with cs.gui_writes():
             picker.options = tuple(labs) or (NONE_PICKED,)
+            picker.hint = picker_hint(app)
             if cs.recording is not None:
                 lab = cs.extras["label_of"].get(str(cs.recording.path))
                 if lab is not None:
