@@ -67,8 +67,10 @@ def run(args: argparse.Namespace) -> int:
     )
     dash = Dashboard(config).start()
     n = len(dash.app.library.list())
+    cached = sum(c for _, c in dash.app.library.cache_folders())
+    more = f"; {cached} more in cache folders, not listed, open by path" if cached else ""
     print(
-        f"Handover Studio dashboard: {dash.url}  ({n} recording{'s' if n != 1 else ''} in {folder})",
+        f"Handover Studio dashboard: {dash.url}  ({n} recording{'s' if n != 1 else ''} in {folder}{more})",
         flush=True,
     )
     dash.serve_forever()
