@@ -129,6 +129,33 @@ def test_same_seed_gives_identical_bytes(tmp_path: Path) -> None:
     assert a.read_bytes() != c.read_bytes()
 
 
+def test_an_interrupted_generation_leaves_no_recording(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A cache takes a recording at its path for a whole one (``bench-tracking``): a generation stopped
+    half way (Ctrl-C) must not leave one there, nor a shorter but valid one."""
+    from app.generate.output import SequenceOutput
+
+    frame = SequenceOutput.frame
+    calls = {"n": 0}
+
+    def interrupted(self: SequenceOutput, *args: object, **kwargs: object) -> None:
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        frame(self, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(SequenceOutput, "frame", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        _approach(tmp_path, "cut", 0)
+    assert calls["n"] == 3
+    assert not (tmp_path / "cut.mcap").exists() and not (tmp_path / "cut.mcap.part").exists()
+    monkeypatch.setattr(SequenceOutput, "frame", frame)
+    whole = _approach(tmp_path, "cut", 0)  # the next run writes it whole
+    assert whole.is_file() and not (tmp_path / "cut.mcap.part").exists()
+    assert len((tmp_path / "cut.gt" / "groundtruth.txt").read_text().splitlines()) == 4
+
+
 def test_approach_recording_opens_with_its_ground_truth(tmp_path: Path) -> None:
     from app.constants import META_SCENARIO
     from app.recording.reader import Recording

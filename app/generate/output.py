@@ -8,6 +8,7 @@ visible object mask: ``x`` = first column, ``w`` = number of columns.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from pathlib import Path
 from typing import Any
@@ -66,7 +67,12 @@ def transform(parent: str, child: str, T: np.ndarray) -> Transform:
 
 
 class SequenceOutput:
-    """Context manager: ``frame(...)`` once per colour frame, GOT-10k files written on close."""
+    """Context manager: ``frame(...)`` once per colour frame, GOT-10k files written on close.
+
+    The recording is written to ``NAME.mcap.part`` and renamed to ``NAME.mcap`` only once it and its
+    ground truth are complete, so a generation that is interrupted (Ctrl-C, a killed bench) leaves no
+    recording behind that a cache would take for a whole one; on an exception the part file is removed.
+    """
 
     def __init__(
         self, path: str | Path, camera: CameraModel, *, gt_joint_names: tuple[str, ...] | None = None
@@ -77,7 +83,8 @@ class SequenceOutput:
         self.camera = camera
         self.gt_dir = self.path.with_suffix(".gt")
         self.gt_dir.mkdir(parents=True, exist_ok=True)
-        self.writer = RecordingWriter(self.path)
+        self.part_path = self.path.with_name(self.path.name + ".part")
+        self.writer = RecordingWriter(self.part_path)
         self.gt_joint_names = gt_joint_names
         self._boxes: list[str] = []
         self._absence: list[str] = []
@@ -88,8 +95,20 @@ class SequenceOutput:
     def __enter__(self) -> SequenceOutput:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    def abort(self) -> None:
+        """Drop what was written: the part file goes, no recording is left at ``path``."""
+        if self.writer is None:
+            return
+        with contextlib.suppress(Exception):
+            self.writer.close()
+        self.writer = None  # type: ignore[assignment]
+        self.part_path.unlink(missing_ok=True)
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self.writer.add_metadata(name, data)
@@ -143,3 +162,4 @@ class SequenceOutput:
         if self.gt_joint_names is not None:
             header = ",".join(["frame", *self.gt_joint_names])
             (self.gt_dir / "joints.csv").write_text(header + "\n" + "".join(j + "\n" for j in self._joints))
+        self.part_path.replace(self.path)  # last: a recording at ``path`` is a whole one
