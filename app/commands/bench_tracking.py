@@ -1,6 +1,7 @@
 """``handover-studio bench-tracking``: the fast tracker, its ablations and OpenCV's trackers, side by side.
 
-On generated approach recordings (``app.generate``; cached under ``recordings/bench_tracking/``), all
+On generated approach recordings (``app.generate``; cached under ``recordings/bench_tracking/``, a folder
+tagged ``CACHEDIR.TAG`` that the dashboard does not list), all
 four scenarios x ``--seeds``, the real CORSMAL clips with the project's labels (``recordings/labels/corsmal``,
 when ``../shared/data/corsmal`` is there; scenario ``real``), plus any labelled recording given with
 ``--extra``: every method runs in
