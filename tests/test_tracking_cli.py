@@ -205,6 +205,63 @@ def test_bench_tracking_runs_ours_with_the_depth_segment_asked_for(
     assert "invalid choice: 'nope'" in capsys.readouterr().err
 
 
+def test_bench_tracking_sets_any_tracker_field_and_says_so_against_a_baseline(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--set NAME=VALUE`` reaches every one of ours' trackers, typed by the field; it is saved with
+    each run, and ``--baseline`` says when the two ran with different settings. Wrong ones fail first."""
+    configs = _spy_tracker_configs(monkeypatch)
+    common = ["bench-tracking", "--synthetic", "--real", "none", "--scenarios", "fast", "--seeds", "0", "--seconds",
+              "0.3", "--matcher", "ncc", "--methods", "full,compensated"]  # fmt: skip
+    base = str(tmp_path / "base.json")
+    assert main([*common, "--json", base]) == 0
+    new = str(tmp_path / "new.json")
+    sets = ["--set", "thor_iou_threshold=0.85", "--set", "siamese_std=0.04,0.1", "--set", "reanchor_after=0"]
+    assert main([*common, *sets, "--json", new, "--baseline", base]) == 0
+    assert len(configs) == 4
+    assert all(c.thor_iou_threshold == 0.5 and c.siamese_std == (0.05, 0.08) for c in configs[:2])
+    for c in configs[2:]:
+        assert (c.thor_iou_threshold, c.siamese_std, c.reanchor_after) == (0.85, (0.04, 0.1), 0)
+    assert {c.ablation for c in configs[2:]} == {"full", "compensated"}  # each method keeps its own
+    runs = json.loads(Path(new).read_text())["runs"]
+    assert runs[0]["config"] == {"thor_iou_threshold": 0.85, "siamese_std": [0.04, 0.1], "reanchor_after": 0}
+    assert "config" not in json.loads(Path(base).read_text())["runs"][0]
+    out = capsys.readouterr().out.split("Against the baseline")[1]
+    assert (
+        "ours ran with reanchor_after=0, siamese_std=[0.04, 0.1], thor_iou_threshold=0.85; the baseline with defaults"
+        in out
+    )
+    n = len(configs)
+    for bad, says in [
+        ("thor_iou=0.8", "TrackerConfig has no such field (did you mean thor_iou_threshold"),
+        ("stm_size=two", "--set stm_size=two: not an int"),
+        ("ablation=simple", "--set ablation: set by this command; use --methods"),
+        ("matcher_options=1", "cannot be set from the command line"),
+    ]:
+        assert main([*common, "--set", bad]) == 2
+        assert says in capsys.readouterr().err
+    assert len(configs) == n  # nothing ran
+
+
+def test_track_sets_any_tracker_field_and_records_the_config(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    configs = _spy_tracker_configs(monkeypatch)
+    rec = tmp_path / "tiny.mcap"
+    _write_recording(rec, n=4)
+    out = tmp_path / "out"
+    rc = main(["track", str(rec), "--out", str(out), "--init-box", "gt", "--matcher", "ncc", "--detector", "none",
+               "--keypoints", "none", "--ablation", "simple", "--set", "box_in_image=off", "--set",
+               "flow_std=0.03,0.1", "--set", "ablation=compensated"])  # fmt: skip
+    assert rc == 0
+    (cfg,) = configs
+    assert (cfg.box_in_image, cfg.flow_std, cfg.ablation) == (False, (0.03, 0.1), "compensated")  # --set last
+    saved = json.loads((out / "metrics.json").read_text())["config"]
+    assert saved["box_in_image"] is False and saved["flow_std"] == [0.03, 0.1] and saved["matcher"] == "ncc"
+    assert main(["track", str(rec), "--out", str(out), "--set", "nope=1"]) == 2
+    assert "TrackerConfig has no such field" in capsys.readouterr().err
+
+
 def test_bench_tracking_scores_every_box_by_its_part_in_the_image(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:

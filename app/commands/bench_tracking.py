@@ -73,6 +73,37 @@ def period_of(run: dict[str, Any]) -> int | None:
     return int(run.get("siamese_period", DEFAULT_SIAMESE_PERIOD))
 
 
+BENCH_SETS_ITSELF = {
+    "ablation": "--methods",
+    "siamese_mode": "--siamese-period (the bench runs the Siamese in lockstep)",
+    "siamese_period": "--siamese-period",
+    "matcher": "--matcher",
+    "depth_segment": "--depth-segment",
+    "box_in_image": "--raw-boxes",
+    "detector": "nothing: the bench starts every method from the first truth box",
+    "keypoints": "nothing: the bench starts every method from the first truth box",
+}
+"""TrackerConfig fields the bench sets itself, with the option that sets them (``--set`` refuses them)."""
+
+
+def tracker_overrides(items: list[str]) -> dict[str, Any]:
+    """``--set NAME=VALUE`` items -> TrackerConfig fields (a wrong one fails before anything runs)."""
+    from app.commands._overrides import apply_overrides, parse_overrides
+    from pipelines.fast_tracking.runner import TrackerConfig
+
+    out = parse_overrides(TrackerConfig, items, reserved=BENCH_SETS_ITSELF)
+    apply_overrides(TrackerConfig(), out)
+    return out
+
+
+def config_of(run: dict[str, Any]) -> str:
+    """One of ours' ``--set`` fields as saved, ``defaults`` when none (a peer: ``-``)."""
+    if run["method"] not in OURS:
+        return "-"
+    cfg = run.get("config") or {}
+    return ", ".join(f"{k}={v}" for k, v in sorted(cfg.items())) or "defaults"
+
+
 def scorings(runs: list[dict[str, Any]]) -> set[str]:
     """How these runs' boxes were scored: ``in_image`` or ``raw`` (runs saved before the field: raw)."""
     return {r.get("boxes", "raw") for r in runs}
@@ -183,6 +214,15 @@ def register(sub: Any) -> None:
         "the image included), as the runs saved before dc8e7f3; default: each box's part inside the image",
     )
     p.add_argument("--methods", default="", help="only these methods (comma-separated substrings)")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        dest="overrides",
+        metavar="NAME=VALUE",
+        help="a field of our TrackerConfig for every one of ours' runs (repeatable; e.g. thor_iou_threshold=0.85, "
+        "siamese_std=0.04,0.1); saved with each run, and --baseline says when the two ran with different ones",
+    )
     p.add_argument("--max-frames", type=int, default=None, help="use the first N frames of each recording")
     p.add_argument(
         "--models-dir", default=None, help="model weights folder (default: $HANDOVER_STUDIO_MODELS)"
@@ -349,7 +389,9 @@ def run_ours(
     states: list[str] | None = None,
     depth_segment: str = "parts",
     box_in_image: bool = True,
+    overrides: dict[str, Any] | None = None,
 ) -> tuple[np.ndarray, list[float]]:
+    from app.commands._overrides import apply_overrides
     from pipelines.fast_tracking.runner import FastTracker, TrackerConfig
 
     cfg = TrackerConfig(
@@ -362,6 +404,8 @@ def run_ours(
         detector=None,
         keypoints=None,
     )
+    if overrides:
+        cfg = apply_overrides(cfg, overrides)
     tracker = FastTracker(cfg, models_dir=models_dir)
     out = np.full((len(seq.frames), 4), np.nan)
     lat: list[float] = []
@@ -567,6 +611,11 @@ def print_against_baseline(
         "\nAgainst the baseline (this run - the baseline, mean IoU points, paired over the recordings both ran, "
         "95 % bootstrap CI, runs won):"
     )
+    cfgs = {config_of(r) for r in runs} - {"-"}, {config_of(r) for r in baseline} - {"-"}
+    if cfgs[0] != cfgs[1]:
+        print(
+            f"  (ours ran with {'; '.join(sorted(cfgs[0]))}; the baseline with {'; '.join(sorted(cfgs[1]))})"
+        )
     scored = scorings(runs), scorings(baseline)
     if scored[0] != scored[1]:
         print(
@@ -699,6 +748,7 @@ def run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     methods = list(OURS) + list(PEERS)
     asked = parse_periods(args.siamese_period)  # a bad value fails now, not after the runs
+    args.tracker_overrides = tracker_overrides(getattr(args, "overrides", []))  # so does a bad --set
     if args.methods:
         keys = [k.strip().lower() for k in args.methods.split(",") if k.strip()]
         methods = [m for m in methods if any(k in m.lower() for k in keys)]
@@ -780,6 +830,7 @@ def run_all(args: argparse.Namespace, methods: list[str], periods: list[int]) ->
                     states,
                     args.depth_segment,
                     not args.raw_boxes,
+                    args.tracker_overrides,
                 )
                 if period is not None
                 else run_peer(seq, m, models_dir)
@@ -791,6 +842,10 @@ def run_all(args: argparse.Namespace, methods: list[str], periods: list[int]) ->
                    "latency_ms_median": float(np.median(ms)) if ms else float("nan")}  # fmt: skip
             if period is not None:
                 run["siamese_period"] = period
+                if args.tracker_overrides:
+                    run["config"] = {
+                        k: list(v) if isinstance(v, tuple) else v for k, v in args.tracker_overrides.items()
+                    }
             if seq.obj:
                 run["object"] = seq.obj
             if states:

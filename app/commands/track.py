@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import logging
 from collections.abc import Iterator
@@ -99,6 +100,15 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
     p.add_argument("--role", action="append", default=[], metavar="ROLE=TOPIC", help="override a stream role")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        dest="overrides",
+        metavar="NAME=VALUE",
+        help="any other TrackerConfig field (repeatable; e.g. reanchor_iou=0.3, flow_std=0.04,0.12, "
+        "box_in_image=off), applied after the options above",
+    )
     p.set_defaults(func=run)
 
 
@@ -162,11 +172,13 @@ def track_source(
 
 
 def run(args: argparse.Namespace) -> int:
+    from app.commands._overrides import apply_overrides, parse_overrides
     from app.commands.info import parse_roles
     from pipelines.common.errors import HandoverStudioError
     from pipelines.fast_tracking.runner import SOURCES, FastTracker, TrackerConfig
     from pipelines.metrics import tracking_metrics
 
+    overrides = parse_overrides(TrackerConfig, getattr(args, "overrides", []))  # a wrong one fails first
     rec_path = Path(args.recording)
     if not rec_path.exists():
         raise HandoverStudioError(f"{rec_path}: no such recording")
@@ -202,6 +214,7 @@ def run(args: argparse.Namespace) -> int:
             detector=None if args.detector in none else args.detector,
             keypoints=None if args.keypoints in none else args.keypoints,
         )
+        cfg = apply_overrides(cfg, overrides)
         tracker = FastTracker(cfg, models_dir=Path(args.models_dir) if args.models_dir else None)
         boxes: list[np.ndarray | None] = []
         fused_ms: list[float] = []
@@ -251,6 +264,7 @@ def run(args: argparse.Namespace) -> int:
             "recording": str(rec_path),
             "frames": len(boxes),
             "latency_ms_median": float(np.nanmedian(fused_ms)) if fused_ms else float("nan"),
+            "config": dataclasses.asdict(cfg),  # every setting the run used, --set's included
         }
         if gt is not None:
             n = len(boxes)
