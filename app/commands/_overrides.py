@@ -8,6 +8,7 @@ not parse; the config's own checks (``__post_init__``) then run when it is built
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import types
 import typing
@@ -53,6 +54,13 @@ def _parse(name: str, text: str, typ: Any) -> Any:
         except ValueError:
             raise HandoverStudioError(f"--set {name}={text}: not comma-separated numbers") from None
     raise HandoverStudioError(f"--set {name}: its type {typ} cannot be set from the command line")
+
+
+def add_set_option(p: argparse.ArgumentParser, help_text: str) -> None:
+    """The repeatable ``--set NAME=VALUE`` option (into ``args.overrides``)."""
+    p.add_argument(
+        "--set", action="append", default=[], dest="overrides", metavar="NAME=VALUE", help=help_text
+    )
 
 
 def parse_overrides(

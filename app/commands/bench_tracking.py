@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from app.cache_dir import mark_cache_dir
+from app.commands._overrides import add_set_option
 from app.commands.track import DEPTH_SEGMENT_CHOICES
 from pipelines.common.errors import HandoverStudioError
 from pipelines.metrics import MIN_RUNS_TO_RESOLVE
@@ -214,13 +215,9 @@ def register(sub: Any) -> None:
         "the image included), as the runs saved before dc8e7f3; default: each box's part inside the image",
     )
     p.add_argument("--methods", default="", help="only these methods (comma-separated substrings)")
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        dest="overrides",
-        metavar="NAME=VALUE",
-        help="a field of our TrackerConfig for every one of ours' runs (repeatable; e.g. thor_iou_threshold=0.85, "
+    add_set_option(
+        p,
+        "a field of our TrackerConfig for every one of ours' runs (repeatable; e.g. thor_iou_threshold=0.85, "
         "siamese_std=0.04,0.1); saved with each run, and --baseline says when the two ran with different ones",
     )
     p.add_argument("--max-frames", type=int, default=None, help="use the first N frames of each recording")

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from app.commands._overrides import add_set_option
 from app.recording.sources import VIDEO_SUFFIXES, VideoSource, open_source  # noqa: F401 (re-exported)
 
 log = logging.getLogger(__name__)
@@ -100,13 +101,9 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
     p.add_argument("--role", action="append", default=[], metavar="ROLE=TOPIC", help="override a stream role")
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        dest="overrides",
-        metavar="NAME=VALUE",
-        help="any other TrackerConfig field (repeatable; e.g. reanchor_iou=0.3, flow_std=0.04,0.12, "
+    add_set_option(
+        p,
+        "any other TrackerConfig field (repeatable; e.g. reanchor_iou=0.3, flow_std=0.04,0.12, "
         "box_in_image=off), applied after the options above",
     )
     p.set_defaults(func=run)
