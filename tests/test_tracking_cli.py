@@ -237,6 +237,7 @@ def test_bench_tracking_sets_any_tracker_field_and_says_so_against_a_baseline(
         ("stm_size=two", "--set stm_size=two: not an int"),
         ("ablation=simple", "--set ablation: set by this command; use --methods"),
         ("matcher_options=1", "cannot be set from the command line"),
+        ("flow_motion=affine", "unknown flow_motion 'affine'; valid: similarity, homography, median"),
     ]:
         assert main([*common, "--set", bad]) == 2
         assert says in capsys.readouterr().err

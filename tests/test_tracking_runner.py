@@ -367,5 +367,11 @@ def test_flow_measures_only_motion_on_the_real_textureless_cup(shared_dir: Path,
 def test_unknown_ablation_or_flow_measure_is_refused_by_name() -> None:
     with pytest.raises(HandoverStudioError, match="unknown ablation 'fancy'; valid: full, siamese"):
         FastTracker(_cfg(ablation="fancy"))
-    with pytest.raises(HandoverStudioError, match="unknown flow measure 'both'; valid: auto, box, motion"):
+    with pytest.raises(HandoverStudioError, match="unknown flow_measure 'both'; valid: auto, box, motion"):
         FastTracker(_cfg(flow_measure="both"))
+    with pytest.raises(HandoverStudioError, match="unknown flow_motion 'affine'; valid: similarity"):
+        _cfg(
+            flow_motion="affine"
+        ).check()  # the choice checks need no tracker (a command line runs them first)
+    with pytest.raises(HandoverStudioError, match="unknown siamese_mode 'async'"):
+        FastTracker(_cfg(siamese_mode="async"))

@@ -93,7 +93,7 @@ def tracker_overrides(items: list[str]) -> dict[str, Any]:
     from pipelines.fast_tracking.runner import TrackerConfig
 
     out = parse_overrides(TrackerConfig, items, reserved=BENCH_SETS_ITSELF)
-    apply_overrides(TrackerConfig(), out)
+    apply_overrides(TrackerConfig(), out).check()
     return out
 
 

@@ -176,6 +176,7 @@ def run(args: argparse.Namespace) -> int:
     from pipelines.metrics import tracking_metrics
 
     overrides = parse_overrides(TrackerConfig, getattr(args, "overrides", []))  # a wrong one fails first
+    apply_overrides(TrackerConfig(), overrides).check()
     rec_path = Path(args.recording)
     if not rec_path.exists():
         raise HandoverStudioError(f"{rec_path}: no such recording")

@@ -34,7 +34,7 @@ from pipelines.fast_tracking.depth_segmentation import (
     iou_pair,
     metric_size,
 )
-from pipelines.fast_tracking.flow import FlowTracker
+from pipelines.fast_tracking.flow import MOTIONS, FlowTracker
 from pipelines.fast_tracking.grasp import Cuboid, CuboidParticleFilter, Grasp, fit_cuboid, grasp_from_cuboid
 from pipelines.fast_tracking.initialisation import Initialiser, InitResult
 from pipelines.fast_tracking.kalman import (
@@ -49,7 +49,7 @@ from pipelines.fast_tracking.kalman import (
     size_measurement,
     xywh_to_cxcywh,
 )
-from pipelines.fast_tracking.siamese import MATCHERS, SiameseResult, SiameseWorker, ThorMemory
+from pipelines.fast_tracking.siamese import MATCHERS, WORKER_MODES, SiameseResult, SiameseWorker, ThorMemory
 from pipelines.metrics import boxes_in_image
 
 ABLATIONS: tuple[str, ...] = (
@@ -228,6 +228,22 @@ class TrackerConfig:
         """(compensate delay, adapt noise) for the ablation."""
         return {"simple": (False, False), "compensated": (True, False)}.get(self.ablation, (True, True))
 
+    def check(self) -> None:
+        """Raise :class:`HandoverStudioError` naming the field when a named choice is not one of its own
+        (the tracker checks on construction; a command line checks before it loads anything)."""
+        choices = {
+            "ablation": ABLATIONS,
+            "flow_measure": FLOW_MEASURES,
+            "depth_segment": DEPTH_SEGMENTS,
+            "depth_size_distance": SIZE_DISTANCES,
+            "flow_motion": tuple(MOTIONS),
+            "siamese_mode": tuple(WORKER_MODES),
+        }
+        for name, valid in choices.items():
+            value = getattr(self, name)
+            if value not in valid:
+                raise HandoverStudioError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
+
 
 @dataclass(frozen=True)
 class TrackResult:
@@ -313,20 +329,7 @@ class FastTracker:
     """The fused tracker. ``reset(box)`` (or None: detector / skeleton), then ``step(frame)`` per frame."""
 
     def __init__(self, config: TrackerConfig = TrackerConfig(), *, models_dir: Path | None = None) -> None:
-        if config.ablation not in ABLATIONS:
-            raise HandoverStudioError(f"unknown ablation {config.ablation!r}; valid: {', '.join(ABLATIONS)}")
-        if config.flow_measure not in FLOW_MEASURES:
-            raise HandoverStudioError(
-                f"unknown flow measure {config.flow_measure!r}; valid: {', '.join(FLOW_MEASURES)}"
-            )
-        if config.depth_segment not in DEPTH_SEGMENTS:
-            raise HandoverStudioError(
-                f"unknown depth segment choice {config.depth_segment!r}; valid: {', '.join(DEPTH_SEGMENTS)}"
-            )
-        if config.depth_size_distance not in SIZE_DISTANCES:
-            raise HandoverStudioError(
-                f"unknown depth size distance {config.depth_size_distance!r}; valid: {', '.join(SIZE_DISTANCES)}"
-            )
+        config.check()
         self.config = config
         self.models_dir = models_dir
         self._lock = threading.Lock()
