@@ -73,6 +73,20 @@ def test_cli_errors_name_the_problem(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert "subset of angles,mask,descriptor" in capsys.readouterr().err
 
 
+def test_pose_sets_any_pipeline_field(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--set NAME=VALUE`` reaches the pipeline: 9 required keypoints of 8 filters every frame."""
+    rec = tmp_path / "p.mcap"
+    write_recording(rec, 2, "1", 0)
+    base = ["pose", str(rec), "--keypoints", "topic"]
+    assert main([*base, "--out", str(tmp_path / "a")]) == 0
+    assert main([*base, "--out", str(tmp_path / "b"), "--set", "min_found=9"]) == 0
+    filtered = [json.loads((tmp_path / d / "metrics.json").read_text())["filtered_frames"] for d in "ab"]
+    assert filtered == [0, 2]
+    capsys.readouterr()
+    assert main([*base, "--out", str(tmp_path / "c"), "--set", "min_fond=9"]) == 2
+    assert "--set min_fond: PoseConfig has no such field (did you mean min_" in capsys.readouterr().err
+
+
 def test_pose_on_the_real_clip_as_a_video_file(
     shared_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

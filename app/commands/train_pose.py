@@ -7,6 +7,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from app.commands._overrides import add_set_option, parse_overrides
+
 
 def add_pipeline_args(p: argparse.ArgumentParser, *, default_keypoints: str = "mediapipe") -> None:
     """Options that choose the pipeline's backends (shared by pose, train-pose, bench-pose)."""
@@ -26,6 +28,11 @@ def add_pipeline_args(p: argparse.ArgumentParser, *, default_keypoints: str = "m
     p.add_argument(
         "--tolerance", type=float, default=None, help="eq. (3) tolerance, fraction of the image width"
     )
+    add_set_option(
+        p,
+        "any other PoseConfig field (repeatable; e.g. min_confidence=0.5, chest_side=left, refine=off), "
+        "applied after the options above",
+    )
 
 
 def pipeline_config(args: argparse.Namespace, **overrides: Any) -> Any:
@@ -37,6 +44,7 @@ def pipeline_config(args: argparse.Namespace, **overrides: Any) -> Any:
     )  # fmt: skip
     if args.tolerance is not None:
         kw["tolerance"] = args.tolerance
+    kw.update(parse_overrides(PoseConfig, getattr(args, "overrides", [])))
     kw.update(overrides)
     return PoseConfig(**kw)
 
