@@ -85,6 +85,8 @@ def test_pose_sets_any_pipeline_field(tmp_path: Path, capsys: pytest.CaptureFixt
     capsys.readouterr()
     assert main([*base, "--out", str(tmp_path / "c"), "--set", "min_fond=9"]) == 2
     assert "--set min_fond: PoseConfig has no such field (did you mean min_" in capsys.readouterr().err
+    assert main([*base, "--out", str(tmp_path / "c"), "--set", "chest_side=middle"]) == 2
+    assert "unknown chest_side 'middle'; valid: left, right, mean" in capsys.readouterr().err
 
 
 def test_pose_on_the_real_clip_as_a_video_file(

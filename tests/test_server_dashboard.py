@@ -171,12 +171,12 @@ def test_library_leaves_out_cache_folders_but_opens_their_recordings(tmp_path: P
     lib = RecordingLibrary(root, frame_cache_bytes=1 << 20, recording_cache_bytes=1 << 20)
     every = ["a.mcap", "bench_tracking/gen_0.mcap", "bench_tracking/gen_1.mcap"]
     assert [e.name for e in lib.list()] == every
-    assert lib.cache_folders() == []
+    assert lib.scan()[1] == []
     mark_cache_dir(cache, "a test")
     assert is_cache_dir(cache)
     assert (cache / CACHEDIR_TAG).read_text().startswith("Signature: 8a477f597d28d172")
     assert [e.name for e in lib.list()] == ["a.mcap"]
-    assert lib.cache_folders() == [("bench_tracking", 2)]
+    assert lib.scan() == (lib.list(), [("bench_tracking", 2)])
     assert lib.resolve("bench_tracking/gen_1.mcap") == (cache / "gen_1.mcap").resolve()
     # a tag without the specification's signature marks nothing
     (cache / CACHEDIR_TAG).write_text("not a tag\n")

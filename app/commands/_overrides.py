@@ -3,7 +3,8 @@
 The value is read by the field's declared type: ``bool`` (``true/false``, ``on/off``, ``1/0``),
 ``int``, ``float``, ``str``, ``X | None`` (``none``), and tuples of numbers written ``a,b``. Anything
 else (a tuple of pairs, a nested config) is refused by name, as are unknown fields and values that do
-not parse; the config's own checks (``__post_init__``) then run when it is built.
+not parse. Checks of a value's meaning (a named choice) are the config's own: the commands run
+``TrackerConfig.check()``, and ``PoseConfig``'s backends refuse unknown names when they are built.
 """
 
 from __future__ import annotations

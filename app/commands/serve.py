@@ -66,8 +66,8 @@ def run(args: argparse.Namespace) -> int:
         result_cache_bytes=int(args.result_cache_mb) << 20,
     )
     dash = Dashboard(config).start()
-    n = len(dash.app.library.list())
-    cached = sum(c for _, c in dash.app.library.cache_folders())
+    entries, caches = dash.app.library.scan()
+    n, cached = len(entries), sum(c for _, c in caches)
     more = f"; {cached} more in cache folders, not listed, open by path" if cached else ""
     print(
         f"Handover Studio dashboard: {dash.url}  ({n} recording{'s' if n != 1 else ''} in {folder}{more})",

@@ -46,7 +46,9 @@ def pipeline_config(args: argparse.Namespace, **overrides: Any) -> Any:
         kw["tolerance"] = args.tolerance
     kw.update(parse_overrides(PoseConfig, getattr(args, "overrides", [])))
     kw.update(overrides)
-    return PoseConfig(**kw)
+    config = PoseConfig(**kw)
+    config.check()  # a wrong --set fails before anything loads
+    return config
 
 
 def add_train_args(p: argparse.ArgumentParser) -> None:

@@ -488,13 +488,11 @@ class RecordingLibrary:
     def list(self) -> builtins.list[RecordingEntry]:
         """Recordings under the folder (recursively), in name order, leaving out cache folders (those
         holding a ``CACHEDIR.TAG``, as the bench's generated recordings do): they open by path."""
-        return self._scan()[0]
+        return self.scan()[0]
 
-    def cache_folders(self) -> builtins.list[tuple[str, int]]:
-        """The cache folders :meth:`list` leaves out: ``(path relative to the folder, recordings)``."""
-        return self._scan()[1]
-
-    def _scan(self) -> tuple[builtins.list[RecordingEntry], builtins.list[tuple[str, int]]]:
+    def scan(self) -> tuple[builtins.list[RecordingEntry], builtins.list[tuple[str, int]]]:
+        """One walk of the folder: :meth:`list`'s recordings, and the cache folders it leaves out as
+        ``(path relative to the folder, recordings in it)``."""
         if not self.root.is_dir():
             return [], []
         out: list[RecordingEntry] = []

@@ -155,6 +155,7 @@ PIPELINES: dict[str, PipelineSpec] = {
         choice_sources={
             "keypoints": "pipelines.common.keypoints:KEYPOINT_BACKENDS",
             "segmenter": "pipelines.common.segmenters:SEGMENTERS",
+            "chest_side": "pipelines.occlusion_pose.runner:CHEST_SIDES",
         },
         stateful=False,  # each frame on its own: a +10 step must not run the 9 frames in between first
         description="Keypoints, arm correction, upper-body polygon, object mask, 14-joint robot pose.",

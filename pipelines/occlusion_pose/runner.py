@@ -61,6 +61,10 @@ REQUIRED_KEYPOINTS: tuple[str, ...] = (
 )
 
 
+CHEST_SIDES: tuple[str, ...] = ("left", "right", "mean")
+"""eq. (11)'s shoulder / elbow pairings for the lower-chest point (``lower_chest_point``)."""
+
+
 @dataclass(frozen=True)
 class PoseConfig:
     """Settings of the pose pipeline (field comments are the CLI help)."""
@@ -92,6 +96,14 @@ class PoseConfig:
     @property
     def descriptor_dim(self) -> int:
         return 4 * self.fd_coefficients + len(POSE_VECTOR_KEYPOINTS)
+
+    def check(self) -> None:
+        """Raise :class:`HandoverStudioError` naming the field when ``chest_side`` is not one of eq. (11)'s
+        pairings (the backends' names are checked by their registries when they are built)."""
+        if self.chest_side not in CHEST_SIDES:
+            raise HandoverStudioError(
+                f"unknown chest_side {self.chest_side!r}; valid: {', '.join(CHEST_SIDES)}"
+            )
 
 
 @dataclass(frozen=True)
@@ -192,6 +204,7 @@ class PosePipeline:
         keypoint_backend: KeypointBackend | None = None,
         segmenter: Segmenter | None = None,
     ) -> None:
+        config.check()
         self.config = config
         if keypoint_backend is None:
             kw: dict[str, Any] = {}

@@ -141,9 +141,9 @@ def _refresh_roles(cs: ClientState) -> None:
             dd.hint = f"detected: {detected}" if detected else "not detected"
 
 
-def picker_hint(app: AppState) -> str:
+def picker_hint(app: AppState, caches: list[tuple[str, int]]) -> str:
     """The folder, and the cache folders the list leaves out (their recordings open by path)."""
-    hidden = [f"{name}/ ({n} recordings)" for name, n in app.library.cache_folders()]
+    hidden = [f"{name}/ ({n} recordings)" for name, n in caches]
     if not hidden:
         return str(app.library.root)
     return f"{app.library.root}; not listed, caches (open by path): {', '.join(hidden)}"
@@ -151,14 +151,14 @@ def picker_hint(app: AppState) -> str:
 
 def build_recordings_panel(client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
     gui = client.gui
-    entries = app.library.list()
+    entries, caches = app.library.scan()
     labels = [entry_summary(app, e) for e in entries]
     label_of = {str(e.path.resolve()): lab for e, lab in zip(entries, labels, strict=True)}
     name_of = {lab: e.name for e, lab in zip(entries, labels, strict=True)}
     cs.extras["label_of"] = label_of
     cs.extras["name_of"] = name_of
     options = tuple(labels) or (NONE_PICKED,)
-    picker = gui.add_dropdown("Recording", options, initial_value=options[0], hint=picker_hint(app))
+    picker = gui.add_dropdown("Recording", options, initial_value=options[0], hint=picker_hint(app, caches))
     cs.handles["picker"] = picker
 
     @picker.on_update
@@ -182,13 +182,13 @@ def build_recordings_panel(client: viser.ClientHandle, app: AppState, cs: Client
 
     @refresh.on_click
     def _(event: viser.GuiEvent) -> None:
-        ents = app.library.list()
+        ents, caches_now = app.library.scan()
         labs = [entry_summary(app, e) for e in ents]
         cs.extras["label_of"] = {str(e.path.resolve()): lab for e, lab in zip(ents, labs, strict=True)}
         cs.extras["name_of"] = {lab: e.name for e, lab in zip(ents, labs, strict=True)}
         with cs.gui_writes():
             picker.options = tuple(labs) or (NONE_PICKED,)
-            picker.hint = picker_hint(app)
+            picker.hint = picker_hint(app, caches_now)
             if cs.recording is not None:
                 lab = cs.extras["label_of"].get(str(cs.recording.path))
                 if lab is not None:
