@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -296,6 +297,39 @@ def test_tabs_have_their_own_position(served) -> None:
     b.click("Transport", "+1")
     b.wait_for(lambda: _frame_of(b) == 1)
     assert _frame_of(a) == 20
+
+
+def test_a_recording_opened_by_path_from_a_cache_folder_is_what_the_picker_shows(served) -> None:
+    dash, connect, root = served
+    cache = root / "bench_tracking"
+    write_recording(cache / "gen_0.mcap", frames=7, width=64, height=48, with_depth=False)
+    mark_cache_dir(cache, "a test")
+    c = connect()
+    uuid = c.find("Recording", "GuiDropdownMessage")
+
+    def picker() -> tuple[Any, tuple[str, ...]]:
+        with c._lock:
+            g = c.gui[uuid]
+            return g.get("value"), tuple(g.get("options", ()))
+
+    assert picker()[0].startswith("sample.mcap") and len(picker()[1]) == 1  # the cache is not listed
+    c.set_value("Open path", "bench_tracking/gen_0.mcap")
+    time.sleep(0.05)
+    c.click("Open")
+    c.wait_for(lambda: "gen_0.mcap" in str(picker()[0]), what="the picker to name the opened recording")
+    value, options = picker()
+    assert value == "bench_tracking/gen_0.mcap — 0.2 s · 7 frames · 5 streams (opened by path)", value
+    assert options[0].startswith("sample.mcap") and options[1] == value
+    assert any(m.startswith("**gen_0.mcap**") for m in c.markdowns())
+    # picking the listed one again opens it, and the opened-by-path entry stays pickable
+    c.set_value("Recording", options[0], "GuiDropdownMessage")
+    c.wait_for(lambda: any(m.startswith("**sample.mcap**") for m in c.markdowns()), what="sample reopened")
+    c.set_value("Recording", value, "GuiDropdownMessage")
+    c.wait_for(lambda: any(m.startswith("**gen_0.mcap**") for m in c.markdowns()), what="gen_0 reopened")
+    # a rescan keeps it
+    c.click("Rescan folder")
+    time.sleep(0.3)
+    assert picker() == (value, options)
 
 
 def test_bad_input_is_a_notification_and_other_tabs_keep_working(served, tmp_path: Path) -> None:

@@ -115,14 +115,33 @@ def open_recording(
     md = cs.handles.get("streams")
     if md is not None:
         md.content = streams_markdown(cs)
-    picker = cs.handles.get("picker")
-    if picker is not None:
-        label = cs.extras.get("label_of", {}).get(str(shared.path))
-        if label is not None and label in picker.options:
-            with cs.gui_writes():
-                picker.value = label  # type: ignore[misc]
+    show_in_picker(app, cs)
     cs.request_render()
     return True
+
+
+def show_in_picker(app: AppState, cs: ClientState) -> None:
+    """The picker shows the tab's open recording. One the list leaves out (opened by path from a cache
+    folder) joins its options, marked as opened by path, so the picker never names another recording."""
+    picker = cs.handles.get("picker")
+    if picker is None or cs.recording is None:
+        return
+    path = cs.recording.path.resolve()
+    label_of: dict[str, str] = cs.extras.setdefault("label_of", {})
+    label = label_of.get(str(path))
+    if label is None:
+        try:
+            name = str(path.relative_to(app.library.root))
+        except ValueError:
+            name = str(path)
+        st = path.stat()
+        label = f"{entry_summary(app, RecordingEntry(name, path, st.st_size, st.st_mtime))} (opened by path)"
+        label_of[str(path)] = label
+        cs.extras.setdefault("name_of", {})[label] = name
+    with cs.gui_writes():
+        if label not in picker.options:
+            picker.options = (*(o for o in picker.options if o != NONE_PICKED), label)
+        picker.value = label  # type: ignore[misc]
 
 
 def _refresh_roles(cs: ClientState) -> None:
@@ -189,10 +208,7 @@ def build_recordings_panel(client: viser.ClientHandle, app: AppState, cs: Client
         with cs.gui_writes():
             picker.options = tuple(labs) or (NONE_PICKED,)
             picker.hint = picker_hint(app, caches_now)
-            if cs.recording is not None:
-                lab = cs.extras["label_of"].get(str(cs.recording.path))
-                if lab is not None:
-                    picker.value = lab  # type: ignore[misc]
+        show_in_picker(app, cs)
 
     cs.handles["streams"] = gui.add_markdown(streams_markdown(cs))
     with gui.add_folder("Stream roles", expand_by_default=False):
