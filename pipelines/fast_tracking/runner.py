@@ -151,6 +151,9 @@ class TrackerConfig:
     mean, ``FlowResult.interior``) lie in the inner half of the box."""
     flow_shift_std: float = 0.01
     """``motion``: standard deviation of the flow's per-frame box displacement, a fraction of the side."""
+    flow_sharp_var: float = 100.0
+    """Eq. 7's blur term for the flow: its R grows by ``1 + flow_sharp_var / v``, ``v`` the variance of
+    the Laplacian of the predicted box's patch (low on a blurred or textureless patch); 0 = off."""
     depth_std: tuple[float, float] = (0.05, 0.06)
     depth_area_power: float = 4.0
     """Depth's R* grows with ``max(r, 1/r) ** depth_area_power``, r the segment's area over the predicted
@@ -586,7 +589,9 @@ class FastTracker:
                 if adapt:
                     x0, y0 = max(int(prior[0]), 0), max(int(prior[1]), 0)
                     patch = gray[y0 : y0 + max(int(prior[3]), 4), x0 : x0 + max(int(prior[2]), 4)]
-                    noise = flow_noise_scale(laplacian_variance(patch) if patch.size >= 16 else 0.0)
+                    noise = flow_noise_scale(
+                        laplacian_variance(patch) if patch.size >= 16 else 0.0, sharp_var=cfg.flow_sharp_var
+                    )
                 R = box_R(fr.box_xywh, *cfg.flow_std) * noise
                 self._flow_interior = 0.8 * self._flow_interior + 0.2 * fr.interior
                 measure = cfg.flow_measure
