@@ -78,17 +78,23 @@ def select_features(
 
 
 def track_features(
-    prev_gray: np.ndarray, gray: np.ndarray, pts: np.ndarray, *, max_fb_error_px: float = 1.0
+    prev_gray: np.ndarray,
+    gray: np.ndarray,
+    pts: np.ndarray,
+    *,
+    max_fb_error_px: float = 1.0,
+    win: tuple[int, int] = LK_WIN,
+    levels: int = LK_LEVELS,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """LK forward and backward: new positions ``(K, 2)``, ``good`` mask ``(K,)``, forward-backward error."""
     if len(pts) == 0:
         return pts, np.zeros(0, bool), np.zeros(0)
     p0 = pts.reshape(-1, 1, 2).astype(np.float32)
     p1, st1, _ = cv2.calcOpticalFlowPyrLK(  # type: ignore[call-overload]
-        prev_gray, gray, p0, None, winSize=LK_WIN, maxLevel=LK_LEVELS, criteria=LK_CRITERIA
+        prev_gray, gray, p0, None, winSize=win, maxLevel=levels, criteria=LK_CRITERIA
     )
     p0b, st2, _ = cv2.calcOpticalFlowPyrLK(  # type: ignore[call-overload]
-        gray, prev_gray, p1, None, winSize=LK_WIN, maxLevel=LK_LEVELS, criteria=LK_CRITERIA
+        gray, prev_gray, p1, None, winSize=win, maxLevel=levels, criteria=LK_CRITERIA
     )
     fb = np.linalg.norm((p0b - p0).reshape(-1, 2), axis=1)
     good = (st1.reshape(-1) == 1) & (st2.reshape(-1) == 1) & (fb < max_fb_error_px)
@@ -220,6 +226,9 @@ class FlowTracker:
         min_good: int = 8,
         max_fb_error_px: float = 1.0,
         motion: str = "similarity",
+        window: int = LK_WIN[0],
+        levels: int = LK_LEVELS,
+        window_frac: float = 0.0,
     ) -> None:
         if motion not in MOTIONS:
             raise ValueError(f"unknown flow motion model {motion!r}; choose from {sorted(MOTIONS)}")
@@ -227,6 +236,9 @@ class FlowTracker:
         self.n_features = n_features
         self.min_good = min_good
         self.max_fb_error_px = max_fb_error_px
+        self.window = window
+        self.levels = levels
+        self.window_frac = window_frac
         self._prev: np.ndarray | None = None
         self._pts = np.zeros((0, 2), np.float32)
         self.box_xywh: np.ndarray | None = None
@@ -285,6 +297,8 @@ class FlowTracker:
                 gray[y0:y1, x0:x1],
                 self._pts - off,
                 max_fb_error_px=self.max_fb_error_px,
+                win=self.window_px(),
+                levels=self.levels,
             )
             new = new + off
         box: np.ndarray | None = None
@@ -327,6 +341,14 @@ class FlowTracker:
         self._pts = kept
         self._prev = gray
         return FlowResult(box, new[good], int(good.sum()), reason, interior_fraction(new[good], box))
+
+    def window_px(self) -> tuple[int, int]:
+        """LK's window: ``window`` px, or with ``window_frac`` that fraction of the box's shorter side
+        when it is smaller (odd, at least 5 px), so that a small object's window is not mostly background."""
+        n = self.window
+        if self.window_frac > 0 and self.box_xywh is not None:
+            n = min(n, max(5, int(self.window_frac * min(self.box_xywh[2], self.box_xywh[3]))) | 1)
+        return n, n
 
     def resync(self, box_xywh: np.ndarray) -> None:
         """Move the flow's own box to the filter estimate (it drifts between Siamese corrections)."""

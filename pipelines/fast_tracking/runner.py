@@ -151,6 +151,13 @@ class TrackerConfig:
     mean, ``FlowResult.interior``) lie in the inner half of the box."""
     flow_shift_std: float = 0.01
     """``motion``: standard deviation of the flow's per-frame box displacement, a fraction of the side."""
+    flow_window: int = 15
+    """Lucas-Kanade's window (px, odd)."""
+    flow_levels: int = 3
+    """Lucas-Kanade's pyramid levels above the image."""
+    flow_window_frac: float = 0.0
+    """> 0: the window shrinks to this fraction of the box's shorter side when that is smaller than
+    ``flow_window`` (at least 5 px); 0 = the fixed window."""
     flow_sharp_var: float = 100.0
     """Eq. 7's blur term for the flow: its R grows by ``1 + flow_sharp_var / v``, ``v`` the variance of
     the Laplacian of the predicted box's patch (low on a blurred or textureless patch); 0 = off."""
@@ -358,6 +365,9 @@ class FastTracker:
         self.flow = FlowTracker(
             n_features=self.config.flow_features,
             motion=self.config.flow_motion,
+            window=self.config.flow_window,
+            levels=self.config.flow_levels,
+            window_frac=self.config.flow_window_frac,
         )
         self.depth = DepthSegmenter(
             skip_roi_spanning=self.config.depth_skip_roi_spanning,
