@@ -9,13 +9,14 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import cv2
 import msgspec
 import numpy as np
 import viser
 import websockets
+from websockets.typing import Subprotocol
 
 from app import constants as C
 from app.server.browser import decode_window
@@ -111,7 +112,7 @@ class ViserTestClient:
     async def _connect(self) -> None:
         self._ws = await websockets.connect(
             f"ws://127.0.0.1:{self.port}",
-            subprotocols=[f"viser-v{viser.__version__}"],
+            subprotocols=[Subprotocol(f"viser-v{viser.__version__}")],
             max_size=None,
             max_queue=1,  # like a browser that does not read ahead: back-pressure reaches the server
         )
@@ -154,7 +155,7 @@ class ViserTestClient:
         elif t == "GuiUpdateMessage" and m.get("uuid") in self.gui:
             self.gui[m["uuid"]].update(m.get("updates", {}))
         elif t == "GuiRemoveMessage":
-            self.gui.pop(m.get("uuid"), None)
+            self.gui.pop(cast(str, m.get("uuid")), None)
         elif t == "RegisterCommandMessage":
             self.gui[m["uuid"]] = {"type": t, **m.get("props", {})}
 

@@ -90,7 +90,7 @@ def test_unproject_project_round_trip_on_grid_incl_border(name: str) -> None:
 def test_unproject_agrees_with_opencv_undistort(name: str) -> None:
     cam = cameras()[name]
     uv = pixel_grid(cam, 15)
-    ref = cv2.undistortPointsIter(
+    ref = cv2.undistortPointsIter(  # type: ignore[call-overload]
         uv[:, None], cam.K, cam.D, None, None, (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
     )[:, 0]
     ours = unproject(cam, uv, 1.0)[:, :2]
@@ -150,7 +150,7 @@ def test_defisheye_straightens_a_3d_line() -> None:
     assert inside.sum() > 100
     assert _fit_line_residual(uv_out[inside]) < 1e-6
     # The same through the image remap: draw the curved line, rectify, the bright pixels lie on a line.
-    img = np.zeros((480, 640), np.uint8)
+    img: np.ndarray = np.zeros((480, 640), np.uint8)
     dense = project(
         cam, np.stack([np.linspace(-1.6, 1.6, 20000), np.full(20000, 0.55), np.linspace(0.8, 1.2, 20000)], 1)
     )
@@ -184,7 +184,9 @@ def test_undistorter_maps_match_opencv() -> None:
 
     rad = cameras()["plumb_bob"]
     und_r = Undistorter(rad, balance=0.0)
-    mx, my = cv2.initUndistortRectifyMap(rad.K, rad.D, None, und_r.camera_out.K, (640, 480), cv2.CV_32FC1)
+    mx, my = cv2.initUndistortRectifyMap(  # type: ignore[call-overload]
+        rad.K, rad.D, None, und_r.camera_out.K, (640, 480), cv2.CV_32FC1
+    )
     assert np.abs(und_r.map_x - mx).max() < 0.01 and np.abs(und_r.map_y - my).max() < 0.01
 
 

@@ -246,9 +246,9 @@ def test_sensor_is_deterministic_and_depth_noise_grows_with_distance() -> None:
         errs.append(float(np.abs(depth[valid] - z).mean()))
     assert 0.0005 < errs[0] < errs[1] < 0.06
     # a depth edge makes holes
-    z = np.full((48, 64), 3.0, np.float32)
-    z[:, 32:] = 1.0
-    d = s.depth(z, 0)
+    edge = np.full((48, 64), 3.0, np.float32)
+    edge[:, 32:] = 1.0
+    d = s.depth(edge, 0)
     assert (d[:, 31:33] == 0).mean() > 0.35  # the two edge columns
     assert (d[:, 5:25] == 0).mean() < 0.05
     assert np.all(s.depth(np.full((4, 4), 0.1, np.float32), 0) == 0)  # below the minimum range

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -22,7 +23,7 @@ from app.generate.scenes.grid import (
     variations,
 )
 
-SMALL = {"width": 160, "height": 120}
+SMALL: dict[str, Any] = {"width": 160, "height": 120}
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
@@ -174,7 +175,7 @@ def test_approach_recording_opens_with_its_ground_truth(tmp_path: Path) -> None:
             assert [float(v) for v in lines[i].split(",")] == [float(v) for v in box["box_xywh"]]
             assert int(covers[i]) == box["cover"]
             obj = fr.extras["gt_object"]
-            assert len(obj["size_m"]) == 3 and obj["frame_id"] == fr.camera.frame_id
+            assert len(obj["size_m"]) == 3 and fr.camera is not None and obj["frame_id"] == fr.camera.frame_id
             assert fr.joints is not None and len(fr.joints.names) == 18
             assert fr.transforms
 
@@ -199,7 +200,7 @@ def test_grid_recording_has_joint_ground_truth(tmp_path: Path) -> None:
         gtj = fr.extras["gt_joints"]
         assert len(gtj.names) == 14
         assert np.allclose(np.degrees(gtj.position), [float(v) for v in rows[6].split(",")[1:]], atol=1e-3)
-        assert fr.camera.distortion_model == "equidistant"
+        assert fr.camera is not None and fr.camera.distortion_model == "equidistant"
         assert fr.extras["gt_object"]["pose"] == "one_side"
         kp = fr.keypoints
         assert kp is None or len(kp.names) in (0, 33)  # 0: a failed detection

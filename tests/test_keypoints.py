@@ -34,8 +34,10 @@ def test_coco17_mapping() -> None:
     conf = np.linspace(0.1, 0.9, 17)
     kp = coco17_to_blazepose(xy, conf)
     assert kp.names == BLAZEPOSE_33
-    np.testing.assert_allclose(kp.get("left_shoulder"), xy[5])
-    np.testing.assert_allclose(kp.get("right_wrist"), xy[10])
+    left_shoulder, right_wrist = kp.get("left_shoulder"), kp.get("right_wrist")
+    assert left_shoulder is not None and right_wrist is not None
+    np.testing.assert_allclose(left_shoulder, xy[5])
+    np.testing.assert_allclose(right_wrist, xy[10])
     assert kp.confidence[kp.index("right_hip")] == pytest.approx(conf[12])
     assert kp.get("left_pinky") is None  # not in COCO: NaN, confidence 0
     assert len(COCO_17) == 17

@@ -13,6 +13,7 @@ def test_linear_interpolation_between_keys() -> None:
     keys = [BoxKey(0, (0, 0, 10, 20)), BoxKey(10, (100, 50, 30, 40))]
     labels = resolve(keys, 12)
     assert labels[5] is not None and labels[5].box_xywh == (50.0, 25.0, 20.0, 30.0)
+    assert labels[0] is not None and labels[10] is not None
     assert labels[5].keyframe is False and labels[0].keyframe and labels[10].keyframe
     assert labels[3] is not None and labels[3].box_xywh == (30.0, 15.0, 16.0, 26.0)
     # after the last key the box is held (CVAT), before the first nothing is labelled

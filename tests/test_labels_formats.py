@@ -135,6 +135,7 @@ def test_mcap_sidecar_has_foxglove_annotations(tmp_path: Path) -> None:
         msgs = list(make_reader(f).iter_messages())
     assert len(msgs) == 40
     schema, channel, msg = msgs[6]
+    assert schema is not None
     assert schema.name == "foxglove.ImageAnnotations" and schema.encoding == "jsonschema"
     assert channel.message_encoding == "json" and msg.log_time == int(INFO.timeline_ns[6])  # type: ignore[index]
     payload = json.loads(msg.data)

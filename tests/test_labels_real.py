@@ -38,7 +38,7 @@ def test_each_box_holds_the_cup_and_little_else(shared_dir: Path, clip: str) -> 
         if not ok:
             break
         hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
-        red = ((hsv[..., 0] < 6) | (hsv[..., 0] > 174)) & (hsv[..., 1] > 150) & (hsv[..., 2] > 60)
+        red: np.ndarray = ((hsv[..., 0] < 6) | (hsv[..., 0] > 174)) & (hsv[..., 1] > 150) & (hsv[..., 2] > 60)
         # opened wide: the fingers' skin, lit red by the cup, goes; the cup's solid body stays
         red = cv2.morphologyEx(red.astype(np.uint8), cv2.MORPH_OPEN, np.ones((9, 9), np.uint8))
         _, lab, st, _ = cv2.connectedComponentsWithStats(red)

@@ -20,11 +20,11 @@ from pipelines.metrics import (
 def test_iou_hand_cases() -> None:
     a = np.array([0.0, 0.0, 10.0, 10.0])
     assert iou(a, a) == pytest.approx(1.0)
-    assert iou(a, [5.0, 0.0, 10.0, 10.0]) == pytest.approx(50 / 150)
-    assert iou(a, [0.0, 0.0, 5.0, 5.0]) == pytest.approx(25 / 100)
-    assert iou(a, [20.0, 20.0, 5.0, 5.0]) == 0.0
-    assert iou(a, [10.0, 0.0, 10.0, 10.0]) == 0.0  # touching edges
-    assert iou(a, [np.nan] * 4) == 0.0
+    assert iou(a, np.array([5.0, 0.0, 10.0, 10.0])) == pytest.approx(50 / 150)
+    assert iou(a, np.array([0.0, 0.0, 5.0, 5.0])) == pytest.approx(25 / 100)
+    assert iou(a, np.array([20.0, 20.0, 5.0, 5.0])) == 0.0
+    assert iou(a, np.array([10.0, 0.0, 10.0, 10.0])) == 0.0  # touching edges
+    assert iou(a, np.array([np.nan] * 4)) == 0.0
     # vectorised, broadcast against one box
     out = iou(np.array([[0, 0, 10, 10], [5, 5, 10, 10]], float), a)
     np.testing.assert_allclose(out, [1.0, 25 / 175])
@@ -32,12 +32,16 @@ def test_iou_hand_cases() -> None:
 
 def test_boxes_in_image_hand_cases() -> None:
     W, H = 100, 80
-    np.testing.assert_allclose(boxes_in_image([10.0, 10, 20, 30], W, H), [10, 10, 20, 30])  # inside: kept
-    np.testing.assert_allclose(boxes_in_image([-5.0, -10, 20, 30], W, H), [0, 0, 15, 20])  # off top-left
-    np.testing.assert_allclose(boxes_in_image([90.0, 70, 20, 30], W, H), [90, 70, 10, 10])  # off bottom-right
-    over_all = boxes_in_image([-10.0, -10, 120, 100], W, H)
+    # inside: kept
+    np.testing.assert_allclose(boxes_in_image(np.array([10.0, 10, 20, 30]), W, H), [10, 10, 20, 30])
+    # off top-left
+    np.testing.assert_allclose(boxes_in_image(np.array([-5.0, -10, 20, 30]), W, H), [0, 0, 15, 20])
+    # off bottom-right
+    np.testing.assert_allclose(boxes_in_image(np.array([90.0, 70, 20, 30]), W, H), [90, 70, 10, 10])
+    over_all = boxes_in_image(np.array([-10.0, -10, 120, 100]), W, H)
     np.testing.assert_allclose(over_all, [0, 0, 100, 80])
-    np.testing.assert_allclose(boxes_in_image([120.0, 10, 20, 30], W, H), [100, 10, 0, 30])  # wholly outside
+    # wholly outside
+    np.testing.assert_allclose(boxes_in_image(np.array([120.0, 10, 20, 30]), W, H), [100, 10, 0, 30])
     rows = boxes_in_image(np.array([[np.nan] * 4, [-5.0, 0, 10, 10]]), W, H)
     assert np.isnan(rows[0]).all()
     np.testing.assert_allclose(rows[1], [0, 0, 5, 10])
@@ -49,8 +53,8 @@ def test_boxes_in_image_hand_cases() -> None:
 
 
 def test_center_error() -> None:
-    assert center_error([0, 0, 10, 10], [3, 4, 10, 10]) == pytest.approx(5.0)
-    assert math.isinf(float(center_error([np.nan] * 4, [0, 0, 1, 1])))
+    assert center_error(np.array([0, 0, 10, 10]), np.array([3, 4, 10, 10])) == pytest.approx(5.0)
+    assert math.isinf(float(center_error(np.array([np.nan] * 4), np.array([0, 0, 1, 1]))))
 
 
 def test_tracking_metrics_hand_computed() -> None:
@@ -62,7 +66,7 @@ def test_tracking_metrics_hand_computed() -> None:
         [0, 30, 10, 10],  # IoU 0, ce 30, nce 3
         [50, 50, 10, 10],  # absent frame: skipped
     ]
-    m = tracking_metrics(pred, gt, absent=[0, 0, 0, 0, 1])
+    m = tracking_metrics(pred, gt, absent=np.array([0, 0, 0, 0, 1]))
     assert m["n_frames"] == 4 and m["n_lost"] == 1
     assert m["iou_mean"] == pytest.approx((1 + 1 / 3) / 4)
     assert m["ao"] == m["iou_mean"]

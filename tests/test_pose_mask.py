@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from pipelines.common.segmenters import SegmentSet
@@ -99,7 +101,7 @@ def test_over_segmented_person_dropped_by_colour() -> None:
     colors = person_colors(lab, pts)
     assert colors.shape == (2, 3)
     chest = np.array([160.0, 150.0])  # inside the hand: without colours the hand would win
-    kw = dict(chest_xy=chest, torso_mask=torso, limb_mask=limbs_mask(pts, (H, W)))
+    kw: dict[str, Any] = dict(chest_xy=chest, torso_mask=torso, limb_mask=limbs_mask(pts, (H, W)))
     plain = select_object_segment(segs, **kw)
     assert plain.index == 1  # nothing tells the hand from an object
     sel = select_object_segment(segs, **kw, image_lab=lab, person_lab=colors)

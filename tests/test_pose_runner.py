@@ -88,6 +88,7 @@ def test_pipeline_on_pinhole_scene(tmp_path: Path) -> None:
     pts = {k: np.array(v, float) for k, v in PTS.items()}
     for k, v in arm_angles(pts).items():
         assert r.angles_deg[k] == pytest.approx(v)
+    assert r.chest_point_xy is not None
     np.testing.assert_allclose(r.chest_point_xy, [320.0, 205.0])  # eq. (11), mean of the two pairings
     assert r.mask is not None and r.mask.shape == (H, W) and r.mask_box_xywh is not None
     assert iou_xywh(r.mask_box_xywh, OBJECT_XYXY) > 0.7  # the held box, not the shirt, face or floor

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -44,7 +46,7 @@ def _write(path: Path, *, chunk_size: int = 1 << 20, compression: str = "zstd") 
 
 
 @pytest.fixture()
-def rec(tmp_path: Path) -> Recording:
+def rec(tmp_path: Path) -> Iterator[Recording]:
     r = Recording.open(_write(tmp_path / "a.mcap", chunk_size=512))
     yield r
     r.close()
@@ -67,22 +69,24 @@ def test_at_before_first_message_gives_none_per_stream(rec: Recording) -> None:
     f = rec.at(T0 - 1)
     assert f.index == -1 and f.color is None and f.joints is None and f.camera is None
     f = rec.at(T0)  # exactly the first colour: colour yes, joints (first at +50 ms) not yet
-    assert f.index == 0 and int(f.color[0, 0, 0]) == 0
+    assert f.index == 0 and f.color is not None and int(f.color[0, 0, 0]) == 0
     assert f.joints is None and f.camera is None
 
 
 def test_at_exact_and_between(rec: Recording) -> None:
     f = rec.at(T0 + 3 * DT)  # exactly colour 3; joints 2 (at 2.5 DT); camera info (at 2.5 DT)
-    assert f.index == 3 and int(f.color[0, 0, 0]) == 30
+    assert f.index == 3 and f.color is not None and int(f.color[0, 0, 0]) == 30
     assert f.joints is not None and f.joints.position[0] == 2.0
     assert f.camera is not None and f.camera.width == 8
     f = rec.at(T0 + 3 * DT + DT // 2)  # exactly joints 3, between colours 3 and 4
-    assert f.index == 3 and int(f.color[0, 0, 0]) == 30 and f.joints.position[0] == 3.0
+    assert f.index == 3 and f.color is not None and int(f.color[0, 0, 0]) == 30
+    assert f.joints is not None and f.joints.position[0] == 3.0
     f = rec.at(T0 + 3 * DT + DT // 2 - 1)  # one ns before joints 3
-    assert f.joints.position[0] == 2.0
+    assert f.joints is not None and f.joints.position[0] == 2.0
     f = rec.at(T0 + 250_000_000 - 1)  # one ns before the only camera info
-    assert f.camera is None and f.joints.position[0] == 1.0
+    assert f.camera is None and f.joints is not None and f.joints.position[0] == 1.0
     f = rec.at(10**18)  # far after the end: the last of everything
+    assert f.joints is not None
     assert f.index == N - 1 and f.joints.position[0] == N - 1 and f.camera is not None
     assert f.t_ns == 10**18
 
@@ -92,8 +96,8 @@ def test_frame_i_uses_timeline(rec: Recording) -> None:
         f = rec.frame(i)
         k = i % N
         assert f.index == k and f.t_ns == T0 + k * DT
-        assert int(f.color[0, 0, 0]) == k * 10
-        assert (f.joints is None) if k == 0 else (f.joints.position[0] == k - 1)
+        assert f.color is not None and int(f.color[0, 0, 0]) == k * 10
+        assert (f.joints is None) if k == 0 else (f.joints is not None and f.joints.position[0] == k - 1)
     with pytest.raises(IndexError):
         rec.frame(N)
 
@@ -113,7 +117,8 @@ def test_equal_timestamps_keep_file_order(tmp_path: Path) -> None:
             w.write_joint_state(TOPIC_JOINTS, T0, JointState(("q",), np.array([float(k)])))
     with Recording.open(p) as r:
         assert [j.position[0] for _, j in r.messages(ROLE_JOINTS)] == [0.0, 1.0, 2.0]
-        assert r.at(T0).joints.position[0] == 2.0  # "latest at or before": the last one written
+        joints = r.at(T0).joints
+        assert joints is not None and joints.position[0] == 2.0  # "latest at or before": the last one written
 
 
 def test_role_overrides(tmp_path: Path) -> None:
@@ -127,7 +132,8 @@ def test_role_overrides(tmp_path: Path) -> None:
         assert r.roles[ROLE_COLOR] == "/cam_b/color/compressed"  # "color" in the name wins
     with Recording.open(p, roles={ROLE_COLOR: "/cam_a/image/compressed", ROLE_JOINTS: ""}) as r:
         assert r.roles == {ROLE_COLOR: "/cam_a/image/compressed"}
-        assert int(r.frame(0).color[0, 0, 0]) == 10 and r.frame(0).joints is None
+        color = r.frame(0).color
+        assert color is not None and int(color[0, 0, 0]) == 10 and r.frame(0).joints is None
     with pytest.raises(RecordingError, match="not in the recording"):
         Recording.open(p, roles={ROLE_COLOR: "/nope"})
     with pytest.raises(RecordingError, match="role 'camera_info' needs camera_info"):
@@ -212,11 +218,12 @@ def test_sparse_summaries(tmp_path: Path, variant: str) -> None:
     from mcap.writer import IndexType, Writer
 
     p = tmp_path / f"{variant}.mcap"
-    kwargs = {
+    variant_kwargs: dict[str, dict[str, Any]] = {
         "no_message_index": {"index_types": IndexType.CHUNK},
         "no_repeated_channels": {"repeat_channels": False},
         "no_repeated_schemas": {"repeat_schemas": False},
-    }[variant]
+    }
+    kwargs = variant_kwargs[variant]
     with open(p, "wb") as f:
         w = Writer(f, chunk_size=256, **kwargs)
         w.start()

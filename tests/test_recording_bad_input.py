@@ -11,7 +11,7 @@ import pytest
 from app.cli import main
 from app.constants import ROLE_COLOR, ROLE_DEPTH, TOPIC_COLOR, TOPIC_DEPTH, TOPIC_JOINTS
 from app.recording import Recording, RecordingError, RecordingWriter
-from pipelines.common.types import JointState
+from pipelines.common.types import Frame, JointState
 
 T0 = 1_000_000_000
 N = 30
@@ -26,6 +26,11 @@ def _good(path: Path, chunk_size: int = 2048) -> Path:
             w.write_compressed_image(TOPIC_COLOR, T0 + i * 1000, img, format="png")
             w.write_joint_state(TOPIC_JOINTS, T0 + i * 1000, JointState(("q",), np.array([float(i)])))
     return path
+
+
+def _color(frame: Frame) -> np.ndarray:
+    assert frame.color is not None
+    return frame.color
 
 
 def _header(t: int = 0) -> dict:
@@ -93,6 +98,7 @@ def test_truncated_file_opens_with_what_is_readable(tmp_path: Path, fraction: fl
             assert len(rec) < N
         for i in range(len(rec)):  # every frame that survived decodes, with its own content
             f = rec.frame(i)
+            assert f.color is not None
             assert int(f.color[0, 0, 0]) == i
             assert f.joints is not None
     # and `info` reports the problem instead of failing
@@ -121,7 +127,7 @@ def test_corrupt_chunk_spoils_only_its_messages(tmp_path: Path, monkeypatch: pyt
             rec.frame(bad)  # strict mode (tests): the error is raised ...
         assert e.value.topic in (TOPIC_COLOR, TOPIC_JOINTS) and str(p) in str(e.value)
         good = next(i for i in range(N) if i not in bad_frames and i - 1 not in bad_frames)
-        assert int(rec.frame(good).color[0, 0, 0]) == good  # ... and the other frames still read
+        assert int(_color(rec.frame(good))[0, 0, 0]) == good  # ... and the other frames still read
 
     monkeypatch.setenv("HANDOVER_STUDIO_STRICT", "0")
     with Recording.open(p) as rec:
@@ -142,7 +148,7 @@ def test_corrupt_summary_falls_back_to_scan(tmp_path: Path) -> None:
     with Recording.open(p) as rec:
         assert rec.indexed_by == "scan" and len(rec) == N
         assert any("summary unreadable" in x for x in rec.problems)
-        assert int(rec.frame(N - 1).color[0, 0, 0]) == N - 1
+        assert int(_color(rec.frame(N - 1))[0, 0, 0]) == N - 1
 
 
 @pytest.mark.parametrize(
@@ -191,7 +197,7 @@ def test_image_whose_encoding_size_step_disagree(tmp_path: Path, fields: dict, p
             and "message 1" in str(e.value)
             and str(p) in str(e.value)
         )
-        assert rec.frame(2).color[0, 0, 0] == 1 and rec.frame(0).color[0, 0, 0] == 0  # neighbours fine
+        assert _color(rec.frame(2))[0, 0, 0] == 1 and _color(rec.frame(0))[0, 0, 0] == 0  # neighbours fine
         assert rec.message(TOPIC_JOINTS, 0)[1].position[0] == 7.0  # other topics fine
 
 
@@ -204,7 +210,7 @@ def test_corrupt_jpeg(tmp_path: Path) -> None:
         with pytest.raises(RecordingError, match=r"cannot decode jpeg image \(20 bytes") as e:
             rec.frame(0)
         assert e.value.topic == TOPIC_COLOR
-        assert rec.frame(1).color.shape == (8, 8, 3)
+        assert _color(rec.frame(1)).shape == (8, 8, 3)
 
 
 def test_depth_of_wrong_type(tmp_path: Path) -> None:
@@ -228,7 +234,7 @@ def test_depth_of_wrong_type(tmp_path: Path) -> None:
     ):
         rec.frame(0)
     with Recording.open(p, roles={ROLE_DEPTH: ""}) as rec:
-        assert rec.frame(0).color.shape == (4, 4, 3)
+        assert _color(rec.frame(0)).shape == (4, 4, 3)
 
 
 def test_unknown_schema_is_listed_and_skipped(tmp_path: Path) -> None:
@@ -265,10 +271,13 @@ def test_unknown_schema_is_listed_and_skipped(tmp_path: Path) -> None:
     with Recording.open(p) as rec:
         info = {t.name: t for t in rec.topics}
         assert info["/weird"].skip_reason and "my_msgs/msg/Weird" in info["/weird"].skip_reason
+        assert info["/idl"].skip_reason is not None and info["/flat"].skip_reason is not None
         assert "ros2idl" in info["/idl"].skip_reason
         assert "flatbuffer" in info["/flat"].skip_reason
         assert all(info[t].role is None for t in ("/weird", "/idl", "/flat"))
-        assert info[TOPIC_JOINTS].skip_reason is None and rec.at(T0).joints.position[0] == 1.0
+        assert info[TOPIC_JOINTS].skip_reason is None
+        joints = rec.at(T0).joints
+        assert joints is not None and joints.position[0] == 1.0
         with pytest.raises(RecordingError, match="no decoder for schema 'my_msgs/msg/Weird'") as e:
             rec.message("/weird", 0)
         assert e.value.topic == "/weird"

@@ -74,12 +74,14 @@ def test_ros1_bag_with_camera_info_joints_tf(tmp_path: Path) -> None:
         assert {ROLE_COLOR, ROLE_CAMERA_INFO, ROLE_JOINTS, ROLE_TF} <= set(rec.roles)
         assert all(t.schema_encoding == "ros2msg" and t.encoding == "cdr" for t in rec.topics)
         f = rec.frame(2)
+        assert f.camera is not None and f.joints is not None
         np.testing.assert_array_equal(f.camera.K.ravel(), [500.0, 0, 320, 0, 501.0, 240, 0, 0, 1])
         np.testing.assert_array_equal(f.camera.D, [0.1, -0.2, 0.0, 0.0, 0.01])
         assert f.camera.frame_id == "cam" and f.camera.distortion_model == "plumb_bob"
         assert f.joints.names == ("a", "b") and f.joints.position[1] == 2.0
         np.testing.assert_array_equal(f.transforms[0].translation, [1.0, 2.0, 2.0])
         assert (f.transforms[0].parent, f.transforms[0].child) == ("world", "cam")
+        assert f.color is not None
         np.testing.assert_array_equal(f.color, np.full((2, 3, 3), 2, np.uint8))  # bgr8 of equal channels
 
 

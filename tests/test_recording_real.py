@@ -27,9 +27,8 @@ def _reference_image(msg: object, msgtype: str) -> np.ndarray:
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB) if img.ndim == 3 else img
     h, w, enc = msg.height, msg.width, msg.encoding  # type: ignore[attr-defined]
     dtype, ch = {"rgb8": (np.uint8, 3), "mono8": (np.uint8, 1), "16UC1": (np.uint16, 1)}[enc]
-    arr = np.frombuffer(bytes(msg.data), np.uint8).reshape(h, msg.step)[
-        :, : w * ch * np.dtype(dtype).itemsize
-    ]  # type: ignore[attr-defined]
+    rows = np.frombuffer(bytes(msg.data), np.uint8).reshape(h, msg.step)  # type: ignore[attr-defined]
+    arr = rows[:, : w * ch * np.dtype(dtype).itemsize]
     arr = np.ascontiguousarray(arr).view(dtype).reshape(h, w, ch)
     return arr[:, :, 0] if ch == 1 else arr
 
@@ -88,7 +87,9 @@ def test_ros2_bag_folder_converts(tmp_path: Path) -> None:
     with Recording.open(out) as rec:
         assert len(rec) == 4 and rec.roles[ROLE_COLOR] == "/cam/image_raw"
         for i, f in enumerate(frames):
-            np.testing.assert_array_equal(rec.frame(i).color, f)
+            color = rec.frame(i).color
+            assert color is not None
+            np.testing.assert_array_equal(color, f)
 
 
 def test_convert_bad_input(tmp_path: Path) -> None:
@@ -118,12 +119,15 @@ def test_corsmal_clip_imports_and_reads_back(shared_dir: Path, tmp_path: Path) -
             ok, bgr = cap.read()
             assert ok
             f = rec.frame(i)
+            assert f.color is not None
             assert f.color.shape == (720, 1280, 3)
             errs.append(np.abs(f.color.astype(np.int16) - cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)).mean())
             assert f.camera is not None
         assert not cap.read()[0]
         assert max(errs) < 2.0  # JPEG quality 95 re-encoding of the decoded video frame
-        np.testing.assert_allclose(rec.frame(0).camera.K, np.asarray(calib["K_rgb"]))
+        camera = rec.frame(0).camera
+        assert camera is not None
+        np.testing.assert_allclose(camera.K, np.asarray(calib["K_rgb"]))
         # the camera pose: T_world_camera from the extrinsics (x_cam = R x_world + t)
         (tf,) = rec.frame(0).transforms
         R = np.asarray(calib["extrinsics_rgb"]["rvec"])
@@ -143,6 +147,7 @@ def test_corsmal_resize(shared_dir: Path, tmp_path: Path) -> None:
     calib = json.loads((d / "handover_c2_calib.json").read_text())
     with Recording.open(out) as rec:
         f = rec.frame(40)
+        assert f.color is not None and f.camera is not None
         assert f.color.shape == (360, 640, 3)
         np.testing.assert_allclose(f.camera.K[:2], np.asarray(calib["K_rgb"])[:2] * 0.5)
         assert (f.camera.width, f.camera.height) == (640, 360)

@@ -246,6 +246,7 @@ def test_full_frame_with_roles_detected(tmp_path: Path, profile: str) -> None:
             "depth_camera_info": TOPIC_DEPTH_INFO,
         }
         f = rec.frame(0)
+        assert f.color is not None
         np.testing.assert_array_equal(f.color, RGB)
         assert f.depth_m is not None and f.depth_m.dtype == np.float32
         np.testing.assert_allclose(f.depth_m, DEPTH_MM / 1000.0, atol=1e-6)

@@ -112,7 +112,8 @@ def test_default_on_real_choc_frame(shared_dir: Path) -> None:
     ious = (s.masks & target).sum(axis=(1, 2)) / np.maximum((s.masks | target).sum(axis=(1, 2)), 1)
     best = int(np.argmax(ious))
     assert ious[best] > 0.2  # graph regions split the hand; the best one is a real part of it
-    full = upsample_mask(s.masks[best], gt.shape)
+    gt_h, gt_w = gt.shape
+    full = upsample_mask(s.masks[best], (gt_h, gt_w))
     refined = seg.refine(rgb, full)
     before = (full & gt).sum() / (full | gt).sum()
     after = (refined & gt).sum() / (refined | gt).sum()

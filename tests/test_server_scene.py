@@ -213,7 +213,8 @@ def test_worker_drops_stale_requests_and_shares_results(tmp_path: Path) -> None:
         time.sleep(0.3)
         assert done == [0, 4], done  # 1, 2, 3 were replaced before they started
         assert w.dropped == 3
-        assert w.cached(4).index == 4
+        cached = w.cached(4)
+        assert cached is not None and cached.index == 4
         # a second tab asking for a computed frame gets it from the cache
         w.request(2, 4)
         time.sleep(0.3)
@@ -297,7 +298,7 @@ def test_keypoints_are_lifted_to_3d_with_depth() -> None:
 class CountingTracker:
     """Records which frames it stepped and which it was reset on (and with which box)."""
 
-    resets: list[tuple[int, object]] = []
+    resets: list[tuple[int, tuple[float, float, float, float] | None]] = []
     stepped: list[int] = []
 
     def __init__(self, config: SlowConfig = SlowConfig()) -> None:

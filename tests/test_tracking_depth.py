@@ -244,13 +244,16 @@ def test_box_distance_is_the_near_depth_in_the_box_centre() -> None:
     depth = np.full((H, W), 1.5, np.float32)
     depth[100:140, 140:180] = 0.6 + rng.normal(0, 0.002, (40, 40))
     box = np.array([132.0, 92, 56, 56])
-    assert abs(box_distance(depth, box) - 0.6) < 0.005
+    near = box_distance(depth, box)
+    assert near is not None and abs(near - 0.6) < 0.005
     depth[115:125, 155:165] = 1.5  # a gap
     depth[105:108, 145:150] = np.nan
     depth[130:132, 160:170] = 0.0
-    assert abs(box_distance(depth, box) - 0.6) < 0.005
+    near = box_distance(depth, box)
+    assert near is not None and abs(near - 0.6) < 0.005
     # the median of the whole box would be the wall's
-    assert abs(box_distance(depth, np.array([100.0, 60, 120, 120]), central=1.0, percentile=50) - 1.5) < 1e-6
+    whole = box_distance(depth, np.array([100.0, 60, 120, 120]), central=1.0, percentile=50)
+    assert whole is not None and abs(whole - 1.5) < 1e-6
     # off the image, or nothing valid there: no distance
     assert box_distance(depth, np.array([400.0, 10, 20, 20])) is None
     depth[:] = np.nan

@@ -64,7 +64,7 @@ def test_particle_filter_follows_a_moving_turning_box() -> None:
     errs = []
     for _k in range(45):
         p = p + v * dt
-        R = _rot(w, np.linalg.norm(w) * dt) @ R
+        R = _rot(w, float(np.linalg.norm(w)) * dt) @ R
         meas = Cuboid(
             p + rng.normal(0, 0.01, 3),
             _rot(rng.normal(size=3), 0.05) @ R,

@@ -3,16 +3,23 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import cast
 
 import cv2
 import numpy as np
 import pytest
 
 from pipelines.common.errors import MissingDependencyError
+from pipelines.common.types import Frame
 from pipelines.fast_tracking import nanotrack as nt
 from pipelines.fast_tracking.siamese import MATCHERS, ThorMemory
 from pipelines.fast_tracking.synthetic import make_sequence
 from pipelines.metrics import iou
+
+
+def _color(frame: Frame) -> np.ndarray:
+    assert frame.color is not None
+    return frame.color
 
 
 def test_mean_colour_is_numpys_mean_bit_for_bit() -> None:
@@ -81,23 +88,30 @@ def test_template_is_found_in_a_search_far_from_its_hint(models_dir: Path) -> No
     s = make_sequence("simple", seed=3, n_frames=40)
     m = MATCHERS.create("nanotrack-thor", models_dir=models_dir)
     assert not m.stateful
-    t = m.init(s.frames[0].color, s.gt_xywh[0])
+    t = m.init(_color(s.frames[0]), s.gt_xywh[0])
     gt = s.gt_xywh[6]
     off = gt + np.array([0.3 * gt[2], -0.3 * gt[3], 0, 0])  # the filter's box is off by 30 %
-    box, score = m.match(t, s.frames[6].color, off)
+    box, score = m.match(t, _color(s.frames[6]), off)
     assert box is not None and score > 0.5
     assert float(iou(box, gt)) > max(float(iou(off, gt)) + 0.1, 0.6)
 
 
-def test_shared_search_is_computed_once_per_frame_and_hint(models_dir: Path) -> None:
+def test_shared_search_is_computed_once_per_frame_and_hint(
+    models_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     s = make_sequence("simple", seed=3, n_frames=10)
-    m = MATCHERS.create("nanotrack-thor", models_dir=models_dir)
+    m = cast(nt.SharedSearchNanoTrack, MATCHERS.create("nanotrack-thor", models_dir=models_dir))
     calls = []
     real = m.nets.search_features
-    m.nets.search_features = lambda crop: calls.append(1) or real(crop)  # count the real calls
-    a = m.init(s.frames[0].color, s.gt_xywh[0])
-    b = m.init(s.frames[1].color, s.gt_xywh[1])
-    img, hint = s.frames[3].color, s.gt_xywh[2]
+
+    def counted(crop: np.ndarray) -> np.ndarray:  # count the real calls
+        calls.append(1)
+        return real(crop)
+
+    monkeypatch.setattr(m.nets, "search_features", counted)
+    a = m.init(_color(s.frames[0]), s.gt_xywh[0])
+    b = m.init(_color(s.frames[1]), s.gt_xywh[1])
+    img, hint = _color(s.frames[3]), s.gt_xywh[2]
     ra, rb = m.match(a, img, hint), m.match(b, img, hint)
     assert len(calls) == 1 and ra[0] is not None and rb[0] is not None
     m.match(a, img, hint + 1.0)
@@ -108,11 +122,11 @@ def test_thor_memory_over_the_shared_search(models_dir: Path) -> None:
     s = make_sequence("simple", seed=3, n_frames=40)
     matcher = MATCHERS.create("nanotrack-thor", models_dir=models_dir, size_lr=3.0)  # the tracker's setting
     mem = ThorMemory(matcher, stm_size=2, ltm_size=2)
-    mem.reset(s.frames[0].color, s.gt_xywh[0], 0)
+    mem.reset(_color(s.frames[0]), s.gt_xywh[0], 0)
     assert mem.stm[0] is mem.ltm[0]  # a stateless template is shared by both memories
     ious = []
     for i in range(3, 40, 3):  # every 3rd frame, hint = the last box (no filter here)
-        box, _, _ = mem.track(s.frames[i].color, None, i)
+        box, _, _ = mem.track(_color(s.frames[i]), None, i)
         ious.append(float(iou(box, s.gt_xywh[i])) if box is not None else 0.0)
     assert np.mean(ious) > 0.6, ious
 
@@ -127,12 +141,12 @@ def test_one_update_agrees_with_opencv_tracker_nano(models_dir: Path) -> None:
     x, y, w, h = (int(round(v)) for v in s.gt_xywh[0])
     start = np.array([x, y, w, h], float)
     m = MATCHERS.create("nanotrack-thor", models_dir=models_dir, size_lr=nt.SIZE_LR)  # the reference's
-    t = m.init(s.frames[0].color, start)
+    t = m.init(_color(s.frames[0]), start)
     for i in (1, 4, 8, 11):
         ref = cv2.TrackerNano_create(p)  # type: ignore[attr-defined]
-        ref.init(np.ascontiguousarray(s.frames[0].color[..., ::-1]), (x, y, w, h))
-        _, rbox = ref.update(np.ascontiguousarray(s.frames[i].color[..., ::-1]))
-        box, _ = m.match(t, s.frames[i].color, start)
+        ref.init(np.ascontiguousarray(_color(s.frames[0])[..., ::-1]), (x, y, w, h))
+        _, rbox = ref.update(np.ascontiguousarray(_color(s.frames[i])[..., ::-1]))
+        box, _ = m.match(t, _color(s.frames[i]), start)
         assert box is not None
         r = np.asarray(rbox, float)
         centre = np.abs((box[:2] + box[2:] / 2) - (r[:2] + r[2:] / 2))

@@ -20,9 +20,14 @@ from pipelines.metrics import boxes_in_image, iou, tracking_metrics
 
 
 def _cfg(**kw: object) -> TrackerConfig:
-    base = dict(matcher="ncc", siamese_mode="lockstep", detector=None, keypoints=None)
+    base: dict[str, object] = dict(matcher="ncc", siamese_mode="lockstep", detector=None, keypoints=None)
     base.update(kw)
     return TrackerConfig(**base)  # type: ignore[arg-type]
+
+
+def _box(r: TrackResult) -> np.ndarray:
+    assert r.box_xywh is not None
+    return r.box_xywh
 
 
 def _run(tracker: FastTracker, seq, init: bool = True) -> list[TrackResult]:  # type: ignore[no-untyped-def]
@@ -101,9 +106,9 @@ def test_approach_state_keeps_the_object_when_no_segment_is_plausible() -> None:
     assert all(r.approach_state in ("walk", "move_ee") and r.ee_distance_m is not None for r in late)
     for r, gt in zip(late, seq.gt_xywh[5:], strict=True):
         cx, cy = gt[0] + gt[2] / 2, gt[1] + gt[3] / 2
-        z = float(
-            np.median(seq.frames[r.index].depth_m[int(cy) - 2 : int(cy) + 3, int(cx) - 2 : int(cx) + 3])
-        )
+        depth = seq.frames[r.index].depth_m
+        assert depth is not None and r.ee_distance_m is not None
+        z = float(np.median(depth[int(cy) - 2 : int(cy) + 3, int(cx) - 2 : int(cx) + 3]))
         assert (
             abs(r.ee_distance_m - np.linalg.norm(_centre_point(seq, cx, cy, z) - cfg.ee_offset_cam_m)) < 0.05
         )
@@ -132,7 +137,7 @@ def test_segment_distance_measures_the_size_after_a_plausible_segment() -> None:
     assert m["iou_mean"] > 0.75, m
 
 
-def test_box_distance_sizes_the_box_from_the_given_box_on() -> None:
+def test_box_distance_sizes_the_box_from_the_given_box_on(monkeypatch: pytest.MonkeyPatch) -> None:
     # the object starts at 1.6 m: with depth's range set at 1.0 m no segment is plausible and near
     # until it is close, so the segment's distance sizes the box late; the depth in the box's centre
     # sizes it from the first frame after the given box, whatever the segments
@@ -149,7 +154,9 @@ def test_box_distance_sizes_the_box_from_the_given_box_on() -> None:
     # a skeleton's wrist box is not the object's size: the metric size waits for a plausible segment
     skel = FastTracker(_cfg(depth_max_distance_m=1.0))
     skel.reset(None)
-    skel.initialiser = lambda frame: InitResult(np.asarray(seq.gt_xywh[0], float), "skeleton", 1.0)  # type: ignore[method-assign]
+    monkeypatch.setattr(
+        skel, "initialiser", lambda frame: InitResult(np.asarray(seq.gt_xywh[0], float), "skeleton", 1.0)
+    )
     res = [skel.step(f) for f in seq.frames]
     assert res[0].init_source == "skeleton"
     assert [i for i, r in enumerate(res) if "depth_size" in r.fused][0] > 10
@@ -195,7 +202,7 @@ def test_thread_mode_and_thread_safety() -> None:
             errors.append(e)
 
     work(seq.frames)  # the real worker thread: results arrive late, whenever it is done
-    assert float(iou(out[-1].box_xywh, seq.gt_xywh[-1])) > 0.5
+    assert float(iou(_box(out[-1]), seq.gt_xywh[-1])) > 0.5
     assert any(r.siamese_delay_frames is not None for r in out)
     # two threads stepping one instance at once: step() serialises them, nothing breaks
     threads = [threading.Thread(target=work, args=(seq.frames[i::2],)) for i in (0, 1)]
@@ -282,7 +289,7 @@ def test_a_confident_disagreeing_siamese_result_reanchors_the_filter(models_dir:
         tr = FastTracker(cfg, models_dir=models_dir)
         tr.reset(tuple(gt[0]))
         res = [tr.step(f) for f in frames]
-        ious[after] = [float(iou(r.box_xywh, g)) for r, g in zip(res, gt, strict=True)]
+        ious[after] = [float(iou(_box(r), g)) for r, g in zip(res, gt, strict=True)]
         if after:
             assert any(r.init_source == "siamese" for r in res[12:])
         tr.close()
@@ -353,7 +360,8 @@ def test_flow_measures_only_motion_on_the_real_textureless_cup(shared_dir: Path,
     scores, used = {}, {}
     for measure in ("box", "auto"):
         tr = FastTracker(_cfg(matcher="nanotrack-thor", flow_measure=measure), models_dir=models_dir)
-        tr.reset(tuple(float(v) for v in seq.gt[0]))
+        x, y, w, h = (float(v) for v in seq.gt[0])
+        tr.reset((x, y, w, h))
         res = [tr.step(f) for f in seq.frames]
         tr.close()
         scores[measure] = tracking_metrics(np.array([r.box_xywh for r in res]), seq.gt, seq.absent)
