@@ -49,7 +49,7 @@ lint: $(DEVSTAMP)
 	$(BIN)/ruff format --check app pipelines robots tests
 
 typecheck: $(DEVSTAMP)
-	$(BIN)/mypy app pipelines robots
+	$(BIN)/mypy app pipelines robots tests
 
 pytest: $(DEVSTAMP) browser
 	$(BIN)/pytest -q
