@@ -383,3 +383,7 @@ def test_unknown_ablation_or_flow_measure_is_refused_by_name() -> None:
         ).check()  # the choice checks need no tracker (a command line runs them first)
     with pytest.raises(HandoverStudioError, match="unknown siamese_mode 'async'"):
         FastTracker(_cfg(siamese_mode="async"))
+    with pytest.raises(HandoverStudioError, match="flow_window 1 is below 3"):
+        _cfg(flow_window=1).check()
+    with pytest.raises(HandoverStudioError, match="flow_levels -1 is below 0"):
+        _cfg(flow_levels=-1).check()

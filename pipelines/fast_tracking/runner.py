@@ -253,6 +253,10 @@ class TrackerConfig:
             value = getattr(self, name)
             if value not in valid:
                 raise HandoverStudioError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
+        # Lucas-Kanade's window and pyramid (OpenCV fails deep inside the flow stage otherwise)
+        for name, lowest in (("flow_window", 3), ("flow_levels", 0), ("flow_window_frac", 0.0)):
+            if getattr(self, name) < lowest:
+                raise HandoverStudioError(f"{name} {getattr(self, name)!r} is below {lowest}")
 
 
 @dataclass(frozen=True)
