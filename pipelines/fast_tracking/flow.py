@@ -126,7 +126,12 @@ def _moved_box(
 
 
 def similarity_motion(
-    old_pts: np.ndarray, new_pts: np.ndarray, box_xywh: np.ndarray, *, max_scale_change: float = 1.3
+    old_pts: np.ndarray,
+    new_pts: np.ndarray,
+    box_xywh: np.ndarray,
+    *,
+    max_scale_change: float = 1.3,
+    ransac_px: float = RANSAC_PX,
 ) -> tuple[np.ndarray | None, np.ndarray]:
     """The previous box moved by a RANSAC similarity (rotation, one scale, translation) of the point
     pairs, or None on an anomaly; returns ``(box | None, inlier mask)``.
@@ -138,14 +143,19 @@ def similarity_motion(
     n = len(old_pts)
     if n < 5:
         return None, np.zeros(n, bool)
-    A, inl = cv2.estimateAffinePartial2D(old_pts, new_pts, method=cv2.RANSAC, ransacReprojThreshold=RANSAC_PX)
+    A, inl = cv2.estimateAffinePartial2D(old_pts, new_pts, method=cv2.RANSAC, ransacReprojThreshold=ransac_px)
     if A is None:
         return None, np.zeros(n, bool)
     return _moved_box(np.vstack([A, [0, 0, 1]]), box_xywh, inl.reshape(-1).astype(bool), max_scale_change)
 
 
 def box_motion(
-    old_pts: np.ndarray, new_pts: np.ndarray, box_xywh: np.ndarray, *, max_scale_change: float = 1.3
+    old_pts: np.ndarray,
+    new_pts: np.ndarray,
+    box_xywh: np.ndarray,
+    *,
+    max_scale_change: float = 1.3,
+    ransac_px: float = RANSAC_PX,
 ) -> tuple[np.ndarray | None, np.ndarray]:
     """The previous box moved by the RANSAC homography of the point pairs (the paper's), or None on an
     anomaly; returns ``(box | None, inlier mask)``. Anomalies: fewer than 5 pairs, no homography, a
@@ -155,22 +165,29 @@ def box_motion(
     n = len(old_pts)
     if n < 5:
         return None, np.zeros(n, bool)
-    H, inl = cv2.findHomography(old_pts, new_pts, cv2.RANSAC, RANSAC_PX)
+    H, inl = cv2.findHomography(old_pts, new_pts, cv2.RANSAC, ransac_px)
     if H is None or abs(H[2, 2]) < 1e-9:
         return None, np.zeros(n, bool)
     H = H / H[2, 2]
     inliers = inl.reshape(-1).astype(bool)
     if inliers.sum() < 4 or np.abs(H[2, :2]).max() * max(box_xywh[2], box_xywh[3]) > 0.1:
         # too perspective for a small box over one frame
-        return similarity_motion(old_pts, new_pts, box_xywh, max_scale_change=max_scale_change)
+        return similarity_motion(
+            old_pts, new_pts, box_xywh, max_scale_change=max_scale_change, ransac_px=ransac_px
+        )
     return _moved_box(H, box_xywh, inliers, max_scale_change)
 
 
 def median_motion(
-    old_pts: np.ndarray, new_pts: np.ndarray, box_xywh: np.ndarray, *, max_scale_change: float = 1.3
+    old_pts: np.ndarray,
+    new_pts: np.ndarray,
+    box_xywh: np.ndarray,
+    *,
+    max_scale_change: float = 1.3,
+    ransac_px: float = RANSAC_PX,
 ) -> tuple[np.ndarray | None, np.ndarray]:
     """MedianFlow's box motion (Kalal et al. 2010): the median displacement and the median ratio of
-    pairwise distances (one scale for both sides); inliers move within ``RANSAC_PX`` of the median."""
+    pairwise distances (one scale for both sides); inliers move within ``ransac_px`` of the median."""
     n = len(old_pts)
     if n < 5:
         return None, np.zeros(n, bool)
@@ -188,7 +205,7 @@ def median_motion(
     x, y, w, h = box_xywh
     cx, cy = x + w / 2 + med[0], y + h / 2 + med[1]
     box = np.array([cx - w * scale / 2, cy - h * scale / 2, w * scale, h * scale])
-    return box, np.linalg.norm(d - med, axis=1) < RANSAC_PX
+    return box, np.linalg.norm(d - med, axis=1) < ransac_px
 
 
 def interior_fraction(points: np.ndarray, box_xywh: np.ndarray) -> float:
@@ -229,6 +246,7 @@ class FlowTracker:
         window: int = LK_WIN[0],
         levels: int = LK_LEVELS,
         window_frac: float = 0.0,
+        ransac_px: float = RANSAC_PX,
     ) -> None:
         if motion not in MOTIONS:
             raise ValueError(f"unknown flow motion model {motion!r}; choose from {sorted(MOTIONS)}")
@@ -239,6 +257,7 @@ class FlowTracker:
         self.window = window
         self.levels = levels
         self.window_frac = window_frac
+        self.ransac_px = ransac_px
         self._prev: np.ndarray | None = None
         self._pts = np.zeros((0, 2), np.float32)
         self.box_xywh: np.ndarray | None = None
@@ -306,7 +325,7 @@ class FlowTracker:
         if good.sum() < self.min_good:
             reason = f"{int(good.sum())} good features"
         else:
-            box, inl = self.motion(self._pts[good], new[good], self.box_xywh)
+            box, inl = self.motion(self._pts[good], new[good], self.box_xywh, ransac_px=self.ransac_px)
             if box is None:
                 reason = "degenerate motion"
             else:

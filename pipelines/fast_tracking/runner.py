@@ -158,6 +158,10 @@ class TrackerConfig:
     flow_window_frac: float = 0.0
     """> 0: the window shrinks to this fraction of the box's shorter side when that is smaller than
     ``flow_window`` (at least 5 px); 0 = the fixed window."""
+    flow_fb_error_px: float = 1.0
+    """A feature is good when LK tracks it back to within this many pixels of where it started."""
+    flow_ransac_px: float = 2.0
+    """The RANSAC fit's inlier threshold (px) of the box motion."""
     flow_sharp_var: float = 100.0
     """Eq. 7's blur term for the flow: its R grows by ``1 + flow_sharp_var / v``, ``v`` the variance of
     the Laplacian of the predicted box's patch (low on a blurred or textureless patch); 0 = off."""
@@ -372,6 +376,8 @@ class FastTracker:
             window=self.config.flow_window,
             levels=self.config.flow_levels,
             window_frac=self.config.flow_window_frac,
+            max_fb_error_px=self.config.flow_fb_error_px,
+            ransac_px=self.config.flow_ransac_px,
         )
         self.depth = DepthSegmenter(
             skip_roi_spanning=self.config.depth_skip_roi_spanning,
