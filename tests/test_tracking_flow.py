@@ -32,7 +32,7 @@ def _shift(img: np.ndarray, dx: float, dy: float) -> np.ndarray:
     )
 
 
-@pytest.mark.parametrize("window", [{}, {"window": 9, "levels": 2}, {"window_frac": 0.2}])
+@pytest.mark.parametrize("window", [{}, {"window": 9, "levels": 2}, {"window": 21}])
 def test_flow_recovers_a_known_translation(window: dict) -> None:
     img = _texture()
     box = np.array([100.0, 80.0, 60.0, 50.0])
@@ -49,20 +49,6 @@ def test_flow_recovers_a_known_translation(window: dict) -> None:
     assert r.box_xywh is not None
     np.testing.assert_allclose(r.box_xywh[:2] - box[:2], total, atol=0.5)
     np.testing.assert_allclose(r.box_xywh[2:], box[2:], atol=0.5)
-
-
-def test_the_window_shrinks_with_a_small_box_only_when_asked() -> None:
-    img = _texture()
-    ft = FlowTracker()
-    ft.reset(img, np.array([100.0, 80.0, 30.0, 20.0]))
-    assert ft.window_px() == (15, 15)
-    ft = FlowTracker(window_frac=0.5)
-    ft.reset(img, np.array([100.0, 80.0, 30.0, 20.0]))
-    assert ft.window_px() == (11, 11)  # half of the 20 px side, made odd
-    ft.reset(img, np.array([100.0, 80.0, 8.0, 6.0]))
-    assert ft.window_px() == (5, 5)
-    ft.reset(img, np.array([100.0, 80.0, 90.0, 60.0]))
-    assert ft.window_px() == (15, 15)  # never above the fixed window
 
 
 def test_flow_withholds_on_a_textureless_image_and_reseeds_on_the_filter_box() -> None:

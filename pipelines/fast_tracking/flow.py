@@ -245,7 +245,6 @@ class FlowTracker:
         motion: str = "similarity",
         window: int = LK_WIN[0],
         levels: int = LK_LEVELS,
-        window_frac: float = 0.0,
         ransac_px: float = RANSAC_PX,
     ) -> None:
         if motion not in MOTIONS:
@@ -256,7 +255,6 @@ class FlowTracker:
         self.max_fb_error_px = max_fb_error_px
         self.window = window
         self.levels = levels
-        self.window_frac = window_frac
         self.ransac_px = ransac_px
         self._prev: np.ndarray | None = None
         self._pts = np.zeros((0, 2), np.float32)
@@ -316,7 +314,7 @@ class FlowTracker:
                 gray[y0:y1, x0:x1],
                 self._pts - off,
                 max_fb_error_px=self.max_fb_error_px,
-                win=self.window_px(),
+                win=(self.window, self.window),
                 levels=self.levels,
             )
             new = new + off
@@ -360,14 +358,6 @@ class FlowTracker:
         self._pts = kept
         self._prev = gray
         return FlowResult(box, new[good], int(good.sum()), reason, interior_fraction(new[good], box))
-
-    def window_px(self) -> tuple[int, int]:
-        """LK's window: ``window`` px, or with ``window_frac`` that fraction of the box's shorter side
-        when it is smaller (odd, at least 5 px), so that a small object's window is not mostly background."""
-        n = self.window
-        if self.window_frac > 0 and self.box_xywh is not None:
-            n = min(n, max(5, int(self.window_frac * min(self.box_xywh[2], self.box_xywh[3]))) | 1)
-        return n, n
 
     def resync(self, box_xywh: np.ndarray) -> None:
         """Move the flow's own box to the filter estimate (it drifts between Siamese corrections)."""

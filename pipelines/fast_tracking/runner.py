@@ -155,9 +155,6 @@ class TrackerConfig:
     """Lucas-Kanade's window (px, odd)."""
     flow_levels: int = 3
     """Lucas-Kanade's pyramid levels above the image."""
-    flow_window_frac: float = 0.0
-    """> 0: the window shrinks to this fraction of the box's shorter side when that is smaller than
-    ``flow_window`` (at least 5 px); 0 = the fixed window."""
     flow_fb_error_px: float = 1.0
     """A feature is good when LK tracks it back to within this many pixels of where it started."""
     flow_ransac_px: float = 2.0
@@ -258,7 +255,7 @@ class TrackerConfig:
             if value not in valid:
                 raise HandoverStudioError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
         # Lucas-Kanade's window and pyramid (OpenCV fails deep inside the flow stage otherwise)
-        for name, lowest in (("flow_window", 3), ("flow_levels", 0), ("flow_window_frac", 0.0)):
+        for name, lowest in (("flow_window", 3), ("flow_levels", 0)):
             if getattr(self, name) < lowest:
                 raise HandoverStudioError(f"{name} {getattr(self, name)!r} is below {lowest}")
 
@@ -375,7 +372,6 @@ class FastTracker:
             motion=self.config.flow_motion,
             window=self.config.flow_window,
             levels=self.config.flow_levels,
-            window_frac=self.config.flow_window_frac,
             max_fb_error_px=self.config.flow_fb_error_px,
             ransac_px=self.config.flow_ransac_px,
         )
