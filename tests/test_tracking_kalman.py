@@ -11,8 +11,10 @@ from pipelines.fast_tracking.kalman import (
     H_BOX,
     H_MOTION,
     AdaptiveBoxKalman,
+    FlowCheck,
     Measurement,
     box_R,
+    centre_offset_sq,
     depth_noise_scale,
     flow_noise_scale,
     laplacian_variance,
@@ -272,3 +274,45 @@ def test_solve_spd_matches_numpy_and_falls_back_when_not_positive_definite() -> 
     np.testing.assert_allclose(solve_spd(S, y), np.linalg.solve(S, y), rtol=1e-10, atol=1e-12)
     indefinite = np.diag([2.0, -1.0, 3.0, 0.5])  # Cholesky fails: LU takes over
     np.testing.assert_allclose(solve_spd(indefinite, np.ones(4)), [0.5, -1.0, 1 / 3, 2.0], rtol=1e-12)
+
+
+def test_centre_offset_is_in_sides_of_the_second_box() -> None:
+    # centres (25, 20) and (20, 20); the second box's side sqrt(10 * 40) = 20: offsets (0.25, 0)
+    assert centre_offset_sq(np.array([20.0, 15, 10, 10]), np.array([15.0, 0, 10, 40])) == pytest.approx(
+        (0.25**2 + 0) / 2
+    )
+
+
+def test_flow_check_blames_the_flow_only_when_depth_sides_with_the_siamese_box() -> None:
+    siamese = np.array([100.0, 100, 40, 40])
+    drifted = siamese + [12.0, 8, 0, 0]  # 0.3 and 0.2 of the side: e2 = 0.065
+    segment = siamese + [1.0, -1, 2, 0]
+
+    alone = FlowCheck(0.3)
+    for step in range(0, 30, 3):
+        alone.add_flow(step, drifted)
+        alone.add_siamese(step, siamese, score=0.97)
+    assert alone.e2 == 0.0 and alone.scale(0.05, 0.04) == 1.0  # the Siamese box alone does not count
+
+    check = FlowCheck(0.3)
+    for step in range(0, 30, 3):
+        check.add_flow(step, drifted)
+        check.add_segment(step + 1, segment)  # fused a frame after the Siamese frame
+        check.add_siamese(step, siamese, score=0.97)
+    assert check.e2 == pytest.approx(0.065 * (1 - 0.7**10))
+    assert check.scale(0.05, 0.04) == pytest.approx((check.e2 - 0.05**2) / 0.04**2)
+    assert check.scale(0.05, 0.04) > 30
+
+    before = check.e2
+    check.add_flow(40, siamese + [12.0, 8, 0, 0])
+    check.add_siamese(40, siamese, score=0.5)  # not confident: ignored
+    check.add_siamese(41, siamese, score=0.99)  # no flow box of that step: ignored
+    assert check.e2 == before
+    check.add_flow(42, siamese)
+    check.add_siamese(42, siamese, score=0.99)  # agreement lowers it without a segment
+    assert check.e2 == pytest.approx(0.7 * before)
+
+    lenient = FlowCheck(0.3, depth_iou=0.0)
+    lenient.add_flow(0, drifted)
+    lenient.add_siamese(0, siamese, score=0.97)
+    assert lenient.e2 == pytest.approx(0.3 * 0.065)

@@ -39,6 +39,8 @@ import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import predict as kf_predict
 
+from pipelines.fast_tracking.depth_segmentation import iou_pair
+
 H_BOX = np.eye(6)[[0, 1, 4, 5]]
 """A box: ``[cx, cy, w, h]`` of the state ``[cx, cy, vx, vy, w, h]``."""
 H_MOTION = np.eye(6)[[2, 3, 4, 5]]
@@ -397,3 +399,68 @@ def flow_noise_scale(blur_var: float, *, sharp_var: float = 100.0) -> float:
 def laplacian_variance(gray: np.ndarray) -> float:
     """The blur measure: variance of the Laplacian of a grey image (higher = sharper)."""
     return float(cv2.Laplacian(gray, cv2.CV_64F).var())
+
+
+def centre_offset_sq(a_xywh: np.ndarray, b_xywh: np.ndarray) -> float:
+    """Mean over x and y of the squared offset between the boxes' centres, in units of ``b``'s
+    geometric-mean side."""
+    a, b = np.asarray(a_xywh, np.float64), np.asarray(b_xywh, np.float64)
+    side = float(np.sqrt(max(b[2] * b[3], 1.0)))
+    d = ((a[:2] + a[2:] / 2) - (b[:2] + b[2:] / 2)) / side
+    return float(np.mean(d**2))
+
+
+class FlowCheck:
+    """The flow's R from its disagreement with the Siamese box of the same frame (``TrackerConfig.
+    flow_check_rate``).
+
+    The flow's box on a plain object drifts slowly (its features slide onto what is behind or beside
+    the object), and as a measurement at every frame with a small R it outvotes the late Siamese box,
+    so the filter follows it and eq. 7's and eqs. 8-10's adaptations, which judge each source by its
+    innovation against the filter, see nothing wrong. Here the flow is judged against another source:
+    each flow box is kept by its step, and when a confident Siamese box of step ``s`` arrives, the
+    squared offset of their centres (fractions of the side) enters a running mean at ``rate``. What
+    the Siamese's own noise does not explain is put on the flow: its R grows by
+    ``max(1, (e2 - siamese_std^2) / flow_std^2)``.
+
+    A Siamese box on the wrong thing (the hand in front, a look-alike) must not discount a flow that is
+    right, so a disagreement counts only when a fused depth segment of steps ``s - 3`` to ``s + 3``
+    overlaps the Siamese box by ``depth_iou``: two sources against the flow. An agreement that lowers
+    the mean always counts. (With ``depth_iou`` 0 every disagreement counts.)
+    """
+
+    def __init__(
+        self, rate: float, *, min_score: float = 0.9, depth_iou: float = 0.6, keep: int = 40
+    ) -> None:
+        self.rate = rate
+        self.min_score = min_score
+        self.depth_iou = depth_iou
+        self.keep = keep
+        self.e2 = 0.0
+        self._flow: dict[int, np.ndarray] = {}
+        self._segments: dict[int, np.ndarray] = {}
+
+    def add_flow(self, step: int, box_xywh: np.ndarray) -> None:
+        self._flow[step] = np.asarray(box_xywh, np.float64).copy()
+        self._flow.pop(step - self.keep, None)
+
+    def add_segment(self, step: int, box_xywh: np.ndarray) -> None:
+        self._segments[step] = np.asarray(box_xywh, np.float64).copy()
+        self._segments.pop(step - self.keep, None)
+
+    def add_siamese(self, step: int, box_xywh: np.ndarray, score: float) -> None:
+        """A Siamese result of ``step``: updates the running disagreement when it can."""
+        if score < self.min_score or step not in self._flow:
+            return
+        e2 = centre_offset_sq(self._flow[step], box_xywh)
+        confirmed = self.depth_iou <= 0 or any(
+            iou_pair(self._segments[j], box_xywh) >= self.depth_iou
+            for j in range(step - 3, step + 4)
+            if j in self._segments
+        )
+        if confirmed or e2 < self.e2:
+            self.e2 = (1 - self.rate) * self.e2 + self.rate * e2
+
+    def scale(self, siamese_std: float, flow_std: float) -> float:
+        """The factor on the flow's R now."""
+        return max(1.0, (self.e2 - siamese_std**2) / flow_std**2)

@@ -39,6 +39,7 @@ from pipelines.fast_tracking.grasp import Cuboid, CuboidParticleFilter, Grasp, f
 from pipelines.fast_tracking.initialisation import Initialiser, InitResult
 from pipelines.fast_tracking.kalman import (
     AdaptiveBoxKalman,
+    FlowCheck,
     Measurement,
     box_R,
     depth_noise_scale,
@@ -159,6 +160,20 @@ class TrackerConfig:
     """A feature is good when LK tracks it back to within this many pixels of where it started."""
     flow_ransac_px: float = 2.0
     """The RANSAC fit's inlier threshold (px) of the box motion."""
+    flow_check_rate: float = 0.3
+    """The flow's R grows with how far its box has been from the confident Siamese box of the same frame
+    while a depth segment agreed with the Siamese (``kalman.FlowCheck``): the running mean's rate, 0 =
+    off; only with the noise adaptation (the full tracker). Against the plain joystick's drift, where the
+    flow's box slides onto the hand holding it and the filter follows it (`fast` seeds 97 and 247:
+    0.580 -> 0.768, 0.585 -> 0.796). Chosen on the 72 tuning runs (+0.1 [-0.6, +0.9], no scenario's
+    worst run lower; without the depth segment's agreement -1.0, `adversarial` seed 2 0.872 -> 0.579),
+    then on 312-335, 288-311 and 264-287 (-0.1 / -0.2 / -0.6 points) and 96-119 and 240-263 (+1.1 /
+    +0.3; every scenario's worst run above every peer's on all five)."""
+    flow_check_score: float = 0.9
+    """``flow_check_rate``: the Siamese score from which its box judges the flow's."""
+    flow_check_depth_iou: float = 0.6
+    """``flow_check_rate``: a disagreement counts only when a depth segment fused within 3 frames of the
+    Siamese frame overlaps the Siamese box by this IoU (0 = every disagreement counts)."""
     flow_sharp_var: float = 100.0
     """Eq. 7's blur term for the flow: its R grows by ``1 + flow_sharp_var / v``, ``v`` the variance of
     the Laplacian of the predicted box's patch (low on a blurred or textureless patch); 0 = off."""
@@ -258,6 +273,8 @@ class TrackerConfig:
         for name, lowest in (("flow_window", 3), ("flow_levels", 0)):
             if getattr(self, name) < lowest:
                 raise HandoverStudioError(f"{name} {getattr(self, name)!r} is below {lowest}")
+        if not 0.0 <= self.flow_check_rate <= 1.0:  # a running mean's rate
+            raise HandoverStudioError(f"flow_check_rate {self.flow_check_rate!r} is not between 0 and 1")
 
 
 @dataclass(frozen=True)
@@ -384,6 +401,11 @@ class FastTracker:
         self.state_machine = ApproachStateMachine()
         self._failures = 0
         self._disagree = 0
+        self.flow_check = FlowCheck(
+            self.config.flow_check_rate,
+            min_score=self.config.flow_check_score,
+            depth_iou=self.config.flow_check_depth_iou,
+        )
         self._flow_interior = 0.3  # running mean of FlowResult.interior (auto flow measure)
         self._size_m: np.ndarray | None = None  # the object's width and height in metres (depth size)
         self._last_t_ns: int | None = None
@@ -495,6 +517,7 @@ class FastTracker:
         kf = self.kf
         use_flow, use_depth = cfg.sources()
         _compensate, adapt = cfg.kalman_flags()
+        check_flow = adapt and cfg.flow_check_rate > 0
         prior = _clip_box(kf.predicted_box_xywh(dt), W, H)
         side = float(np.sqrt(max(prior[2] * prior[3], 1.0)))
         measurements: list[Measurement] = []
@@ -524,6 +547,8 @@ class FastTracker:
                 side = float(np.sqrt(max(prior[2] * prior[3], 1.0)))
                 init_source = "siamese"
             elif sres.box_xywh is not None and sres.score >= cfg.siamese_min_score:
+                if check_flow:
+                    self.flow_check.add_siamese(sres.step, sres.box_xywh, sres.score)
                 self._failures = 0
                 sources["siamese"] = sres.box_xywh
                 R = box_R(sres.box_xywh, *cfg.siamese_std)
@@ -558,6 +583,8 @@ class FastTracker:
                 sources["depth"] = seg.box_xywh
             near = seg is not None and seg.distance_m <= cfg.depth_max_distance_m
             if seg is not None and near:
+                if check_flow:
+                    self.flow_check.add_segment(k, seg.box_xywh)
                 R = box_R(seg.box_xywh, *cfg.depth_std)
                 if adapt:
                     ratio = _area_ratio(seg.box_xywh, prior)
@@ -609,6 +636,9 @@ class FastTracker:
                         laplacian_variance(patch) if patch.size >= 16 else 0.0, sharp_var=cfg.flow_sharp_var
                     )
                 R = box_R(fr.box_xywh, *cfg.flow_std) * noise
+                if check_flow:
+                    self.flow_check.add_flow(k, fr.box_xywh)
+                    R = R * self.flow_check.scale(cfg.siamese_std[0], cfg.flow_std[0])
                 self._flow_interior = 0.8 * self._flow_interior + 0.2 * fr.interior
                 measure = cfg.flow_measure
                 if measure == "auto":
