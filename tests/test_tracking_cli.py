@@ -69,7 +69,9 @@ def test_track_writes_boxes_stages_and_metrics(tmp_path: Path) -> None:
         assert k in m
     assert m["iou_mean"] > 0.6
     header = (out / "stages.csv").read_text().splitlines()[0].split(",")
-    assert {"depth_x", "flow_w", "siamese_score", "ms_fused", "var_cx", "ee_distance_m"} <= set(header)
+    assert {"depth_x", "flow_w", "siamese_score", "ms_fused", "var_cx", "ee_distance_m", "flow_check"} <= set(
+        header
+    )
 
 
 def test_track_reports_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

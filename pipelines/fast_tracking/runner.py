@@ -296,6 +296,7 @@ class TrackResult:
     fused: tuple[str, ...] = ()
     rejected: tuple[str, ...] = ()
     flow_measure: str = ""  # what the flow measured this frame: "box", "motion" ("" = nothing)
+    flow_check: float = 1.0  # the factor the flow check put on the flow's R this frame (kalman.FlowCheck)
     object_points_m: np.ndarray | None = None  # depth segment's point cloud (camera frame)
     object_distance_m: float | None = None
     ee_distance_m: float | None = None
@@ -617,6 +618,7 @@ class FastTracker:
 
         # optical flow
         flow_measure = ""
+        flow_check = 1.0
         if use_flow:
             t0 = time.perf_counter()
             flow_before = None if self.flow.box_xywh is None else self.flow.box_xywh.copy()
@@ -638,7 +640,8 @@ class FastTracker:
                 R = box_R(fr.box_xywh, *cfg.flow_std) * noise
                 if check_flow:
                     self.flow_check.add_flow(k, fr.box_xywh)
-                    R = R * self.flow_check.scale(cfg.siamese_std[0], cfg.flow_std[0])
+                    flow_check = self.flow_check.scale(cfg.siamese_std[0], cfg.flow_std[0])
+                    R = R * flow_check
                 self._flow_interior = 0.8 * self._flow_interior + 0.2 * fr.interior
                 measure = cfg.flow_measure
                 if measure == "auto":
@@ -735,6 +738,7 @@ class FastTracker:
             fused=info.fused,
             rejected=info.rejected,
             flow_measure=flow_measure,
+            flow_check=flow_check,
             object_points_m=None if seg is None else seg.points_m,
             object_distance_m=None if seg is None else seg.distance_m,
             ee_distance_m=dist,
