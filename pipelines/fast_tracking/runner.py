@@ -168,7 +168,8 @@ class TrackerConfig:
     0.580 -> 0.768, 0.585 -> 0.796). Chosen on the 72 tuning runs (+0.1 [-0.6, +0.9], no scenario's
     worst run lower; without the depth segment's agreement -1.0, `adversarial` seed 2 0.872 -> 0.579),
     then on 312-335, 288-311 and 264-287 (-0.1 / -0.2 / -0.6 points) and 96-119 and 240-263 (+1.1 /
-    +0.3; every scenario's worst run above every peer's on all five)."""
+    +0.3), and as the default on the fresh 336-359 (-0.6): every scenario's worst run above every peer's
+    on all six, where without it 96-119 and 240-263 missed in `fast`."""
     flow_check_score: float = 0.9
     """``flow_check_rate``: the Siamese score from which its box judges the flow's."""
     flow_check_depth_iou: float = 0.6
