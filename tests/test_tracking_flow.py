@@ -7,11 +7,13 @@ import numpy as np
 import pytest
 
 from pipelines.fast_tracking.flow import (
+    MIN_GOOD_FLOOR,
     MOTIONS,
     FlowTracker,
     anms,
     box_motion,
     interior_fraction,
+    needed_features,
     select_features,
     similarity_motion,
 )
@@ -59,6 +61,37 @@ def test_flow_withholds_on_a_textureless_image_and_reseeds_on_the_filter_box() -
     r = ft.step(flat, np.array([10.0, 10.0, 30.0, 30.0]))
     assert r.box_xywh is None and r.reason
     assert ft.box_xywh is not None and ft.box_xywh[0] == 10.0
+
+
+def _dots(centres: list[tuple[int, int]], h: int = 120, w: int = 160) -> np.ndarray:
+    img = np.full((h, w), 60, np.uint8)
+    for x, y in centres:
+        cv2.circle(img, (x, y), 2, (220,), -1)
+    return cv2.GaussianBlur(img, (0, 0), 0.8)
+
+
+def test_needed_features_is_min_good_or_half_of_a_small_box_s_features() -> None:
+    assert needed_features(40, 8) == 8  # a failed track: most of 40 features lost
+    assert needed_features(12, 8) == 6
+    assert needed_features(5, 8) == MIN_GOOD_FLOOR == 4
+    assert needed_features(3, 8) == 4
+    assert needed_features(40, 4) == 4
+
+
+def test_a_small_box_with_few_corners_is_measured() -> None:
+    """A far object's box holds only a few corners: five dots in 30 x 24 px (a fixed 8 gave nothing)."""
+    box = np.array([60.0, 40.0, 30.0, 24.0])
+    centres = [(66, 45), (84, 46), (75, 52), (65, 59), (85, 60)]
+    ft = FlowTracker()
+    ft.reset(_dots(centres), box)
+    r = ft.step(_dots([(x + 2, y + 1) for x, y in centres]), box)
+    assert r.box_xywh is not None and r.n_good == 5, r.reason
+    np.testing.assert_allclose(r.box_xywh[:2] - box[:2], [2.0, 1.0], atol=0.5)
+    # the same box, all five lost (a blank frame): nothing
+    ft = FlowTracker()
+    ft.reset(_dots(centres), box)
+    blank = ft.step(np.full((120, 160), 60, np.uint8), box)
+    assert blank.box_xywh is None and blank.reason == "0 good features"
 
 
 def test_anms_spreads_points() -> None:

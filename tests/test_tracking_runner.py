@@ -387,5 +387,7 @@ def test_unknown_ablation_or_flow_measure_is_refused_by_name() -> None:
         _cfg(flow_window=1).check()
     with pytest.raises(HandoverStudioError, match="flow_levels -1 is below 0"):
         _cfg(flow_levels=-1).check()
+    with pytest.raises(HandoverStudioError, match="flow_min_good 3 is below 4"):
+        _cfg(flow_min_good=3).check()
     with pytest.raises(HandoverStudioError, match="flow_check_rate 1.5 is not between 0 and 1"):
         _cfg(flow_check_rate=1.5).check()

@@ -233,6 +233,20 @@ class FlowResult:
     slide along it (the aperture problem) and half of them sit on the background."""
 
 
+MIN_GOOD_FLOOR = 4
+"""The fewest good features a box is ever measured from (a homography's minimum)."""
+
+
+def needed_features(tracked: int, min_good: int) -> int:
+    """Good features the flow needs to measure its box: ``min_good``, or half of the ``tracked`` ones when
+    the box holds fewer corners than that (a small, far object's), never below ``MIN_GOOD_FLOOR``.
+
+    The count tells a failed track (most features lost) from a box with few corners to begin with: a
+    far object 23 x 16 px holds 3-8, and under a fixed 8 the flow gave it nothing for 30 frames.
+    """
+    return max(MIN_GOOD_FLOOR, min(min_good, tracked // 2))
+
+
 class FlowTracker:
     """The stateful wrapper: keeps the previous grey image, the features and the flow's own box."""
 
@@ -320,7 +334,7 @@ class FlowTracker:
             new = new + off
         box: np.ndarray | None = None
         reason = ""
-        if good.sum() < self.min_good:
+        if good.sum() < needed_features(len(self._pts), self.min_good):
             reason = f"{int(good.sum())} good features"
         else:
             box, inl = self.motion(self._pts[good], new[good], self.box_xywh, ransac_px=self.ransac_px)

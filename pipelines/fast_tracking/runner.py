@@ -127,6 +127,10 @@ class TrackerConfig:
     reinit_after_failures: int = 4
     """Consecutive failed Siamese results before the detector is re-triggered."""
     flow_features: int = 40
+    flow_min_good: int = 8
+    """The flow measures a box only from this many features tracked forward and back, or from half of
+    those it tracked when the box holds fewer corners (a small, far object's; at least 4,
+    ``flow.needed_features``). Fewer: it re-seeds on the filter's box and gives nothing that frame."""
     flow_resync_iou: float = 0.6
     """The flow's own box moves onto the filter's estimate when their IoU falls below this (1.0 = every
     frame: flow then measures the motion of the filter's box); every frame while it measures motion."""
@@ -270,8 +274,9 @@ class TrackerConfig:
             value = getattr(self, name)
             if value not in valid:
                 raise HandoverStudioError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
-        # Lucas-Kanade's window and pyramid (OpenCV fails deep inside the flow stage otherwise)
-        for name, lowest in (("flow_window", 3), ("flow_levels", 0)):
+        # Lucas-Kanade's window and pyramid (OpenCV fails deep inside the flow stage otherwise); a homography
+        # needs 4 features
+        for name, lowest in (("flow_window", 3), ("flow_levels", 0), ("flow_min_good", 4)):
             if getattr(self, name) < lowest:
                 raise HandoverStudioError(f"{name} {getattr(self, name)!r} is below {lowest}")
         if not 0.0 <= self.flow_check_rate <= 1.0:  # a running mean's rate
@@ -388,6 +393,7 @@ class FastTracker:
         self.kf: AdaptiveBoxKalman | None = None
         self.flow = FlowTracker(
             n_features=self.config.flow_features,
+            min_good=self.config.flow_min_good,
             motion=self.config.flow_motion,
             window=self.config.flow_window,
             levels=self.config.flow_levels,
