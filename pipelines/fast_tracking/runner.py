@@ -34,7 +34,7 @@ from pipelines.fast_tracking.depth_segmentation import (
     iou_pair,
     metric_size,
 )
-from pipelines.fast_tracking.flow import MOTIONS, FlowTracker
+from pipelines.fast_tracking.flow import MIN_GOOD_FLOOR, MOTIONS, FlowTracker
 from pipelines.fast_tracking.grasp import Cuboid, CuboidParticleFilter, Grasp, fit_cuboid, grasp_from_cuboid
 from pipelines.fast_tracking.initialisation import Initialiser, InitResult
 from pipelines.fast_tracking.kalman import (
@@ -274,9 +274,9 @@ class TrackerConfig:
             value = getattr(self, name)
             if value not in valid:
                 raise HandoverStudioError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
-        # Lucas-Kanade's window and pyramid (OpenCV fails deep inside the flow stage otherwise); a homography
-        # needs 4 features
-        for name, lowest in (("flow_window", 3), ("flow_levels", 0), ("flow_min_good", 4)):
+        # Lucas-Kanade's window and pyramid (OpenCV fails deep inside the flow stage otherwise), and the
+        # flow's fewest features
+        for name, lowest in (("flow_window", 3), ("flow_levels", 0), ("flow_min_good", MIN_GOOD_FLOOR)):
             if getattr(self, name) < lowest:
                 raise HandoverStudioError(f"{name} {getattr(self, name)!r} is below {lowest}")
         if not 0.0 <= self.flow_check_rate <= 1.0:  # a running mean's rate
