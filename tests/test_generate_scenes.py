@@ -54,6 +54,59 @@ def test_approach_plan_follows_the_paper(scenario: str) -> None:
         assert min(speeds) > 0.8
 
 
+def _look_in_base(plan: Any) -> np.ndarray:
+    """Unit look directions of the plan, in each frame's nominal (unshaken) base frame."""
+    T = plan.T_world_base_nominal
+    d = plan.look_at - plan.cam_target
+    d = np.einsum("kji,kj->ki", T[:, :3, :3], d)
+    return np.asarray(d / np.linalg.norm(d, axis=1, keepdims=True))
+
+
+@pytest.mark.parametrize("scenario", ["simple", "adversarial"])
+def test_approach_camera_is_fixed_on_the_walk_and_lags_on_the_reach(scenario: str) -> None:
+    # the paper's robot holds the end effector's orientation while it approaches, then reaches for the
+    # object its tracker saw: the camera does not follow the true object on every frame
+    cfg = ApproachConfig(scenario=scenario, seconds=8.0)
+    lag = round(cfg.perception_lag_s * cfg.fps)
+    assert lag == 3
+    for seed in range(3):
+        plan = plan_approach(cfg, np.random.default_rng(seed), 1.75, np.array([0.0, 0.0, 0.1]))
+        walk, reach = ~plan.reaching, np.flatnonzero(plan.reaching)
+        d = _look_in_base(plan)
+        assert np.abs(d[walk] - d[walk][0]).max() < 1e-9  # one orientation in the base frame
+        # ... which is not the object's: the object moves across the image on the walk
+        to_obj = plan.p_obj - plan.cam_target
+        to_obj = np.einsum("kji,kj->ki", plan.T_world_base_nominal[:, :3, :3], to_obj)
+        to_obj /= np.linalg.norm(to_obj, axis=1, keepdims=True)
+        off = np.degrees(np.arccos(np.clip((to_obj[walk] * d[walk]).sum(axis=1), -1, 1)))
+        assert off.max() > 5.0 and off.max() < 30.0  # away from the centre, inside the 69 deg view
+        # on the reach it aims where the object was `lag` frames before (the person reacts at once)
+        k = reach[reach >= lag]
+        assert np.allclose(plan.look_at[k], plan.p_obj[k - lag])
+        assert not np.allclose(plan.look_at[k], plan.p_obj[k])
+
+
+def test_approach_oracle_camera_is_version_2() -> None:
+    cfg = ApproachConfig(scenario="fast", walk_aim="object", perception_lag_s=0.0)
+    plan = plan_approach(cfg, np.random.default_rng(0), 1.75, np.array([0.0, 0.0, 0.1]))
+    assert np.allclose(plan.look_at, plan.p_obj)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"walk_aim": "tracker"}, "unknown walk_aim 'tracker'"),
+        ({"perception_lag_s": -0.1}, "perception_lag_s"),
+    ],
+)
+def test_approach_camera_settings_are_checked(change: dict[str, Any], message: str) -> None:
+    from app.generate.scenes.approach import ApproachScene
+    from pipelines.common.errors import HandoverStudioError
+
+    with pytest.raises(HandoverStudioError, match=message):
+        ApproachScene("simple", 0, ApproachConfig(seconds=0.2, **SMALL, **change))
+
+
 def test_grid_grasp_is_contact_free_and_mirrors_the_person() -> None:
     vs = variations()
     assert len(vs) == 80 and len({(v.pose, v.object, v.height, v.depth) for v in vs}) == 80

@@ -54,10 +54,14 @@ log = logging.getLogger(__name__)
 SCENARIOS: tuple[str, ...] = ("simple", "fast", "occlusion", "adversarial")
 PEAK_SPEED_MPS = {"simple": 0.62, "fast": 1.06, "occlusion": 0.62, "adversarial": 0.62}
 PROFILE = "legged_manipulator"
-APPROACH_VERSION = 2
+APPROACH_VERSION = 3
 """Bumped whenever the same seed gives a different recording, so that caches of generated approaches
-(``bench-tracking --cache``) are not reused across versions. 2: the arm within its joint speed limits
-(3276c31); 1: per-frame IK, whose branch changes made the camera jump during the reach."""
+(``bench-tracking --cache``) are not reused across versions. 3: the camera held at a fixed orientation
+on the walk and the reach driven by the object as seen ``perception_lag_s`` earlier, as on the paper's
+robot (2 aimed it at the true object on every frame: ``walk_aim="object", perception_lag_s=0``);
+2: the arm within its joint speed limits (3276c31); 1: per-frame IK, whose branch changes made the
+camera jump during the reach."""
+WALK_AIMS: tuple[str, ...] = ("fixed", "object")
 
 
 @dataclass(frozen=True)
@@ -78,6 +82,14 @@ class ApproachConfig:
     camera_stop_m: float = 0.32  # closest camera-object distance the arm reaches
     arm_speed_mps: float = 0.45
     adversarial_trigger_m: float = 0.30
+    # the paper (section 4) fixes the end-effector's orientation while the robot approaches and then
+    # moves it to the grasp candidates its tracker gives: "fixed" holds the camera at one orientation
+    # in the base frame on the walk (the one that keeps the usual hold pose nearest the image centre),
+    # "object" aims it at the true object on every frame (version 2's oracle)
+    walk_aim: str = "fixed"
+    # the reach (position and aim) follows the object as the robot saw it this long ago: camera
+    # transport, the tracker and the arm's controller (a round figure, not the paper's; 0 = an oracle)
+    perception_lag_s: float = 0.1
     background_scale: int = 2  # the moving room is rendered at 1/scale resolution and upsampled
     sensor: SensorParams = field(default_factory=SensorParams)
 
@@ -205,20 +217,25 @@ def plan_approach(
     t_adv = np.inf
     adv_dur = float(rng.uniform(0.35, 0.45))
     palm_out = palm.copy()
+    walk_dir = _walk_direction(cfg, T_nom, carry, palm - np.einsum("kij,j->ki", R_obj, palm_obj), reaching)
+    lag = int(round(cfg.perception_lag_s * cfg.fps))
+    obj_seen = np.zeros((n, 3))
     for k in range(n):
         if np.isfinite(t_adv):
             b = float(min_jerk((t[k] - t_adv) / adv_dur))
             palm_out[k] = palm[k] + Rp @ (adv_shift * b)
             R_obj[k] = rot_z(adv_yaw * b) @ R_obj[k]
         obj_c = palm_out[k] - R_obj[k] @ palm_obj
+        obj_seen[k] = obj_c
+        seen = obj_seen[max(0, k - lag)]  # where the robot's perception puts the object now
         carry_w = T_nom[k, :3, :3] @ carry + T_nom[k, :3, 3]
         if reaching[k]:
-            to_obj = obj_c - cam
-            dist = float(np.linalg.norm(to_obj))
+            dist = float(np.linalg.norm(obj_c - cam))  # the person reacts to the true distance
+            to_obj = seen - cam
             # approach horizontally, at a height the arm reaches with the camera still aimed at the object
             flat = np.array([to_obj[0], to_obj[1], 0.0])
-            goal = obj_c - flat / max(float(np.linalg.norm(flat)), 1e-6) * cfg.camera_stop_m
-            goal[2] = float(np.clip(obj_c[2] - 0.04, 0.8, 1.08))
+            goal = seen - flat / max(float(np.linalg.norm(flat)), 1e-6) * cfg.camera_stop_m
+            goal[2] = float(np.clip(seen[2] - 0.04, 0.8, 1.08))
             step = goal - cam
             ls = float(np.linalg.norm(step))
             max_step = cfg.arm_speed_mps / cfg.fps
@@ -234,13 +251,37 @@ def plan_approach(
                 ]
                 adv_shift = choices[int(rng.integers(len(choices)))]
                 adv_yaw = math.radians(float(rng.choice([-1.0, 1.0])) * rng.uniform(35, 60))
+            look[k] = seen
         else:
             cam = carry_w
+            look[k] = seen if walk_dir is None else cam + T_nom[k, :3, :3] @ walk_dir
         cam_target[k] = cam
-        look[k] = obj_c
     # the object pose follows the (possibly displaced) palm
     p_obj = np.stack([palm_out[k] - R_obj[k] @ palm_obj for k in range(n)])
     return Plan(t, T_wb, palm_out, R_obj, p_obj, cam_target, look, reaching, gait, phase, adv_frame, T_nom)
+
+
+def _walk_direction(
+    cfg: ApproachConfig, T_nom: np.ndarray, carry: np.ndarray, obj_hold: np.ndarray, reaching: np.ndarray
+) -> np.ndarray | None:
+    """The camera's fixed look direction on the walk (nominal base frame), or None to aim at the object.
+
+    The mean of the directions from the carried camera to the object's planned path over the walk
+    (``obj_hold``, before any adversarial change): the orientation that keeps it nearest the image
+    centre, which a robot knows beforehand from where people hold an object out.
+    """
+    if cfg.walk_aim not in WALK_AIMS:
+        raise HandoverStudioError(
+            f"approach: unknown walk_aim {cfg.walk_aim!r}; valid: {', '.join(WALK_AIMS)}"
+        )
+    if cfg.walk_aim == "object":
+        return None
+    walk = ~reaching if (~reaching).any() else np.ones(len(reaching), bool)
+    R, p = T_nom[walk, :3, :3], T_nom[walk, :3, 3]
+    rel = np.einsum("kji,kj->ki", R, obj_hold[walk] - p) - carry  # in each frame's nominal base frame
+    unit = rel / np.linalg.norm(rel, axis=1, keepdims=True)
+    d = unit.mean(axis=0)
+    return np.asarray(d / np.linalg.norm(d))
 
 
 def _leg_joints(profile_ref: dict[str, float], gait: float, phase: float) -> dict[str, float]:
@@ -309,6 +350,8 @@ class ApproachScene:
         cfg = ApproachConfig(**{**(config or ApproachConfig()).__dict__, "scenario": scenario})
         if cfg.seconds <= 0:
             raise HandoverStudioError(f"approach: --seconds must be positive, got {cfg.seconds}")
+        if cfg.perception_lag_s < 0:
+            raise HandoverStudioError(f"approach: perception_lag_s must be >= 0, got {cfg.perception_lag_s}")
         if cfg.object_name is not None and cfg.object_name not in APPROACH_OBJECTS + PLAIN_OBJECTS:
             raise HandoverStudioError(
                 f"approach: unknown object {cfg.object_name!r}; valid: {', '.join(APPROACH_OBJECTS + PLAIN_OBJECTS)}"
