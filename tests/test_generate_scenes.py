@@ -54,11 +54,11 @@ def test_approach_plan_follows_the_paper(scenario: str) -> None:
         assert min(speeds) > 0.8
 
 
-def _look_in_base(plan: Any) -> np.ndarray:
-    """Unit look directions of the plan, in each frame's nominal (unshaken) base frame."""
+def _in_base(plan: Any, v: np.ndarray) -> np.ndarray:
+    """Unit directions ``v`` (world, one a frame) in each frame's nominal (unshaken) base frame."""
     T = plan.T_world_base_nominal
-    d = plan.look_at - plan.cam_target
-    d = np.einsum("kji,kj->ki", T[:, :3, :3], d)
+    assert T is not None
+    d = np.einsum("kji,kj->ki", T[:, :3, :3], v)
     return np.asarray(d / np.linalg.norm(d, axis=1, keepdims=True))
 
 
@@ -72,12 +72,10 @@ def test_approach_camera_is_fixed_on_the_walk_and_lags_on_the_reach(scenario: st
     for seed in range(3):
         plan = plan_approach(cfg, np.random.default_rng(seed), 1.75, np.array([0.0, 0.0, 0.1]))
         walk, reach = ~plan.reaching, np.flatnonzero(plan.reaching)
-        d = _look_in_base(plan)
+        d = _in_base(plan, plan.look_at - plan.cam_target)
         assert np.abs(d[walk] - d[walk][0]).max() < 1e-9  # one orientation in the base frame
         # ... which is not the object's: the object moves across the image on the walk
-        to_obj = plan.p_obj - plan.cam_target
-        to_obj = np.einsum("kji,kj->ki", plan.T_world_base_nominal[:, :3, :3], to_obj)
-        to_obj /= np.linalg.norm(to_obj, axis=1, keepdims=True)
+        to_obj = _in_base(plan, plan.p_obj - plan.cam_target)
         off = np.degrees(np.arccos(np.clip((to_obj[walk] * d[walk]).sum(axis=1), -1, 1)))
         assert off.max() > 5.0 and off.max() < 30.0  # away from the centre, inside the 69 deg view
         # on the reach it aims where the object was `lag` frames before (the person reacts at once)
