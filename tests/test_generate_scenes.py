@@ -282,3 +282,25 @@ def test_generate_command_writes_an_approach(tmp_path: Path) -> None:
     assert rc == 0 and out.stat().st_size > 0
     assert len((out.with_suffix(".gt") / "absence.label").read_text().split()) == 2
     assert math.isfinite(float((out.with_suffix(".gt") / "groundtruth.txt").read_text().split(",")[0]))
+
+
+def test_generate_command_sets_the_camera(tmp_path: Path) -> None:
+    from app.cli import main
+    from app.commands.generate import WALK_AIM_CHOICES
+    from app.generate.scenes.approach import WALK_AIMS
+
+    assert tuple(WALK_AIM_CHOICES) == WALK_AIMS
+    small = ["--seconds", "0.2", "--fps", "10", "--width", "160", "--height", "120"]
+    gt = {}
+    for name, extra in (("v3", []), ("v2", ["--walk-aim", "object", "--perception-lag", "0"])):
+        out = tmp_path / f"{name}.mcap"
+        assert main(["generate", "approach", *small, *extra, "--out", str(out)]) == 0
+        gt[name] = (out.with_suffix(".gt") / "groundtruth.txt").read_text()
+    ref = tmp_path / "ref.mcap"
+    generate_approach(
+        ref,
+        seconds=0.2,
+        config=ApproachConfig(fps=10.0, walk_aim="object", perception_lag_s=0.0, **SMALL),
+    )
+    assert gt["v2"] == (ref.with_suffix(".gt") / "groundtruth.txt").read_text()
+    assert gt["v3"] != gt["v2"]  # the walk's camera is not aimed at the object any more

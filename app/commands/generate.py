@@ -8,6 +8,7 @@ from typing import Any
 # app.generate.objects' APPROACH_OBJECTS + PLAIN_OBJECTS, written out: importing it loads numba (0.3 s
 # on every command's start); tests/test_generate_render.py keeps the two equal
 OBJECT_CHOICES = ["bottle", "block", "joystick", "toy", "cup"]
+WALK_AIM_CHOICES = ["fixed", "object"]  # app.generate.scenes.approach.WALK_AIMS, likewise
 
 
 def register(sub: Any) -> None:
@@ -52,6 +53,21 @@ def register(sub: Any) -> None:
     )
     a.add_argument("--width", type=int, default=640)
     a.add_argument("--height", type=int, default=480)
+    a.add_argument(
+        "--walk-aim",
+        default="fixed",
+        choices=WALK_AIM_CHOICES,
+        help="the camera on the walk: 'fixed' at one orientation in the base frame, as on the paper's robot "
+        "(default), or 'object', aimed at the true object on every frame (generator version 2)",
+    )
+    a.add_argument(
+        "--perception-lag",
+        type=float,
+        default=0.1,
+        metavar="S",
+        help="the reach follows the object as seen S seconds before (default 0.1; 0 with --walk-aim object "
+        "is generator version 2)",
+    )
     a.add_argument("--out", required=True, help="output NAME.mcap (NAME.gt/ is written beside it)")
     a.set_defaults(func=run_approach)
 
@@ -70,7 +86,13 @@ def run_grid(args: argparse.Namespace) -> int:
 def run_approach(args: argparse.Namespace) -> int:
     from app.generate.approach import ApproachConfig, generate_approach
 
-    cfg = ApproachConfig(fps=args.fps, width=args.width, height=args.height)
+    cfg = ApproachConfig(
+        fps=args.fps,
+        width=args.width,
+        height=args.height,
+        walk_aim=args.walk_aim,
+        perception_lag_s=args.perception_lag,
+    )
     path = generate_approach(
         args.out,
         scenario=args.scenario,
