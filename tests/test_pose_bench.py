@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -78,3 +79,29 @@ def test_training_options_reach_train_config() -> None:
     args = parser.parse_args(["bench-pose", "--descriptor-blocks", "32,x"])
     with pytest.raises(HandoverStudioError, match="descriptor-blocks"):
         train_config(args)
+
+
+@pytest.mark.slow
+def test_bench_grid_is_a_cache_the_dashboard_leaves_out(tmp_path: Path) -> None:
+    """The grid bench-pose generates is tagged as its cache; a grid already there is left untagged."""
+    from app.cache_dir import is_cache_dir
+    from app.commands.bench_pose import ensure_grid
+    from app.generate.scenes.grid import GridConfig
+    from app.server.state import RecordingLibrary
+
+    small = GridConfig(frames_per_variation=1, width=160, height=120)
+    grid = tmp_path / "recordings" / "grid"
+    assert ensure_grid(grid, participants=1, seed=0, config=small)
+    assert is_cache_dir(grid) and [p.name for p in grid.glob("*.mcap")] == ["participant_00.mcap"]
+    library = RecordingLibrary(
+        tmp_path / "recordings", frame_cache_bytes=1 << 20, recording_cache_bytes=1 << 20
+    )
+    listed, caches = library.scan()
+    assert listed == [] and caches == [("grid", 1)]
+    assert not ensure_grid(grid, participants=1, seed=0, config=small)  # recordings there: not regenerated
+
+    mine = tmp_path / "recordings" / "mine"
+    mine.mkdir()
+    (grid / "participant_00.mcap").rename(mine / "participant_00.mcap")
+    assert not ensure_grid(mine, participants=1, seed=0, config=small) and not is_cache_dir(mine)
+    assert [e.name for e in library.list()] == ["mine/participant_00.mcap"]

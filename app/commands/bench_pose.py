@@ -14,11 +14,15 @@ import json
 import time
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from app.cache_dir import mark_cache_dir
 from app.commands.train_pose import add_pipeline_args, add_train_args, pipeline_config, train_config
+
+if TYPE_CHECKING:
+    from app.generate.scenes.grid import GridConfig
 
 ABLATIONS: tuple[tuple[str, str], ...] = (
     ("Pose Only", "angles"),
@@ -233,6 +237,23 @@ def corsmal_report(path: Path, model_path: Path, args: argparse.Namespace) -> di
             "rt_s_median": float(np.median(a[:, 4]) / 1000.0) if len(a) else None}  # fmt: skip
 
 
+def ensure_grid(grid: Path, *, participants: int, seed: int, config: GridConfig | None = None) -> bool:
+    """Generate the grid into ``grid`` unless it already holds recordings; whether it generated.
+
+    A grid this bench generates is its own cache, tagged so that the dashboard's list leaves its
+    participants out (they still open by path); a grid made with ``generate grid`` is left as it is."""
+    if grid.is_dir() and any(grid.rglob("*.mcap")):
+        return False
+    from app.generate.grid import generate_grid
+
+    mark_cache_dir(grid, "handover-studio bench-pose")
+    print(f"generating the grid ({participants} participants, seed {seed}) in {grid} ...")
+    t = time.perf_counter()
+    generate_grid(grid, participants=participants, seed=seed, config=config)
+    print(f"  generated in {time.perf_counter() - t:.0f} s")
+    return True
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -240,13 +261,7 @@ def run(args: argparse.Namespace) -> int:
     from pipelines.occlusion_pose.train import joint_errors_deg, predict, train_model
 
     grid = Path(args.grid)
-    if not grid.is_dir() or not any(grid.rglob("*.mcap")):
-        from app.generate.grid import generate_grid
-
-        print(f"generating the grid ({args.participants} participants, seed {args.seed}) in {grid} ...")
-        t = time.perf_counter()
-        generate_grid(grid, participants=args.participants, seed=args.seed)
-        print(f"  generated in {time.perf_counter() - t:.0f} s")
+    ensure_grid(grid, participants=args.participants, seed=args.seed)
     paths = expand_recordings([str(grid)])
     config = pipeline_config(args)
     cache = Path(args.cache) if args.cache else DEFAULT_CACHE
