@@ -71,9 +71,8 @@ SOURCES: tuple[str, ...] = ("detector", "skeleton", "flow", "depth", "siamese")
 class TrackerConfig:
     """Settings of the fast tracker (defaults: the full method, NanoTrack, a real worker thread).
 
-    The IoU figures quoted below were measured on the generator's approach recordings before 3276c31,
-    whose reach phases had camera jumps (the arm's IK changing branches); the constants were chosen
-    there and have not been re-chosen since (the README has the tables on the current recordings)."""
+    Each field says what it does. Where a default departs from the paper, docs/tracker.md says why, and
+    docs/experiments/tracker-choices.md has the runs that chose it."""
 
     matcher: str = "nanotrack-thor"
     """Siamese matcher backend (``MATCHERS``): ``nanotrack-thor`` (NanoTrack v2 networks run directly,
@@ -86,10 +85,7 @@ class TrackerConfig:
     box_in_image: bool = True
     """The box reported (``TrackResult.box_xywh``) is the filter's box's part inside the image, as a
     tracking dataset's truth is the object's visible extent; the filter itself keeps the whole object,
-    its part out of view too, for the prediction. Where the object leaves the image close to the camera
-    (an approach's last frames, held up high) the whole box hangs off the image edge, and its IoU with the
-    visible part falls: on the 72 tuning runs +0.8 [+0.5, +1.2] points, no run lower; the clipped box
-    also used inside (flow, Siamese search): +0.4. False: the whole box, as before."""
+    its part out of view too, for the prediction. False: the whole box."""
     alpha: float = 0.7
     """Fading factor of the measurement-noise adaptation (eq. 7)."""
     beta: float = 0.8
@@ -103,10 +99,7 @@ class TrackerConfig:
     stm_update_every: int = 2
     thor_iou_threshold: float = 0.5
     thor_update_score: float = 0.95
-    """A Siamese box becomes a template only above this score. With ``nanotrack`` (cv2.TrackerNano: a
-    tracker per template, each keeping its own search state) updating templates at NanoTrack's usual
-    0.85-0.93 scores cost up to 30 IoU points (drift) on the generated approaches; with
-    ``nanotrack-thor`` 0.85 and 0.95 give the same boxes there (its scores are near 1 when it matches)."""
+    """A Siamese box becomes a template only above this score (lower, ``nanotrack``'s templates drift)."""
     siamese_min_score: float = 0.3
     detector: str | None = "yolox"
     keypoints: str | None = "mediapipe"
@@ -147,10 +140,8 @@ class TrackerConfig:
     """What the flow tells the filter (``FLOW_MEASURES``): ``box`` (its own box, the paper's), ``motion``
     (only the box's motion this frame: velocity and scale change), or ``auto``: the box while its
     features lie inside the object's outline (``flow_interior_min``), the motion when they sit on the
-    outline. Features on a textureless object's outline slide along it and half of them lie on the
-    background, so the box they carry drifts: on the real CORSMAL clip it stayed on the table as the
-    cup was lifted (IoU 0.37), and an absolute measurement at 30 Hz outvotes the Siamese box at 10 Hz.
-    While it measures motion, the flow's box is moved onto the filter's every frame."""
+    outline (a textureless object's, where the box they carry drifts). While it measures motion, the
+    flow's box is moved onto the filter's every frame."""
     flow_interior_min: float = 0.1
     """``auto``: the flow measures its box while at least this fraction of its features (a running
     mean, ``FlowResult.interior``) lie in the inner half of the box."""
@@ -167,13 +158,8 @@ class TrackerConfig:
     flow_check_rate: float = 0.3
     """The flow's R grows with how far its box has been from the confident Siamese box of the same frame
     while a depth segment agreed with the Siamese (``kalman.FlowCheck``): the running mean's rate, 0 =
-    off; only with the noise adaptation (the full tracker). Against the plain joystick's drift, where the
-    flow's box slides onto the hand holding it and the filter follows it (`fast` seeds 97 and 247:
-    0.580 -> 0.768, 0.585 -> 0.796). Chosen on the 72 tuning runs (+0.1 [-0.6, +0.9], no scenario's
-    worst run lower; without the depth segment's agreement -1.0, `adversarial` seed 2 0.872 -> 0.579),
-    then on 312-335, 288-311 and 264-287 (-0.1 / -0.2 / -0.6 points) and 96-119 and 240-263 (+1.1 /
-    +0.3), and as the default on the fresh 336-359 (-0.6): every scenario's worst run above every peer's
-    on all six, where without it 96-119 and 240-263 missed in `fast`."""
+    off; only with the noise adaptation (the full tracker). Against a plain object's flow box sliding
+    onto the hand holding it, with the filter following it."""
     flow_check_score: float = 0.9
     """``flow_check_rate``: the Siamese score from which its box judges the flow's."""
     flow_check_depth_iou: float = 0.6
@@ -185,37 +171,25 @@ class TrackerConfig:
     depth_std: tuple[float, float] = (0.05, 0.06)
     depth_area_power: float = 4.0
     """Depth's R* grows with ``max(r, 1/r) ** depth_area_power``, r the segment's area over the predicted
-    box's: a segment larger than the object is most often the object merged with the hand holding it.
-    Chosen on seeds 0-5 with the plain cup (mean IoU 0.657 -> 0.702 at 4; 0.684 at 2, 0.705 at 8, where
-    the textured seeds lose: 0.738 at 0 and 4, 0.716 at 8); 0 = off."""
+    box's: a segment larger than the object is most often the object merged with the hand holding it;
+    0 = off."""
     depth_max_distance_m: float = 2.0
     """Depth's box is fused, and the flow keeps only features at the object's depth, up to this distance
     (the segment's median depth); beyond it the segment still gives the object's distance and point
     cloud (approach state, grasp). The segmentation's discontinuity threshold is 2 % of the depth
     (``boundary_mask``'s ``jump_rel``), 4 cm at 2 m: further away a hand holding the object is no longer
-    cut from it (a hand is 3-5 cm thick), and depth noise grows with the square of the distance. Chosen
-    on seeds 0-5 and 36-47 (18 a scenario): mean IoU textured / plain cup (seeds 0-5) 0.750 / 0.702
-    without a limit, 0.758 / 0.708 at 2.0 m (paired +0.8 [-0.2, +2.3] points, occlusion +2.0); with the
-    segment dropped altogether beyond the limit (no distance either): 1.2 / 1.5 / 1.75 / 2.0 / 2.5 m
-    0.758 / 0.763 / 0.763 / 0.763 / 0.753 textured."""
+    cut from it (a hand is 3-5 cm thick), and depth noise grows with the square of the distance."""
     depth_skip_roi_spanning: bool = True
     """A depth segment that spans the ROI (reaches two opposite sides inside the image) is a surface
-    larger than the object and is not chosen (``segment_object``'s ``skip_roi_spanning``). With the ROI
-    grown to hold the filter's prediction, chosen on seeds 0-5 and 36-47: mean IoU textured / plain cup
-    0.758 / 0.708 -> 0.767 / 0.709 (paired +0.9 [-0.1, +1.9], `occlusion` +2.0 [+0.4, +3.8]); the
-    skip alone 0.763 / 0.698, the grown ROI alone 0.763 / 0.710."""
+    larger than the object (the body behind the hand, a wall) and is not chosen (``segment_object``'s
+    ``skip_roi_spanning``); the ROI holds the filter's prediction as well as the last segment."""
     depth_segment: str = "parts"
     """Which depth segments are the object (``DEPTH_SEGMENTS``): ``best``, the segment best overlapping the
     prediction (the paper's), or ``parts``: that segment and the segments that complete it, added while
     one raises the union box's overlap with the prediction, within ``depth_parts_depth_m`` of its
     median depth (``segment_object``'s ``merge_parts``). The depth jump or the concave fold between an
     object's parts (the joystick's base and stick) or the hand across it cut it into several segments,
-    and the best one alone is a part: on `fast` seed 126 the joystick's base (IoU 0.55 with the truth
-    for 20 frames), which pulled the box flat. Chosen on the 72 tuning runs (seeds 0-5 and 36-47):
-    mean IoU +1.4 [+0.3, +2.8] points (0.05 / 0.2 m: +1.5 / +1.5), then confirmed on the unused
-    seeds 144-167 (96 runs): +1.3 [+0.0, +2.6], the worst run higher in all four scenarios; over the
-    576 runs of the six seed sets it was not chosen on, +0.9 [+0.6, +1.4] (the joystick most; the toy,
-    whose segment then takes in the hand more often, -0.9 on one set)."""
+    and the best one alone is a part."""
     depth_parts_depth_m: float = 0.1
     """``parts``: a segment is a part of the object only if its median depth is within this distance of
     the best segment's (what is seen behind the object or in front of it is not)."""
@@ -226,25 +200,15 @@ class TrackerConfig:
     the distance alone gives the box's size (``image_size``), every frame with depth. Where the distance
     comes from is ``depth_size_distance``. The flow's size is a random walk that grows too slowly as
     the object approaches; the segment of a held object is often the object merged with the hand
-    holding it, which the gates reject as a box, but it is at the object's distance. Chosen on seeds
-    0-5 and 36-47 (18 a scenario), with the segment's distance: mean IoU 0.771 -> 0.779, paired +0.8
-    [-0.3, +1.9] points, 43 runs won and 13 lost (0.2: 0.777); then on the held-out seeds 6-11 +0.3
-    [-0.7, +1.3] (13 / 7) and the fresh seeds 12-35 +0.9 [+0.1, +1.7] (54 / 18). Updating the metric
-    size from every plausible segment (rate 0.05) or requiring IoU 0.2 with the prediction: 0.780 /
-    0.779."""
+    holding it, which the gates reject as a box, but it is at the object's distance."""
     depth_size_distance: str = "box"
     """Where the size measure takes the object's distance (``SIZE_DISTANCES``): ``box``, the near depth in
     the predicted box's centre (``depth_segmentation.box_distance``: the 25th percentile of the central
     half), with the metric size taken from the initial box when it was given or detected (a skeleton's
     wrist box is not the object's size: then at the first plausible segment); or ``segment``, the
     segment's median depth, the metric size at the first plausible segment within
-    ``depth_max_distance_m``, and a size from every segment overlapping the prediction within it. An
-    object that starts beyond 2 m, or whose segment merges with the hand, was sized late or not at all
-    by ``segment`` (the joystick of `simple` seed 4: from frame 102 of 120). Chosen on the 18 tuning
-    seeds (0-5, 36-47): 0.779 -> 0.797, paired +1.9 [+0.5, +3.3] points (30 won / 20 lost); then,
-    before it became the default, on the held-out seeds 6-11 +0.7 [-0.5, +2.1], the fresh 12-35 +0.6
-    [-0.1, +1.3] and the untouched 48-71 +0.7 [-0.4, +1.7]: over those 216 runs +0.6 [+0.1, +1.2]
-    (101 won / 70 lost)."""
+    ``depth_max_distance_m``, and a size from every segment overlapping the prediction within it (an
+    object that starts beyond 2 m, or whose segment merges with the hand, is sized late or not at all)."""
     use_grasp: bool = True
     ee_offset_cam_m: tuple[float, float, float] = (0.0, 0.08, 0.12)
     """End effector in the camera frame when the recording has no transform for it (camera on the arm)."""
