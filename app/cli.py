@@ -8,8 +8,11 @@ import argparse
 import importlib
 import logging
 import sys
+from typing import NoReturn
 
 from pipelines.common.errors import HandoverStudioError
+
+log = logging.getLogger("handover_studio.cli")
 
 # Order is the order shown in --help. Module names use underscores; commands use dashes.
 COMMANDS: tuple[str, ...] = (
@@ -17,6 +20,7 @@ COMMANDS: tuple[str, ...] = (
     "info",
     "convert",
     "import_video",
+    "import_rgbd",
     "generate",
     "contact_sheet",
     # the dashboard and the pipelines
@@ -40,8 +44,33 @@ COMMANDS: tuple[str, ...] = (
 )
 
 
+def one_line(text: object) -> str:
+    """``text`` as one printable line: line breaks become `` / `` and other control characters
+    (a terminal escape in a file name, say) are shown escaped, so a message never spans lines or
+    drives the terminal."""
+    out = []
+    for ch in " / ".join(part.strip() for part in str(text).strip().splitlines()):
+        if ch == "\t":
+            out.append(" ")
+        elif ch.isprintable():
+            out.append(ch)
+        else:
+            out.append(ascii(ch)[1:-1])
+    return "".join(out)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (``PROG: error: ... (see PROG --help)``), exit 2.
+
+    ``add_subparsers`` makes every subcommand's parser of the same class, so this holds for all of them.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{one_line(f'{self.prog}: error: {message} (see {self.prog} --help)')}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="handover-studio",
         description="Replay handover recordings, run perception pipelines, label and score.",
     )
@@ -59,13 +88,29 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
     )
+    command = " ".join(
+        str(v) for v in (args.command, *(getattr(args, a, None) for a in _ACTIONS)) if v is not None
+    )
     try:
         return int(args.func(args) or 0)
     except HandoverStudioError as e:
-        print(f"handover-studio {args.command}: error: {e}", file=sys.stderr)
+        print(one_line(f"handover-studio {command}: error: {e}"), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
+    except Exception as e:  # noqa: BLE001 - the safety net: a bug still ends in one line and exit 2
+        # Every bad input a command knows of raises a HandoverStudioError naming the file and the problem;
+        # reaching here is a bug. -v logs the traceback.
+        log.debug("internal error", exc_info=True)
+        print(
+            one_line(f"handover-studio {command}: internal error (a bug): {type(e).__name__}: {e}"),
+            file=sys.stderr,
+        )
+        return 2
+
+
+# the sub-action attributes of commands that have them (labels export, eval tracking, ...)
+_ACTIONS = ("labels_command", "scores_command", "eval_command", "family")
 
 
 if __name__ == "__main__":

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from app.commands._args import int_in, nonnegative_int
+
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -14,8 +16,8 @@ def register(sub: Any) -> None:
         "grid variations (every pose and object) into one PNG, with the ground-truth boxes drawn.",
     )
     p.add_argument("--out", required=True, help="output .png")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--columns", type=int, default=5)
+    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--columns", type=int_in(1, 64), default=5)
     p.add_argument("--no-boxes", action="store_true", help="leave the ground-truth boxes out")
     p.set_defaults(func=run)
 

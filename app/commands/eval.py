@@ -14,6 +14,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from app.commands._args import positive_int
+
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -40,7 +42,7 @@ def register(sub: Any) -> None:
         "--keypoints", default="mediapipe", help="keypoint backend (topic: the recording's keypoints)"
     )
     q.add_argument("--model", default=None, help="pose model path (default: the project's)")
-    q.add_argument("--stride", type=int, default=1, help="evaluate every N-th frame")
+    q.add_argument("--stride", type=positive_int, default=1, help="evaluate every N-th frame")
     q.add_argument("--out", default=None)
     q.set_defaults(func=run_pose)
 

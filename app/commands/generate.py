@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from app.commands._args import float_in, int_in, nonnegative_int
+
 # app.generate.objects' APPROACH_OBJECTS + PLAIN_OBJECTS, written out: importing it loads numba (0.3 s
 # on every command's start); tests/test_generate_render.py keeps the two equal
 OBJECT_CHOICES = ["bottle", "block", "joystick", "toy", "cup"]
@@ -23,13 +25,21 @@ def register(sub: Any) -> None:
 
     g = fam.add_parser("grid", help="the occlusion paper's grid, one recording per participant")
     g.add_argument(
-        "--participants", type=int, default=15, help="number of participants (default 15: 10 train + 5 test)"
+        "--participants",
+        type=int_in(1, 1000),
+        default=15,
+        help="number of participants (default 15: 10 train + 5 test)",
     )
     g.add_argument(
-        "--first-participant", type=int, default=0, help="index of the first participant (default 0)"
+        "--first-participant",
+        type=int_in(0, 1000),
+        default=0,
+        help="index of the first participant (default 0)",
     )
-    g.add_argument("--seed", type=int, default=0, help="chooses the people, rooms and noise (default 0)")
-    g.add_argument("--frames", type=int, default=8, help="frames per variation (default 8)")
+    g.add_argument(
+        "--seed", type=nonnegative_int, default=0, help="chooses the people, rooms and noise (default 0)"
+    )
+    g.add_argument("--frames", type=int_in(1, 1000), default=8, help="frames per variation (default 8)")
     g.add_argument("--out", required=True, help="output folder (participant_NN.mcap + .gt/ each)")
     g.add_argument(
         "--depth",
@@ -41,18 +51,26 @@ def register(sub: Any) -> None:
     a = fam.add_parser("approach", help="one legged-robot approach recording")
     a.add_argument("--scenario", default="simple", choices=["simple", "fast", "occlusion", "adversarial"])
     a.add_argument(
-        "--seed", type=int, default=0, help="chooses person, object, distances and noise (default 0)"
+        "--seed",
+        type=nonnegative_int,
+        default=0,
+        help="chooses person, object, distances and noise (default 0)",
     )
-    a.add_argument("--seconds", type=float, default=8.0, help="length in seconds (default 8)")
-    a.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
+    a.add_argument(
+        "--seconds",
+        type=float_in(0.0, 600.0, lo_open=True),
+        default=8.0,
+        help="length in seconds (default 8)",
+    )
+    a.add_argument("--fps", type=float_in(1.0, 240.0), default=30.0, help="frame rate (default 30)")
     a.add_argument(
         "--object",
         default=None,
         choices=OBJECT_CHOICES,
         help="default: drawn by the seed from the first four; 'cup' (plain, untextured) only by name",
     )
-    a.add_argument("--width", type=int, default=640)
-    a.add_argument("--height", type=int, default=480)
+    a.add_argument("--width", type=int_in(16, 4096), default=640)
+    a.add_argument("--height", type=int_in(16, 4096), default=480)
     a.add_argument(
         "--walk-aim",
         default="fixed",
@@ -62,7 +80,7 @@ def register(sub: Any) -> None:
     )
     a.add_argument(
         "--perception-lag",
-        type=float,
+        type=float_in(0.0, 5.0),
         default=0.1,
         metavar="S",
         help="the reach follows the object as seen S seconds before (default 0.1; 0 with --walk-aim object "

@@ -10,6 +10,8 @@ import argparse
 import sys
 from typing import Any
 
+from app.commands._args import frame_number, track_id
+
 FORMATS = ("got10k", "mot", "coco", "cvat", "mcap")
 
 
@@ -29,11 +31,12 @@ def register(sub: Any) -> None:
     e.add_argument(
         "--out", required=True, help="folder (got10k, mot) or file (coco .json, cvat .xml, mcap .mcap)"
     )
-    e.add_argument("--track", type=int, default=None, help="got10k: which track (default: the first)")
+    e.add_argument("--track", type=track_id, default=None, help="got10k: which track (default: the first)")
     e.set_defaults(func=run_export)
 
     i = lsub.add_parser(
-        "import", help="read labels into the database (replaces the tracks with the same ids)"
+        "import",
+        help="read labels into the database (new tracks and keys; --replace to overwrite existing keys)",
     )
     i.add_argument("recording")
     i.add_argument("--format", required=True, choices=FORMATS)
@@ -45,6 +48,12 @@ def register(sub: Any) -> None:
         default=None,
         help="written in the edit history (default: $HANDOVER_STUDIO_AUTHOR or the user)",
     )
+    i.add_argument(
+        "--replace",
+        action="store_true",
+        help="overwrite the keys the database already has for the tracks in the file (their other keys "
+        "are removed); without it an import that would change an existing key is refused",
+    )
     i.set_defaults(func=run_import)
 
     s = lsub.add_parser("show", help="list the tracks and keys of a recording")
@@ -53,10 +62,14 @@ def register(sub: Any) -> None:
 
     g = lsub.add_parser("propagate", help="track a labelled box over a span of frames (machine-made keys)")
     g.add_argument("recording")
-    g.add_argument("--track", type=int, default=1)
-    g.add_argument("--from", dest="start", type=int, required=True, help="a frame with a box")
+    g.add_argument("--track", type=track_id, default=1)
+    g.add_argument("--from", dest="start", type=frame_number, required=True, help="a frame with a box")
     g.add_argument(
-        "--to", dest="stop", type=int, required=True, help="last frame (smaller than --from: backward)"
+        "--to",
+        dest="stop",
+        type=frame_number,
+        required=True,
+        help="last frame (smaller than --from: backward)",
     )
     g.add_argument("--backend", default="fast", help="fast (the fast tracker), nanotrack, csrt or kcf")
     g.add_argument(
@@ -76,7 +89,6 @@ def _open(recording: str, author: str | None = None) -> tuple[Any, str, Any]:
 
 def run_export(args: argparse.Namespace) -> int:
     from app.labels.formats import export_labels
-    from app.labels.formats.got10k import export_got10k
     from app.labels.io import tracks_from_store
     from app.labels.store import LabelError
 
@@ -84,12 +96,7 @@ def run_export(args: argparse.Namespace) -> int:
     tracks = tracks_from_store(store, key)
     if not tracks:
         raise LabelError(f"no labels for {key} in {store.db_path}")
-    from pathlib import Path
-
-    if args.format == "got10k" and args.track is not None:
-        paths = export_got10k(tracks, info, Path(args.out), track_id=args.track)
-    else:
-        paths = export_labels(args.format, tracks, info, args.out)
+    paths = export_labels(args.format, tracks, info, args.out, track_id=args.track)
     for p in paths:
         print(p)
     return 0
@@ -99,10 +106,14 @@ def run_import(args: argparse.Namespace) -> int:
     from app.labels.io import import_recording
 
     store, key, info = _open(args.recording, args.author)
-    tracks = import_recording(store, key, info, args.format, args.path)
-    for t in tracks:
-        print(f"track {t.track_id} ({t.label}): {len(t.keys)} keys")
-    print(f"into {store.db_path}")
+    done = import_recording(store, key, info, args.format, args.path, replace=args.replace)
+    for t in done:
+        print(
+            f"track {t.track_id} ({t.label}): {t.keys} keys: {t.added} added, {t.replaced} replaced, "
+            f"{t.removed} removed, {t.unchanged} unchanged" + (", label renamed" if t.relabelled else "")
+        )
+    added, replaced, removed = (sum(getattr(t, a) for t in done) for a in ("added", "replaced", "removed"))
+    print(f"{added} keys added, {replaced} replaced, {removed} removed, into {store.db_path}")
     return 0
 
 

@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from app.commands._args import positive_int
 from app.commands.train_pose import add_pipeline_args, pipeline_config
 
 STAGES: tuple[str, ...] = (
@@ -32,7 +33,7 @@ def register(sub: Any) -> None:
     p.add_argument("recording", help="an .mcap recording, or a video file (colour only: mediapipe keypoints)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--model", default=None, metavar="MODEL.pt", help="default: the project's trained model")
-    p.add_argument("--every", type=int, default=1, help="process every N-th frame")
+    p.add_argument("--every", type=positive_int, default=1, help="process every N-th frame")
     add_pipeline_args(p)
     p.set_defaults(func=run)
 

@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from app.commands._args import finite_float, frame_number
+
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -32,7 +34,7 @@ def register(sub: Any) -> None:
     a.add_argument("recording")
     a.add_argument("--rater", required=True)
     for attr in ("height", "depth", "object", "pose"):
-        a.add_argument(f"--{attr}", type=float, default=None, help="0, 0.25, 0.5, 0.75 or 1")
+        a.add_argument(f"--{attr}", type=finite_float, default=None, help="0, 0.25, 0.5, 0.75 or 1")
     a.add_argument("--note", default="")
     a.add_argument(
         "--span", default=None, metavar="START:END", help="a frame span of the recording (default: all)"
@@ -97,8 +99,8 @@ def run_add(args: argparse.Namespace) -> int:
     if args.span:
         try:
             a, b = args.span.split(":")
-            start, end = int(a), int(b)
-        except ValueError:
+            start, end = frame_number(a), frame_number(b)
+        except (ValueError, argparse.ArgumentTypeError):
             raise LabelError(f"--span needs START:END frames, got {args.span!r}") from None
     s = save_score(
         store,

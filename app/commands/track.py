@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from app.commands._args import positive_int
 from app.commands._overrides import add_set_option
 from app.recording.sources import VIDEO_SUFFIXES, VideoSource, open_source  # noqa: F401 (re-exported)
 
@@ -94,12 +95,12 @@ def register(sub: Any) -> None:
         help="lockstep: Siamese every --siamese-period frames, that many frames late (deterministic); "
         "thread: a real worker thread (its delay depends on the machine)",
     )
-    p.add_argument("--siamese-period", type=int, default=3)
+    p.add_argument("--siamese-period", type=positive_int, default=3)
     p.add_argument("--detector", default="yolox", help="detector backend, or 'none'")
     p.add_argument(
         "--keypoints", default="mediapipe", help="keypoint backend for the wrist fallback, or 'none'"
     )
-    p.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
+    p.add_argument("--max-frames", type=positive_int, default=None, help="stop after N frames")
     p.add_argument("--role", action="append", default=[], metavar="ROLE=TOPIC", help="override a stream role")
     add_set_option(
         p,

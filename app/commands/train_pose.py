@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from app.commands._args import float_in, nonnegative_float, positive_float, positive_int
 from app.commands._overrides import add_set_option, parse_overrides
 
 
@@ -26,7 +27,10 @@ def add_pipeline_args(p: argparse.ArgumentParser, *, default_keypoints: str = "m
     )
     p.add_argument("--no-defisheye", action="store_true", help="skip the de-fisheye step")
     p.add_argument(
-        "--tolerance", type=float, default=None, help="eq. (3) tolerance, fraction of the image width"
+        "--tolerance",
+        type=positive_float,
+        default=None,
+        help="eq. (3) tolerance, fraction of the image width",
     )
     add_set_option(
         p,
@@ -57,9 +61,13 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
     from pipelines.occlusion_pose.train import TrainConfig
 
     d = TrainConfig()
-    p.add_argument("--hidden", type=int, default=d.hidden, help="width of the branch MLPs and the dense head")
-    p.add_argument("--weight-decay", type=float, default=d.weight_decay, help="Adam weight decay")
-    p.add_argument("--dropout", type=float, default=d.dropout, help="dropout after every hidden ReLU")
+    p.add_argument(
+        "--hidden", type=positive_int, default=d.hidden, help="width of the branch MLPs and the dense head"
+    )
+    p.add_argument("--weight-decay", type=nonnegative_float, default=d.weight_decay, help="Adam weight decay")
+    p.add_argument(
+        "--dropout", type=float_in(0.0, 0.99), default=d.dropout, help="dropout after every hidden ReLU"
+    )
     p.add_argument(
         "--batch-norm",
         action=argparse.BooleanOptionalAction,
@@ -68,7 +76,7 @@ def add_train_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--input-noise",
-        type=float,
+        type=nonnegative_float,
         default=d.input_noise,
         help="std of Gaussian noise on the standardised angles and descriptor while training",
     )
@@ -125,9 +133,9 @@ def register(sub: Any) -> None:
         default="angles,mask,descriptor",
         help="comma-separated subset of angles,mask,descriptor",
     )
-    p.add_argument("--epochs", type=int, default=100)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument("--epochs", type=positive_int, default=100)
+    p.add_argument("--lr", type=positive_float, default=1e-3)
+    p.add_argument("--batch-size", type=positive_int, default=16)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--cache", default=None, metavar="DIR", help="feature cache folder (default ~/.cache/handover-studio)"

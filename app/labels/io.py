@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -55,16 +56,18 @@ def write_tracks(
 ) -> None:
     """Replace the recording's tracks with ``tracks`` (same ids) in one edit: one undo reverts an import."""
     with store.edit(recording, op) as tx:
-        for t in tracks:
-            tx.put("tracks", {"recording": recording, "track_id": t.track_id}, {"label": t.label})
-            new = {k.frame for k in t.keys}
-            for old in store.keys(recording, t.track_id, db=tx.db):
-                if old.frame not in new:
-                    tx.put(
-                        "box_keys", {"recording": recording, "track_id": t.track_id, "frame": old.frame}, None
-                    )
-            for k in t.keys:
-                store.put_key(tx, t.track_id, k)
+        _put_tracks(store, tx, recording, tracks)
+
+
+def _put_tracks(store: LabelStore, tx: Any, recording: str, tracks: Sequence[TrackLabels]) -> None:
+    for t in tracks:
+        tx.put("tracks", {"recording": recording, "track_id": t.track_id}, {"label": t.label})
+        new = {k.frame for k in t.keys}
+        for old in store.keys(recording, t.track_id, db=tx.db):
+            if old.frame not in new:
+                tx.put("box_keys", {"recording": recording, "track_id": t.track_id, "frame": old.frame}, None)
+        for k in t.keys:
+            store.put_key(tx, t.track_id, k)
 
 
 def export_recording(
@@ -76,11 +79,74 @@ def export_recording(
     return export_labels(fmt, tracks, info, out)
 
 
+@dataclass(frozen=True)
+class ImportedTrack:
+    """What an import did to one track: keys added (new frames), replaced (a frame's key changed),
+    removed (keys the file does not have), unchanged, and whether its label name changed."""
+
+    track_id: int
+    label: str
+    keys: int
+    added: int
+    replaced: int
+    removed: int
+    unchanged: int
+    relabelled: bool
+
+    @property
+    def overwrites(self) -> bool:
+        return bool(self.replaced or self.removed or self.relabelled)
+
+
 def import_recording(
-    store: LabelStore, recording: str, info: RecordingInfo, fmt: str, path: str | Path
-) -> list[TrackLabels]:
-    tracks = import_labels(fmt, path, info)
-    if not tracks:
-        raise LabelError(f"{path}: no labels found")
-    write_tracks(store, recording, tracks, op=f"import {fmt}")
-    return tracks
+    store: LabelStore,
+    recording: str,
+    info: RecordingInfo,
+    fmt: str,
+    path: str | Path,
+    *,
+    replace: bool = False,
+) -> list[ImportedTrack]:
+    """Read ``path`` and write its tracks into the store in one undoable edit.
+
+    A file with no box is refused (it would only delete keys). Keys already in the store that the import
+    would change or remove are refused unless ``replace``; nothing is written when anything is refused.
+    """
+    tracks = [t for t in import_labels(fmt, path, info) if t.keys]
+    if not any(k.box_xywh is not None for t in tracks for k in t.keys):
+        raise LabelError(f"{path}: no boxes in it; nothing imported")
+    labels = {t.track_id: t.label for t in store.tracks(recording)}
+    done: list[ImportedTrack] = []
+    with store.edit(recording, f"import {fmt}") as tx:
+        for t in tracks:
+            old = {k.frame: k for k in store.keys(recording, t.track_id, db=tx.db)}
+            new = {k.frame: k for k in t.keys}
+            both = old.keys() & new.keys()
+            same = sum(1 for f in both if old[f] == new[f])
+            relabelled = t.track_id in labels and labels[t.track_id] != t.label and bool(old)
+            done.append(
+                ImportedTrack(
+                    t.track_id,
+                    t.label,
+                    len(new),
+                    len(new.keys() - old.keys()),
+                    len(both) - same,
+                    len(old.keys() - new.keys()),
+                    same,
+                    relabelled,
+                )
+            )
+        clash = [d for d in done if d.overwrites]
+        if clash and not replace:
+            parts = []
+            for d in clash:
+                what = [f"{n} {w}" for n, w in ((d.replaced, "replaced"), (d.removed, "removed")) if n]
+                if d.relabelled:
+                    what.append(f"label {labels[d.track_id]!r} -> {d.label!r}")
+                parts.append(f"track {d.track_id}: {', '.join(what)}")
+            raise LabelError(
+                f"{path}: the import would overwrite keys already in {store.db_path.name} for {recording} "
+                f"({'; '.join(parts)}); pass --replace to overwrite them (nothing imported)"
+            )
+        _put_tracks(store, tx, recording, tracks)
+    return done

@@ -14,8 +14,22 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from app.labels.boxes import FrameLabel, LabelError, keys_from_labels, quantize, quantize_box
-from app.labels.formats import RecordingInfo, TrackLabels, check_frame
+from app import atomic
+from app.labels.boxes import FrameLabel, LabelError, keys_from_labels, quantize
+from app.labels.formats import (
+    ImageBounds,
+    RecordingInfo,
+    TrackLabels,
+    as_int,
+    as_list,
+    as_object,
+    box_of,
+    check_frame,
+    cover_of,
+    label_of,
+    read_text,
+    track_id_of,
+)
 
 
 def export_coco(tracks: Sequence[TrackLabels], info: RecordingInfo, out: Path) -> list[Path]:
@@ -69,52 +83,77 @@ def export_coco(tracks: Sequence[TrackLabels], info: RecordingInfo, out: Path) -
                 }
             )
             ann_id += 1
-    path.write_text(json.dumps(doc, indent=1))
+    atomic.write_text(path, json.dumps(doc, indent=1))
     return [path]
 
 
 def import_coco(path: Path, info: RecordingInfo) -> list[TrackLabels]:
+    text = read_text(path, "COCO JSON")
     try:
-        doc = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise LabelError(f"{path}: not a COCO JSON file: {e}") from e
+        doc = json.loads(text)
+    except (ValueError, RecursionError) as e:  # JSONDecodeError is a ValueError; so is a 5000-digit number
+        raise LabelError(f"{path}: not a COCO JSON file: {e}") from None
     if not isinstance(doc, dict) or "annotations" not in doc or "images" not in doc:
         raise LabelError(f"{path}: a COCO file needs 'images' and 'annotations'")
     frame_of: dict[int, int] = {}
-    for i, img in enumerate(doc["images"]):
-        frame_of[int(img["id"])] = int(img.get("frame_index", img.get("frame_id", i)))
-    cats = {int(c["id"]): str(c["name"]) for c in doc.get("categories", [])}
+    for i, raw in enumerate(as_list(doc["images"], f"{path}", "'images'")):
+        where = f"{path}: images[{i}]"
+        img = as_object(raw, where, "an image")
+        if "id" not in img:
+            raise LabelError(f"{where}: the image has no 'id'")
+        frame_of[as_int(img["id"], where, "id")] = as_int(
+            img.get("frame_index", img.get("frame_id", i)), where, "frame_index"
+        )
+    cats: dict[int, str] = {}
+    for i, raw in enumerate(as_list(doc.get("categories", []), f"{path}", "'categories'")):
+        where = f"{path}: categories[{i}]"
+        c = as_object(raw, where, "a category")
+        if "id" not in c or "name" not in c:
+            raise LabelError(f"{where}: a category needs 'id' and 'name'")
+        cats[as_int(c["id"], where, "id")] = label_of(c["name"], where)
+    bounds = ImageBounds(path, info)
     per_track: dict[int, dict[int, FrameLabel]] = {}
     keyframes: dict[int, set[int]] = {}
-    label_of: dict[int, str] = {}
-    for a in doc["annotations"]:
-        where = f"{path}: annotation {a.get('id')}"
-        attrs = a.get("attributes") or {}
-        tid = int(a.get("track_id", attrs.get("track_id", a.get("id", 0))))
-        if int(a["image_id"]) not in frame_of:
-            raise LabelError(f"{where}: image_id {a['image_id']} is not in 'images'")
-        frame = frame_of[int(a["image_id"])]
+    label_of_track: dict[int, str] = {}
+    for i, raw in enumerate(as_list(doc["annotations"], f"{path}", "'annotations'")):
+        a = as_object(raw, f"{path}: annotations[{i}]", "an annotation")
+        where = f"{path}: annotations[{i}]" + (f" (id {_short(a['id'])})" if "id" in a else "")
+        attrs = as_object(a.get("attributes") or {}, where, "'attributes'")
+        tid = track_id_of(a.get("track_id", attrs.get("track_id", a.get("id", 0))), where)
+        for k in ("image_id", "bbox"):
+            if k not in a:
+                raise LabelError(f"{where}: the annotation has no {k!r}")
+        image_id = as_int(a["image_id"], where, "image_id")
+        if image_id not in frame_of:
+            raise LabelError(f"{where}: image_id {image_id} is not in 'images'")
+        frame = frame_of[image_id]
         check_frame(frame, info, where)
-        cover = int(attrs.get("cover", 4 if attrs.get("occluded") else 8))
-        lab = FrameLabel(
-            frame,
-            quantize_box(a["bbox"]),
-            False,
-            cover,
-            bool(attrs.get("keyframe")),
-            bool(attrs.get("machine")),
-        )
+        cover = cover_of(attrs.get("cover", 4 if attrs.get("occluded") else 8), where)
+        box = box_of(as_list(a["bbox"], where, "'bbox'"), where)
+        bounds.check(box, where)
+        lab = FrameLabel(frame, box, False, cover, bool(attrs.get("keyframe")), bool(attrs.get("machine")))
         per_track.setdefault(tid, {})[frame] = lab
         if "keyframe" in attrs:
             keyframes.setdefault(tid, set())
             if attrs["keyframe"]:
                 keyframes[tid].add(frame)
-        label_of.setdefault(tid, cats.get(int(a.get("category_id", 1)), "object"))
+        category = as_int(a.get("category_id", 1), where, "category_id")
+        label_of_track.setdefault(tid, cats.get(category, "object"))
+    if not per_track:
+        raise LabelError(f"{path}: no boxes in it ('annotations' is empty)")
+    bounds.report()
     out = []
     for tid in sorted(per_track):
         frames = per_track[tid]
         labels: list[FrameLabel | None] = [None] * info.n_frames
         for f in range(min(frames), info.n_frames):
             labels[f] = frames.get(f) or FrameLabel(f, None, True, 0, False, False)
-        out.append(TrackLabels(tid, label_of[tid], keys_from_labels(labels, keyframes=keyframes.get(tid))))
+        out.append(
+            TrackLabels(tid, label_of_track[tid], keys_from_labels(labels, keyframes=keyframes.get(tid)))
+        )
     return out
+
+
+def _short(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."

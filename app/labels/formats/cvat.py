@@ -12,8 +12,21 @@ import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 
-from app.labels.boxes import FrameLabel, LabelError, format_number, keys_from_labels, quantize, quantize_box
-from app.labels.formats import RecordingInfo, TrackLabels, check_frame
+from app import atomic
+from app.labels.boxes import FrameLabel, LabelError, format_number, keys_from_labels, quantize
+from app.labels.formats import (
+    ImageBounds,
+    RecordingInfo,
+    TrackLabels,
+    as_int,
+    as_number,
+    box_of,
+    check_frame,
+    cover_of,
+    label_of,
+    read_bytes,
+    track_id_of,
+)
 
 OCCLUDED_DEFAULT_COVER = 4
 
@@ -83,35 +96,48 @@ def export_cvat(tracks: Sequence[TrackLabels], info: RecordingInfo, out: Path) -
             ET.SubElement(el, "attribute", name="cover").text = str(lab.cover)
             ET.SubElement(el, "attribute", name="machine").text = "true" if lab.machine else "false"
     ET.indent(root)
-    path.write_bytes(ET.tostring(root, encoding="utf-8", xml_declaration=True) + b"\n")
+    atomic.write_bytes(path, ET.tostring(root, encoding="utf-8", xml_declaration=True) + b"\n")
     return [path]
 
 
 def import_cvat(path: Path, info: RecordingInfo) -> list[TrackLabels]:
+    data = read_bytes(path, "CVAT XML")
     try:
-        root = ET.parse(path).getroot()
-    except (OSError, ET.ParseError) as e:
-        raise LabelError(f"{path}: not a CVAT XML file: {e}") from e
+        # expat refuses entity expansion bombs and never fetches external entities
+        root = ET.fromstring(data)
+    except ET.ParseError as e:
+        raise LabelError(f"{path}: not a CVAT XML file: {e}") from None
     if root.tag != "annotations":
         raise LabelError(f"{path}: root element is <{root.tag}>, CVAT video XML has <annotations>")
     if root.find("track") is None and root.find("image") is not None:
         raise LabelError(f"{path}: a CVAT *images* export; export the task as 'CVAT for video 1.1'")
+    bounds = ImageBounds(path, info)
     out = []
-    for tr in root.iter("track"):
-        tid = int(tr.get("id", "0"))
+    seen: set[int] = set()
+    for n_track, tr in enumerate(root.iter("track")):
+        tid = track_id_of(tr.get("id", "0"), f"{path}: track #{n_track + 1}")
+        if tid in seen:
+            raise LabelError(f"{path}: track id {tid} appears twice")
+        seen.add(tid)
+        label = label_of(tr.get("label", "object"), f"{path}: track {tid}")
         labels: list[FrameLabel | None] = [None] * info.n_frames
         keyframes: set[int] = set()
         for el in tr.iter("box"):
             where = f"{path}: track {tid} box"
-            try:
-                frame = int(el.get("frame", ""))
-                xtl, ytl, xbr, ybr = (float(el.get(k, "")) for k in ("xtl", "ytl", "xbr", "ybr"))
-            except ValueError:
-                raise LabelError(f"{where}: missing or bad frame/xtl/ytl/xbr/ybr") from None
+            if el.get("frame") is None:
+                raise LabelError(f"{where}: no frame attribute")
+            frame = as_int(el.get("frame"), where, "frame")
+            where = f"{path}: track {tid} frame {frame}"
             check_frame(frame, info, where)
+            coords = []
+            for k in ("xtl", "ytl", "xbr", "ybr"):
+                if el.get(k) is None:
+                    raise LabelError(f"{where}: no {k} attribute")
+                coords.append(as_number(el.get(k), where, k))
+            xtl, ytl, xbr, ybr = coords
             attrs = {a.get("name"): (a.text or "").strip() for a in el.iter("attribute")}
             occluded = el.get("occluded", "0") == "1"
-            cover = int(attrs.get("cover", OCCLUDED_DEFAULT_COVER if occluded else 8))
+            cover = cover_of(attrs.get("cover") or (OCCLUDED_DEFAULT_COVER if occluded else 8), where)
             machine = attrs.get("machine", "false").lower() == "true"
             if el.get("keyframe", "0") == "1":
                 keyframes.add(frame)
@@ -119,7 +145,8 @@ def import_cvat(path: Path, info: RecordingInfo) -> list[TrackLabels]:
                 labels[frame] = FrameLabel(frame, None, True, cover, False, machine)
             else:
                 xtl, ytl = quantize(xtl), quantize(ytl)
-                box = quantize_box((xtl, ytl, quantize(xbr) - xtl, quantize(ybr) - ytl))
+                box = box_of((xtl, ytl, quantize(xbr) - xtl, quantize(ybr) - ytl), where)
+                bounds.check(box, where)
                 labels[frame] = FrameLabel(frame, box, False, cover, False, machine)
         # CVAT may leave out frames after an outside key, or write only keyframes: fill them as CVAT would
         keyed = [lab for lab in labels if lab is not None]
@@ -133,5 +160,8 @@ def import_cvat(path: Path, info: RecordingInfo) -> list[TrackLabels]:
             ]
             filled = resolve(sparse, info.n_frames)
             labels = [lab if lab is not None else filled[f] for f, lab in enumerate(labels)]
-        out.append(TrackLabels(tid, tr.get("label", "object"), keys_from_labels(labels, keyframes=keyframes)))
+        out.append(TrackLabels(tid, label, keys_from_labels(labels, keyframes=keyframes)))
+    if not any(k.box_xywh is not None for t in out for k in t.keys):
+        raise LabelError(f"{path}: no boxes in it (no <track> with a <box> inside the image's frames)")
+    bounds.report()
     return out

@@ -13,8 +13,9 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
+from app.atomic import Outputs
 from app.labels.boxes import FrameLabel, LabelError, format_number, keys_from_labels, quantize_box
-from app.labels.formats import RecordingInfo, TrackLabels
+from app.labels.formats import ImageBounds, RecordingInfo, TrackLabels, as_int, as_number, box_of, read_text
 
 GROUNDTRUTH = "groundtruth.txt"
 ABSENCE = "absence.label"
@@ -45,25 +46,47 @@ def export_got10k(
             absent.append("0")
             cover.append(str(lab.cover))
     paths = [out / GROUNDTRUTH, out / ABSENCE, out / COVER]
-    for p, lines in zip(paths, (gt, absent, cover), strict=True):
-        p.write_text("\n".join(lines) + "\n")
+    with Outputs() as outs:  # the three files appear together or not at all
+        for p, lines in zip(paths, (gt, absent, cover), strict=True):
+            outs.write_text(p, "\n".join(lines) + "\n")
+        outs.commit()
     return paths
 
 
-def _read_column(path: Path, n: int) -> list[int] | None:
+def _read_column(path: Path, n: int, name: str, valid: range) -> list[int] | None:
     if not path.is_file():
         return None
     vals = []
-    for i, line in enumerate(path.read_text().split("\n")):
+    for i, line in enumerate(read_text(path, f"GOT-10k {name}").split("\n")):
         if not line.strip():
             continue
-        try:
-            vals.append(int(float(line.strip())))
-        except ValueError:
-            raise LabelError(f"{path}:{i + 1}: expected an integer, got {line.strip()!r}") from None
+        v = as_int(line, f"{path}:{i + 1}", name)
+        if v not in valid:
+            raise LabelError(f"{path}:{i + 1}: {name} {v} is not {valid.start}..{valid.stop - 1}")
+        vals.append(v)
     if len(vals) != n:
-        raise LabelError(f"{path} has {len(vals)} lines but groundtruth.txt has {n}")
+        raise LabelError(f"{path} has {len(vals)} lines but {GROUNDTRUTH} has {n}")
     return vals
+
+
+def _gt_line(line: str, where: str) -> tuple[float, float, float, float] | None:
+    """One ``groundtruth.txt`` line: a box, or ``None`` for an absent frame (``0,0,0,0``, a zero size,
+    or ``nan,nan,nan,nan``, as trackers' result files write it)."""
+    parts = [p for p in line.replace("\t", ",").replace(" ", ",").split(",") if p]
+    if len(parts) != 4:
+        raise LabelError(f"{where}: expected x,y,w,h, got {len(parts)} values")
+    try:
+        vals = tuple(float(p) for p in parts)
+    except ValueError:
+        raise LabelError(f"{where}: not numbers: {line.strip()!r}") from None
+    if all(math.isnan(v) for v in vals):
+        return None
+    x, y, w, h = (as_number(v, where, name) for v, name in zip(vals, ("x", "y", "w", "h"), strict=True))
+    if w < 0 or h < 0:
+        raise LabelError(f"{where}: negative size w={w:g}, h={h:g}")
+    if w == 0 or h == 0:
+        return None
+    return (x, y, w, h)
 
 
 def import_got10k(path: Path, info: RecordingInfo) -> list[TrackLabels]:
@@ -72,36 +95,37 @@ def import_got10k(path: Path, info: RecordingInfo) -> list[TrackLabels]:
     if not gt_path.is_file():
         raise LabelError(f"{path}: no {GROUNDTRUTH} found")
     folder = gt_path.parent
+    bounds = ImageBounds(gt_path, info)
     boxes: list[tuple[float, ...] | None] = []
-    for i, line in enumerate(gt_path.read_text().split("\n")):
+    lines = read_text(gt_path, f"GOT-10k {GROUNDTRUTH}").split("\n")
+    n_lines = sum(1 for ln in lines if ln.strip())
+    if n_lines > info.n_frames:
+        raise LabelError(
+            f"{gt_path} has {n_lines} lines but the recording {info.name} has {info.n_frames} frames"
+        )
+    for i, line in enumerate(lines):
         if not line.strip():
             continue
-        parts = line.replace("\t", ",").replace(" ", ",").split(",")
-        parts = [p for p in parts if p]
-        try:
-            vals = tuple(float(p) for p in parts)
-        except ValueError:
-            raise LabelError(f"{gt_path}:{i + 1}: not numbers: {line.strip()!r}") from None
-        if len(vals) != 4:
-            raise LabelError(f"{gt_path}:{i + 1}: expected x,y,w,h, got {len(vals)} values")
-        ok = all(math.isfinite(v) for v in vals) and vals[2] > 0 and vals[3] > 0
-        boxes.append(vals if ok else None)
+        box = _gt_line(line, f"{gt_path}:{i + 1}")
+        if box is not None:
+            box = box_of(box, f"{gt_path}:{i + 1}")
+            bounds.check(box, f"{gt_path}:{i + 1}")
+        boxes.append(box)
     n = len(boxes)
-    if n > info.n_frames:
-        raise LabelError(f"{gt_path} has {n} lines but the recording {info.name} has {info.n_frames} frames")
-    absence = _read_column(folder / ABSENCE, n) if gt_path.name == GROUNDTRUTH else None
-    cover = _read_column(folder / COVER, n) if gt_path.name == GROUNDTRUTH else None
+    absence = _read_column(folder / ABSENCE, n, "absence", range(2)) if gt_path.name == GROUNDTRUTH else None
+    cover = _read_column(folder / COVER, n, "cover", range(9)) if gt_path.name == GROUNDTRUTH else None
     labels: list[FrameLabel | None] = []
     for f, box in enumerate(boxes):
         is_absent = box is None or (absence is not None and absence[f] == 1)
         c = cover[f] if cover is not None else (0 if is_absent else 8)
-        if not 0 <= c <= 8:
-            raise LabelError(f"{folder / COVER}:{f + 1}: cover {c} is not 0..8")
         if is_absent:
             labels.append(FrameLabel(f, None, True, c, False, False))
         else:
             assert box is not None
             labels.append(FrameLabel(f, quantize_box(box), False, c, False, False))
+    if not any(lab is not None and not lab.absent for lab in labels):
+        raise LabelError(f"{gt_path}: no boxes in it ({n} lines, every frame absent or empty)")
+    bounds.report()
     labels += [None] * (info.n_frames - n)
     # frames past the end of the file stay unlabelled only if the file ended with a box: hold it
     return [TrackLabels(1, "object", keys_from_labels(labels))]

@@ -10,14 +10,31 @@ keys as JSON, so the importer restores the keys exactly; without it boxes are re
 
 from __future__ import annotations
 
+import io
 import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from app import atomic
 from app.constants import META_LABELS, SCHEMA_IMAGE_ANNOTATIONS, TOPIC_ANNOTATIONS
-from app.labels.boxes import BoxKey, FrameLabel, LabelError, keys_from_labels, quantize, quantize_box
-from app.labels.formats import RecordingInfo, TrackLabels
+from app.labels.boxes import BoxKey, FrameLabel, LabelError, keys_from_labels, quantize
+from app.labels.formats import (
+    ImageBounds,
+    RecordingInfo,
+    TrackLabels,
+    as_int,
+    as_list,
+    as_number,
+    as_object,
+    box_of,
+    check_frame,
+    check_keys,
+    cover_of,
+    label_of,
+    read_bytes,
+    track_id_of,
+)
 
 POINTS_LINE_LOOP = 2  # foxglove.PointsAnnotationType
 
@@ -174,7 +191,7 @@ def export_mcap(tracks: Sequence[TrackLabels], info: RecordingInfo, out: Path) -
     path = out if out.suffix == ".mcap" else out / f"{Path(info.name).stem}.labels.mcap"
     path.parent.mkdir(parents=True, exist_ok=True)
     resolved = [(t, t.frames(info.n_frames)) for t in tracks]
-    with path.open("wb") as f:
+    with atomic.atomic_open(path, "wb") as f:
         w = Writer(f, compression=CompressionType.ZSTD)
         w.start(profile="", library="handover-studio")
         sid = w.register_schema(
@@ -198,59 +215,122 @@ def export_mcap(tracks: Sequence[TrackLabels], info: RecordingInfo, out: Path) -
 
 def import_mcap(path: Path, info: RecordingInfo) -> list[TrackLabels]:
     """Read a sidecar written by :func:`export_mcap` (keys from its metadata, else from the box loops)."""
+    import struct
+
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
+    data = read_bytes(path, "MCAP label sidecar")
+    # What the mcap library raises on a truncated or corrupt file (its own errors, short reads and bad
+    # lengths in its record parser, a broken zstd/lz4 chunk); label problems are LabelErrors and pass.
+    broken: tuple[type[BaseException], ...] = (McapError, EOFError, struct.error, ValueError, IndexError)
     try:
-        with path.open("rb") as f:
-            reader = make_reader(f)
-            for rec in reader.iter_metadata():
-                if rec.name == META_LABELS:
-                    return _from_metadata(path, rec.metadata)
-            f.seek(0)
-            reader = make_reader(f)
-            return _from_messages(path, reader, info)
-    except (McapError, OSError, ValueError) as e:
-        raise LabelError(f"{path}: not a readable MCAP label sidecar: {e}") from e
+        import zstandard
+
+        broken += (zstandard.ZstdError,)
+    except ImportError:  # pragma: no cover - mcap depends on it
+        pass
+    try:
+        reader = make_reader(io.BytesIO(data))
+        for rec in reader.iter_metadata():
+            if rec.name == META_LABELS:
+                tracks = _from_metadata(path, rec.metadata)
+                check_keys(tracks, info, str(path))
+                break
+        else:
+            tracks = _from_messages(path, make_reader(io.BytesIO(data)), info)
+    except LabelError:
+        raise
+    except broken as e:
+        raise LabelError(f"{path}: not a readable MCAP label sidecar: {type(e).__name__}: {e}") from None
+    if not any(k.box_xywh is not None for t in tracks for k in t.keys):
+        raise LabelError(f"{path}: no boxes in it")
+    return tracks
 
 
 def _from_metadata(path: Path, meta: dict[str, str]) -> list[TrackLabels]:
+    where = f"{path}: metadata {META_LABELS}"
+    if "tracks" not in meta:
+        raise LabelError(f"{where} has no 'tracks'")
     try:
         tracks = json.loads(meta["tracks"])
-        return [
-            TrackLabels(
-                int(t["track_id"]),
-                str(t["label"]),
-                [
-                    BoxKey(int(f), tuple(b) if b else None, bool(a), int(c), bool(m))
-                    for f, b, a, c, m in t["keys"]
-                ],  # type: ignore[arg-type]
-            )
-            for t in tracks
-        ]
-    except (KeyError, TypeError, ValueError) as e:
-        raise LabelError(f"{path}: metadata {META_LABELS} is malformed: {e}") from e
+    except (ValueError, RecursionError) as e:
+        raise LabelError(f"{where}: 'tracks' is not JSON: {e}") from None
+    out = []
+    seen: set[int] = set()
+    for i, raw in enumerate(as_list(tracks, where, "'tracks'")):
+        t = as_object(raw, f"{where}: tracks[{i}]", "a track")
+        if "track_id" not in t or "keys" not in t:
+            raise LabelError(f"{where}: tracks[{i}] needs 'track_id' and 'keys'")
+        tid = track_id_of(t["track_id"], f"{where}: tracks[{i}]")
+        if tid in seen:
+            raise LabelError(f"{where}: track id {tid} appears twice")
+        seen.add(tid)
+        label = label_of(t.get("label", "object"), f"{where}: track {tid}")
+        keys: dict[int, BoxKey] = {}
+        for j, k in enumerate(as_list(t["keys"], f"{where}: track {tid}", "'keys'")):
+            at = f"{where}: track {tid} keys[{j}]"
+            if not isinstance(k, list) or len(k) != 5:
+                raise LabelError(f"{at}: a key is [frame, [x, y, w, h] or null, absent, cover, machine]")
+            frame = as_int(k[0], at, "frame", 0)
+            absent = _flag(k[2], at, "absent")
+            box = None if absent else box_of(as_list(k[1], at, "box"), at)
+            if frame in keys:
+                raise LabelError(f"{at}: frame {frame} has two keys")
+            keys[frame] = BoxKey(frame, box, absent, cover_of(k[3], at), _flag(k[4], at, "machine"))
+        out.append(TrackLabels(tid, label, [keys[f] for f in sorted(keys)]))
+    return out
+
+
+def _flag(value: Any, where: str, name: str) -> bool:
+    if not isinstance(value, bool):
+        raise LabelError(f"{where}: {name} must be true or false, got {value!r}")
+    return value
 
 
 def _from_messages(path: Path, reader: Any, info: RecordingInfo) -> list[TrackLabels]:
     frame_of = {}
     if info.timeline_ns is not None:
         frame_of = {int(t): i for i, t in enumerate(info.timeline_ns)}
+    bounds = ImageBounds(path, info)
     per_track: dict[tuple[int, str], dict[int, FrameLabel]] = {}
-    for _schema, _channel, message in reader.iter_messages(topics=[TOPIC_ANNOTATIONS]):
+    for n_msg, (_schema, _channel, message) in enumerate(reader.iter_messages(topics=[TOPIC_ANNOTATIONS])):
+        where = f"{path} [topic {TOPIC_ANNOTATIONS}] message {n_msg}"
         frame = frame_of.get(message.log_time, message.sequence)
-        payload = json.loads(message.data)
-        for pts, text in zip(payload.get("points", []), payload.get("texts", []), strict=False):
-            xs = [p["x"] for p in pts["points"]]
-            ys = [p["y"] for p in pts["points"]]
+        check_frame(frame, info, where)
+        try:
+            payload = json.loads(message.data)
+        except (ValueError, RecursionError) as e:  # UnicodeDecodeError is a ValueError too
+            raise LabelError(f"{where}: not JSON: {e}") from None
+        payload = as_object(payload, where, "the message")
+        points = as_list(payload.get("points", []), where, "'points'")
+        texts = as_list(payload.get("texts", []), where, "'texts'")
+        for j, (pts_raw, text_raw) in enumerate(zip(points, texts, strict=False)):
+            at = f"{where} points[{j}]"
+            pts = as_list(as_object(pts_raw, at, "an annotation").get("points"), at, "'points'")
+            if not pts:
+                raise LabelError(f"{at}: a box loop with no points")
+            xs, ys = [], []
+            for p in pts:
+                p = as_object(p, at, "a point")
+                xs.append(as_number(p.get("x"), at, "x"))
+                ys.append(as_number(p.get("y"), at, "y"))
             x0, y0 = quantize(min(xs)), quantize(min(ys))
-            box = quantize_box((x0, y0, quantize(max(xs)) - x0, quantize(max(ys)) - y0))
-            words = text.get("text", "#1 object 8/8").split()
-            tid = int(words[0].lstrip("#"))
-            cover = int(words[2].split("/")[0]) if len(words) > 2 else 8
+            box = box_of((x0, y0, quantize(max(xs)) - x0, quantize(max(ys)) - y0), at)
+            bounds.check(box, at)
+            text = as_object(text_raw, f"{where} texts[{j}]", "a text").get("text", "#1 object 8/8")
+            if not isinstance(text, str):
+                raise LabelError(f"{where} texts[{j}]: text must be a string, got {text!r}")
+            words = text.split()
+            if not words or not words[0].startswith("#"):
+                raise LabelError(f"{where} texts[{j}]: expected '#id label cover/8', got {text!r}")
+            tid = track_id_of(words[0][1:], f"{where} texts[{j}]")
+            cover = cover_of(words[2].split("/")[0], f"{where} texts[{j}]") if len(words) > 2 else 8
             machine = "machine" in words[3:]
-            key = (tid, words[1] if len(words) > 1 else "object")
-            per_track.setdefault(key, {})[frame] = FrameLabel(frame, box, False, cover, False, machine)
+            label = label_of(words[1], f"{where} texts[{j}]") if len(words) > 1 else "object"
+            per_track.setdefault((tid, label), {})[frame] = FrameLabel(
+                frame, box, False, cover, False, machine
+            )
     out = []
     for (tid, label), frames in sorted(per_track.items()):
         labels: list[FrameLabel | None] = [None] * info.n_frames
@@ -259,4 +339,5 @@ def _from_messages(path: Path, reader: Any, info: RecordingInfo) -> list[TrackLa
         out.append(TrackLabels(tid, label, keys_from_labels(labels)))
     if not out:
         raise LabelError(f"{path}: no {TOPIC_ANNOTATIONS} boxes and no {META_LABELS} metadata")
+    bounds.report()
     return out

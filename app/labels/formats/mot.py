@@ -12,8 +12,20 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from app.labels.boxes import FrameLabel, LabelError, format_number, keys_from_labels, quantize_box
-from app.labels.formats import RecordingInfo, TrackLabels, check_frame
+from app.atomic import Outputs
+from app.labels.boxes import FrameLabel, LabelError, format_number, keys_from_labels
+from app.labels.formats import (
+    ImageBounds,
+    RecordingInfo,
+    TrackLabels,
+    as_int,
+    as_number,
+    box_of,
+    check_frame,
+    label_of,
+    read_text,
+    track_id_of,
+)
 
 GT = "gt.txt"
 LABELS = "labels.txt"
@@ -36,9 +48,11 @@ def export_mot(tracks: Sequence[TrackLabels], info: RecordingInfo, out: Path) ->
     for frame, tid, box, cls, cover in rows:
         xywh = ",".join(format_number(v) for v in box)
         lines.append(f"{frame + 1},{tid},{xywh},1,{cls},{format_number(cover / 8)}")
-    gt_path.write_text("\n".join(lines) + ("\n" if lines else ""))
     labels_path = gt_path.parent / LABELS
-    labels_path.write_text("\n".join(names) + "\n")
+    with Outputs() as outs:
+        outs.write_text(gt_path, "\n".join(lines) + ("\n" if lines else ""))
+        outs.write_text(labels_path, "\n".join(names) + "\n")
+        outs.commit()
     return [gt_path, labels_path]
 
 
@@ -50,33 +64,44 @@ def import_mot(path: Path, info: RecordingInfo) -> list[TrackLabels]:
     if not gt_path.is_file():
         raise LabelError(f"{path}: no MOT {GT} found")
     names: list[str] = []
-    if (gt_path.parent / LABELS).is_file():
-        names = [ln.strip() for ln in (gt_path.parent / LABELS).read_text().split("\n") if ln.strip()]
+    labels_path = gt_path.parent / LABELS
+    if labels_path.is_file():
+        lines = read_text(labels_path, f"MOT {LABELS}").split("\n")
+        names = [label_of(ln, f"{labels_path}:{i + 1}") for i, ln in enumerate(lines) if ln.strip()]
+    bounds = ImageBounds(gt_path, info)
     per_track: dict[int, dict[int, FrameLabel]] = {}
+    line_of: dict[tuple[int, int], int] = {}
     classes: dict[int, int] = {}
-    for i, line in enumerate(gt_path.read_text().split("\n")):
+    for i, line in enumerate(read_text(gt_path, f"MOT {GT}").split("\n")):
         if not line.strip():
             continue
         parts = [p.strip() for p in line.split(",")]
         where = f"{gt_path}:{i + 1}"
-        if len(parts) < 6:
-            raise LabelError(f"{where}: expected frame,id,x,y,w,h[,conf,class,visibility], got {line!r}")
-        try:
-            frame, tid = int(float(parts[0])) - 1, int(float(parts[1]))
-            box = tuple(float(v) for v in parts[2:6])
-            conf = float(parts[6]) if len(parts) > 6 else 1.0
-            cls = int(float(parts[7])) if len(parts) > 7 else 1
-            vis = float(parts[8]) if len(parts) > 8 else 1.0
-        except ValueError:
-            raise LabelError(f"{where}: not numbers: {line!r}") from None
+        if not 6 <= len(parts) <= 10:
+            raise LabelError(
+                f"{where}: expected frame,id,x,y,w,h[,conf,class,visibility], got {len(parts)} values"
+            )
+        frame = as_int(parts[0], where, "frame") - 1
+        tid = track_id_of(parts[1], where)
+        conf = as_number(parts[6], where, "conf") if len(parts) > 6 else 1.0
+        cls = as_int(parts[7], where, "class", -1, 10_000) if len(parts) > 7 else 1
+        vis = as_number(parts[8], where, "visibility") if len(parts) > 8 else 1.0
         if conf == 0:  # MOT's "ignore this box"
             continue
         check_frame(frame, info, where)
+        box = box_of(parts[2:6], where)
+        bounds.check(box, where)
+        if (frame, tid) in line_of:
+            raise LabelError(
+                f"{where}: track {tid} frame {frame + 1} is given twice (lines {line_of[frame, tid]} and {i + 1})"
+            )
+        line_of[frame, tid] = i + 1
         cover = int(round(min(max(vis, 0.0), 1.0) * 8))
-        per_track.setdefault(tid, {})[frame] = FrameLabel(
-            frame, quantize_box(box), False, cover, False, False
-        )
+        per_track.setdefault(tid, {})[frame] = FrameLabel(frame, box, False, cover, False, False)
         classes.setdefault(tid, cls)
+    if not per_track:
+        raise LabelError(f"{gt_path}: no boxes in it (no line with a box and conf other than 0)")
+    bounds.report()
     out = []
     for tid in sorted(per_track):
         frames = per_track[tid]
