@@ -8,6 +8,7 @@ Siamese score and delay, per-stage latency) and, when ground truth is found, ``D
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import json
@@ -18,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from app.atomic import Outputs
 from app.commands._args import positive_int
 from app.commands._overrides import add_set_option
 from app.recording.sources import VIDEO_SUFFIXES, VideoSource, open_source  # noqa: F401 (re-exported)
@@ -117,9 +119,22 @@ def parse_box(text: str) -> tuple[float, float, float, float]:
         vals = [float(v) for v in text.replace(" ", "").split(",")]
     except ValueError:
         raise HandoverStudioError(f"--init-box must be x,y,w,h numbers, got {text!r}") from None
-    if len(vals) != 4 or vals[2] <= 0 or vals[3] <= 0:
-        raise HandoverStudioError(f"--init-box must be x,y,w,h with w, h > 0, got {text!r}")
+    if len(vals) != 4 or not all(abs(v) < 1e9 for v in vals) or vals[2] <= 0 or vals[3] <= 0:
+        raise HandoverStudioError(f"--init-box must be x,y,w,h finite numbers with w, h > 0, got {text!r}")
     return (vals[0], vals[1], vals[2], vals[3])
+
+
+def check_box_on_image(box: tuple[float, float, float, float], width: int, height: int, where: str) -> None:
+    """Refuse a box that does not overlap the ``width`` x ``height`` image; warn when it crosses an edge."""
+    from pipelines.common.errors import HandoverStudioError
+
+    x, y, w, h = box
+    if x >= width or y >= height or x + w <= 0 or y + h <= 0:
+        raise HandoverStudioError(
+            f"{where} {x:g},{y:g},{w:g},{h:g} lies outside the {width}x{height} image; nothing to track there"
+        )
+    if x < 0 or y < 0 or x + w > width or y + h > height:
+        log.warning("%s %g,%g,%g,%g extends past the %dx%d image", where, x, y, w, h, width, height)
 
 
 def load_ground_truth(
@@ -134,7 +149,9 @@ def load_ground_truth(
         p = Path(gt_arg)
         folder = p.parent if p.is_file() else p
         if p.is_file() and p.name != "groundtruth.txt":
-            boxes = np.loadtxt(p, delimiter=",", ndmin=2).reshape(-1, 4)
+            from app.labels.formats.got10k import read_box_rows
+
+            boxes = read_box_rows(p, "--gt box file")
             if len(boxes) != n:
                 raise HandoverStudioError(f"{p} has {len(boxes)} boxes, the recording has {n} frames")
             return boxes, np.zeros(n, bool), str(p)
@@ -156,17 +173,33 @@ def _fmt_box(b: np.ndarray | None) -> list[str]:
     return ["", "", "", ""] if b is None else [f"{v:.2f}" for v in b]
 
 
+@contextlib.contextmanager
+def _writing(out: Path) -> Iterator[None]:
+    """OSErrors while writing the outputs (a full disk, no permission) as one line naming the file."""
+    from pipelines.common.errors import HandoverStudioError
+
+    try:
+        yield
+    except OSError as e:
+        raise HandoverStudioError(
+            f"{e.filename or out}: cannot write the output: {e.strerror or e}"
+        ) from None
+
+
 def track_source(
     source: Any,
     tracker: Any,
     init_box: tuple[float, float, float, float] | None,
     max_frames: int | None = None,
 ) -> Iterator[Any]:
-    """Reset ``tracker`` on ``init_box`` (None = detect) and yield its result for each frame."""
+    """Reset ``tracker`` on ``init_box`` (None = detect) and yield ``(frame, result)`` for each frame;
+    ``result`` is None for a frame without a colour image (one that could not be decoded), which the
+    tracker skips."""
     tracker.reset(init_box)
     n = len(source) if max_frames is None else min(len(source), max_frames)
     for i in range(n):
-        yield tracker.step(source.frame(i))
+        frame = source.frame(i)
+        yield frame, (None if frame.color is None else tracker.step(frame))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -182,9 +215,14 @@ def run(args: argparse.Namespace) -> int:
     if not rec_path.exists():
         raise HandoverStudioError(f"{rec_path}: no such recording")
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise HandoverStudioError(f"--out {out}: a file is there; the output is a folder")
     source = open_source(rec_path, parse_roles(args.role))
     try:
+        if len(source) == 0:
+            raise HandoverStudioError(
+                f"{rec_path}: no colour frames to track (no colour topic, or it is empty)"
+            )
         gt = load_ground_truth(rec_path, source, args.gt)
         init_box: tuple[float, float, float, float] | None = None
         if args.init_box == "gt":
@@ -232,46 +270,77 @@ def run(args: argparse.Namespace) -> int:
             "ee_distance_m",
         ]
         header += [f"ms_{c}" for c in LATENCY_COLUMNS]
-        try:
-            with (out / "stages.csv").open("w", newline="") as fcsv:
-                writer = csv.writer(fcsv)
-                writer.writerow(header)
-                for r in track_source(source, tracker, init_box, args.max_frames):
-                    boxes.append(r.box_xywh)
-                    fused_ms.append(r.latency_ms.get("fused", float("nan")))
-                    var = [""] * 4 if r.box_cov is None else [f"{v:.3f}" for v in np.diag(r.box_cov)]
-                    row = [r.index, r.t_ns, *_fmt_box(r.box_xywh), *var]
-                    for s in SOURCES:
-                        row += _fmt_box(r.sources.get(s))
-                    row += [
-                        "" if r.siamese_score is None else f"{r.siamese_score:.3f}",
-                        "" if r.siamese_delay_frames is None else r.siamese_delay_frames,
-                        "+".join(r.fused),
-                        "+".join(r.rejected),
-                        r.flow_measure,
-                        f"{r.flow_check:.2f}",
-                        r.init_source,
-                        r.approach_state,
-                        "" if r.ee_distance_m is None else f"{r.ee_distance_m:.3f}",
-                    ]
-                    row += [f"{r.latency_ms[c]:.3f}" if c in r.latency_ms else "" for c in LATENCY_COLUMNS]
-                    writer.writerow(row)
-        finally:
-            tracker.close()
-        with (out / "boxes.txt").open("w") as fb:
-            for b in boxes:
-                fb.write("0,0,0,0\n" if b is None else ",".join(f"{v:.2f}" for v in b) + "\n")
-        summary: dict[str, Any] = {
-            "recording": str(rec_path),
-            "frames": len(boxes),
-            "latency_ms_median": float(np.nanmedian(fused_ms)) if fused_ms else float("nan"),
-            "config": dataclasses.asdict(cfg),  # every setting the run used, --set's included
-        }
-        if gt is not None:
-            n = len(boxes)
-            m = tracking_metrics(boxes, gt[0][:n], gt[1][:n])
-            summary = {**m, **summary, "gt": gt[2]}
-            (out / "metrics.json").write_text(json.dumps(summary, indent=2) + "\n")
+        used = 0
+        # every output is written under a temporary name and renamed once the run is complete
+        with Outputs() as outs, _writing(out):
+            try:
+                with outs.path(out / "stages.csv").open("w", newline="") as fcsv:
+                    writer = csv.writer(fcsv)
+                    writer.writerow(header)
+                    for frame, r in track_source(source, tracker, init_box, args.max_frames):
+                        if r is None:  # no colour image: an empty row, no box
+                            boxes.append(None)
+                            fused_ms.append(float("nan"))
+                            writer.writerow([frame.index, frame.t_ns] + [""] * (len(header) - 2))
+                            continue
+                        if used == 0 and init_box is not None:
+                            h_px, w_px = frame.color.shape[:2]
+                            check_box_on_image(
+                                init_box, w_px, h_px, f"--init-box ({rec_path.name} frame {frame.index}):"
+                            )
+                        used += 1
+                        boxes.append(r.box_xywh)
+                        fused_ms.append(r.latency_ms.get("fused", float("nan")))
+                        var = [""] * 4 if r.box_cov is None else [f"{v:.3f}" for v in np.diag(r.box_cov)]
+                        row = [r.index, r.t_ns, *_fmt_box(r.box_xywh), *var]
+                        for s in SOURCES:
+                            row += _fmt_box(r.sources.get(s))
+                        row += [
+                            "" if r.siamese_score is None else f"{r.siamese_score:.3f}",
+                            "" if r.siamese_delay_frames is None else r.siamese_delay_frames,
+                            "+".join(r.fused),
+                            "+".join(r.rejected),
+                            r.flow_measure,
+                            f"{r.flow_check:.2f}",
+                            r.init_source,
+                            r.approach_state,
+                            "" if r.ee_distance_m is None else f"{r.ee_distance_m:.3f}",
+                        ]
+                        row += [
+                            f"{r.latency_ms[c]:.3f}" if c in r.latency_ms else "" for c in LATENCY_COLUMNS
+                        ]
+                        writer.writerow(row)
+            finally:
+                tracker.close()
+            if used == 0:
+                topic = getattr(source, "roles", {}).get("color", "")
+                raise HandoverStudioError(
+                    f"{rec_path}{f' [topic {topic}]' if topic else ''}: no frame could be used: none of its "
+                    f"{len(boxes)} frames has a decodable colour image; nothing written"
+                )
+            if used < len(boxes):
+                log.warning(
+                    "%s: %d of %d frames have no decodable colour image; their rows are empty and their boxes 0,0,0,0",
+                    rec_path,
+                    len(boxes) - used,
+                    len(boxes),
+                )
+            outs.write_text(
+                out / "boxes.txt",
+                "".join("0,0,0,0\n" if b is None else ",".join(f"{v:.2f}" for v in b) + "\n" for b in boxes),
+            )
+            summary: dict[str, Any] = {
+                "recording": str(rec_path),
+                "frames": len(boxes),
+                "latency_ms_median": float(np.nanmedian(fused_ms)) if used else float("nan"),
+                "config": dataclasses.asdict(cfg),  # every setting the run used, --set's included
+            }
+            if gt is not None:
+                n = len(boxes)
+                m = tracking_metrics(boxes, gt[0][:n], gt[1][:n])
+                summary = {**m, **summary, "gt": gt[2]}
+                outs.write_text(out / "metrics.json", json.dumps(summary, indent=2) + "\n")
+            outs.commit()
         print(
             f"tracked {summary['frames']} frames of {rec_path.name}: fused latency median "
             f"{summary['latency_ms_median']:.1f} ms"

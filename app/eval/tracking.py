@@ -62,12 +62,12 @@ def gt_from_got10k(folder: Path, n_frames: int) -> GroundTruth | None:
     gt = folder / "groundtruth.txt"
     if not gt.is_file():
         return None
-    boxes = np.loadtxt(gt, delimiter=",", ndmin=2).reshape(-1, 4)
-    absent = np.zeros(len(boxes), bool)
-    if (folder / "absence.label").is_file():
-        absent = np.loadtxt(folder / "absence.label", ndmin=1).astype(bool)
+    from app.labels.formats.got10k import read_box_rows, read_flags
+
+    boxes = read_box_rows(gt, "GOT-10k groundtruth.txt")
     if len(boxes) != n_frames:
         raise LabelError(f"{gt} has {len(boxes)} boxes, the recording has {n_frames} frames")
+    absent = read_flags(folder / "absence.label", len(boxes))
     return GroundTruth(boxes, absent, str(gt))
 
 
@@ -81,8 +81,15 @@ def gt_from_topic(rec: Any) -> GroundTruth | None:
     for t_ns, payload in rec.messages(ROLE_GT_BOX):
         i = int(np.searchsorted(times, t_ns, side="right")) - 1
         j = i if i >= 0 and times[i] == t_ns else int(np.searchsorted(times, t_ns))
-        if 0 <= j < n and payload.get("box_xywh") is not None:
-            boxes[j] = payload["box_xywh"]
+        box = payload.get("box_xywh") if isinstance(payload, dict) else None
+        if 0 <= j < n and box is not None:
+            try:
+                boxes[j] = np.asarray(box, dtype=np.float64).reshape(4)
+            except (TypeError, ValueError):
+                raise LabelError(
+                    f"{getattr(rec, 'path', '')} [topic {rec.roles[ROLE_GT_BOX]}] t={t_ns} ns: box_xywh "
+                    f"{str(box)[:40]!r} is not 4 numbers"
+                ) from None
             absent[j] = bool(payload.get("absent", False))
     return GroundTruth(boxes, absent, f"topic {rec.roles[ROLE_GT_BOX]}")
 
@@ -105,18 +112,11 @@ def predictions_from_file(path: Path, n_frames: int) -> np.ndarray:
     """A GOT-10k-style result file: one ``x,y,w,h`` line per frame (NaN or 0-size = lost)."""
     if not path.is_file():
         raise LabelError(f"tracker results {path} not found")
-    rows = []
-    for i, line in enumerate(path.read_text().splitlines()):
-        if not line.strip():
-            continue
-        parts = [p for p in line.replace("\t", ",").replace(" ", ",").split(",") if p]
-        try:
-            vals = [float(p) for p in parts[:4]]
-        except ValueError:
-            raise LabelError(f"{path}:{i + 1}: not numbers: {line!r}") from None
-        if len(vals) != 4:
-            raise LabelError(f"{path}:{i + 1}: expected x,y,w,h")
-        rows.append(vals if vals[2] > 0 and vals[3] > 0 else [np.nan] * 4)
+    from app.labels.formats.got10k import read_box_rows
+
+    rows = read_box_rows(path, "tracker results file", extra_columns=True)
+    lost = ~((rows[:, 2] > 0) & (rows[:, 3] > 0))  # NaN compares False: lost too
+    rows[lost] = np.nan
     arr = np.asarray(rows, dtype=float).reshape(-1, 4)
     if len(arr) != n_frames:
         raise LabelError(f"{path} has {len(arr)} boxes, the recording has {n_frames} frames")

@@ -13,6 +13,8 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from app.atomic import Outputs
 from app.labels.boxes import FrameLabel, LabelError, format_number, keys_from_labels, quantize_box
 from app.labels.formats import ImageBounds, RecordingInfo, TrackLabels, as_int, as_number, box_of, read_text
@@ -89,6 +91,35 @@ def _gt_line(line: str, where: str) -> tuple[float, float, float, float] | None:
     return (x, y, w, h)
 
 
+def read_box_rows(path: Path, what: str = "box file", *, extra_columns: bool = False) -> np.ndarray:
+    """``(N, 4)`` float rows of a GOT-10k-style ``x,y,w,h`` file (comma, space or tab separated), as the
+    evaluation reads ground truth and tracker results (``extra_columns``: columns past the fourth are
+    ignored): NaN is kept (a lost or absent frame); a line of
+    another width, text, infinity or a file that is not UTF-8 is refused, naming the line."""
+    rows = []
+    for i, line in enumerate(read_text(path, what).split("\n")):
+        if not line.strip():
+            continue
+        where = f"{path}:{i + 1}"
+        parts = [p for p in line.replace("\t", ",").replace(" ", ",").split(",") if p]
+        if len(parts) < 4 or (len(parts) > 4 and not extra_columns):
+            raise LabelError(f"{where}: expected x,y,w,h, got {len(parts)} values")
+        try:
+            vals = [float(p) for p in parts[:4]]
+        except ValueError:
+            raise LabelError(f"{where}: not numbers: {line.strip()!r}") from None
+        if any(math.isinf(v) or (not math.isnan(v) and abs(v) >= 1e9) for v in vals):
+            raise LabelError(f"{where}: {line.strip()!r} holds an infinite or huge value")
+        rows.append(vals)
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 4)
+
+
+def read_flags(path: Path, n: int, name: str = "absence") -> np.ndarray:
+    """``(n,)`` bool of a 0/1-per-line file (``absence.label``) that must have ``n`` lines."""
+    vals = _read_column(path, n, name, range(2))
+    return np.zeros(n, bool) if vals is None else np.asarray(vals, dtype=bool)
+
+
 def import_got10k(path: Path, info: RecordingInfo) -> list[TrackLabels]:
     """Read a GOT-10k sequence folder (or its ``groundtruth.txt``); absence/cover files are optional."""
     gt_path = path / GROUNDTRUTH if path.is_dir() else path
@@ -115,14 +146,14 @@ def import_got10k(path: Path, info: RecordingInfo) -> list[TrackLabels]:
     absence = _read_column(folder / ABSENCE, n, "absence", range(2)) if gt_path.name == GROUNDTRUTH else None
     cover = _read_column(folder / COVER, n, "cover", range(9)) if gt_path.name == GROUNDTRUTH else None
     labels: list[FrameLabel | None] = []
-    for f, box in enumerate(boxes):
-        is_absent = box is None or (absence is not None and absence[f] == 1)
+    for f, fbox in enumerate(boxes):
+        is_absent = fbox is None or (absence is not None and absence[f] == 1)
         c = cover[f] if cover is not None else (0 if is_absent else 8)
         if is_absent:
             labels.append(FrameLabel(f, None, True, c, False, False))
         else:
-            assert box is not None
-            labels.append(FrameLabel(f, quantize_box(box), False, c, False, False))
+            assert fbox is not None
+            labels.append(FrameLabel(f, quantize_box(fbox), False, c, False, False))
     if not any(lab is not None and not lab.absent for lab in labels):
         raise LabelError(f"{gt_path}: no boxes in it ({n} lines, every frame absent or empty)")
     bounds.report()
