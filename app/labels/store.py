@@ -1,7 +1,13 @@
 """The label store: one SQLite database per recordings folder, beside the recordings (never inside them).
 
-- WAL mode, so several tabs (threads) and processes read while one writes; ``busy_timeout`` makes a
-  writer wait for another instead of failing.
+- WAL mode, so several tabs (threads) and processes read while one writes; ``busy_timeout``
+  (:data:`BUSY_TIMEOUT_S`, set first on every connection) makes a writer wait for another instead of
+  failing. A new database is built under a temporary name and linked into place, so openers racing on
+  a new folder never see a half-made file; switching an existing file to WAL is retried while busy.
+- A database that cannot be written (a read-only folder, mount or file) opens read-only: reading and
+  exporting work, every edit raises :class:`LabelStoreReadOnlyError`.
+- Every SQLite error becomes a :class:`LabelStoreError` naming the database and the problem (disk full,
+  I/O error, busy, damaged); an edit that fails is rolled back whole, and earlier edits are kept.
 - Every edit is one transaction (``BEGIN IMMEDIATE`` .. ``COMMIT``) that writes the changed rows and
   one row of ``edits`` holding the author, the time, the operation and each row's before/after
   image. Undo applies the before images of the latest live edit of a session, redo the after images;
@@ -16,22 +22,28 @@ Recordings are addressed by their path relative to the folder (``"sub/run1.mcap"
 from __future__ import annotations
 
 import contextlib
+import functools
 import getpass
 import json
 import os
+import random
+import shutil
 import sqlite3
+import tempfile
 import threading
 import time
+import urllib.parse
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Concatenate, ParamSpec, TypeVar, cast
 
 from app.constants import LABELS_DB_NAME
 from app.labels.boxes import BoxKey, FrameLabel, LabelError, quantize_box, resolve, resolve_frame
 
 SCHEMA_VERSION = 2
+BUSY_TIMEOUT_S = 5.0  # how long a connection waits for another one's lock before giving up
 
 
 _LISTENERS: dict[str, list[Callable[[str, int], None]]] = {}
@@ -42,11 +54,141 @@ class LabelConflictError(LabelError):
     """Undo/redo of an edit whose rows someone else has changed since."""
 
 
+class LabelStoreError(LabelError):
+    """The label database cannot be read or written: busy, read-only, full, I/O error, damaged."""
+
+
+class LabelStoreReadOnlyError(LabelStoreError):
+    """An edit of a database opened read-only (or one the file system refuses to write)."""
+
+
+class LabelStoreFullError(LabelStoreError):
+    """The disk (or the database's size limit) is full: the edit was not saved, earlier ones are kept."""
+
+
+class LabelStoreBusyError(LabelStoreError):
+    """Another connection held the database locked for longer than the busy timeout."""
+
+
+def storage_error(db_path: str | Path, error: BaseException, doing: str) -> LabelStoreError:
+    """``error`` (an ``sqlite3.Error``, or the ``OverflowError`` of a too large integer) as one clear
+    line naming the database, what was being done and the problem."""
+    where = f"labels database {db_path}"
+    msg = str(error) or type(error).__name__
+    if isinstance(error, OverflowError):
+        return LabelStoreError(f"{where}: a number too large to store while {doing} ({msg})")
+    code = int(getattr(error, "sqlite_errorcode", -1) or -1) & 0xFF
+    name = str(getattr(error, "sqlite_errorname", "") or "")
+    low = msg.lower()
+    if code == sqlite3.SQLITE_FULL or "database or disk is full" in low:
+        return LabelStoreFullError(
+            f"{where}: disk full while {doing}: not saved (earlier edits are kept); free some space and retry"
+        )
+    if code == sqlite3.SQLITE_IOERR or "disk i/o error" in low:
+        return LabelStoreError(
+            f"{where}: I/O error ({name or msg}) while {doing}: not saved (earlier edits are kept)"
+        )
+    if code == sqlite3.SQLITE_READONLY or "readonly database" in low:
+        return LabelStoreReadOnlyError(f"{where} is read-only: edits are refused ({msg})")
+    if code in (sqlite3.SQLITE_BUSY, sqlite3.SQLITE_LOCKED) or "database is locked" in low:
+        return LabelStoreBusyError(
+            f"{where} is busy: another program held it locked for over {BUSY_TIMEOUT_S:g} s while "
+            f"{doing}; try again"
+        )
+    if code in (sqlite3.SQLITE_CORRUPT, sqlite3.SQLITE_NOTADB) or "malformed" in low:
+        return LabelStoreError(f"{where} is damaged or not a label database ({msg}) while {doing}")
+    if code in (sqlite3.SQLITE_CANTOPEN, sqlite3.SQLITE_PERM):
+        return LabelStoreError(f"{where} cannot be opened ({msg}) while {doing}")
+    return LabelStoreError(f"{where}: {msg} while {doing}")
+
+
+_P = ParamSpec("_P")
+_R = TypeVar("_R")
+
+
+def _guarded(
+    doing: str,
+) -> Callable[[Callable[Concatenate[LabelStore, _P], _R]], Callable[Concatenate[LabelStore, _P], _R]]:
+    """Turn the SQLite errors of a store method into :class:`LabelStoreError` (one clear line)."""
+
+    def deco(fn: Callable[Concatenate[LabelStore, _P], _R]) -> Callable[Concatenate[LabelStore, _P], _R]:
+        @functools.wraps(fn)
+        def wrapper(self: LabelStore, *args: _P.args, **kwargs: _P.kwargs) -> _R:
+            try:
+                return fn(self, *args, **kwargs)
+            except (sqlite3.Error, OverflowError) as e:
+                raise storage_error(self.db_path, e, doing) from e
+
+        return wrapper
+
+    return deco
+
+
+def _is_busy(error: sqlite3.Error) -> bool:
+    code = int(getattr(error, "sqlite_errorcode", -1) or -1) & 0xFF
+    return code in (sqlite3.SQLITE_BUSY, sqlite3.SQLITE_LOCKED) or "database is locked" in str(error).lower()
+
+
+def _retry_busy(fn: Callable[[], _R], timeout_s: float) -> _R:
+    """``fn()``, again while SQLite answers busy without waiting (as switching to WAL can), up to
+    ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return fn()
+        except sqlite3.OperationalError as e:
+            if not _is_busy(e) or time.monotonic() > deadline:
+                raise
+        time.sleep(random.uniform(0.002, 0.02))
+
+
+def _rollback(db: sqlite3.Connection) -> None:
+    """Roll back the open transaction, if SQLite has not already (it does on a full disk)."""
+    if db.in_transaction:
+        with contextlib.suppress(sqlite3.Error):
+            db.execute("ROLLBACK")
+
+
 def _run_script(db: sqlite3.Connection, script: str) -> None:
     # executescript() would COMMIT the migration's transaction halfway; run statement by statement.
     for stmt in script.split(";"):
         if stmt.strip():
             db.execute(stmt)
+
+
+class _TempSchema:
+    """A connection seen by a migration as one that creates its tables as TEMP tables: the schema a
+    read-only connection to an older file lacks, empty, for this connection only."""
+
+    def __init__(self, db: sqlite3.Connection) -> None:
+        self.db = db
+
+    def execute(self, sql: str, *args: Any) -> sqlite3.Cursor:
+        stmt = sql.lstrip()
+        if stmt.upper().startswith("CREATE TABLE"):
+            stmt = "CREATE TEMP TABLE" + stmt[len("CREATE TABLE") :]
+        return self.db.execute(stmt, *args)
+
+
+def _unwritable(db_path: Path) -> str | None:
+    """Why the database cannot be written where it is (None when it can), as the file system says.
+
+    ``os.access`` answers for the effective user, and is false even for root on a read-only mount or
+    an immutable file.
+    """
+    folder = db_path.parent
+    if not folder.is_dir():
+        return None  # opening it fails, and says so
+    if db_path.exists():
+        if not os.access(db_path, os.W_OK):
+            return "the file is not writable"
+        for side in ("-wal", "-shm"):
+            p = Path(f"{db_path}{side}")
+            if p.exists() and not os.access(p, os.W_OK):
+                return f"{p.name} is not writable"
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return "its folder is not writable"
+    return None
 
 
 def _v1(db: sqlite3.Connection) -> None:
@@ -211,6 +353,9 @@ class LabelStore:
 
     ``author`` is written on every edit; ``session`` scopes undo/redo (one per browser tab; by default
     one per store object). Thread-safe: each thread gets its own SQLite connection.
+
+    ``read_only``: ``None`` (default) opens read-only when the database (or, for a new one, the
+    folder) cannot be written, ``True`` always, ``False`` never. :attr:`read_only_reason` says why.
     """
 
     def __init__(
@@ -220,6 +365,8 @@ class LabelStore:
         author: str | None = None,
         session: str | None = None,
         db_path: str | Path | None = None,
+        read_only: bool | None = None,
+        busy_timeout_s: float | None = None,
     ) -> None:
         self.folder = Path(folder).resolve()
         if not self.folder.is_dir():
@@ -227,44 +374,189 @@ class LabelStore:
         self.db_path = Path(db_path) if db_path is not None else db_path_for(self.folder)
         self.author = author or default_author()
         self.session = session or uuid.uuid4().hex[:12]
+        self.busy_timeout_s = BUSY_TIMEOUT_S if busy_timeout_s is None else float(busy_timeout_s)
         self._local = threading.local()
         self._lock = threading.Lock()
         self._all_conns: list[sqlite3.Connection] = []
-        self._migrate()
+        self._ro_uri: str | None = None  # how read-only connections open the file (decided once)
+        self._snapshot_dir: str | None = None
+        if read_only:
+            self.read_only_reason: str | None = "opened read-only"
+        elif read_only is None:
+            self.read_only_reason = _unwritable(self.db_path)
+        else:
+            self.read_only_reason = None
+        try:
+            if self.read_only_reason is None:
+                self._create_if_missing()
+            try:
+                self._migrate()
+            except sqlite3.Error as e:
+                code = int(getattr(e, "sqlite_errorcode", -1) or -1) & 0xFF
+                refused = code in (sqlite3.SQLITE_READONLY, sqlite3.SQLITE_CANTOPEN, sqlite3.SQLITE_PERM)
+                if read_only is not None or self.read_only_reason is not None or not refused:
+                    raise
+                if not self.db_path.is_file():
+                    raise
+                # access() said writable but the file system refuses (a root-squashed share, ...)
+                self.close()
+                self.read_only_reason = f"the file system refuses writes: {e}"
+                self._migrate()
+        except sqlite3.DatabaseError as e:
+            self.close()
+            code = int(getattr(e, "sqlite_errorcode", -1) or -1) & 0xFF
+            if code == sqlite3.SQLITE_NOTADB:
+                raise LabelStoreError(f"{self.db_path} is not a label database: {e}") from e
+            raise storage_error(self.db_path, e, "opening it") from e
+        except BaseException:
+            self.close()
+            raise
+
+    @property
+    def read_only(self) -> bool:
+        return self.read_only_reason is not None
 
     # --- connections and schema -------------------------------------------------------------------
     def _conn(self) -> sqlite3.Connection:
         db = getattr(self._local, "db", None)
         if db is None:
-            try:
-                db = sqlite3.connect(
-                    self.db_path, timeout=30.0, isolation_level=None, check_same_thread=False
-                )
-            except sqlite3.Error as e:
-                raise LabelError(f"cannot open label database {self.db_path}: {e}") from e
-            db.execute("PRAGMA busy_timeout = 30000")
-            db.execute("PRAGMA journal_mode = WAL")
-            # NORMAL in WAL: a committed transaction survives the process being killed.
-            db.execute("PRAGMA synchronous = NORMAL")
-            db.execute("PRAGMA foreign_keys = ON")
+            db = self._connect_read_only() if self.read_only_reason is not None else self._connect()
             self._local.db = db
             with self._lock:
                 self._all_conns.append(db)
         return db
 
+    def _connect(self) -> sqlite3.Connection:
+        timeout = self.busy_timeout_s
+        try:
+            db = sqlite3.connect(self.db_path, timeout=timeout, isolation_level=None, check_same_thread=False)
+        except sqlite3.Error as e:
+            raise LabelStoreError(f"cannot open labels database {self.db_path}: {e}") from e
+        try:
+            db.execute(f"PRAGMA busy_timeout = {int(timeout * 1000)}")  # first: every later step waits
+            # WAL is a property of the file: only a file made elsewhere needs switching. The switch
+            # takes a lock SQLite does not wait for (openers racing on a new file saw "database is
+            # locked" here), so it is retried while busy.
+            mode = _retry_busy(lambda: str(db.execute("PRAGMA journal_mode").fetchone()[0]), timeout)
+            if mode.lower() != "wal":
+                _retry_busy(lambda: db.execute("PRAGMA journal_mode = WAL").fetchone(), timeout)
+            # NORMAL in WAL: a committed transaction survives the process being killed.
+            db.execute("PRAGMA synchronous = NORMAL")
+            db.execute("PRAGMA foreign_keys = ON")
+        except BaseException:
+            db.close()
+            raise
+        return db
+
+    def _connect_read_only(self) -> sqlite3.Connection:
+        if not self.db_path.exists():
+            # a folder that cannot be written and has no database yet: an empty one, in memory
+            db = sqlite3.connect(":memory:", isolation_level=None, check_same_thread=False)
+            for v in range(SCHEMA_VERSION):
+                MIGRATIONS[v](db)
+            db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+            db.execute("PRAGMA query_only = ON")
+            return db
+        with self._lock:
+            if self._ro_uri is None:
+                self._ro_uri = self._read_only_uri()
+            uri = self._ro_uri
+        db = sqlite3.connect(
+            uri, uri=True, timeout=self.busy_timeout_s, isolation_level=None, check_same_thread=False
+        )
+        try:
+            db.execute(f"PRAGMA busy_timeout = {int(self.busy_timeout_s * 1000)}")
+            version = int(
+                _retry_busy(lambda: db.execute("PRAGMA user_version").fetchone()[0], self.busy_timeout_s)
+            )
+            # an older file cannot be migrated here: its missing tables are empty temporary ones
+            for v in range(version, SCHEMA_VERSION):
+                MIGRATIONS[v](cast(sqlite3.Connection, _TempSchema(db)))
+            db.execute("PRAGMA query_only = ON")
+        except BaseException:
+            db.close()
+            raise
+        return db
+
+    def _read_only_uri(self) -> str:
+        """How to read a WAL database without writing beside it.
+
+        ``mode=ro`` reads the WAL when its ``-shm`` exists or can be made. In a read-only folder
+        without a WAL (the file was closed cleanly) that fails, and ``immutable=1`` reads the file
+        alone, which then is the whole database. With a WAL but no ``-shm`` SQLite cannot read it in
+        place: the file and its WAL are copied to a temporary folder and read there.
+        """
+        path = self.db_path.resolve()
+
+        def uri(p: Path, extra: str = "") -> str:
+            return f"file:{urllib.parse.quote(str(p))}?mode=ro{extra}"
+
+        def works(u: str) -> bool:
+            try:
+                probe = sqlite3.connect(u, uri=True, timeout=self.busy_timeout_s, isolation_level=None)
+            except sqlite3.Error:
+                return False
+            try:
+                probe.execute("PRAGMA user_version").fetchone()
+                probe.execute("SELECT count(*) FROM sqlite_master").fetchone()
+                return True
+            except sqlite3.Error:
+                return False
+            finally:
+                probe.close()
+
+        if works(uri(path)):
+            return uri(path)
+        wal = Path(f"{path}-wal")
+        if not wal.exists() or wal.stat().st_size == 0:
+            return uri(path, "&immutable=1")
+        snap = tempfile.mkdtemp(prefix="handover-labels-ro-")
+        self._snapshot_dir = snap
+        shutil.copyfile(path, Path(snap) / path.name)
+        shutil.copyfile(wal, Path(snap) / wal.name)
+        return uri(Path(snap) / path.name)
+
+    def _create_if_missing(self) -> None:
+        """Build a new database under a temporary name and link it into place: openers racing on a new
+        folder either link theirs first or find a complete file (never a half-made one)."""
+        path = self.db_path
+        if path.exists():
+            return
+        tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:10]}.new")
+        try:
+            db = sqlite3.connect(tmp, isolation_level=None)
+            try:
+                db.execute("PRAGMA journal_mode = WAL")
+                db.execute("BEGIN IMMEDIATE")
+                for v in range(SCHEMA_VERSION):
+                    MIGRATIONS[v](db)
+                db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+                db.execute("COMMIT")
+            finally:
+                db.close()  # checkpoints the WAL into the file and removes it
+            if not Path(f"{tmp}-wal").exists():
+                os.link(tmp, path)
+        except FileExistsError:
+            pass  # another opener linked its database first: that one is used
+        except (OSError, sqlite3.Error):
+            pass  # no hard links here, or no room: the in-place path below builds it (or says why not)
+        finally:
+            for suffix in ("", "-wal", "-shm", "-journal"):
+                with contextlib.suppress(OSError):
+                    os.unlink(f"{tmp}{suffix}")
+
     def _migrate(self) -> None:
         db = self._conn()
-        try:
-            version = db.execute("PRAGMA user_version").fetchone()[0]
-        except sqlite3.DatabaseError as e:
-            raise LabelError(f"{self.db_path} is not a label database: {e}") from e
+        version = int(
+            _retry_busy(lambda: db.execute("PRAGMA user_version").fetchone()[0], self.busy_timeout_s)
+        )
         if version > SCHEMA_VERSION:
             raise LabelError(
                 f"{self.db_path} has schema version {version}, newer than this program's {SCHEMA_VERSION}"
             )
-        if version == SCHEMA_VERSION:
+        if version == SCHEMA_VERSION or self.read_only_reason is not None:
             return
-        db.execute("BEGIN IMMEDIATE")
+        _retry_busy(lambda: db.execute("BEGIN IMMEDIATE"), self.busy_timeout_s)
         try:
             version = db.execute("PRAGMA user_version").fetchone()[0]  # another process may have won
             for v in range(version, SCHEMA_VERSION):
@@ -272,9 +564,16 @@ class LabelStore:
                 db.execute(f"PRAGMA user_version = {v + 1}")
             db.execute("COMMIT")
         except BaseException:
-            db.execute("ROLLBACK")
+            _rollback(db)
             raise
 
+    def _refuse_if_read_only(self) -> None:
+        if self.read_only_reason is not None:
+            raise LabelStoreReadOnlyError(
+                f"labels database {self.db_path} is read-only ({self.read_only_reason}): edits are refused"
+            )
+
+    @_guarded("reading its schema version")
     def schema_version(self) -> int:
         return int(self._conn().execute("PRAGMA user_version").fetchone()[0])
 
@@ -284,7 +583,10 @@ class LabelStore:
                 with contextlib.suppress(sqlite3.Error):
                     db.close()
             self._all_conns.clear()
+            snap, self._snapshot_dir, self._ro_uri = self._snapshot_dir, None, None
         self._local = threading.local()
+        if snap is not None:
+            shutil.rmtree(snap, ignore_errors=True)
 
     def __enter__(self) -> LabelStore:
         return self
@@ -305,6 +607,7 @@ class LabelStore:
         except ValueError:
             raise LabelError(f"recording {path} is not under the labels folder {self.folder}") from None
 
+    @_guarded("listing its recordings")
     def recordings(self) -> list[str]:
         rows = (
             self._conn()
@@ -316,9 +619,18 @@ class LabelStore:
     # --- transactions -----------------------------------------------------------------------------
     @contextlib.contextmanager
     def edit(self, recording: str, op: str) -> Iterator[_Tx]:
-        """One edit: every ``put`` inside is one transaction and one undoable step."""
-        db = self._conn()
-        db.execute("BEGIN IMMEDIATE")
+        """One edit: every ``put`` inside is one transaction and one undoable step.
+
+        A failure (the body's, or SQLite's: disk full, I/O error) rolls the whole edit back; SQLite's
+        errors are raised as :class:`LabelStoreError` naming the database.
+        """
+        self._refuse_if_read_only()
+        doing = f"saving the edit '{op}' of {recording}"
+        try:
+            db = self._conn()
+            db.execute("BEGIN IMMEDIATE")
+        except sqlite3.Error as e:
+            raise storage_error(self.db_path, e, doing) from e
         tx = _Tx(self, db, recording)
         try:
             yield tx
@@ -334,8 +646,12 @@ class LabelStore:
                 )
                 rev = self._bump(db, recording)
             db.execute("COMMIT")
-        except BaseException:
-            db.execute("ROLLBACK")
+        except BaseException as e:
+            # SQLite may have rolled back already (it does on a full disk): a second ROLLBACK would
+            # fail and hide the real error
+            _rollback(db)
+            if isinstance(e, (sqlite3.Error, OverflowError)):
+                raise storage_error(self.db_path, e, doing) from e
             raise
         if tx.changes:
             self._notify(recording, rev)
@@ -348,6 +664,7 @@ class LabelStore:
         )
         return int(db.execute("SELECT rev FROM revisions WHERE recording = ?", (recording,)).fetchone()[0])
 
+    @_guarded("reading a revision")
     def revision(self, recording: str) -> int:
         """A counter that every committed edit, undo or redo of ``recording`` increases (any process)."""
         row = self._conn().execute("SELECT rev FROM revisions WHERE recording = ?", (recording,)).fetchone()
@@ -383,8 +700,13 @@ class LabelStore:
     # --- undo / redo ------------------------------------------------------------------------------
     def _apply(self, recording: str, *, undo: bool, session: str | None) -> Edit | None:
         sess = session or self.session
-        db = self._conn()
-        db.execute("BEGIN IMMEDIATE")
+        self._refuse_if_read_only()
+        doing = f"{'undoing' if undo else 'redoing'} an edit of {recording}"
+        try:
+            db = self._conn()
+            db.execute("BEGIN IMMEDIATE")
+        except sqlite3.Error as e:
+            raise storage_error(self.db_path, e, doing) from e
         try:
             if undo:
                 row = db.execute(
@@ -399,7 +721,7 @@ class LabelStore:
                     (recording, sess),
                 ).fetchone()
             if row is None:
-                db.execute("ROLLBACK")
+                _rollback(db)
                 return None
             edit_id, changes = int(row[0]), json.loads(row[1])
             expect, target = ("after", "before") if undo else ("before", "after")
@@ -415,9 +737,10 @@ class LabelStore:
             db.execute("UPDATE edits SET state = ? WHERE id = ?", (1 if undo else 0, edit_id))
             rev = self._bump(db, recording)
             db.execute("COMMIT")
-        except BaseException:
-            with contextlib.suppress(sqlite3.Error):
-                db.execute("ROLLBACK")
+        except BaseException as e:
+            _rollback(db)
+            if isinstance(e, (sqlite3.Error, OverflowError)):
+                raise storage_error(self.db_path, e, doing) from e
             raise
         self._notify(recording, rev)
         return self._edit(edit_id)
@@ -430,6 +753,7 @@ class LabelStore:
         """Redo the most recently undone edit of ``session``; None if there is none to redo."""
         return self._apply(recording, undo=False, session=session)
 
+    @_guarded("reading an edit")
     def _edit(self, edit_id: int) -> Edit:
         r = (
             self._conn()
@@ -441,6 +765,7 @@ class LabelStore:
         )
         return Edit(r[0], r[1], r[2], r[3], r[4], r[5], len(json.loads(r[6])), _STATES[r[7]])
 
+    @_guarded("reading the edit history")
     def history(self, recording: str, *, limit: int = 1000) -> list[Edit]:
         """Edits of ``recording``, newest first."""
         rows = (
@@ -455,6 +780,7 @@ class LabelStore:
         return [Edit(r[0], r[1], r[2], r[3], r[4], r[5], len(json.loads(r[6])), _STATES[r[7]]) for r in rows]
 
     # --- tracks -----------------------------------------------------------------------------------
+    @_guarded("reading tracks")
     def tracks(self, recording: str) -> list[Track]:
         rows = (
             self._conn()
@@ -486,6 +812,7 @@ class LabelStore:
             tx.put("tracks", {"recording": recording, "track_id": track_id}, None)
 
     # --- box keys ---------------------------------------------------------------------------------
+    @_guarded("reading box keys")
     def keys(self, recording: str, track_id: int, *, db: sqlite3.Connection | None = None) -> list[BoxKey]:
         rows = (
             (db or self._conn())
@@ -617,6 +944,7 @@ class LabelStore:
         with self.edit(recording, op) as tx:
             tx.put("scores", {"recording": recording, **key}, values)
 
+    @_guarded("reading scores")
     def score_rows(self, recording: str | None = None) -> list[dict[str, Any]]:
         kcols, vcols = _TABLES["scores"]
         cols = kcols + vcols
