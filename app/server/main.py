@@ -16,7 +16,9 @@ when present (``app.server.panels.labels``, ``app.server.panels.scores``).
 from __future__ import annotations
 
 import base64
+import contextlib
 import importlib
+import io
 import logging
 import threading
 import time
@@ -29,6 +31,7 @@ from typing import Any
 import numpy as np
 import viser
 
+from app.server import access
 from app.server.panels import overlays as overlays_panel
 from app.server.panels import pipelines as pipelines_panel
 from app.server.panels import playback as playback_panel
@@ -110,6 +113,8 @@ class Dashboard:
 
     def __init__(self, config: ServerConfig, *, pipelines: dict[str, Any] | None = None) -> None:
         self.config = config
+        # Who may connect (checked before viser sees a request); off loopback this holds a new token.
+        self.access = access.make_policy(config.host, config.token, config.allowed_origins)
         cache = ResultCache(config.result_cache_bytes)
         library = RecordingLibrary(
             config.recordings_dir,
@@ -142,7 +147,20 @@ class Dashboard:
             except Exception as e:
                 log.warning("panel module %s failed to import: %s", mod, e)
         self.app.workers.warm_up()
-        server = viser.ViserServer(host=self.config.host, port=self.config.port, verbose=False)
+        # viser prints its own banner whatever ``verbose`` says, with "localhost" for 0.0.0.0 and no
+        # token; ``serve`` prints the addresses and the token URL instead.
+        banner = io.StringIO()
+        with access.guard_viser(self.access) as hook, contextlib.redirect_stdout(banner):
+            server = viser.ViserServer(host=self.config.host, port=self.config.port, verbose=False)
+        log.debug("viser: %s", banner.getvalue().strip())
+        if hook.calls == 0:
+            self.server = server
+            self.stop()
+            raise access.AccessHookError(
+                f"viser {viser.__version__} no longer starts its websocket server through "
+                "websockets.asyncio.server.serve, so the dashboard's Origin and token checks cannot be "
+                "put in front of it; refusing to serve unguarded (see app/server/access.py)"
+            )
         self.server = server
         self.app.server = server
         self._configure_theme(server)
@@ -162,13 +180,23 @@ class Dashboard:
         return int(self.server.get_port())
 
     @property
+    def token(self) -> str | None:
+        """The token every page and websocket needs (None on loopback unless one was set)."""
+        return self.access.token
+
+    @property
     def url(self) -> str:
+        """A URL this machine's browser can open, with ``/?token=`` when there is a token."""
         assert self.server is not None
-        host = self.config.host
-        shown = "localhost" if host in ("127.0.0.1", "localhost", "::1") else host
-        if host in ("0.0.0.0", "::"):
-            shown = "localhost"
-        return f"http://{shown}:{self.port}"
+        return access.url_for(access.local_host_for(self.config.host), self.port, self.token)
+
+    def network_urls(self) -> list[str]:
+        """URLs other machines may use: the bound address itself, or for 0.0.0.0/:: this host's names."""
+        if self.access.loopback:
+            return []
+        host = self.config.host.strip()
+        names = access.network_addresses(host) if host in access.WILDCARD_HOSTS else [host]
+        return [access.url_for(n, self.port, self.token) for n in names]
 
     def stop(self) -> None:
         for cs in list(self.app.client_states()):

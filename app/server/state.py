@@ -45,7 +45,7 @@ class ServerConfig:
     """How ``handover-studio serve`` runs.
 
     ``recordings_dir`` is the only folder the GUI may open recordings from. ``host`` defaults to the
-    loopback interface: exposing the dashboard on a network is an explicit choice.
+    loopback interface: exposing the dashboard on a network is an explicit choice, and needs a token.
     """
 
     recordings_dir: Path = Path("recordings")
@@ -60,6 +60,9 @@ class ServerConfig:
     models_dir: Path | None = None
     overlays_on: bool = True  # the "All overlays" switch of new tabs
     verbose: bool = False
+    # Access (see app.server.access): off loopback a token is generated when none is given.
+    token: str | None = None  # needed by every page and websocket (?token=, then a cookie)
+    allowed_origins: tuple[str, ...] = ()  # websocket origins admitted besides the server's own
 
 
 # --------------------------------------------------------------------------------------------------
