@@ -10,6 +10,8 @@ from typing import Any
 from app.commands._args import positive_int
 from app.commands.train_pose import add_pipeline_args, pipeline_config
 
+NO_COLOUR = "no colour image"  # PoseResult.reason of a frame without one (pipelines.occlusion_pose.runner)
+
 STAGES: tuple[str, ...] = (
     "defisheye",
     "keypoints",
@@ -41,7 +43,28 @@ def register(sub: Any) -> None:
 def write_outputs(
     out: Path, results: list[Any], gts: list[Any], joint_names: tuple[str, ...]
 ) -> dict[str, Any]:
-    """predictions.csv, stages.csv and (when there is ground truth) metrics.json; returns the metrics."""
+    """predictions.csv, stages.csv and (when there is ground truth) metrics.json; returns the metrics.
+
+    Each file is written under a temporary name; all are renamed together once every one is complete."""
+    from app.atomic import Outputs
+    from pipelines.common.errors import HandoverStudioError
+
+    if out.exists() and not out.is_dir():
+        raise HandoverStudioError(f"--out {out}: a file is there; the output is a folder")
+    try:
+        with Outputs() as outs:
+            metrics = _write(outs, out, results, gts, joint_names)
+            outs.commit()
+    except OSError as e:
+        raise HandoverStudioError(
+            f"{e.filename or out}: cannot write the output: {e.strerror or e}"
+        ) from None
+    return metrics
+
+
+def _write(
+    outs: Any, out: Path, results: list[Any], gts: list[Any], joint_names: tuple[str, ...]
+) -> dict[str, Any]:
     import csv
     import json
 
@@ -49,14 +72,13 @@ def write_outputs(
 
     from pipelines.occlusion_pose.train import joint_errors_deg
 
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "predictions.csv", "w", newline="") as f:
+    with open(outs.path(out / "predictions.csv"), "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["frame", "log_time_ns", *joint_names])
         for r in results:
             vals = ["" if r.joints_deg is None else f"{r.joints_deg[n]:.3f}" for n in joint_names]
             w.writerow([r.index, r.t_ns, *vals])
-    with open(out / "stages.csv", "w", newline="") as f:
+    with open(outs.path(out / "stages.csv"), "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["frame", "log_time_ns", "keypoints_found", "filtered", "reason", "correction_left",
                     "correction_right", "mask_found", "mask_x", "mask_y", "mask_w", "mask_h",
@@ -82,7 +104,7 @@ def write_outputs(
         gt = np.array([g for _, g in ok]).reshape(-1, len(joint_names))
         metrics.update(joint_errors_deg(pred, gt))
         metrics["evaluated_frames"] = len(ok)
-        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        outs.write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     return metrics
 
 
@@ -104,6 +126,13 @@ def run(args: argparse.Namespace) -> int:
     with tqdm(total=(n + args.every - 1) // args.every, desc="pose", unit="frame") as bar:
         results, gts, _ = run_recording(
             Path(args.recording), pipe, every=args.every, on_result=lambda _r: bar.update(1)
+        )
+    if results and all(r.reason == NO_COLOUR for r in results):
+        from pipelines.common.errors import HandoverStudioError
+
+        raise HandoverStudioError(
+            f"{args.recording}: no frame could be used: none of its {len(results)} frames has a decodable "
+            "colour image; nothing written"
         )
     metrics = write_outputs(Path(args.out), results, gts, pipe.model.joint_names)
     print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in metrics.items()))

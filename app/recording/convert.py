@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import logging
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,12 +17,15 @@ from pathlib import Path
 from app.recording.errors import RecordingError
 from app.recording.writer import RecordingWriter
 
+log = logging.getLogger(__name__)
+
 
 @dataclass
 class ConvertStats:
     messages: int = 0
     topics: dict[str, int] = field(default_factory=dict)  # topic -> message count
     msgtypes: dict[str, str] = field(default_factory=dict)  # topic -> ROS 2 type name
+    bad_calibration: dict[str, int] = field(default_factory=dict)  # topic -> messages with NaN/inf K or D
 
 
 def convert_bag(
@@ -72,6 +76,7 @@ def convert_bag(
                     reader.typestore, dst, c.msgtype, c.msgtype, cache, src_is2=reader.is2, dst_is2=True
                 )
             msgdefs[c.msgtype] = dst.generate_msgdef(c.msgtype, ros_version=2)[0].encode()
+        bad_calibration: dict[str, int] = {}
         with RecordingWriter(tmp, chunk_size=chunk_size) as w:
             for conn, t_ns, raw in reader.messages(connections=conns):
                 try:
@@ -91,16 +96,49 @@ def convert_bag(
                     schema_data=msgdefs[conn.msgtype],
                     message_encoding="cdr",
                 )
+                if conn.msgtype in CALIBRATION_TYPES and not _finite_calibration(dst, data, conn.msgtype):
+                    bad_calibration[conn.topic] = bad_calibration.get(conn.topic, 0) + 1
                 stats.messages += 1
                 stats.topics[conn.topic] = stats.topics.get(conn.topic, 0) + 1
                 stats.msgtypes[conn.topic] = conn.msgtype
         tmp.replace(out)
+        for topic, n in sorted(bad_calibration.items()):
+            # copied as they are (a conversion is faithful); readers refuse them, so say it now
+            log.warning(
+                "%s [topic %s]: %d camera calibration message%s hold NaN or infinity in K or D; copied "
+                "unchanged, and readers of %s will refuse them",
+                src,
+                topic,
+                n,
+                "" if n == 1 else "s",
+                out,
+            )
+            stats.bad_calibration[topic] = n
     except RecordingError:
         tmp.unlink(missing_ok=True)
         raise
     except Exception as e:
         tmp.unlink(missing_ok=True)
         raise RecordingError(src, f"conversion failed: {type(e).__name__}: {e}") from None
+    except BaseException:  # Ctrl-C: no half-written file either
+        tmp.unlink(missing_ok=True)
+        raise
     finally:
         reader_cm.__exit__(None, None, None)
     return stats
+
+
+CALIBRATION_TYPES = ("sensor_msgs/msg/CameraInfo",)
+
+
+def _finite_calibration(typestore: object, data: bytes, msgtype: str) -> bool:
+    import numpy as np
+
+    try:
+        msg = typestore.deserialize_cdr(data, msgtype)  # type: ignore[attr-defined]
+    except Exception:  # noqa: BLE001 - a message rosbags just converted; if it cannot read it, say nothing
+        return True
+    return bool(
+        np.all(np.isfinite(np.asarray(msg.k, np.float64)))
+        and np.all(np.isfinite(np.asarray(msg.d, np.float64)))
+    )

@@ -319,6 +319,19 @@ class RecordingWriter:
             )
 
     def write_camera_info(self, topic: str, t_ns: int, camera: CameraModel) -> None:
+        """A ``CameraInfo`` (or Foxglove ``CameraCalibration``); a calibration holding NaN or infinity,
+        or a non-positive size, is refused: no reader could use it."""
+        K, D = np.asarray(camera.K, np.float64), np.asarray(camera.D, np.float64)
+        if not (np.all(np.isfinite(K)) and np.all(np.isfinite(D))):
+            raise RecordingError(
+                self.path, f"camera calibration at t={t_ns} ns holds NaN or infinity in K or D", topic=topic
+            )
+        if int(camera.width) <= 0 or int(camera.height) <= 0:
+            raise RecordingError(
+                self.path,
+                f"camera calibration at t={t_ns} ns has size {camera.width}x{camera.height}",
+                topic=topic,
+            )
         if self.profile == "ros2":
             msg = {**camera_to_ros_fields(camera), "header": _header(t_ns, camera.frame_id)}
             self.write_ros2(topic, t_ns, "sensor_msgs/msg/CameraInfo", msg)
