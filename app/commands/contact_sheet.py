@@ -27,13 +27,20 @@ def run(args: argparse.Namespace) -> int:
 
     import cv2
 
+    from app import atomic
     from app.generate.contact_sheet import contact_sheet
     from pipelines.common.errors import HandoverStudioError
 
-    sheet = contact_sheet(seed=args.seed, columns=args.columns, boxes=not args.no_boxes)
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
-        raise HandoverStudioError(f"contact-sheet: cannot write {out}")
+    if out.suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        raise HandoverStudioError(f"--out {out}: the sheet is a .png (or .jpg) file")
+    sheet = contact_sheet(seed=args.seed, columns=args.columns, boxes=not args.no_boxes)
+    ok, data = cv2.imencode(out.suffix.lower(), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise HandoverStudioError(f"contact-sheet: cannot encode {out}")
+    try:
+        atomic.write_bytes(out, data.tobytes())
+    except OSError as e:
+        raise HandoverStudioError(f"{e.filename or out}: cannot write: {e.strerror or e}") from None
     print(f"wrote {out} ({sheet.shape[1]}x{sheet.shape[0]})")
     return 0

@@ -54,9 +54,14 @@ def register(sub: Any) -> None:
 
 def _write(out: str | None, name: str, text: str) -> None:
     if out:
+        from app import atomic
+        from app.labels.boxes import LabelError
+
         d = Path(out)
-        d.mkdir(parents=True, exist_ok=True)
-        (d / name).write_text(text)
+        try:
+            atomic.write_text(d / name, text)
+        except OSError as e:
+            raise LabelError(f"{e.filename or d / name}: cannot write: {e.strerror or e}") from None
         print(f"-> {d / name}")
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import Any
 
 from app.commands._args import finite_float, frame_number
@@ -53,14 +52,19 @@ def _store(folder: str) -> Any:
 
 
 def run_export(args: argparse.Namespace) -> int:
+    from app import atomic
     from app.labels.scores import load_scores, plot_summary, scores_csv, summarize, summary_csv
+    from app.labels.store import LabelError
 
     scores = load_scores(_store(args.folder))
-    Path(args.out).write_text(scores_csv(scores))
-    print(f"{len(scores)} scores -> {args.out}")
-    if args.summary:
-        Path(args.summary).write_text(summary_csv(summarize(scores)))
-        print(f"summary -> {args.summary}")
+    try:
+        atomic.write_text(args.out, scores_csv(scores))
+        print(f"{len(scores)} scores -> {args.out}")
+        if args.summary:
+            atomic.write_text(args.summary, summary_csv(summarize(scores)))
+            print(f"summary -> {args.summary}")
+    except OSError as e:
+        raise LabelError(f"{e.filename}: cannot write: {e.strerror or e}") from None
     if args.plot:
         plot_summary(summarize(scores), args.plot, title="Subjective testing success rates")
         print(f"plot -> {args.plot}")

@@ -148,7 +148,6 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import time
-    from dataclasses import asdict
 
     from tqdm import tqdm
 
@@ -177,10 +176,23 @@ def run(args: argparse.Namespace) -> int:
 
         model, history = train_model(data, branches, tc, progress=step)
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    model.save(out, extra={"train_frames": usable, "epochs": args.epochs, "seed": args.seed,
-                           "final_mse": history[-1], "keypoints": config.keypoints,
-                           "train_config": asdict(tc)})  # fmt: skip
+    from app.atomic import atomic_path
+    from pipelines.common.errors import HandoverStudioError
+
+    try:
+        with atomic_path(out) as tmp:  # a model file appears whole or not at all
+            _save(model, tmp, args, usable, history, config, tc)
+    except OSError as e:
+        raise HandoverStudioError(f"{e.filename or out}: cannot write the model: {e.strerror or e}") from None
     print(f"trained in {time.perf_counter() - t1:.1f} s, final MSE {history[-1]:.4f} -> {out} "
           f"({out.stat().st_size / 1024:.0f} KiB)")  # fmt: skip
     return 0
+
+
+def _save(model: Any, path: Path, args: argparse.Namespace, usable: int, history: list[float], config: Any,
+          tc: Any) -> None:  # fmt: skip
+    from dataclasses import asdict
+
+    model.save(path, extra={"train_frames": usable, "epochs": args.epochs, "seed": args.seed,
+                           "final_mse": history[-1], "keypoints": config.keypoints,
+                           "train_config": asdict(tc)})  # fmt: skip
