@@ -6,6 +6,8 @@ import argparse
 import json
 from typing import Any
 
+from app.commands._image_limit import add_max_image_pixels
+
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -23,6 +25,7 @@ def register(sub: Any) -> None:
         metavar="ROLE=TOPIC",
         help="override a detected role, e.g. --role color=/cam/image (repeatable; ROLE= drops it)",
     )
+    add_max_image_pixels(p)
     p.set_defaults(func=run)
 
 

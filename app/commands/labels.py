@@ -11,6 +11,7 @@ import sys
 from typing import Any
 
 from app.commands._args import frame_number, track_id
+from app.commands._image_limit import add_max_image_pixels
 
 FORMATS = ("got10k", "mot", "coco", "cvat", "mcap")
 
@@ -32,6 +33,7 @@ def register(sub: Any) -> None:
         "--out", required=True, help="folder (got10k, mot) or file (coco .json, cvat .xml, mcap .mcap)"
     )
     e.add_argument("--track", type=track_id, default=None, help="got10k: which track (default: the first)")
+    add_max_image_pixels(e)
     e.set_defaults(func=run_export)
 
     i = lsub.add_parser(
@@ -54,10 +56,12 @@ def register(sub: Any) -> None:
         help="overwrite the keys the database already has for the tracks in the file (their other keys "
         "are removed); without it an import that would change an existing key is refused",
     )
+    add_max_image_pixels(i)
     i.set_defaults(func=run_import)
 
     s = lsub.add_parser("show", help="list the tracks and keys of a recording")
     s.add_argument("recording")
+    add_max_image_pixels(s)
     s.set_defaults(func=run_show)
 
     g = lsub.add_parser("propagate", help="track a labelled box over a span of frames (machine-made keys)")
@@ -76,6 +80,7 @@ def register(sub: Any) -> None:
         "--models-dir", default=None, help="folder of the ONNX weights (default $HANDOVER_STUDIO_MODELS)"
     )
     g.add_argument("--author", default=None)
+    add_max_image_pixels(g)
     g.set_defaults(func=run_propagate)
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from app.commands._args import positive_int
+from app.commands._image_limit import add_max_image_pixels
 from app.commands.train_pose import add_pipeline_args, pipeline_config
 
 NO_COLOUR = "no colour image"  # PoseResult.reason of a frame without one (pipelines.occlusion_pose.runner)
@@ -37,6 +38,7 @@ def register(sub: Any) -> None:
     p.add_argument("--model", default=None, metavar="MODEL.pt", help="default: the project's trained model")
     p.add_argument("--every", type=positive_int, default=1, help="process every N-th frame")
     add_pipeline_args(p)
+    add_max_image_pixels(p)
     p.set_defaults(func=run)
 
 

@@ -7,6 +7,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
+from app.commands._image_limit import add_max_image_pixels
 from app.server.access import TOKEN_ENV
 
 log = logging.getLogger("handover_studio.serve")
@@ -66,6 +67,7 @@ def register(sub: Any) -> None:
         help="also accept websockets from pages at ORIGIN (http[s]://host[:port], e.g. a reverse proxy); "
         "repeatable",
     )
+    add_max_image_pixels(p)
     p.set_defaults(func=run)
 
 

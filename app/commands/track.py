@@ -21,6 +21,7 @@ import numpy as np
 
 from app.atomic import Outputs
 from app.commands._args import positive_int
+from app.commands._image_limit import add_max_image_pixels
 from app.commands._overrides import add_set_option
 from app.recording.sources import VIDEO_SUFFIXES, VideoSource, open_source  # noqa: F401 (re-exported)
 
@@ -109,6 +110,7 @@ def register(sub: Any) -> None:
         "any other TrackerConfig field (repeatable; e.g. reanchor_iou=0.3, flow_std=0.04,0.12, "
         "box_in_image=off), applied after the options above",
     )
+    add_max_image_pixels(p)
     p.set_defaults(func=run)
 
 

@@ -7,7 +7,9 @@ in an LRU cache bounded in bytes, so memory stays flat however large the file is
 
 A message that cannot be decoded is reported as a :class:`RecordingError` naming file, topic and problem
 (``warn_or_raise``: a warning during replay, an exception in strict mode); the frame still carries every
-other stream, and every other message stays readable.
+other stream, and every other message stays readable. An image whose header declares more pixels than the
+limit (:func:`app.recording.decoders.images.max_image_pixels`) is refused before it is decoded, as an
+:class:`~app.recording.errors.ImageTooLargeError` naming file, topic, message index and declared size.
 """
 
 from __future__ import annotations
@@ -60,8 +62,8 @@ from app.recording.decoders import (
     factories,
     find_decoder,
 )
-from app.recording.decoders.images import to_color, to_depth_m
-from app.recording.errors import DecodeError, RecordingError
+from app.recording.decoders.images import image_header, to_color, to_depth_m
+from app.recording.errors import DecodeError, ImageSizeError, ImageTooLargeError, RecordingError
 from app.recording.index import McapIndex
 from pipelines.common.errors import warn_or_raise
 from pipelines.common.types import Frame
@@ -257,6 +259,9 @@ class Recording:
             return False
         try:  # no hint in the name: look at the first image
             img = self._decoders[topic].decode(self._index.message_data(self._channel_of[topic], 0)[1])
+        except ImageSizeError as e:  # refused unread: say so once, where `info` and the dashboard show it
+            self.problems.append(str(self._error(topic, 0, e)))
+            return False
         except (DecodeError, RecordingError):
             return False
         return bool(img.ndim == 2 and img.dtype in (np.uint16, np.float32))
@@ -414,9 +419,22 @@ class Recording:
         try:
             _, data = self._index.message_data(cid, i)
             fmt, image = dec.encoded(data)
+            if "compresseddepth" not in fmt.lower():
+                image_header(image)  # what a browser would decode is held to the same pixel limit
         except DecodeError as e:
-            raise RecordingError(self.path, f"message {i} (t={t_ns} ns): {e}", topic=topic) from None
+            raise self._error(topic, i, e) from None
         return t_ns, fmt, image
+
+    def _error(self, topic: str, i: int, e: DecodeError | RecordingError) -> RecordingError:
+        """The one-line error for message ``i`` of ``topic``: file, topic, index, time and problem."""
+        cid = self._channel_of[topic]
+        t_ns = int(self._index.index[cid].log_time_ns[i])
+        problem = f"message {i} (t={t_ns} ns): {e.problem if isinstance(e, RecordingError) else e}"
+        if isinstance(e, ImageSizeError):
+            return ImageTooLargeError(
+                self.path, problem, topic=topic, index=i, width=e.width, height=e.height, limit=e.limit
+            )
+        return RecordingError(self.path, problem, topic=topic)
 
     def _decoded(self, topic: str, cid: int, i: int, role: str | None) -> Any:
         shape = role if role in (ROLE_COLOR, ROLE_DEPTH) else ""
@@ -425,7 +443,6 @@ class Recording:
         if hit is not None:
             return hit
         dec = self._decoders.get(topic)
-        t_ns = int(self._index.index[cid].log_time_ns[i])
         try:
             if dec is None:
                 reason = next((t.skip_reason for t in getattr(self, "topics", []) if t.name == topic), None)
@@ -436,14 +453,8 @@ class Recording:
                 value = to_color(value)
             elif shape == ROLE_DEPTH:
                 value = to_depth_m(value)
-        except DecodeError as e:
-            failure = _Failure(RecordingError(self.path, f"message {i} (t={t_ns} ns): {e}", topic=topic))
-            self._cache.put(key, failure, 256)
-            return failure
-        except RecordingError as e:
-            failure = _Failure(
-                RecordingError(self.path, f"message {i} (t={t_ns} ns): {e.problem}", topic=topic)
-            )
+        except (DecodeError, RecordingError) as e:
+            failure = _Failure(self._error(topic, i, e))
             self._cache.put(key, failure, 256)
             return failure
         self._cache.put(key, value)
