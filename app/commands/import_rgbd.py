@@ -6,6 +6,8 @@ import argparse
 import sys
 from typing import Any
 
+from app.commands._args import float_in, positive_int
+
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -27,10 +29,15 @@ def register(sub: Any) -> None:
         metavar="FILE",
         help="K as 9 numbers (default: cam_K.txt), or a calibration JSON (K, width, height)",
     )
-    p.add_argument("--fps", type=float, default=None, help="frame rate to assume (default 30)")
+    p.add_argument(
+        "--fps",
+        type=float_in(0.0, 10_000.0, lo_open=True),
+        default=None,
+        help="frame rate to assume (default 30)",
+    )
     p.add_argument(
         "--depth-scale",
-        type=float,
+        type=float_in(0.0, 10.0, lo_open=True),
         default=0.001,
         metavar="M",
         help="metres per depth PNG unit (default 0.001: millimetres)",
@@ -41,11 +48,11 @@ def register(sub: Any) -> None:
         help="store depth as ROS compressedDepth PNG (smaller file, slower to decode) instead of raw 16UC1",
     )
     p.add_argument(
-        "--resize", type=int, default=None, metavar="W", help="resize frames to width W (K scaled)"
+        "--resize", type=positive_int, default=None, metavar="W", help="resize frames to width W (K scaled)"
     )
     p.add_argument(
         "--max-image-pixels",
-        type=int,
+        type=positive_int,
         default=40_000_000,
         metavar="N",
         help="refuse images over N pixels (default 40000000)",

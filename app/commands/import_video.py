@@ -6,6 +6,8 @@ import argparse
 import sys
 from typing import Any
 
+from app.commands._args import float_in, int_in, positive_int
+
 # the importer's defaults, spelled here so --help does not import OpenCV (a test checks they agree)
 DEFAULT_FPS = 30.0
 NOMINAL_HFOV_DEG = 60.0
@@ -34,18 +36,24 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--out", required=True, help="the .mcap file to write")
     p.add_argument(
-        "--resize", type=int, default=None, metavar="W", help="resize frames to width W (K and boxes scaled)"
+        "--resize",
+        type=positive_int,
+        default=None,
+        metavar="W",
+        help="resize frames to width W (K and boxes scaled)",
     )
-    p.add_argument("--quality", type=int, default=95, help="JPEG quality of re-encoded frames (default 95)")
+    p.add_argument(
+        "--quality", type=int_in(1, 100), default=95, help="JPEG quality of re-encoded frames (default 95)"
+    )
     p.add_argument(
         "--fps",
-        type=float,
+        type=float_in(0.0, 10_000.0, lo_open=True),
         default=None,
         help=f"frame rate: image folders have none (default {DEFAULT_FPS:g}); overrides a video's",
     )
     p.add_argument(
         "--hfov",
-        type=float,
+        type=float_in(1.0, 170.0),
         default=NOMINAL_HFOV_DEG,
         metavar="DEG",
         help=f"horizontal field of view of the nominal pinhole used without --calib (default {NOMINAL_HFOV_DEG:g})",
@@ -58,7 +66,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument(
         "--max-image-pixels",
-        type=int,
+        type=positive_int,
         default=MAX_FRAME_PIXELS,
         metavar="N",
         help=f"refuse frames (read or written) over N pixels (default {MAX_FRAME_PIXELS})",

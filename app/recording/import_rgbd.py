@@ -22,6 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from app.atomic import temporary_path
 from app.constants import TOPIC_COLOR, TOPIC_COLOR_INFO, TOPIC_DEPTH, TOPIC_DEPTH_INFO
 from app.recording.errors import RecordingError
 from app.recording.import_video import (
@@ -38,7 +39,6 @@ from app.recording.import_video import (
     load_calibration,
     numbered_images,
     output_size,
-    partial_path,
     pending_outputs,
     read_image_file,
     scaled_camera,
@@ -187,7 +187,7 @@ def import_rgbd(
     cal: Calibration | None = None
     size: tuple[int, int] | None = None
     with pending_outputs() as pending:
-        pending[out] = partial_path(out)
+        pending[out] = temporary_path(out)
         with RecordingWriter(pending[out]) as w:
             for cpath, dpath in rgbd.pairs:
                 bgr, data = read_image_file(cpath, max_pixels=max_pixels)

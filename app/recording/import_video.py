@@ -47,6 +47,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from app.atomic import temporary_path
 from app.constants import SCHEMA_GT_BOX, TOPIC_COLOR, TOPIC_COLOR_INFO, TOPIC_GT_BOX, TOPIC_TF
 from app.recording.errors import RecordingError
 from app.recording.writer import RecordingWriter
@@ -206,6 +207,10 @@ def scaled_camera(camera: CameraModel, width: int, height: int) -> CameraModel:
     return CameraModel(width, height, K, camera.D.copy(), camera.distortion_model, camera.frame_id)
 
 
+def _pixels(n: int) -> str:
+    return f"{n / 1e6:g} MP" if n >= 100_000 else f"{n} pixels"
+
+
 def check_fps(fps: float | None, what: str = "--fps") -> float | None:
     if fps is None:
         return None
@@ -271,7 +276,7 @@ def read_image_file(
     if w * h > max_pixels:
         raise RecordingError(
             path,
-            f"image header declares {w}x{h} = {w * h / 1e6:.1f} MP, over the {max_pixels / 1e6:g} MP limit",
+            f"image header declares {w}x{h} = {_pixels(w * h)}, over the limit of {_pixels(max_pixels)}",
         )
     img = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
     if img is None:
@@ -458,7 +463,7 @@ def _open_source(source: Path, fps: float | None, max_pixels: int) -> _Frames:
         cap.release()
         raise RecordingError(
             source,
-            f"video declares {w}x{h} = {w * h / 1e6:.1f} MP frames, over the {max_pixels / 1e6:g} MP limit",
+            f"video declares {w}x{h} frames = {_pixels(w * h)}, over the limit of {_pixels(max_pixels)}",
         )
     rate = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
     assumed = not (math.isfinite(rate) and 0 < rate <= MAX_FPS)
@@ -483,8 +488,8 @@ def output_size(width: int, height: int, resize_width: int | None, max_pixels: i
     if resize_width * rh > max_pixels:
         raise RecordingError(
             None,
-            f"--resize {resize_width} makes {resize_width}x{rh} = {resize_width * rh / 1e6:.1f} MP frames, "
-            f"over the {max_pixels / 1e6:g} MP limit",
+            f"--resize {resize_width} makes {resize_width}x{rh} frames = {_pixels(resize_width * rh)}, "
+            f"over the limit of {_pixels(max_pixels)}",
         )
     return int(resize_width), int(rh)
 
@@ -493,11 +498,6 @@ def _quat_xyzw(R: np.ndarray) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
     return np.asarray(Rotation.from_matrix(R).as_quat(), np.float64)
-
-
-def partial_path(path: Path) -> Path:
-    """The temporary name an output is written under: hidden, beside it, unique to this process."""
-    return path.with_name(f".{path.name}.{os.getpid()}.partial")
 
 
 @contextlib.contextmanager
@@ -655,7 +655,7 @@ def _write(
     camera: CameraModel | None = None
     size: tuple[int, int] | None = None
     with pending_outputs() as pending:
-        pending[out] = partial_path(out)
+        pending[out] = temporary_path(out)
         with RecordingWriter(pending[out]) as w:
             for bgr, jpeg, name in src.frames(max_pixels):
                 h, w_px = bgr.shape[:2]
@@ -701,7 +701,7 @@ def _write(
                         t_ns,
                         [Transform("world", CAMERA_FRAME, T[:3, 3].copy(), _quat_xyzw(T[:3, :3]))],
                     )
-                if gt is not None and n < gt.labelled:
+                if gt is not None:  # every frame: the reader holds a message until the next one
                     w.write_json(
                         TOPIC_GT_BOX,
                         t_ns,
@@ -731,7 +731,7 @@ def _write(
             for fname, text in zip(
                 (GOT10K_GROUNDTRUTH, GOT10K_ABSENCE, GOT10K_COVER), _gt_lines(gt), strict=True
             ):
-                tmp = partial_path(out.with_name(f"{gt_dir.name}.{fname}"))
+                tmp = temporary_path(out.with_name(f"{gt_dir.name}.{fname}"))
                 pending[gt_dir / fname] = tmp
                 tmp.write_text(text)
         commit_outputs(pending, out)
