@@ -167,6 +167,25 @@ def test_track_starts_from_the_imported_otb_box(
     assert json.loads((tmp_path / "trk" / "metrics.json").read_text())["n_frames"] == 3
 
 
+def test_otb_layout_with_tab_and_space_separated_boxes(tmp_path: Path) -> None:
+    seq = tmp_path / "Toy"
+    (seq / "img").mkdir(parents=True)
+    for i in range(3):
+        cv2.imwrite(str(seq / "img" / f"{i + 1:04d}.jpg"), np.full((40, 50, 3), 90, np.uint8))
+    (seq / "groundtruth_rect.txt").write_text("11\t21\t8\t9\n12 22 8 9\n13,\t23, 8, 9\n")
+    r = import_sequence(seq, tmp_path / "toy.mcap", fps=25)
+    assert r.frames == 3 and r.gt_dir == tmp_path / "toy.gt"
+    assert (tmp_path / "toy.gt" / "groundtruth.txt").read_text().split() == [
+        "10,20,8,9",
+        "11,21,8,9",
+        "12,22,8,9",
+    ]
+    with Recording.open(r.out) as rec:
+        assert rec.metadata[META_SOURCE]["ground_truth"] == (
+            "toy.gt/ from groundtruth_rect.txt (OTB, 1-based, x and y less 1)"
+        )
+
+
 # --- GOT-10k --------------------------------------------------------------------------------------
 
 
