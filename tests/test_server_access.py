@@ -78,6 +78,8 @@ def test_websocket_origin_must_be_the_server_itself() -> None:
     # two Origin headers: refused, whatever they say
     two = [*_ws("localhost:8080", "http://localhost:8080"), ("Origin", "http://evil.example")]
     assert not decide(p, "/", two, 8080).allowed
+    odd = [("Host", "localhost:8080"), ("Upgrade", "h2c, WebSocket"), ("Origin", "http://evil.example")]
+    assert not decide(p, "/", odd, 8080).allowed
     # no Origin: not a web page; allowed on loopback without a token
     assert decide(p, "/", _ws("127.0.0.1:8080"), 8080).allowed
     # a plain GET carries no Origin check (a page cannot read another origin's response)
@@ -152,6 +154,12 @@ def test_urls() -> None:
     assert access.local_host_for("0.0.0.0") == "127.0.0.1"
     assert access.local_host_for("::") == "::1"
     assert access.local_host_for("127.0.0.1") == "localhost"
+    from app.commands.serve import listen_address
+
+    assert listen_address("0.0.0.0", 8080) == "0.0.0.0:8080 (every IPv4 interface)"
+    assert listen_address("::", 8080) == "[::]:8080 (every IPv6 interface)"
+    assert listen_address("", 8080) == "*:8080 (every interface)"
+    assert listen_address("10.1.2.3", 8080) == "10.1.2.3:8080"
 
 
 # --------------------------------------------------------------------------------------------------

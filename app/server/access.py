@@ -265,7 +265,10 @@ def decide(policy: AccessPolicy, path: str, headers: Iterable[tuple[str, str]], 
         return values[0] if values else None
 
     host_header = one("host")
-    is_websocket = (one("upgrade") or "").strip().lower() == "websocket"
+    # any mention counts: the Origin check must not hinge on how websockets parses an odd header
+    is_websocket = any(
+        t.strip().lower() == "websocket" for v in by_name.get("upgrade", []) for t in v.split(",")
+    )
     if policy.loopback:
         hp = split_host_port(host_header or "")
         allowed_hosts = {_bare(policy.bind_host)} | {
