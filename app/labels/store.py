@@ -70,7 +70,12 @@ class LabelStoreBusyError(LabelStoreError):
     """Another connection held the database locked for longer than the busy timeout."""
 
 
-def storage_error(db_path: str | Path, error: BaseException, doing: str) -> LabelStoreError:
+_OPENING = "opening it"
+
+
+def storage_error(
+    db_path: str | Path, error: BaseException, doing: str, busy_timeout_s: float | None = None
+) -> LabelStoreError:
     """``error`` (an ``sqlite3.Error``, or the ``OverflowError`` of a too large integer) as one clear
     line naming the database, what was being done and the problem."""
     where = f"labels database {db_path}"
@@ -92,13 +97,16 @@ def storage_error(db_path: str | Path, error: BaseException, doing: str) -> Labe
         return LabelStoreReadOnlyError(f"{where} is read-only: edits are refused ({msg})")
     if code in (sqlite3.SQLITE_BUSY, sqlite3.SQLITE_LOCKED) or "database is locked" in low:
         return LabelStoreBusyError(
-            f"{where} is busy: another program held it locked for over {BUSY_TIMEOUT_S:g} s while "
+            f"{where} is busy: another program held it locked for over "
+            f"{BUSY_TIMEOUT_S if busy_timeout_s is None else busy_timeout_s:g} s while "
             f"{doing}; try again"
         )
     if code in (sqlite3.SQLITE_CORRUPT, sqlite3.SQLITE_NOTADB) or "malformed" in low:
         return LabelStoreError(f"{where} is damaged or not a label database ({msg}) while {doing}")
     if code in (sqlite3.SQLITE_CANTOPEN, sqlite3.SQLITE_PERM):
-        return LabelStoreError(f"{where} cannot be opened ({msg}) while {doing}")
+        return LabelStoreError(
+            f"{where} cannot be opened ({msg})" + ("" if doing == _OPENING else f" while {doing}")
+        )
     return LabelStoreError(f"{where}: {msg} while {doing}")
 
 
@@ -117,7 +125,7 @@ def _guarded(
             try:
                 return fn(self, *args, **kwargs)
             except (sqlite3.Error, OverflowError) as e:
-                raise storage_error(self.db_path, e, doing) from e
+                raise storage_error(self.db_path, e, doing, self.busy_timeout_s) from e
 
         return wrapper
 
@@ -402,12 +410,12 @@ class LabelStore:
                 self.close()
                 self.read_only_reason = f"the file system refuses writes: {e}"
                 self._migrate()
-        except sqlite3.DatabaseError as e:
+        except sqlite3.Error as e:
             self.close()
             code = int(getattr(e, "sqlite_errorcode", -1) or -1) & 0xFF
             if code == sqlite3.SQLITE_NOTADB:
                 raise LabelStoreError(f"{self.db_path} is not a label database: {e}") from e
-            raise storage_error(self.db_path, e, "opening it") from e
+            raise storage_error(self.db_path, e, _OPENING, self.busy_timeout_s) from e
         except BaseException:
             self.close()
             raise
@@ -428,10 +436,7 @@ class LabelStore:
 
     def _connect(self) -> sqlite3.Connection:
         timeout = self.busy_timeout_s
-        try:
-            db = sqlite3.connect(self.db_path, timeout=timeout, isolation_level=None, check_same_thread=False)
-        except sqlite3.Error as e:
-            raise LabelStoreError(f"cannot open labels database {self.db_path}: {e}") from e
+        db = sqlite3.connect(self.db_path, timeout=timeout, isolation_level=None, check_same_thread=False)
         try:
             db.execute(f"PRAGMA busy_timeout = {int(timeout * 1000)}")  # first: every later step waits
             # WAL is a property of the file: only a file made elsewhere needs switching. The switch
@@ -630,7 +635,7 @@ class LabelStore:
             db = self._conn()
             db.execute("BEGIN IMMEDIATE")
         except sqlite3.Error as e:
-            raise storage_error(self.db_path, e, doing) from e
+            raise storage_error(self.db_path, e, doing, self.busy_timeout_s) from e
         tx = _Tx(self, db, recording)
         try:
             yield tx
@@ -651,7 +656,7 @@ class LabelStore:
             # fail and hide the real error
             _rollback(db)
             if isinstance(e, (sqlite3.Error, OverflowError)):
-                raise storage_error(self.db_path, e, doing) from e
+                raise storage_error(self.db_path, e, doing, self.busy_timeout_s) from e
             raise
         if tx.changes:
             self._notify(recording, rev)
@@ -706,7 +711,7 @@ class LabelStore:
             db = self._conn()
             db.execute("BEGIN IMMEDIATE")
         except sqlite3.Error as e:
-            raise storage_error(self.db_path, e, doing) from e
+            raise storage_error(self.db_path, e, doing, self.busy_timeout_s) from e
         try:
             if undo:
                 row = db.execute(
@@ -740,7 +745,7 @@ class LabelStore:
         except BaseException as e:
             _rollback(db)
             if isinstance(e, (sqlite3.Error, OverflowError)):
-                raise storage_error(self.db_path, e, doing) from e
+                raise storage_error(self.db_path, e, doing, self.busy_timeout_s) from e
             raise
         self._notify(recording, rev)
         return self._edit(edit_id)

@@ -513,6 +513,14 @@ class LabelTab:
 def build_labels_panel(client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
     tab = LabelTab(client, app, cs)
     cs.extras["labels"] = tab
+    if tab.store.read_only:  # said once; each refused edit says so again
+        cs.notify(
+            "Labels",
+            f"labels database {tab.store.db_path} is read-only ({tab.store.read_only_reason}): labels "
+            "and scores can be viewed and exported, edits are refused",
+            color="yellow",
+            seconds=None,
+        )
     gui = client.gui
     tab.gui["status"] = gui.add_markdown("_Open a recording to label it._")
     track = gui.add_dropdown("Track", ("1",), initial_value="1", hint="the object being labelled")

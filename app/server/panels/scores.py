@@ -101,7 +101,10 @@ class ScoresTab:
 
     def load(self) -> None:
         with self._lock:
-            self._load()
+            try:
+                self._load()
+            except LabelError as e:  # the database could not be read: say so, keep the fields
+                self.cs.notify("Scores", str(e), color="yellow")
             self.loads += 1
 
     def _load(self) -> None:
@@ -167,7 +170,11 @@ class ScoresTab:
         self.refresh_summary()
 
     def refresh_summary(self) -> None:
-        scores = load_scores(self.store)
+        try:
+            scores = load_scores(self.store)
+        except LabelError as e:
+            self.cs.notify("Scores", str(e), color="yellow")
+            return
         self.gui["summary"].content = summary_markdown(scores)
         if scores:
             png = plot_summary(summarize(scores))
@@ -225,7 +232,11 @@ def build_scores_panel(client: viser.ClientHandle, app: AppState, cs: ClientStat
 
         @downloads.on_click
         def _(_: viser.GuiEvent) -> None:
-            scores = load_scores(tab.store)
+            try:
+                scores = load_scores(tab.store)
+            except LabelError as e:
+                cs.notify("Scores: download", str(e), color="yellow")
+                return
             if downloads.value == "scores.csv":
                 client.send_file_download("scores.csv", scores_csv(scores).encode())
             elif downloads.value == "summary.csv":
