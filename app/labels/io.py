@@ -33,8 +33,13 @@ def recording_info(path: str | Path, recording: Any | None = None) -> RecordingI
                 width, height = int(cam.width), int(cam.height)
                 break
         if not width:
-            color = recording.frame(0).color
+            frame0 = recording.frame(0)
+            color = frame0.color
             if color is None:
+                why = (frame0.extras.get("errors") or {}).get("color")  # e.g. an image refused as too large
+                if why:
+                    topic = getattr(recording, "roles", {}).get("color")
+                    raise LabelError(f"recording {path} [topic {topic}]: frame 0 has no colour image: {why}")
                 raise LabelError(f"recording {path}: frame 0 has no colour image and no camera_info")
             height, width = int(color.shape[0]), int(color.shape[1])
         return RecordingInfo(

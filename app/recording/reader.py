@@ -65,7 +65,7 @@ from app.recording.decoders import (
 from app.recording.decoders.images import image_header, to_color, to_depth_m
 from app.recording.errors import DecodeError, ImageSizeError, ImageTooLargeError, RecordingError
 from app.recording.index import McapIndex
-from pipelines.common.errors import warn_or_raise
+from pipelines.common.errors import strict_mode, warn_or_raise
 from pipelines.common.types import Frame
 
 log = logging.getLogger(__name__)
@@ -260,7 +260,7 @@ class Recording:
         try:  # no hint in the name: look at the first image
             img = self._decoders[topic].decode(self._index.message_data(self._channel_of[topic], 0)[1])
         except ImageSizeError as e:  # refused unread: say so once, where `info` and the dashboard show it
-            self.problems.append(str(self._error(topic, 0, e)))
+            self.problems.append(f"topic {topic}: {self._error(topic, 0, e).problem}")
             return False
         except (DecodeError, RecordingError):
             return False
@@ -461,9 +461,12 @@ class Recording:
         return value
 
     def _report(self, failure: _Failure) -> None:
-        if not any(e is failure.error for e in self.errors):
+        """Raise in strict mode; else warn, once per bad message (replay meets the same one again and again)."""
+        first = not any(e is failure.error for e in self.errors)
+        if first:
             self.errors.append(failure.error)
-        warn_or_raise(failure.error)
+        if first or strict_mode():
+            warn_or_raise(failure.error)
 
     def _frame(self, index: int, t_ns: int, exact: dict[str, int]) -> Frame:
         values: dict[str, Any] = {}

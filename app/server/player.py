@@ -72,7 +72,9 @@ def render(app: AppState, cs: ClientState, index: int) -> None:
             assert view2d is not None
             view2d.show_jpeg(*jpeg)
         elif frame.color is None:
-            cs.notify("No image", f"{rec.name}: frame {index} has no colour image", color="yellow", seconds=4)
+            why = (frame.extras.get("errors") or {}).get("color")  # the decoder's reason, when it refused it
+            body = f"{rec.name}: frame {index} has no colour image" + (f": {why}" if why else "")
+            cs.notify("No image", body, color="yellow", seconds=4)
         else:
             disp = render_2d(frame, results, enabled, undistort=cs.undistort, extras=cs.extras)
             timings["draw"] = (time.perf_counter() - t_decode) * 1e3
