@@ -62,7 +62,8 @@ def register(sub: Any) -> None:
         "--gt",
         default=None,
         metavar="FILE",
-        help="ground-truth boxes of an image folder, instead of its own groundtruth_rect.txt / groundtruth.txt",
+        help="ground-truth boxes of an image folder, instead of its own: a file named groundtruth.txt is read "
+        "as GOT-10k (0-based), any other as OTB (1-based)",
     )
     p.add_argument(
         "--max-image-pixels",

@@ -27,7 +27,7 @@ distortion. The importer warns, and the recording's ``handover_studio.calibratio
 Ground truth that comes with a sequence is written the way the project's ground truth is found: as GOT-10k
 files in ``NAME.gt/`` beside ``NAME.mcap`` (``groundtruth.txt`` 0-based ``x,y,w,h``, ``absence.label``,
 ``cover.label``) and as the ``gt_box`` topic inside the recording, so ``track NAME.mcap --init-box gt``,
-``eval`` and the dashboard use it. ``labels import NAME.mcap NAME.gt`` copies it into the label store.
+``eval`` and the dashboard use it. ``labels import NAME.mcap NAME.gt --format got10k`` copies it into the label store.
 
 Everything is written under temporary names and renamed once complete: a failed import leaves no output.
 """
