@@ -20,6 +20,7 @@ import contextlib
 import importlib
 import io
 import logging
+import math
 import threading
 import time
 import warnings
@@ -32,6 +33,7 @@ import numpy as np
 import viser
 
 from app.server import access
+from app.server.limits import guard_of
 from app.server.panels import overlays as overlays_panel
 from app.server.panels import pipelines as pipelines_panel
 from app.server.panels import playback as playback_panel
@@ -47,6 +49,7 @@ from app.server.state import (
     ResultCache,
     ServerConfig,
 )
+from app.server.text import inert
 from app.server.workers import WorkerPool
 
 __all__ = ["Dashboard", "ServerConfig", "register_frame_listener", "register_panel"]
@@ -251,6 +254,8 @@ class Dashboard:
         app = self.app
         cs = ClientState(client_id=client.client_id, client=client)
         cs.extras["app"] = app
+        # every value this tab sends is checked before viser applies it (before any control exists)
+        guard_of(cs)
         with app.lock:
             app.clients[client.client_id] = cs
         try:
@@ -274,7 +279,12 @@ class Dashboard:
 
         @client.camera.on_update
         def _(camera: viser.CameraHandle) -> None:
-            aspect = round(float(camera.aspect), 3)
+            try:
+                aspect = round(float(camera.aspect), 3)
+            except (ZeroDivisionError, ValueError, TypeError, OverflowError):
+                return
+            if not math.isfinite(aspect) or aspect <= 0:
+                return  # a tab that reports no (or a nonsensical) canvas size keeps its last fit
             if cs.view == VIEW_2D and aspect != cs.extras.get("fitted_aspect"):
                 cs.extras["fitted_aspect"] = aspect
                 view2d.fit_camera(aspect)
@@ -290,7 +300,8 @@ class Dashboard:
                     reg.builder(client, app, cs)
                 except Exception as e:
                     log.exception("panel %s failed", reg.title)
-                    client.gui.add_markdown(f"_{reg.title} panel failed: {type(e).__name__}: {e}_")
+                    failed = f"{reg.title} panel failed: {type(e).__name__}: {e}"
+                    client.gui.add_markdown(f"*{inert(failed)}*")
         self._apply_view(cs)
         first = self._initial_recording()
         if first is not None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import builtins
 import dataclasses
 import logging
+import math
 import os
 import threading
 import time
@@ -25,6 +26,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from app.cache_dir import is_cache_dir
+from app.server.text import plain
 from pipelines.common.errors import HandoverStudioError
 from pipelines.common.types import Frame
 
@@ -150,6 +152,8 @@ class Playback:
             self.play(now_s)
 
     def set_speed(self, speed: float, now_s: float | None = None) -> None:
+        if not math.isfinite(speed):
+            raise DashboardError(f"playback speed {speed!r} is not a finite number")
         self.speed = float(min(max(speed, SPEED_MIN), SPEED_MAX))
         self._reanchor(time.monotonic() if now_s is None else now_s)
 
@@ -168,6 +172,8 @@ class Playback:
 
     def seek_time(self, t_s: float, now_s: float | None = None) -> int:
         """Jump to ``t_s`` seconds after the first frame (the latest frame at or before it)."""
+        if not math.isfinite(t_s):
+            raise DashboardError(f"time {t_s!r} s is not a finite number")
         return self.seek(self.index_at(self.start_ns + int(round(t_s * 1e9))), now_s)
 
     def tick(self, now_s: float | None = None) -> int:
@@ -636,7 +642,10 @@ class ClientState:
         return _GuiWriteGuard(self._gui_guard)
 
     def notify(self, title: str, body: str, *, color: str = "red", seconds: float | None = 8.0) -> None:
-        """A notification in this tab (and a log line): the way GUI-side errors are reported."""
+        """A notification in this tab (and a log line): the way GUI-side errors are reported.
+
+        Title and body are shown as text; :func:`app.server.text.plain` keeps each one line and bounded."""
+        title, body = plain(title, 120), plain(body, 600)
         (log.warning if color in ("red", "orange", "yellow") else log.info)("%s: %s", title, body)
         try:
             self.client.add_notification(title, body, color=color, auto_close_seconds=seconds)  # type: ignore[call-overload]

@@ -31,8 +31,10 @@ import viser
 from app.labels.boxes import BoxKey, FrameLabel, LabelError
 from app.labels.geometry import box_from_corners, drag_handle, handle_points, intersect_plane
 from app.labels.store import LabelStore, default_author
+from app.server import limits as L
 from app.server.main import register_frame_listener, register_panel
 from app.server.state import AppState, ClientState
+from app.server.text import inert
 
 log = logging.getLogger("handover_studio.labels")
 
@@ -43,8 +45,8 @@ C_OTHER = (150, 150, 150)  # other tracks
 C_RUBBER = (255, 255, 255)
 HANDLE_PX = 9.0  # handle size in image pixels
 LIFT = -0.002  # plane-local z of the label nodes: a hair in front of the image, towards the camera
-PROPAGATORS = ("fast", "nanotrack", "csrt", "kcf")
-EXPORT_FORMATS = ("got10k", "mot", "coco", "cvat", "mcap")
+PROPAGATORS = L.PROPAGATOR.options
+EXPORT_FORMATS = L.EXPORT_FORMAT.options
 
 SHORTCUTS = """
 | key | action |
@@ -255,7 +257,9 @@ class LabelTab:
             kind = "keyframe" if lab.keyframe else "interpolated"
             state = f"{kind}{', machine-made' if lab.machine else ''}, {lab.cover}/8 visible · `{x:g}, {y:g}, {w:g}, {h:g}`"
         tracks = self.store.tracks(rec)
-        md.content = f"Frame **{self.frame}** · track **{self.track_id}** of {len(tracks)} · {state}"
+        name = next((t.label for t in tracks if t.track_id == self.track_id), "")
+        named = f" ({inert(name, 80)})" if name else ""
+        md.content = f"Frame **{self.frame}** · track **{self.track_id}**{named} of {len(tracks)} · {state}"
         self._sync_gui(lab, tracks)
 
     def _sync_gui(self, lab: FrameLabel | None, tracks: list[Any]) -> None:
@@ -331,6 +335,18 @@ class LabelTab:
         self._edit("delete track", lambda rec: self.store.delete_track(rec, self.track_id))
 
     def copy_forward(self, n: int) -> None:
+        """Copy this frame's label onto the next ``n`` frames (at most to the recording's last frame)."""
+        try:
+            n = L.COPY_FORWARD.check(n)
+        except L.GuiValueError as e:
+            self.cs.notify("Refused", str(e), color="yellow")
+            return
+        shared = self.cs.recording
+        left = (shared.n_frames - 1 - self.frame) if shared is not None else 0
+        if left <= 0:
+            self.cs.notify("Labels: copy forward", "this is the recording's last frame", color="yellow")
+            return
+        n = min(n, left)
         self._edit("copy forward", lambda rec: self.store.copy_forward(rec, self.track_id, self.frame, n))
 
     def accept(self) -> None:
@@ -357,11 +373,15 @@ class LabelTab:
         if not self.busy.acquire(blocking=False):
             self.cs.notify("Labels", "a propagation is already running in this tab", color="yellow")
             return
-        span = int(self.gui["span"].value)
-        backward = self.gui["direction"].value == "backward"
+        span = L.checked(self.cs, self.gui["span"])
+        direction = L.checked(self.cs, self.gui["direction"])
+        backend = L.checked(self.cs, self.gui["backend"])
+        if span is None or direction is None or backend is None:
+            self.busy.release()
+            return
+        backward = direction == "backward"
         start = self.frame
         stop = max(start - span, 0) if backward else min(start + span, shared.n_frames - 1)
-        backend = str(self.gui["backend"].value)
         bar = self.gui["progress"]
         bar.visible = True
         bar.value = 0.0
@@ -456,6 +476,10 @@ class LabelTab:
         self.shown = ()
 
     def _draw_event(self, event: Any, *, new_track: bool) -> None:
+        if not _finite_drag(event):
+            self.drag = {}
+            self.cs.notify("Refused", "a drag with a position that is not a finite number", color="yellow")
+            return
         if event.phase == "start":
             self.drag = {"kind": "draw", "p0": self.world_to_pixel(event.start_position), "new": new_track}
             return
@@ -479,6 +503,12 @@ class LabelTab:
 
     def _bind_handle(self, handle: Any, name: str) -> None:
         async def on_drag(event: Any) -> None:
+            if not _finite_drag(event):
+                self.drag = {}
+                self.cs.notify(
+                    "Refused", "a drag with a position that is not a finite number", color="yellow"
+                )
+                return
             lab = self.label()
             if event.phase == "start":
                 if lab is None or lab.box_xywh is None:
@@ -510,6 +540,15 @@ class LabelTab:
         handle.on_drag("left")(on_drag)
 
 
+def _finite_drag(event: Any) -> bool:
+    """Both of a drag event's positions are three finite numbers."""
+    try:
+        pts = np.asarray([event.start_position, event.end_position], dtype=np.float64)
+    except (TypeError, ValueError):
+        return False
+    return pts.shape == (2, 3) and bool(np.isfinite(pts).all())
+
+
 def build_labels_panel(client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
     tab = LabelTab(client, app, cs)
     cs.extras["labels"] = tab
@@ -522,23 +561,33 @@ def build_labels_panel(client: viser.ClientHandle, app: AppState, cs: ClientStat
             seconds=None,
         )
     gui = client.gui
+    guard = L.guard_of(cs)
     tab.gui["status"] = gui.add_markdown("_Open a recording to label it._")
-    track = gui.add_dropdown("Track", ("1",), initial_value="1", hint="the object being labelled")
+    track = guard.watch(L.TRACK.add_dropdown(gui, ("1",)), L.TRACK)
     tab.gui["track"] = track
 
     @track.on_update
     def _(_: viser.GuiEvent) -> None:
         if not cs.updating_gui:
-            tab.track_id = int(track.value)
+            picked = L.checked(cs, track)
+            if picked is None:
+                return
+            try:
+                tab.track_id = int(picked)
+            except ValueError:
+                cs.notify("Refused", f"Track: {picked!r} is not a track number", color="yellow")
+                return
             tab.refresh(force=True)
 
-    edit = gui.add_button_group("Edit", ("New (N)", "Key (K)", "Delete"))
+    edit = guard.watch(L.EDIT.add_buttons(gui), L.EDIT)
 
     @edit.on_click
     def _(e: viser.GuiEvent) -> None:
-        {"New (N)": tab.new_track, "Key (K)": tab.keyframe, "Delete": tab.delete_key}[edit.value]()
+        picked = L.checked(cs, edit)
+        if picked is not None:
+            {"New (N)": tab.new_track, "Key (K)": tab.keyframe, "Delete": tab.delete_key}[picked]()
 
-    absent = gui.add_checkbox("Absent (O)", False, hint="the object is outside the view on this frame")
+    absent = guard.watch(L.ABSENT.add(gui), L.ABSENT)
     tab.gui["absent"] = absent
 
     @absent.on_update
@@ -548,53 +597,63 @@ def build_labels_panel(client: viser.ClientHandle, app: AppState, cs: ClientStat
             if bool(absent.value) != bool(lab is not None and lab.absent):
                 tab.toggle_absent()
 
-    cover = gui.add_slider(
-        "Visible eighths", 0, 8, 1, 8, hint="GOT-10k cover: 8 = fully visible, less = occluded"
-    )
+    cover = guard.watch(L.COVER.add_slider(gui), L.COVER)
     tab.gui["cover"] = cover
 
     @cover.on_update
     def _(_: viser.GuiEvent) -> None:
         if not cs.updating_gui:
-            tab.set_cover(int(cover.value))
+            value = L.checked(cs, cover)
+            if value is not None:
+                tab.set_cover(value)
 
-    n_copy = gui.add_number("Copy forward frames", 1, min=1, max=1000, step=1)
-    history = gui.add_button_group("History", ("Undo", "Redo", "Copy fwd", "Accept (A)"))
+    n_copy = guard.watch(L.COPY_FORWARD.add(gui), L.COPY_FORWARD)
+    tab.gui["copy_forward"] = n_copy
+    history = guard.watch(L.HISTORY.add_buttons(gui), L.HISTORY)
 
     @history.on_click
     def _(_: viser.GuiEvent) -> None:
-        v = history.value
+        v = L.checked(cs, history)
         if v == "Undo":
             tab.undo()
         elif v == "Redo":
             tab.redo()
         elif v == "Copy fwd":
-            tab.copy_forward(int(n_copy.value))
-        else:
+            n = L.checked(cs, n_copy)
+            if n is not None:
+                tab.copy_forward(n)
+        elif v == "Accept (A)":
             tab.accept()
 
     with gui.add_folder("Propagate", expand_by_default=True):
-        tab.gui["backend"] = gui.add_dropdown("Tracker", PROPAGATORS, initial_value="fast")
-        tab.gui["direction"] = gui.add_dropdown("Direction", ("forward", "backward"), initial_value="forward")
-        tab.gui["span"] = gui.add_number("Frames", 100, min=1, max=100000, step=1)
-        run = gui.add_button("Propagate (P)")
-        tab.gui["progress"] = gui.add_progress_bar(0.0, visible=False, animated=True)
+        tab.gui["backend"] = guard.watch(L.PROPAGATOR.add_dropdown(gui), L.PROPAGATOR)
+        tab.gui["direction"] = guard.watch(L.DIRECTION.add_dropdown(gui), L.DIRECTION)
+        tab.gui["span"] = guard.watch(L.SPAN.add(gui), L.SPAN)
+        run = guard.watch(gui.add_button("Propagate (P)"), L.Button("Propagate (P)"))
+        tab.gui["progress"] = guard.watch(
+            gui.add_progress_bar(0.0, visible=False, animated=True), L.ServerOnly("Progress")
+        )
         run.on_click(lambda _e: tab.propagate())
 
     with gui.add_folder("Export", expand_by_default=False):
-        fmt = gui.add_dropdown("Format", EXPORT_FORMATS, initial_value="got10k")
-        dl = gui.add_button("Download", icon=viser.Icon.DOWNLOAD)
+        fmt = guard.watch(L.EXPORT_FORMAT.add_dropdown(gui), L.EXPORT_FORMAT)
+        dl = guard.watch(gui.add_button("Download", icon=viser.Icon.DOWNLOAD), L.Button("Download"))
 
         @dl.on_click
         def _(_: viser.GuiEvent) -> None:
+            picked = L.checked(cs, fmt)
+            if picked is None:
+                return
             try:
-                name, data = tab.export_bytes(str(fmt.value))
+                name, data = tab.export_bytes(picked)
             except LabelError as e:
                 cs.notify("Export", str(e), color="yellow")
                 return
             client.send_file_download(name, data)
 
-        delete_track = gui.add_button("Delete this track", color="red")
+        delete_track = guard.watch(
+            gui.add_button("Delete this track", color="red"), L.Button("Delete this track")
+        )
         delete_track.on_click(lambda _e: tab.delete_track())
 
     with gui.add_folder("Shortcuts", expand_by_default=False):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import viser
 
+from app.server import limits as L
 from app.server.scene.image2d import all_overlays, legend_html
 from app.server.state import VIEWS, AppState, ClientState
 
@@ -46,7 +47,8 @@ def update_legend(cs: ClientState, present: set[str] | None = None) -> None:
 
 def build_overlays_panel(client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
     gui = client.gui
-    view = gui.add_dropdown("View", VIEWS, initial_value=cs.view)
+    guard = L.guard_of(cs)
+    view = guard.watch(L.VIEW.add_dropdown(gui, initial_value=cs.view), L.VIEW)
     cs.handles["view"] = view
 
     @view.on_update
@@ -55,9 +57,7 @@ def build_overlays_panel(client: viser.ClientHandle, app: AppState, cs: ClientSt
             return
         set_view(app, cs, view.value)
 
-    und = gui.add_checkbox(
-        "De-fisheye", initial_value=cs.undistort, hint="show the rectified (pinhole) image"
-    )
+    und = guard.watch(L.UNDISTORT.add(gui, cs.undistort), L.UNDISTORT)
     cs.handles["undistort"] = und
 
     @und.on_update
@@ -65,7 +65,9 @@ def build_overlays_panel(client: viser.ClientHandle, app: AppState, cs: ClientSt
         cs.undistort = bool(und.value)
         cs.request_render()
 
-    reset = gui.add_button("Reset camera", icon=viser.Icon.FOCUS_CENTERED, color="gray")
+    reset = guard.watch(
+        gui.add_button("Reset camera", icon=viser.Icon.FOCUS_CENTERED, color="gray"), L.Button("Reset camera")
+    )
 
     @reset.on_click
     def _(event: viser.GuiEvent) -> None:
@@ -80,12 +82,13 @@ def build_overlays_panel(client: viser.ClientHandle, app: AppState, cs: ClientSt
         cs.overlays.setdefault(spec.key, spec.default)
     master = bool(app.config.overlays_on)
     cs.extras["overlays_master"] = master
-    all_on = gui.add_checkbox("All overlays", initial_value=master, hint="off: the bare frame (fastest)")
+    all_on = guard.watch(L.ALL_OVERLAYS.add(gui, master), L.ALL_OVERLAYS)
     cs.handles["overlays_all"] = all_on
     for group, specs in groups.items():
         with gui.add_folder(group, expand_by_default=group != "Recording"):
             for spec in specs:
-                cb = gui.add_checkbox(spec.label, initial_value=cs.overlays[spec.key], hint=spec.help or None)
+                flag = L.Flag(spec.label, spec.default, spec.help or None)
+                cb = guard.watch(flag.add(gui, cs.overlays[spec.key]), flag)
                 toggles[spec.key] = cb
 
                 def _make(key: str, handle: viser.GuiCheckboxHandle):
@@ -114,7 +117,8 @@ def build_overlays_panel(client: viser.ClientHandle, app: AppState, cs: ClientSt
         layers: dict[str, viser.GuiCheckboxHandle] = {}
         for key, label, default in LAYERS_3D:
             cs.extras.setdefault("layers3d", {})[key] = default
-            cb = gui.add_checkbox(label, initial_value=default)
+            flag = L.Flag(label, default)
+            cb = guard.watch(flag.add(gui), flag)
             layers[key] = cb
 
             def _make3(key: str, handle: viser.GuiCheckboxHandle):

@@ -15,7 +15,9 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
+from app.server import limits as L
 from app.server.state import AppState, ClientState
+from app.server.text import inert, plain
 from app.server.workers import ParamSpec, PipelineWorker, WorkerPool
 
 STAGE_COLORS = (
@@ -78,18 +80,15 @@ def rerun_current(app: AppState, cs: ClientState) -> None:
     cs.request_render()
 
 
-def _param_widget(gui: viser.GuiApi, p: ParamSpec) -> Any:
-    hint = p.help or None
-    if p.kind == "choice":
-        return gui.add_dropdown(p.name, p.choices, initial_value=str(p.default), hint=hint)
-    if p.kind == "bool":
-        return gui.add_checkbox(p.name, initial_value=bool(p.default), hint=hint)
-    if p.kind == "int":
-        return gui.add_number(p.name, initial_value=int(p.default), step=1, hint=hint)
-    if p.kind == "float":
-        step = 10 ** np.floor(np.log10(abs(p.default))) / 10 if p.default else 0.01
-        return gui.add_number(p.name, initial_value=float(p.default), step=float(step), hint=hint)
-    return gui.add_text(p.name, initial_value=str(p.default), hint=hint)
+def _param_widget(gui: viser.GuiApi, p: ParamSpec) -> tuple[Any, L.Spec]:
+    """One parameter's control, built from its spec (the same spec checks what the tab sends)."""
+    spec = L.pipeline_param(p.kind, p.name, p.default, p.choices)
+    hint = plain(p.help) if p.help else None
+    if isinstance(spec, L.Choice):
+        return spec.add_dropdown(gui, hint=hint), spec
+    if isinstance(spec, L.Number | L.Flag | L.Text):
+        return spec.add(gui, hint=hint), spec
+    raise AssertionError(f"no control for {spec!r}")
 
 
 def _build_pipeline_controls(
@@ -104,7 +103,7 @@ def _build_pipeline_controls(
     status = cs.handles[f"pipeline_{name}_status"]
     if reason is not None:
         short = reason.split("(", 1)[-1].rstrip(")") if "(" in reason else reason
-        status.content = f"_not available:_ {short}"
+        status.content = f"_not available:_ {inert(short)}"
         on.disabled = True
         return
     status.content = "_off_"
@@ -113,21 +112,21 @@ def _build_pipeline_controls(
     cs.pipeline_params.setdefault(name, {p.name: p.default for p in params})
     if not params:
         return
+    guard = L.guard_of(cs)
     with folder, gui.add_folder("Backends & parameters", expand_by_default=False):
         widgets = {}
         for p in params:
-            w = _param_widget(gui, p)
+            w, spec = _param_widget(gui, p)
+            guard.watch(w, spec)
             widgets[p.name] = w
 
             def _make_param(p: ParamSpec, handle: Any):
                 def _cb(event: viser.GuiEvent) -> None:
                     if cs.updating_gui:
                         return
-                    value = handle.value
-                    if p.kind == "int":
-                        value = int(value)
-                    elif p.kind == "float":
-                        value = float(value)
+                    value = L.checked(cs, handle)
+                    if value is None:
+                        return
                     cs.pipeline_params[name] = {**cs.pipeline_params.get(name, {}), p.name: value}
                     subscribe_pipelines(app, cs)
 
@@ -146,10 +145,12 @@ def _ready_callback(app: AppState, cs: ClientState, name: str, folder: Any) -> C
 
 def build_pipelines_panel(client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
     gui = client.gui
+    guard = L.guard_of(cs)
     pool: WorkerPool = app.workers
     for name, spec in pool.specs.items():
-        with gui.add_folder(spec.title, expand_by_default=True) as folder:
-            on = gui.add_checkbox("Run", initial_value=False, disabled=True, hint=spec.description)
+        with gui.add_folder(plain(spec.title), expand_by_default=True) as folder:
+            run = L.Flag("Run", False, plain(spec.description) or None)
+            on = guard.watch(run.add(gui, disabled=True), run)
             cs.handles[f"pipeline_{name}_on"] = on
             cs.handles[f"pipeline_{name}_status"] = gui.add_markdown("_loading…_")
 
@@ -163,7 +164,9 @@ def build_pipelines_panel(client: viser.ClientHandle, app: AppState, cs: ClientS
 
             on.on_update(_make_on(name, on))
         pool.when_ready(name, _ready_callback(app, cs, name, folder))
-    rerun = gui.add_button("Re-run current frame", icon=viser.Icon.REFRESH)
+    rerun = guard.watch(
+        gui.add_button("Re-run current frame", icon=viser.Icon.REFRESH), L.Button("Re-run current frame")
+    )
     cs.handles["rerun"] = rerun
 
     @rerun.on_click
@@ -198,13 +201,13 @@ def update_pipeline_status(app: AppState, cs: ClientState, index: int) -> None:
                 text = f"✓ frame {index}" + (f" · {total:.0f} ms" if total is not None else "")
                 reason = getattr(r, "reason", "")
                 if reason:
-                    text += f" · _{reason}_"
+                    text += f" · *{inert(reason, 200)}*"
             elif w.fatal is not None or index in w.failed:
-                text = f"⚠ {(w.fatal or w.failed.get(index, ''))[:200]}"
+                text = f"⚠ {inert(w.fatal or w.failed.get(index, ''), 200)}"
             elif w.status.startswith("error"):
-                text = f"⚠ {w.status[:160]}"
+                text = f"⚠ {inert(w.status, 160)}"
             else:
-                text = f"… {w.status} · {w.processed} done · {w.dropped} dropped"
+                text = f"… {inert(w.status)} · {w.processed} done · {w.dropped} dropped"
         if md.content != text:
             md.content = text
 
@@ -215,7 +218,7 @@ def latency_summary(rows: list[tuple[int, dict[str, float]]]) -> str:
     names = sorted({k for _, d in rows for k in d})
     medians = {n: float(np.median(v)) for n in names if (v := [d[n] for _, d in rows if n in d])}
     return f"median of the last {len(rows)} results · " + " · ".join(
-        f"{n}: **{m:.1f}**" for n, m in medians.items() if np.isfinite(m)
+        f"{inert(n)}: **{m:.1f}**" for n, m in medians.items() if np.isfinite(m)
     )
 
 
@@ -254,7 +257,7 @@ def update_latency_plot(app: AppState, cs: ClientState, *, min_interval_s: float
         plot.remove()
     series: list[uplot.Series] = [uplot.Series(label="sample")]
     for i, n in enumerate(names):
-        series.append(uplot.Series(label=n, stroke=STAGE_COLORS[i % len(STAGE_COLORS)], width=1.5))
+        series.append(uplot.Series(label=plain(n), stroke=STAGE_COLORS[i % len(STAGE_COLORS)], width=1.5))
     if folder is None:
         return
     with folder:

@@ -10,7 +10,8 @@ from collections.abc import Callable
 
 import viser
 
-from app.server.state import SPEED_MAX, SPEED_MIN, AppState, ClientState
+from app.server import limits as L
+from app.server.state import AppState, ClientState
 
 STEP_OPTIONS = ("−10", "−1", "Play", "+1", "+10")
 STEP_OPTIONS_PLAYING = ("−10", "−1", "Pause", "+1", "+10")
@@ -90,11 +91,22 @@ def _t_of(cs: ClientState) -> float:
     return (int(pb.timeline_ns[i]) - pb.start_ns) / 1e9
 
 
+def _last_frame(cs: ClientState) -> int:
+    pb = cs.playback
+    return max(pb.n_frames - 1, 0) if pb is not None else 0
+
+
+def _duration(cs: ClientState) -> float:
+    pb = cs.playback
+    return max(pb.duration_s, 0.0) if pb is not None else 0.0
+
+
 def build_playback_panel(client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
     """Transport controls; the status line and scrubber are updated by the player on each frame."""
     gui = client.gui
+    guard = L.guard_of(cs)
     cs.handles["status"] = gui.add_markdown(status_markdown(cs))
-    transport = gui.add_button_group("Transport", STEP_OPTIONS, hint="Space play/pause · D/F ±1 · C/V ±10")
+    transport = guard.watch(L.TRANSPORT.add_buttons(gui, STEP_OPTIONS), L.TRANSPORT)
     cs.handles["transport"] = transport
 
     @transport.on_click
@@ -105,54 +117,56 @@ def build_playback_panel(client: viser.ClientHandle, app: AppState, cs: ClientSt
         elif value in _DELTAS:
             step(cs, _DELTAS[value])
 
-    scrub = gui.add_slider("Frame", min=0, max=1, step=1, initial_value=0, hint="Scrub through the recording")
+    scrub = guard.watch(L.FRAME.add_slider(gui, max=1), L.FRAME, hi=lambda: _last_frame(cs))
     cs.handles["scrubber"] = scrub
 
     @scrub.on_update
     def _(event: viser.GuiEvent) -> None:
         if cs.updating_gui:
             return
-        seek(cs, int(scrub.value))
+        index = L.checked(cs, scrub)
+        if index is not None:
+            seek(cs, index)
 
     with gui.add_folder("Speed · jump · loop", expand_by_default=False):
-        speed = gui.add_slider(
-            "Speed ×",
-            min=SPEED_MIN,
-            max=SPEED_MAX,
-            step=0.1,
-            initial_value=1.0,
-            marks=((0.1, "0.1"), (1.0, "1"), (2.0, "2"), (5.0, "5")),
+        speed = guard.watch(
+            L.SPEED.add_slider(gui, marks=((0.1, "0.1"), (1.0, "1"), (2.0, "2"), (5.0, "5"))), L.SPEED
         )
         cs.handles["speed"] = speed
 
         @speed.on_update
         def _(event: viser.GuiEvent) -> None:
+            value = L.checked(cs, speed)
+            if value is None:
+                return
             with cs.lock:
                 if cs.playback is not None:
-                    cs.playback.set_speed(float(speed.value))
+                    cs.playback.set_speed(value)
             cs.request_render()
 
-        jump = gui.add_number(
-            "Jump to time (s)", initial_value=0.0, min=0.0, step=0.001, hint="Enter to jump"
-        )
+        jump = guard.watch(L.JUMP_TIME.add(gui), L.JUMP_TIME, hi=lambda: _duration(cs))
         cs.handles["jump_time"] = jump
 
         @jump.on_update
         def _(event: viser.GuiEvent) -> None:
             if cs.updating_gui:
                 return
-            seek_time(cs, float(jump.value))
+            t_s = L.checked(cs, jump)
+            if t_s is not None:
+                seek_time(cs, t_s)
 
-        jump_frame = gui.add_number("Jump to frame", initial_value=0, min=0, step=1, hint="Enter to jump")
+        jump_frame = guard.watch(L.JUMP_FRAME.add(gui), L.JUMP_FRAME, hi=lambda: _last_frame(cs))
         cs.handles["jump_frame"] = jump_frame
 
         @jump_frame.on_update
         def _(event: viser.GuiEvent) -> None:
             if cs.updating_gui:
                 return
-            seek(cs, int(jump_frame.value))
+            index = L.checked(cs, jump_frame)
+            if index is not None:
+                seek(cs, index)
 
-        loop = gui.add_checkbox("Loop", initial_value=True)
+        loop = guard.watch(L.LOOP.add(gui), L.LOOP)
         cs.handles["loop"] = loop
 
         @loop.on_update

@@ -7,6 +7,7 @@ recording without images) becomes a notification in that tab; other tabs are not
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 from collections.abc import Callable
@@ -16,7 +17,9 @@ from typing import Any
 import viser
 
 from app.constants import ROLES
+from app.server import limits as L
 from app.server.state import AppState, ClientState, DashboardError, Playback, RecordingEntry
+from app.server.text import inert, inert_code, plain
 
 log = logging.getLogger("handover_studio.server")
 
@@ -37,7 +40,9 @@ def on_recording_opened(fn: OnOpened) -> OnOpened:
 
 
 def entry_summary(app: AppState, entry: RecordingEntry) -> str:
-    """``name — 12.3 s · 640x480 · 7 streams`` (read from the recording's index, cached by mtime)."""
+    """``name — 12.3 s · 640x480 · 7 streams`` (read from the recording's index, cached by mtime).
+
+    A picker option, shown as text: the name goes through :func:`plain`."""
     key = (str(entry.path), entry.mtime)
     with _summary_lock:
         if key in _summary_cache:
@@ -47,36 +52,46 @@ def entry_summary(app: AppState, entry: RecordingEntry) -> str:
         try:
             rec = shared.recording
             n_streams = sum(1 for t in rec.topics if getattr(t, "role", None))
-            text = (
-                f"{entry.name} — {shared.duration_s:.1f} s · {shared.n_frames} frames · {n_streams} streams"
-            )
+            text = f"{plain(entry.name)} — {shared.duration_s:.1f} s · {shared.n_frames} frames · {n_streams} streams"
         finally:
             app.library.release(shared)
     except Exception as e:
-        text = f"{entry.name} — unreadable ({type(e).__name__})"
+        text = f"{plain(entry.name)} — unreadable ({type(e).__name__})"
     with _summary_lock:
         _summary_cache[key] = text
     return text
 
 
 def streams_markdown(cs: ClientState) -> str:
+    """The open recording: its name, each topic (name, role, schema, count, rate) and its metadata.
+
+    Everything here comes from the file, so every string goes through :func:`inert` / :func:`inert_code`.
+    """
     if cs.recording is None:
         return "_No recording open._"
     rec = cs.recording.recording
     size_mb = cs.recording.path.stat().st_size / 1e6 if cs.recording.path.exists() else 0.0
     lines = [
-        f"**{cs.recording.name}** · {cs.recording.duration_s:.2f} s · {cs.recording.n_frames} frames · {size_mb:.1f} MB",
+        f"**{inert(cs.recording.name)}** · {cs.recording.duration_s:.2f} s · {cs.recording.n_frames} frames · {size_mb:.1f} MB",
         "",
     ]
     for t in rec.topics:
-        role = getattr(t, "role", None) or ("_skipped_" if getattr(t, "skip_reason", None) else "")
+        role = getattr(t, "role", None)
+        role_s = (
+            f"**{inert(role)}**" if role else ("_skipped_" if getattr(t, "skip_reason", None) else "**—**")
+        )
+        schema = getattr(t, "schema", "")
+        schema_s = f" · {inert(schema, 120)}" if schema else ""
+        count = getattr(t, "message_count", "")
+        count_s = f"{count} msgs" if isinstance(count, int) else ""
         rate = getattr(t, "rate_hz", None)
-        rate_s = f" · {rate:.0f} Hz" if isinstance(rate, int | float) and rate else ""
-        lines.append(f"- `{t.name}` **{role or '—'}** · {getattr(t, 'message_count', '')} msgs{rate_s}")
+        rate_s = f" · {rate:.0f} Hz" if isinstance(rate, int | float) and rate and rate == rate else ""
+        lines.append(f"- {inert_code(t.name, 200)} {role_s}{schema_s} · {count_s}{rate_s}")
     meta = getattr(rec, "metadata", {}) or {}
-    for name, attrs in meta.items():
+    for name, attrs in list(meta.items())[:12]:
         if attrs:
-            lines += ["", f"**{name}**: " + ", ".join(f"{k}={v}" for k, v in list(attrs.items())[:12])]
+            pairs = ", ".join(f"{inert(k, 80)}={inert(v, 200)}" for k, v in list(attrs.items())[:12])
+            lines += ["", f"**{inert(name, 80)}**: {pairs}"]
     return "\n".join(lines)
 
 
@@ -144,32 +159,46 @@ def show_in_picker(app: AppState, cs: ClientState) -> None:
         picker.value = label  # type: ignore[misc]
 
 
+def topic_options(topics: list[str] | tuple[str, ...]) -> dict[str, str]:
+    """Dropdown option -> topic: each topic name as :func:`plain` shows it (unique, in order)."""
+    out: dict[str, str] = {}
+    for t in topics:
+        label = plain(t, 200)
+        while label in out or label in (AUTO, DROP):
+            label += " ·"
+        out[label] = t
+    return out
+
+
 def _refresh_roles(cs: ClientState) -> None:
     dropdowns: dict[str, Any] = cs.handles.get("roles", {})
     if cs.recording is None:
         return
     rec = cs.recording.recording
-    topics = tuple(t.name for t in rec.topics)
+    topic_of = topic_options([t.name for t in rec.topics])
+    label_of = {t: lab for lab, t in topic_of.items()}
+    cs.extras["topic_of"] = topic_of
     override = cs.extras.get("roles_override", {})
     with cs.gui_writes():
         for role, dd in dropdowns.items():
-            dd.options = (AUTO, DROP, *topics)
+            dd.options = (AUTO, DROP, *topic_of)
             picked = override.get(role)
-            dd.value = AUTO if picked is None else (DROP if picked == "" else picked)
+            dd.value = AUTO if picked is None else (DROP if picked == "" else label_of.get(picked, AUTO))
             detected = rec.roles.get(role)
-            dd.hint = f"detected: {detected}" if detected else "not detected"
+            dd.hint = f"detected: {plain(detected, 200)}" if detected else "not detected"
 
 
 def picker_hint(app: AppState, caches: list[tuple[str, int]]) -> str:
     """The folder, and the cache folders the list leaves out (their recordings open by path)."""
-    hidden = [f"{name}/ ({n} recordings)" for name, n in caches]
+    hidden = [f"{plain(name, 200)}/ ({n} recordings)" for name, n in caches]
     if not hidden:
-        return str(app.library.root)
-    return f"{app.library.root}; not listed, caches (open by path): {', '.join(hidden)}"
+        return plain(app.library.root)
+    return plain(f"{app.library.root}; not listed, caches (open by path): {', '.join(hidden)}", 1000)
 
 
 def build_recordings_panel(client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
     gui = client.gui
+    guard = L.guard_of(cs)
     entries, caches = app.library.scan()
     labels = [entry_summary(app, e) for e in entries]
     label_of = {str(e.path.resolve()): lab for e, lab in zip(entries, labels, strict=True)}
@@ -177,7 +206,7 @@ def build_recordings_panel(client: viser.ClientHandle, app: AppState, cs: Client
     cs.extras["label_of"] = label_of
     cs.extras["name_of"] = name_of
     options = tuple(labels) or (NONE_PICKED,)
-    picker = gui.add_dropdown("Recording", options, initial_value=options[0], hint=picker_hint(app, caches))
+    picker = guard.watch(L.RECORDING.add_dropdown(gui, options, hint=picker_hint(app, caches)), L.RECORDING)
     cs.handles["picker"] = picker
 
     @picker.on_update
@@ -188,16 +217,22 @@ def build_recordings_panel(client: viser.ClientHandle, app: AppState, cs: Client
         if name is not None:
             open_recording(app, cs, name)
 
-    path_text = gui.add_text("Open path", initial_value="", hint=f"a file under {app.library.root}")
+    path_text = guard.watch(
+        L.OPEN_PATH.add(gui, hint=plain(f"a file under {app.library.root}", 1000)), L.OPEN_PATH
+    )
     cs.handles["open_path"] = path_text
-    open_btn = gui.add_button("Open", icon=viser.Icon.FOLDER_OPEN)
+    open_btn = guard.watch(gui.add_button("Open", icon=viser.Icon.FOLDER_OPEN), L.Button("Open"))
     cs.handles["open_button"] = open_btn
 
     @open_btn.on_click
     def _(event: viser.GuiEvent) -> None:
-        open_recording(app, cs, path_text.value)
+        path = L.checked(cs, path_text)
+        if path is not None:
+            open_recording(app, cs, path)
 
-    refresh = gui.add_button("Rescan folder", icon=viser.Icon.REFRESH, color="gray")
+    refresh = guard.watch(
+        gui.add_button("Rescan folder", icon=viser.Icon.REFRESH, color="gray"), L.Button("Rescan folder")
+    )
 
     @refresh.on_click
     def _(event: viser.GuiEvent) -> None:
@@ -214,16 +249,27 @@ def build_recordings_panel(client: viser.ClientHandle, app: AppState, cs: Client
     with gui.add_folder("Stream roles", expand_by_default=False):
         dropdowns = {}
         for role in ROLES:
-            dropdowns[role] = gui.add_dropdown(role, (AUTO,), initial_value=AUTO)
+            spec = dataclasses.replace(L.ROLE_TOPIC, label=role)
+            dropdowns[role] = guard.watch(spec.add_dropdown(gui, (AUTO,)), spec)
         cs.handles["roles"] = dropdowns
-        apply = gui.add_button("Apply roles", icon=viser.Icon.CHECK)
+        apply = guard.watch(gui.add_button("Apply roles", icon=viser.Icon.CHECK), L.Button("Apply roles"))
         cs.handles["apply_roles"] = apply
 
         @apply.on_click
         def _(event: viser.GuiEvent) -> None:
             if cs.recording is None:
                 return
-            roles = {
-                r: ("" if dd.value == DROP else dd.value) for r, dd in dropdowns.items() if dd.value != AUTO
-            }
+            topic_of: dict[str, str] = cs.extras.get("topic_of", {})
+            roles: dict[str, str] = {}
+            for r, dd in dropdowns.items():
+                picked = L.checked(cs, dd)
+                if picked is None:
+                    return
+                if picked == DROP:
+                    roles[r] = ""
+                elif picked != AUTO:
+                    if picked not in topic_of:
+                        cs.notify("Refused", f"{r}: {plain(picked, 80)} is not a topic of this recording")
+                        return
+                    roles[r] = topic_of[picked]
             open_recording(app, cs, cs.recording.path, roles)

@@ -8,6 +8,7 @@ Fig. 5 breakdowns) shows as a table and a plot, and downloads as CSV / PNG.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 from typing import Any
@@ -31,20 +32,15 @@ from app.labels.scores import (
     summary_rows,
     trial_attributes_from_metadata,
 )
+from app.server import limits as L
 from app.server.main import register_frame_listener, register_panel
 from app.server.panels.labels import recording_key, store_for
 from app.server.state import AppState, ClientState
+from app.server.text import inert
 
 log = logging.getLogger("handover_studio.scores")
 
-CHOICES = (
-    "not scored",
-    "1 right",
-    "0.75 one minor deviation",
-    "0.5 two minor",
-    "0.25 three minor",
-    "0 wrong",
-)
+CHOICES = L.SCORE.options
 _VALUE = {c: (None if c == "not scored" else float(c.split()[0])) for c in CHOICES}
 
 
@@ -65,7 +61,7 @@ def summary_markdown(scores: list[TrialScore]) -> str:
     lines = [head]
     for r in summary_rows(summarize(scores)):
         vals = " | ".join("-" if r[a] != r[a] else f"{r[a]:.1f}" for a in (*ATTRIBUTES, "average"))
-        lines.append(f"| {r['group']} | {r['value']} | {r['n']} | {vals} |")
+        lines.append(f"| {inert(r['group'], 60)} | {inert(r['value'], 120)} | {r['n']} | {vals} |")
     return "\n".join(lines)
 
 
@@ -86,10 +82,16 @@ class ScoresTab:
         rec = getattr(shared, "recording", None)
         return dict(getattr(rec, "metadata", {}) or {})
 
-    def span(self) -> tuple[int, int]:
+    def last_frame(self) -> int:
+        shared = self.cs.recording
+        return max(shared.n_frames - 1, 0) if shared is not None else 0
+
+    def span(self) -> tuple[int, int] | None:
+        """The scored frames (``None``, and a notification, when a span value is out of range)."""
         if self.gui["whole"].value:
             return 0, WHOLE
-        return int(self.gui["start"].value), int(self.gui["end"].value)
+        start, end = L.checked(self.cs, self.gui["start"]), L.checked(self.cs, self.gui["end"])
+        return None if start is None or end is None else (start, end)
 
     def on_recording(self) -> None:
         """A new recording in this tab: prefill the attributes and load an existing score."""
@@ -109,9 +111,10 @@ class ScoresTab:
 
     def _load(self) -> None:
         rec = self.rec
-        if rec is None:
+        span = self.span()
+        if rec is None or span is None:
             return
-        start, end = self.span()
+        start, end = span
         rater = str(self.gui["rater"].value)
         existing = [
             s
@@ -131,7 +134,9 @@ class ScoresTab:
                     self.gui[f"attr_{g}"].value = value
         finally:
             self.loading = False
-        self.gui["trial"].content = f"Trial **{rec}**" + ("" if end == WHOLE else f" frames {start}..{end}")
+        self.gui["trial"].content = f"Trial **{inert(rec)}**" + (
+            "" if end == WHOLE else f" frames {start}..{end}"
+        )
 
     def save(self) -> None:
         with self._lock:
@@ -144,7 +149,10 @@ class ScoresTab:
         if rec is None:
             self.cs.notify("Scores", "open a recording first", color="yellow")
             return
-        start, end = self.span()
+        span = self.span()
+        if span is None:
+            return
+        start, end = span
         values = [_VALUE[str(self.gui[f"score_{a}"].value)] for a in ATTRIBUTES]
         if all(v is None for v in values) and not str(self.gui["note"].value).strip():
             return  # nothing scored yet: no row (it would count as a trial in the summary)
@@ -188,12 +196,13 @@ def build_scores_panel(client: viser.ClientHandle, app: AppState, cs: ClientStat
     tab = ScoresTab(client, app, cs)
     cs.extras["scores"] = tab
     gui = client.gui
+    guard = L.guard_of(cs)
     tab.gui["trial"] = gui.add_markdown("_Open a recording to score it._")
-    tab.gui["rater"] = gui.add_text("Rater", tab.store.author.split("@")[0])
-    tab.gui["whole"] = gui.add_checkbox("Whole recording", True, hint="untick to score a frame span of it")
-    tab.gui["start"] = gui.add_number("Span start", 0, min=0, step=1, visible=False)
-    tab.gui["end"] = gui.add_number("Span end", 0, min=0, step=1, visible=False)
-    here = gui.add_button_group("Span from", ("start = this frame", "end = this frame"), visible=False)
+    tab.gui["rater"] = guard.watch(L.RATER.add(gui, tab.store.author.split("@")[0]), L.RATER)
+    tab.gui["whole"] = guard.watch(L.WHOLE.add(gui), L.WHOLE)
+    tab.gui["start"] = guard.watch(L.SPAN_START.add(gui, visible=False), L.SPAN_START, hi=tab.last_frame)
+    tab.gui["end"] = guard.watch(L.SPAN_END.add(gui, visible=False), L.SPAN_END, hi=tab.last_frame)
+    here = guard.watch(L.SPAN_FROM.add_buttons(gui, visible=False), L.SPAN_FROM)
     tab.gui["here"] = here
 
     @tab.gui["whole"].on_update
@@ -214,32 +223,37 @@ def build_scores_panel(client: viser.ClientHandle, app: AppState, cs: ClientStat
 
     with gui.add_folder("Scores", expand_by_default=True):
         for a in ATTRIBUTES:
-            h = gui.add_dropdown(f"{a.capitalize()} score", CHOICES, initial_value=CHOICES[0])
+            score = dataclasses.replace(L.SCORE, label=f"{a.capitalize()} score")
+            h = guard.watch(score.add_dropdown(gui), score)
             tab.gui[f"score_{a}"] = h
             h.on_update(lambda _e: tab.save())
-        note = gui.add_text("Note", "", multiline=True)
+        note = guard.watch(L.NOTE.add(gui), L.NOTE)
         tab.gui["note"] = note
         note.on_update(lambda _e: tab.save())
     with gui.add_folder("Trial attributes", expand_by_default=False):
         for g in GROUPS:
-            t = gui.add_text(f"Trial {g}", "", hint="prefilled from the recording's scenario metadata")
+            attr = dataclasses.replace(L.TRIAL_ATTRIBUTE, label=f"Trial {g}")
+            t = guard.watch(attr.add(gui), attr)
             tab.gui[f"attr_{g}"] = t
             t.on_update(lambda _e: tab.save())
     with gui.add_folder("Summary (Table II, Fig. 5)", expand_by_default=True):
         tab.gui["summary"] = gui.add_markdown("_No scores yet._")
         tab.gui["plot"] = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="success rates", visible=False)
-        downloads = gui.add_button_group("Download", ("scores.csv", "summary.csv", "fig5.png"))
+        downloads = guard.watch(L.SCORE_DOWNLOAD.add_buttons(gui), L.SCORE_DOWNLOAD)
 
         @downloads.on_click
         def _(_: viser.GuiEvent) -> None:
+            picked = L.checked(cs, downloads)
+            if picked is None:
+                return
             try:
                 scores = load_scores(tab.store)
             except LabelError as e:
                 cs.notify("Scores: download", str(e), color="yellow")
                 return
-            if downloads.value == "scores.csv":
+            if picked == "scores.csv":
                 client.send_file_download("scores.csv", scores_csv(scores).encode())
-            elif downloads.value == "summary.csv":
+            elif picked == "summary.csv":
                 client.send_file_download("scores_summary.csv", summary_csv(summarize(scores)).encode())
             else:
                 client.send_file_download("scores_fig5.png", plot_summary(summarize(scores)))

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 
+from app.server.text import inert_html
 from pipelines.common.types import CameraModel, Frame, Keypoints
 
 if TYPE_CHECKING:
@@ -490,13 +491,13 @@ def legend_html(enabled: dict[str, bool], present: set[str] | None = None) -> st
     for spec in all_overlays():
         if not enabled.get(spec.key):
             continue
-        r, g, b = spec.color
+        r, g, b = (int(c) for c in spec.color)
         dim = present is not None and spec.key not in present
         style = "opacity:0.45;" if dim else ""
         rows.append(
             f'<div style="display:flex;align-items:center;gap:6px;margin:1px 0;font-size:12px;{style}">'
             f'<span style="display:inline-block;width:14px;height:4px;border-radius:2px;'
-            f'background:rgb({r},{g},{b});box-shadow:0 0 0 1px rgba(0,0,0,0.35)"></span>{spec.label}</div>'
+            f'background:rgb({r},{g},{b});box-shadow:0 0 0 1px rgba(0,0,0,0.35)"></span>{inert_html(spec.label)}</div>'
         )
     if not rows:
         return '<div style="font-size:12px;opacity:0.6">No overlays enabled.</div>'
