@@ -142,10 +142,14 @@ def run_show(args: argparse.Namespace) -> int:
 
 def run_propagate(args: argparse.Namespace) -> int:
     from app.labels.propagation import propagate
+    from app.labels.store import LabelError
     from app.recording.reader import Recording
 
     store, key, _info = _open(args.recording, args.author)
     with Recording.open(args.recording) as rec:
+        for flag, f in (("--from", args.start), ("--to", args.stop)):
+            if not 0 <= f < len(rec):
+                raise LabelError(f"{flag} {f}: {args.recording} has frames 0..{len(rec) - 1}")
 
         def progress(done: int, total: int) -> None:
             if done % 25 == 0 or done == total:

@@ -125,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
         raise HandoverStudioError("no pose model: pass --model MODEL.pt (train one with train-pose)")
     with open_source(Path(args.recording)) as rec:
         n = len(rec)
-    with tqdm(total=(n + args.every - 1) // args.every, desc="pose", unit="frame") as bar:
+    # progress on a terminal only: a script's stderr keeps just the one line an error prints
+    with tqdm(total=(n + args.every - 1) // args.every, desc="pose", unit="frame", disable=None) as bar:
         results, gts, _ = run_recording(
             Path(args.recording), pipe, every=args.every, on_result=lambda _r: bar.update(1)
         )

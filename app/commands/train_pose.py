@@ -56,33 +56,31 @@ def pipeline_config(args: argparse.Namespace, **overrides: Any) -> Any:
 
 
 def add_train_args(p: argparse.ArgumentParser) -> None:
-    """Regularisation options of :class:`TrainConfig` (shared by train-pose and bench-pose); the defaults
-    are TrainConfig's, so every command trains the same way unless told otherwise."""
-    from pipelines.occlusion_pose.train import TrainConfig
-
-    d = TrainConfig()
+    """Regularisation options of :class:`TrainConfig` (shared by train-pose and bench-pose). Each defaults
+    to None, which :func:`train_config` leaves out, so TrainConfig's own default applies and every command
+    trains the same way unless told otherwise; and building the parser does not import torch."""
     p.add_argument(
-        "--hidden", type=positive_int, default=d.hidden, help="width of the branch MLPs and the dense head"
+        "--hidden", type=positive_int, default=None, help="width of the branch MLPs and the dense head"
     )
-    p.add_argument("--weight-decay", type=nonnegative_float, default=d.weight_decay, help="Adam weight decay")
+    p.add_argument("--weight-decay", type=nonnegative_float, default=None, help="Adam weight decay")
     p.add_argument(
-        "--dropout", type=float_in(0.0, 0.99), default=d.dropout, help="dropout after every hidden ReLU"
+        "--dropout", type=float_in(0.0, 0.99), default=None, help="dropout after every hidden ReLU"
     )
     p.add_argument(
         "--batch-norm",
         action=argparse.BooleanOptionalAction,
-        default=d.batch_norm,
+        default=None,
         help="batch norm in the mask CNN",
     )
     p.add_argument(
         "--input-noise",
         type=nonnegative_float,
-        default=d.input_noise,
+        default=None,
         help="std of Gaussian noise on the standardised angles and descriptor while training",
     )
     p.add_argument(
         "--descriptor-blocks",
-        default=",".join(map(str, d.descriptor_blocks)),
+        default=None,
         metavar="N,M",
         help="standardise the descriptor with one std per block of these sizes ('' = per feature)",
     )
@@ -160,15 +158,16 @@ def run(args: argparse.Namespace) -> int:
     config = pipeline_config(args)
     cache = None if args.no_cache else Path(args.cache) if args.cache else DEFAULT_CACHE
     t0 = time.perf_counter()
-    with tqdm(desc="features", unit="frame") as bar:
+    tc = train_config(args)  # a bad option fails before the features are extracted
+    # progress bars on a terminal only (disable=None): a script's stderr keeps just an error's one line
+    with tqdm(desc="features", unit="frame", disable=None) as bar:
         data = extract_features(paths, config, cache_dir=cache, progress=bar.update)
     t_feat = time.perf_counter() - t0
     usable = int(data.usable().sum())
     print(f"{len(data)} frames from {len(paths)} recordings, {int(data.filtered.sum())} filtered "
           f"(keypoints failed), {usable} used; features {t_feat:.1f} s")  # fmt: skip
-    tc = train_config(args)
     t1 = time.perf_counter()
-    with tqdm(total=args.epochs, desc=f"train {','.join(branches)}", unit="epoch") as bar:
+    with tqdm(total=args.epochs, desc=f"train {','.join(branches)}", unit="epoch", disable=None) as bar:
 
         def step(epoch: int, loss: float) -> None:
             bar.set_postfix(mse=f"{loss:.4f}")
