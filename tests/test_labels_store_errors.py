@@ -578,3 +578,37 @@ def test_dashboard_on_a_read_only_folder_shows_labels_and_refuses_edits(
         c.close()
         d.stop()
     assert _sha(src) == before
+
+
+@pytest.mark.parametrize(
+    ("sql", "command", "expect"),
+    [
+        (
+            "UPDATE scores SET rater = ' '",
+            "scores",
+            "by ' ' is damaged (a score of scene.mcap needs the rater's name)",
+        ),
+        ("UPDATE scores SET height = 0.3", "scores", "by 'ana' is damaged (height score 0.3 must be one of"),
+        ("UPDATE scores SET span_start = 'early'", "scores", "is damaged (invalid literal for int()"),
+        (
+            "UPDATE box_keys SET x = NULL WHERE frame = 8",
+            "labels",
+            "the key of scene.mcap track 1 frame 8 is damaged",
+        ),
+        ("UPDATE tracks SET track_id = 'one'", "labels", "a damaged row while reading tracks"),
+    ],
+)
+def test_rows_written_by_something_else_are_one_line(
+    recs: Path, capsys: pytest.CaptureFixture[str], sql: str, command: str, expect: str
+) -> None:
+    """A database edited by another program (or by hand) with rows that do not decode."""
+    _label(recs)
+    db = sqlite3.connect(recs / LABELS_DB_NAME)
+    db.execute(sql)
+    db.commit()
+    db.close()
+    argv = ["scores", "summary", str(recs)] if command == "scores" else ["labels", "show", str(recs / REC)]
+    capsys.readouterr()
+    assert main(argv) == 2
+    line = _one_line_error(capsys, command)
+    assert f"labels database {recs / LABELS_DB_NAME}: " in line and expect in line, line

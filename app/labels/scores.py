@@ -22,7 +22,7 @@ from typing import Any
 
 from app.constants import META_SCENARIO
 from app.labels.boxes import LabelError
-from app.labels.store import LabelStore
+from app.labels.store import LabelStore, LabelStoreError
 
 ATTRIBUTES: tuple[str, ...] = ("height", "depth", "object", "pose")  # Table II's column order
 GROUPS: tuple[str, ...] = ("object", "pose", "height", "depth")  # Fig. 5 (b)-(e)
@@ -120,25 +120,35 @@ def delete_score(
 
 
 def load_scores(store: LabelStore, recording: str | None = None) -> list[TrialScore]:
+    """The stored scores (of ``recording``, or all); a row that is not a valid score (written by
+    something else) raises :class:`LabelStoreError` naming the database and the row."""
     out = []
     for r in store.score_rows(recording):
-        out.append(
-            TrialScore(
-                recording=r["recording"],
-                rater=r["rater"],
-                span_start=int(r["span_start"]),
-                span_end=int(r["span_end"]),
-                height=r["height"],
-                depth=r["depth"],
-                object=r["object"],
-                pose=r["pose"],
-                note=r["note"],
-                attributes={g: r[f"attr_{g}"] for g in GROUPS},
-                author=r["author"],
-                t_ns=int(r["t_ns"]),
-            )
-        )
+        try:
+            out.append(_score_from_row(r))
+        except (LabelError, TypeError, ValueError, AttributeError) as e:
+            raise LabelStoreError(
+                f"labels database {store.db_path}: the score of {r.get('recording')!r} by "
+                f"{r.get('rater')!r} is damaged ({e})"
+            ) from e
     return out
+
+
+def _score_from_row(r: dict[str, Any]) -> TrialScore:
+    return TrialScore(
+        recording=r["recording"],
+        rater=r["rater"],
+        span_start=int(r["span_start"]),
+        span_end=int(r["span_end"]),
+        height=r["height"],
+        depth=r["depth"],
+        object=r["object"],
+        pose=r["pose"],
+        note=r["note"],
+        attributes={g: r[f"attr_{g}"] for g in GROUPS},
+        author=r["author"],
+        t_ns=int(r["t_ns"]),
+    )
 
 
 # --- summary --------------------------------------------------------------------------------------

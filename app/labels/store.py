@@ -126,6 +126,10 @@ def _guarded(
                 return fn(self, *args, **kwargs)
             except (sqlite3.Error, OverflowError) as e:
                 raise storage_error(self.db_path, e, doing, self.busy_timeout_s) from e
+            except (TypeError, ValueError) as e:  # a row that does not decode: written by something else
+                raise LabelStoreError(
+                    f"labels database {self.db_path}: a damaged row while {doing} ({e})"
+                ) from e
 
         return wrapper
 
@@ -828,10 +832,16 @@ class LabelStore:
             )
             .fetchall()
         )
-        return [
-            BoxKey(int(f), None if a else (x, y, w, h), bool(a), int(c), bool(m))
-            for f, x, y, w, h, a, c, m in rows
-        ]
+        out = []
+        for f, x, y, w, h, a, c, m in rows:
+            try:
+                out.append(BoxKey(int(f), None if a else (x, y, w, h), bool(a), int(c), bool(m)))
+            except (LabelError, TypeError, ValueError) as e:  # a row written by something else
+                raise LabelStoreError(
+                    f"labels database {self.db_path}: the key of {recording} track {track_id} frame {f!r} "
+                    f"is damaged ({e})"
+                ) from e
+        return out
 
     def put_key(self, tx: _Tx, track_id: int, key: BoxKey) -> None:
         """Inside an :meth:`edit`: set one key (the track is created when missing)."""
