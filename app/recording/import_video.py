@@ -49,6 +49,7 @@ import numpy as np
 
 from app.atomic import temporary_path
 from app.constants import SCHEMA_GT_BOX, TOPIC_COLOR, TOPIC_COLOR_INFO, TOPIC_GT_BOX, TOPIC_TF
+from app.recording.decoders.images import DEFAULT_MAX_IMAGE_PIXELS
 from app.recording.errors import RecordingError
 from app.recording.writer import RecordingWriter
 from pipelines.common.camera import make_camera, pinhole_camera
@@ -61,9 +62,8 @@ META_CALIBRATION = "handover_studio.calibration"
 NOMINAL_HFOV_DEG = 60.0
 DEFAULT_FPS = 30.0
 MAX_FPS = 10_000.0
-MAX_FRAME_PIXELS = (
-    40_000_000  # a frame (as read, and as written) larger than this is refused before allocating
-)
+# a frame (read or written) over this is refused before allocating: the decoders' default limit
+MAX_FRAME_PIXELS = DEFAULT_MAX_IMAGE_PIXELS
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png")
 OTB_GROUNDTRUTH = "groundtruth_rect.txt"
 GOT10K_GROUNDTRUTH = "groundtruth.txt"
