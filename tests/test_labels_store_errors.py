@@ -87,7 +87,7 @@ def test_eight_processes_open_a_new_folder_at_once(tmp_path: Path) -> None:
     """8 processes open a fresh folder at the same instant and each writes a key, round after round
     (before, 4 % of such rounds lost an opener to 'database is locked' at the switch to WAL)."""
     ctx = mp.get_context("fork")
-    n, rounds, budget = 8, 16, 12.0
+    n, rounds, budget = 8, 16, 6.0
     failures: list[str] = []
     t0 = time.monotonic()
     done = 0
@@ -284,6 +284,22 @@ def test_read_only_folder_reads_and_refuses_edits(
     assert main(["scores", "add", str(rec), "--rater", "carl", "--height", "1"]) == 2
     assert _one_line_error(capsys, "scores").endswith("edits are refused")
     assert _sha(recs) == before  # nothing beside the recordings was touched
+
+
+def test_read_only_found_by_failing_when_access_says_writable(
+    recs: Path, read_only_view: Callable[[Path], Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Where os.access says writable but the file system refuses (a root-squashed share): the store
+    finds out when SQLite cannot open the file for writing, and opens it read-only instead."""
+    _label(recs)
+    view = read_only_view(recs)
+    monkeypatch.setattr(store_mod, "_unwritable", lambda _p: None)
+    s = LabelStore(view)
+    assert s.read_only_reason is not None and s.read_only_reason.startswith("the file system refuses writes")
+    assert s.keys(REC, 1) == _expected_keys(False)
+    with pytest.raises(LabelStoreReadOnlyError, match="edits are refused"):
+        s.set_box(REC, 1, 1, (1, 1, 1, 1))
+    s.close()
 
 
 def test_read_only_folder_without_a_database_is_empty(
