@@ -7,12 +7,14 @@ second tab steps through another recording, and reports the server's peak RSS an
 It prints one row per run: case, command, exit code, the last line the command printed, peak RSS.
 
 Options: ``--cases png_30k,raw_100k`` (default: all), ``--commands info,labels-show`` (default: all five),
-``--max-image-pixels N`` (passed to every command; e.g. 2e9 to see the unguarded cost, at your own risk).
+``--max-image-pixels N`` (passed to every command), ``--repo DIR`` (run the commands of another checkout, e.g.
+``git archive`` of an older commit, with this one's fixtures, to compare; it may need gigabytes).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import re
 import signal
@@ -24,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+_repo = REPO  # where the commands run from (--repo)
 COMMANDS = ("info", "track", "pose", "labels-show", "serve")
 
 
@@ -41,7 +44,7 @@ class Run:
 def _env() -> dict[str, str]:
     env = dict(os.environ)
     env["HANDOVER_STUDIO_STRICT"] = "0"  # as a user runs it: bad messages are warnings, not exceptions
-    env.setdefault("PYTHONPATH", str(REPO))
+    env["PYTHONPATH"] = str(_repo)
     models = REPO.parent / "shared" / "models"
     if models.is_dir():
         env.setdefault("HANDOVER_STUDIO_MODELS", str(models))
@@ -61,7 +64,7 @@ def run_cli(args: list[str], *, cwd: Path, timeout: float = 600.0) -> tuple[int,
     t0 = time.monotonic()
     with open(out, "wb") as fo, open(err, "wb") as fe:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", *args], cwd=REPO, stdout=fo, stderr=fe, env=_env()
+            [sys.executable, "-m", "app.cli", *args], cwd=_repo, stdout=fo, stderr=fe, env=_env()
         )
         deadline = t0 + timeout
         while True:
@@ -100,7 +103,10 @@ def cli_args(command: str, recording: Path, work: Path, limit: str | None) -> li
 def measure_cli(case: str, command: str, recording: Path, work: Path, limit: str | None = None) -> Run:
     work.mkdir(parents=True, exist_ok=True)
     code, out, err, rss, secs = run_cli(cli_args(command, recording, work, limit), cwd=work)
-    return Run(case, command.replace("-", " "), code, _last_line(err) or _last_line(out), rss, secs)
+    problems = [ln.strip() for ln in out.splitlines() if ln.strip().startswith("problem:")]
+    own = _last_line(err)
+    message = own if own.startswith(("handover-studio ", "Traceback")) or not problems else problems[0]
+    return Run(case, command.replace("-", " "), code, message or _last_line(out), rss, secs)
 
 
 def measure_serve(case: str, recording: Path, work: Path, limit: str | None = None) -> Run:
@@ -120,7 +126,7 @@ def measure_serve(case: str, recording: Path, work: Path, limit: str | None = No
         proc = subprocess.Popen(
             [sys.executable, "-m", "app.cli", "serve", "--recordings", str(root), "--port", "0",
              "--open", "sample.mcap", "--overlays", "off", *extra],
-            cwd=REPO, stdout=fo, stderr=subprocess.STDOUT, env=_env(),
+            cwd=_repo, stdout=fo, stderr=subprocess.STDOUT, env=_env(),
         )  # fmt: skip
     clients: list[ViserTestClient] = []
     note, message, code = "", "", -1
@@ -135,8 +141,8 @@ def measure_serve(case: str, recording: Path, work: Path, limit: str | None = No
             raise RuntimeError(f"the dashboard did not start: {_last_line(log.read_text(errors='replace'))}")
         a, b = ViserTestClient(port), ViserTestClient(port)
         clients += [a, b]
-        for c in (a, b):
-            c.wait_for(lambda c=c: c.image_updates(), timeout=60, what="the first frame")
+        a.wait_for(a.image_updates, timeout=60, what="tab A's first frame")
+        b.wait_for(b.image_updates, timeout=60, what="tab B's first frame")
 
         def notes() -> list[str]:
             return [
@@ -164,8 +170,9 @@ def measure_serve(case: str, recording: Path, work: Path, limit: str | None = No
             for _ in range(3):  # tab B keeps stepping while A opens and shows it
                 step_b()
             if name == target.name:
-                a.wait_for(lambda seen=seen: len(notes()) > seen, timeout=60, what="a notification")
-                message = notes()[-1]
+                a.wait_for(lambda: len(notes()) > seen, timeout=60, what="a notification")  # noqa: B023
+        said = notes()
+        message = next((n for n in said if "declares" in n), said[-1] if said else "")
         code = 0 if proc.poll() is None else int(proc.returncode or 0)
         note = f"tab B: {len(steps)} steps while A opened it twice, slowest {max(steps) * 1e3:.0f} ms"
     finally:
@@ -188,9 +195,10 @@ def measure(cases: list[str], commands: list[str], folder: Path, limit: str | No
         for command in commands:
             work = folder / case / command
             if command == "serve":
-                runs.append(measure_serve(case, rec, work, limit))
+                run = measure_serve(case, rec, work, limit)
             else:
-                runs.append(measure_cli(case, command, rec, work, limit))
+                run = measure_cli(case, command, rec, work, limit)
+            runs.append(dataclasses.replace(run, message=run.message.replace(f"{rec.parent}/", "")))
             print(format_row(runs[-1]), flush=True)
     return runs
 
@@ -199,7 +207,7 @@ HEADER = f"{'case':<18} {'command':<12} {'exit':>4}  {'peak RSS MB':>11}  messag
 
 
 def format_row(r: Run) -> str:
-    msg = r.message if len(r.message) <= 160 else r.message[:157] + "..."
+    msg = r.message if len(r.message) <= 200 else r.message[:197] + "..."
     note = f"  [{r.note}]" if r.note else ""
     return f"{r.case:<18} {r.command:<12} {r.exit_code:>4}  {r.peak_rss_mb:>11.0f}  {msg}{note}"
 
@@ -213,7 +221,12 @@ def main(argv: list[str] | None = None) -> int:
         "--commands", default=",".join(COMMANDS), help=f"comma-separated, of: {', '.join(COMMANDS)}"
     )
     p.add_argument("--max-image-pixels", default=None, help="passed to every command")
+    p.add_argument(
+        "--repo", type=Path, default=REPO, help="the checkout whose commands run (default: this one)"
+    )
     args = p.parse_args(argv)
+    global _repo
+    _repo = args.repo.resolve()
     cases = [c for c in args.cases.split(",") if c]
     commands = [c for c in args.commands.split(",") if c]
     bad = [c for c in cases if c not in CASES] + [c for c in commands if c not in COMMANDS]

@@ -34,7 +34,7 @@ from app.recording.decoders.images import (
 from app.recording.errors import DecodeError, ImageSizeError, ImageTooLargeError
 from pipelines.common.errors import HandoverStudioError
 from tests import hostile
-from tests.measure_hostile_rss import measure_cli
+from tests.measure_hostile_rss import measure_cli, measure_serve
 
 T0 = hostile.T0
 RNG = np.random.default_rng(7)
@@ -364,3 +364,72 @@ def test_cli_on_hostile_recordings_stays_under_1_gb(
         if command == "labels-show":
             assert f"[topic {topic}]" in run.message and f"declares {size} pixels" in run.message
     assert run.peak_rss_mb < RSS_LIMIT_MB, run
+
+
+def test_the_dashboard_notifies_and_keeps_serving_other_tabs_under_1_gb(
+    fixtures: dict[str, Path], tmp_path: Path
+) -> None:
+    """``serve`` in its own process: tab A opens the 30000x30000 PNG twice (another recording between), tab B
+    steps through another recording meanwhile; the refusal is a notification and B gets every frame."""
+    run = measure_serve("png_30k", fixtures["png_30k"], tmp_path)
+    log = (tmp_path / "serve.log").read_text()
+    assert "Traceback" not in log, log[-3000:]
+    assert run.exit_code == 0, run  # still running when the tabs were done
+    assert "png image declares 30000x30000 pixels" in run.message and "png_30k.mcap" in run.message, run
+    assert run.note.startswith("tab B: 9 steps"), run
+    assert run.peak_rss_mb < RSS_LIMIT_MB, run
+
+
+def test_a_refused_depth_image_is_one_notification_in_the_dashboard(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from app.server.main import Dashboard
+    from app.server.state import ServerConfig
+    from tests.server_support import ViserTestClient
+
+    monkeypatch.setenv("HANDOVER_STUDIO_STRICT", "0")  # a server warns and carries on
+    root = tmp_path / "recordings"
+    path = root / "depth_bomb.mcap"
+    bomb = struct.pack("<iff", 0, 0.0, 0.0) + hostile.png_declaring(30000, 30000, bit_depth=16, color_type=0)
+    with RecordingWriter(path) as w:
+        for i in range(4):
+            t = T0 + i * 33_000_000
+            w.write_compressed_image(TOPIC_COLOR, t, IMG // 2 + 20 * i, format="png")  # PNG: always decoded
+            if i == 1:
+                w.write_ros2(
+                    TOPIC_DEPTH,
+                    t,
+                    "sensor_msgs/msg/CompressedImage",
+                    {"header": {"stamp": {"sec": 1, "nanosec": 0}, "frame_id": ""},
+                     "format": "16UC1; compressedDepth png", "data": bomb},
+                )  # fmt: skip
+            else:
+                w.write_depth_mm(TOPIC_DEPTH, t, np.ones((23, 37)), compressed=True)
+    dash = Dashboard(
+        ServerConfig(recordings_dir=root, port=0, initial_recording=path.name), pipelines={}
+    ).start()
+    c = ViserTestClient(dash.port)
+    try:
+        c.wait_for(c.image_updates, what="the first frame")
+
+        def notes() -> list[str]:
+            return [
+                f"{m['props']['title']}: {m['props']['body']}" for m in c.of_type("NotificationShowMessage")
+            ]
+
+        def frame_shown() -> int:
+            s = next((m for m in c.markdowns() if m.startswith("**Frame")), "**Frame -1 ")
+            return int(s.split("**Frame ", 1)[1].split(" ", 1)[0])
+
+        for want in (1, 2, 1, 0, 1):  # frame 1's depth declares 30000x30000; it is met three times
+            c.set_value("Jump to frame", want)
+            c.wait_for(lambda: frame_shown() == want, what=f"frame {want}")  # noqa: B023
+        said = [s for s in notes() if "30000x30000" in s]
+        assert said == [
+            f"Stream not shown: depth_bomb.mcap: frame 1: depth: message 1 (t={T0 + 33_000_000} ns): "
+            "compressedDepth png image declares 30000x30000 pixels (900.0 MP), over the 40.0 MP limit; not "
+            "decoded (--max-image-pixels or $HANDOVER_STUDIO_MAX_IMAGE_PIXELS sets the limit)"
+        ], notes()
+    finally:
+        c.close()
+        dash.stop()

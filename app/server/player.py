@@ -82,6 +82,7 @@ def render(app: AppState, cs: ClientState, index: int) -> None:
                 view2d.show(disp)
             if scene3d is not None and cs.view != VIEW_2D:
                 scene3d.update(frame, results, cs.extras.get("layers3d", {}), disp)
+        _notify_stream_errors(cs, frame)
         cs.shown_index = index
         playback_panel.update_status(cs)
         pipelines_panel.update_pipeline_status(app, cs, index)
@@ -97,6 +98,21 @@ def render(app: AppState, cs: ClientState, index: int) -> None:
     timings["total"] = (time.perf_counter() - t0) * 1e3
     cs.last_render_ms = timings
     cs.rendered_frames += 1
+
+
+def _notify_stream_errors(cs: ClientState, frame: Frame) -> None:
+    """A notification, once per tab, recording and stream, for a stream other than colour whose message was
+    refused or could not be decoded (depth declaring 30000x30000, say); colour has its own "No image"."""
+    errors = frame.extras.get("errors") or {}
+    rec = cs.recording
+    if rec is None:
+        return
+    seen: set[tuple[str, str]] = cs.extras.setdefault("stream_errors_notified", set())
+    for role, why in errors.items():
+        if role == "color" or (rec.name, role) in seen:
+            continue
+        seen.add((rec.name, role))
+        cs.notify("Stream not shown", f"{rec.name}: frame {frame.index}: {role}: {why}", color="yellow")
 
 
 class Player:
