@@ -209,6 +209,42 @@ def foxglove_raw_100k(path: Path) -> Path:
     return path
 
 
+def zstd_frame(records: bytes, zeros: int) -> bytes:
+    """A zstd frame of ``records`` then ``zeros`` zero bytes, its content size stated in the header."""
+    import io
+
+    import zstandard
+
+    buf = io.BytesIO()
+    w = zstandard.ZstdCompressor(level=1).stream_writer(buf, size=len(records) + zeros, closefd=False)
+    w.write(records)
+    block = bytes(1 << 22)
+    for _ in range(zeros >> 22):
+        w.write(block)
+    w.write(bytes(zeros & ((1 << 22) - 1)))
+    w.close()
+    return buf.getvalue()
+
+
+def zstd_chunk_1g(path: Path) -> Path:
+    """A 33 KB recording whose one chunk declares its true records' size but holds a zstd frame of those
+    records and 1 GiB of zeros (zstandard trusts the frame's own size): a chunk bomb, not an image one."""
+    import mcap.writer
+
+    real = mcap.writer.zstandard.compress
+
+    def bomb(data: bytes) -> bytes:
+        return zstd_frame(data, 1 << 30)
+
+    setattr(mcap.writer.zstandard, "compress", bomb)  # noqa: B010 - the writer's one compression call
+    try:
+        with RecordingWriter(path) as w:
+            w.write_compressed_image(TOPIC_COLOR, T0, np.zeros((16, 16, 3), np.uint8), format="jpeg")
+    finally:
+        setattr(mcap.writer.zstandard, "compress", real)  # noqa: B010
+    return path
+
+
 # name -> (builder, topic, declared "WxH")
 CASES: dict[str, tuple[Callable[[Path], Path], str, str]] = {
     "png_30k": (png_30k, TOPIC_COLOR, "30000x30000"),
@@ -217,6 +253,13 @@ CASES: dict[str, tuple[Callable[[Path], Path], str, str]] = {
     "depth_30k": (depth_30k, TOPIC_DEPTH, "30000x30000"),
     "foxglove_png_30k": (foxglove_png_30k, TOPIC_COLOR, "30000x30000"),
     "foxglove_raw_100k": (foxglove_raw_100k, RAW_COLOR_TOPIC, "100000x100000"),
+}
+
+
+# every hostile recording, for python -m tests.measure_hostile_rss
+BUILDERS: dict[str, Callable[[Path], Path]] = {
+    **{name: build for name, (build, _, _) in CASES.items()},
+    "zstd_chunk_1g": zstd_chunk_1g,
 }
 
 

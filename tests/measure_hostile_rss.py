@@ -186,11 +186,11 @@ def measure_serve(case: str, recording: Path, work: Path, limit: str | None = No
 
 
 def measure(cases: list[str], commands: list[str], folder: Path, limit: str | None = None) -> list[Run]:
-    from tests.hostile import CASES
+    from tests.hostile import BUILDERS
 
     runs: list[Run] = []
     for case in cases:
-        build = CASES[case][0]
+        build = BUILDERS[case]
         rec = build(folder / case / f"{case}.mcap")
         for command in commands:
             work = folder / case / command
@@ -213,7 +213,7 @@ def format_row(r: Run) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from tests.hostile import CASES
+    from tests.hostile import BUILDERS as CASES
 
     p = argparse.ArgumentParser(prog="python -m tests.measure_hostile_rss", description=__doc__)
     p.add_argument("--cases", default=",".join(CASES), help=f"comma-separated, of: {', '.join(CASES)}")

@@ -433,3 +433,42 @@ def test_a_refused_depth_image_is_one_notification_in_the_dashboard(
     finally:
         c.close()
         dash.stop()
+
+
+# --------------------------------------------------------------------------------------------------
+# Chunks: decompressed whole, so held to the size they declare
+# --------------------------------------------------------------------------------------------------
+
+
+def test_a_chunk_whose_zstd_frame_holds_1_gib_is_refused_unread(tmp_path: Path) -> None:
+    path = hostile.zstd_chunk_1g(tmp_path / "bomb.mcap")
+    assert path.stat().st_size < 40_000
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    with (
+        Recording.open(path) as rec,
+        pytest.raises(
+            RecordingError, match=r"corrupt \(zstd: its zstd frame states 10737\d{5} bytes, the chunk"
+        ),
+    ):
+        rec.frame(0)
+    assert (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024 < 200
+
+
+def test_chunk_codecs_are_held_to_the_declared_size() -> None:
+    import lz4.frame
+    import zstandard
+
+    from app.recording.index import MAX_CHUNK_BYTES, _decompress
+
+    data = bytes(range(256)) * 40
+    for codec, packed in (("zstd", zstandard.compress(data)), ("lz4", lz4.frame.compress(data))):
+        assert _decompress(codec, packed, len(data)) == data
+        with pytest.raises(ValueError, match="more than the 512 MiB a chunk may hold"):
+            _decompress(codec, packed, MAX_CHUNK_BYTES + 1)
+    with pytest.raises(ValueError, match="holds more than the 1000 bytes it declares"):
+        _decompress("lz4", lz4.frame.compress(bytes(10 << 20)), 1000)
+    with pytest.raises(ValueError, match=f"its zstd frame states {len(data)} bytes, the chunk 1000"):
+        _decompress("zstd", zstandard.compress(data), 1000)
+    unsized = zstandard.ZstdCompressor(write_content_size=False).compress(data)
+    with pytest.raises(zstandard.ZstdError):
+        _decompress("zstd", unsized, 1000)

@@ -107,17 +107,34 @@ def _read_prefixed_string(buf: bytes | memoryview, pos: int) -> tuple[str, int]:
     return bytes(buf[pos + 4 : pos + 4 + n]).decode("utf-8", "replace"), pos + 4 + n
 
 
+# A chunk is decompressed whole, so its size is bounded, and the codec is held to the size the chunk
+# declares: a zstd frame states its own content size, which zstandard trusts over max_output_size (32 KB of
+# zstd can state and hold 1 GiB of zeros). Writers close a chunk at a few MB, or at one large message.
+MAX_CHUNK_BYTES = 512 << 20
+
+
 def _decompress(compression: str, data: bytes, uncompressed_size: int) -> bytes:
     if compression == "":
         return data
+    if uncompressed_size > MAX_CHUNK_BYTES:
+        raise ValueError(
+            f"it declares {uncompressed_size} bytes uncompressed, more than the {MAX_CHUNK_BYTES >> 20} MiB "
+            "a chunk may hold"
+        )
     if compression == "zstd":
         import zstandard
 
+        stated = zstandard.frame_content_size(data)
+        if stated >= 0 and stated != uncompressed_size:
+            raise ValueError(f"its zstd frame states {stated} bytes, the chunk {uncompressed_size}")
         return zstandard.ZstdDecompressor().decompress(data, max_output_size=max(uncompressed_size, 1))
     if compression == "lz4":
         import lz4.frame
 
-        return bytes(lz4.frame.decompress(data))
+        out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=uncompressed_size + 1)
+        if len(out) > uncompressed_size:
+            raise ValueError(f"it holds more than the {uncompressed_size} bytes it declares")
+        return bytes(out)
     raise ValueError(f"unsupported chunk compression {compression!r}")
 
 
