@@ -3,6 +3,11 @@
 Natural arrays: colour ``HxWx3 uint8`` RGB, mono ``HxW uint8``, 16-bit depth ``HxW uint16`` (millimetres by
 ROS convention), float depth ``HxW float32`` (metres). :func:`to_color` and :func:`to_depth_m` turn them into
 what a :class:`~pipelines.common.types.Frame` holds.
+
+Nothing is decoded on trust: a compressed image's header (PNG IHDR, JPEG frame header, WebP VP8/VP8L/VP8X) is
+read by the small parsers below, its format is taken from its content (only PNG, JPEG and WebP reach OpenCV),
+and its declared size is held to :func:`max_image_pixels` before OpenCV allocates anything; a raw image's
+width and height are checked the same way before its buffer is.
 """
 
 from __future__ import annotations
@@ -156,11 +161,10 @@ def jpeg_header(data: bytes, what: str = "jpeg") -> ImageHeader:
         raise DecodeError(f"{bad}: no start-of-image marker)")
     pos = 2
     while True:
-        while pos < n and data[pos] != 0xFF:  # libjpeg skips extraneous bytes before a marker
+        pos = data.find(b"\xff", pos)  # libjpeg skips extraneous bytes before a marker
+        while 0 <= pos < n and data[pos] == 0xFF:  # and any fill bytes
             pos += 1
-        while pos < n and data[pos] == 0xFF:  # and any fill bytes
-            pos += 1
-        if pos >= n:
+        if pos < 0 or pos >= n:
             raise DecodeError(f"{bad}: no frame header)")
         marker = data[pos]
         pos += 1
@@ -223,7 +227,7 @@ def image_header(data: bytes, what: str = "compressed") -> ImageHeader:
     if len(data) == 0:
         raise DecodeError(f"{what} image has no data")
     if data[:8] == PNG_MAGIC:
-        return png_header(data, "png" if what in ("compressed", "jpeg", "webp") else what)
+        return png_header(data, "png")
     if data[:3] == b"\xff\xd8\xff" or (what == "jpeg" and data[:2] == b"\xff\xd8"):
         return jpeg_header(data, "jpeg")
     if data[:4] == b"RIFF" and data[8:12] == b"WEBP":
