@@ -98,6 +98,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except OSError as e:  # the machine refused a file operation (no space, no permission, not a folder)
+        log.debug("OSError", exc_info=True)
+        print(one_line(f"handover-studio {command}: error: {_os_error(e)}"), file=sys.stderr)
+        return 2
     except Exception as e:  # noqa: BLE001 - the safety net: a bug still ends in one line and exit 2
         # Every bad input a command knows of raises a HandoverStudioError naming the file and the problem;
         # reaching here is a bug. -v logs the traceback.
@@ -107,6 +111,15 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+
+
+def _os_error(e: OSError) -> str:
+    """``FILE: what the system said`` (``FILE -> FILE2`` for a rename)."""
+    what = e.strerror or str(e)
+    if e.filename is None:
+        return what
+    name = f"{e.filename} -> {e.filename2}" if e.filename2 is not None else str(e.filename)
+    return f"{name}: {what}"
 
 
 # the sub-action attributes of commands that have them (labels export, eval tracking, ...)

@@ -524,6 +524,7 @@ COMMAND_CASES: list[CommandCase] = [
     CommandCase("generate-width-huge", lambda w: ["generate", "approach", "--out", str(w / "a.mcap"), "--width", "100000"], "argument --width"),
     CommandCase("generate-grid-participants-0", lambda w: ["generate", "grid", "--out", str(w / "g"), "--participants", "0"], "argument --participants"),
     CommandCase("generate-grid-frames-negative", lambda w: ["generate", "grid", "--out", str(w / "g"), "--frames", "-1"], "argument --frames"),
+    CommandCase("generate-out-under-a-file", lambda w: ["generate", "approach", "--seconds", "0.1", "--width", "32", "--height", "24", "--out", _file(w, "f.txt", b"x") + "/a.mcap"], "f.txt/a.gt: Not a directory"),
     CommandCase("contact-sheet-columns-0", lambda w: ["contact-sheet", "--out", str(w / "s.png"), "--columns", "0"], "argument --columns"),
     CommandCase("contact-sheet-not-an-image", lambda w: ["contact-sheet", "--out", str(w / "s.txt")], "the sheet is a .png"),
 ]
