@@ -383,6 +383,11 @@ def _file(w: Path, name: str, data: bytes) -> str:
     return str(p)
 
 
+def _dir(w: Path, name: str) -> str:
+    (w / name).mkdir(parents=True, exist_ok=True)
+    return str(w / name)
+
+
 def _pred(w: Path, data: bytes) -> str:
     """``--pred m=DIR`` with ``DIR/scene.txt`` holding ``data``."""
     return f"m={Path(_file(w, 'p/scene.txt', data)).parent}"
@@ -465,7 +470,7 @@ COMMAND_CASES: list[CommandCase] = [
     CommandCase("info-bad-role", lambda w: ["info", _rec(w), "--role", "colour"], "--role needs ROLE=TOPIC"),
     CommandCase("convert-missing", lambda w: ["convert", str(w / "none.bag"), "--out", str(w / "o.mcap")], "none.bag: no such file"),
     CommandCase("convert-garbage-bag", lambda w: ["convert", _file(w, "g.bag", b"#ROSBAG V2.0\ngarbage"), "--out", str(w / "o.mcap")], "g.bag: cannot read as a ROS bag"),
-    CommandCase("convert-empty-folder", lambda w: ["convert", str((w / "emptybag").mkdir() or w / "emptybag"), "--out", str(w / "o.mcap")], "emptybag"),
+    CommandCase("convert-empty-folder", lambda w: ["convert", _dir(w, "emptybag"), "--out", str(w / "o.mcap")], "emptybag"),
     # track
     CommandCase("track-garbage-recording", lambda w: ["track", _file(w, "g.mcap", b"\x89MCAP0\r\n" + b"\x00" * 64), "--out", str(w / "o")], "g.mcap"),
     CommandCase("track-init-box-nan", lambda w: ["track", _rec(w), "--out", str(w / "o"), "--init-box", "nan,1,10,10", *TRACK_FAST], "--init-box must be x,y,w,h finite numbers"),
@@ -494,7 +499,7 @@ COMMAND_CASES: list[CommandCase] = [
     CommandCase("train-pose-lr-nan", lambda w: ["train-pose", "--train", str(w), "--out", str(w / "m.pt"), "--lr", "nan"], "argument --lr"),
     CommandCase("train-pose-batch-negative", lambda w: ["train-pose", "--train", str(w), "--out", str(w / "m.pt"), "--batch-size", "-3"], "argument --batch-size"),
     CommandCase("train-pose-dropout-1", lambda w: ["train-pose", "--train", str(w), "--out", str(w / "m.pt"), "--dropout", "1.5"], "argument --dropout"),
-    CommandCase("train-pose-empty-folder", lambda w: ["train-pose", "--train", str((w / "empty").mkdir() or w / "empty"), "--out", str(w / "m.pt")], "folder holds no .mcap recordings"),
+    CommandCase("train-pose-empty-folder", lambda w: ["train-pose", "--train", _dir(w, "empty"), "--out", str(w / "m.pt")], "folder holds no .mcap recordings"),
     CommandCase("train-pose-blocks", lambda w: ["train-pose", "--train", str(w), "--out", str(w / "m.pt"), "--descriptor-blocks", "a,b"], "--descriptor-blocks"),
     CommandCase("eval-pose-stride-0", lambda w: ["eval", "pose", _rec(w), "--stride", "0"], "argument --stride"),
     # scores
@@ -579,7 +584,10 @@ def test_labels_import_counts_and_needs_replace(work: Path, capsys: pytest.Captu
     # a different file would replace the key at 0 and remove those at 3 and 4: refused without --replace
     gt2 = _file(work, "b/groundtruth.txt", b"6,6,10,10\n" * 2 + b"0,0,0,0\n")
     line = one_line_error(["labels", "import", rec, "--format", "got10k", gt2], capsys)
-    assert "for scene.mcap (track 1: 1 replaced, 2 removed); pass --replace to overwrite them (nothing imported)" in line
+    assert (
+        "for scene.mcap (track 1: 1 replaced, 2 removed); pass --replace to overwrite them (nothing imported)"
+        in line
+    )
     assert store.keys("scene.mcap", 1) == before
     # an empty groundtruth.txt never deletes the track's keys
     empty = _file(work, "c/groundtruth.txt", b"")
