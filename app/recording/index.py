@@ -102,6 +102,14 @@ class _Collector:
         return allb[:, 0].copy(), allb[:, 1].astype(np.int32), allb[:, 2].copy()
 
 
+# what a record whose fields do not parse raises (a length past its end, bytes that are not UTF-8)
+_RECORD_ERRORS = (McapError, ValueError, struct.error, EOFError)
+
+
+def _unreadable(opcode: int, pos: int, e: Exception) -> str:
+    return f"record (opcode 0x{opcode:02x}) at offset {pos} unreadable ({type(e).__name__}: {e}); skipped"
+
+
 def _read_prefixed_string(buf: bytes | memoryview, pos: int) -> tuple[str, int]:
     n = int.from_bytes(buf[pos : pos + 4], "little")
     return bytes(buf[pos + 4 : pos + 4 + n]).decode("utf-8", "replace"), pos + 4 + n
@@ -196,8 +204,15 @@ class McapIndex:
             raise RecordingError(p, f"cannot open: {e.strerror or e}") from None
 
     def _pread(self, n: int, offset: int) -> bytes:
+        """Up to ``n`` bytes at ``offset``; never more than the file holds there (a corrupt length field can
+        ask for 2**64 bytes, which ``os.pread`` would try to allocate)."""
         if self._fd < 0:
             raise RecordingError(self.path, "recording is closed")
+        size = getattr(self, "file_size", None)
+        if size is not None:
+            if offset < 0 or offset >= size:
+                return b""
+            n = max(0, min(n, size - offset))
         try:
             return os.pread(self._fd, n, offset)
         except OSError as e:
@@ -328,16 +343,19 @@ class McapIndex:
             if body + length > n:
                 self.problems.append(f"chunk {chunk_id}: record at offset {pos} runs past the chunk end")
                 return
-            if opcode == Opcode.MESSAGE:
-                if collector is not None:
-                    channel_id, _, log_time, _ = _MSG_HEADER.unpack_from(data, body)
-                    collector.add(channel_id, chunk_id, log_time, pos)
-            elif opcode == Opcode.SCHEMA:
-                schema = Schema.read(ReadDataStream(io.BytesIO(data[body : body + length])))
-                self.schemas.setdefault(schema.id, schema)
-            elif opcode == Opcode.CHANNEL:
-                channel = Channel.read(ReadDataStream(io.BytesIO(data[body : body + length])))
-                self.channels.setdefault(channel.id, channel)
+            try:
+                if opcode == Opcode.MESSAGE:
+                    if collector is not None:
+                        channel_id, _, log_time, _ = _MSG_HEADER.unpack_from(data[body : body + length])
+                        collector.add(channel_id, chunk_id, log_time, pos)
+                elif opcode == Opcode.SCHEMA:
+                    schema = Schema.read(ReadDataStream(io.BytesIO(data[body : body + length])))
+                    self.schemas.setdefault(schema.id, schema)
+                elif opcode == Opcode.CHANNEL:
+                    channel = Channel.read(ReadDataStream(io.BytesIO(data[body : body + length])))
+                    self.channels.setdefault(channel.id, channel)
+            except _RECORD_ERRORS as e:
+                self.problems.append(f"chunk {chunk_id}: {_unreadable(opcode, pos, e)}")
             pos = body + length
 
     def _index_by_scan(self, collector: _Collector) -> None:
@@ -358,41 +376,48 @@ class McapIndex:
                 break
             if opcode == Opcode.FOOTER:
                 break
-            if opcode == Opcode.CHUNK:
-                head2 = self._pread(28 + 4 + 256, body)
-                uncompressed_size, crc = struct.unpack_from("<QI", head2, 16)
-                compression, p2 = _read_prefixed_string(head2, 28)
-                data_length = _U64.unpack_from(self._pread(8, body + p2), 0)[0]
-                info = ChunkInfo(
-                    start_offset=pos,
-                    length=_RECORD_HEADER + length,
-                    data_offset=body + p2 + 8,
-                    data_length=data_length,
-                    compression=compression,
-                    uncompressed_size=uncompressed_size,
-                    uncompressed_crc=crc,
-                )
-                chunk_id = len(self.chunks)
-                self.chunks.append(info)
-                self._index_chunk_records(chunk_id, collector)
-            elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.METADATA):
-                raw = self._pread(length, body)
-                stream = ReadDataStream(io.BytesIO(raw))
-                if opcode == Opcode.SCHEMA:
-                    schema = Schema.read(stream)
-                    self.schemas.setdefault(schema.id, schema)
-                elif opcode == Opcode.CHANNEL:
-                    channel = Channel.read(stream)
-                    self.channels.setdefault(channel.id, channel)
-                else:
-                    md = Metadata.read(stream)
-                    self.metadata[md.name] = dict(md.metadata)
-            elif opcode == Opcode.MESSAGE:
-                channel_id, _, log_time, _ = _MSG_HEADER.unpack_from(self._pread(22, body), 0)
-                collector.add(channel_id, -1, log_time, pos)
-            elif opcode == Opcode.DATA_END:
-                pass  # the summary after it is unusable (or we would not be scanning); keep walking to the footer
+            try:
+                self._scan_record(opcode, pos, length, collector)
+            except _RECORD_ERRORS as e:
+                self.problems.append(_unreadable(opcode, pos, e))
             pos = body + length
+
+    def _scan_record(self, opcode: int, pos: int, length: int, collector: _Collector) -> None:
+        body = pos + _RECORD_HEADER
+        if opcode == Opcode.CHUNK:
+            head2 = self._pread(28 + 4 + 256, body)
+            uncompressed_size, crc = struct.unpack_from("<QI", head2, 16)
+            compression, p2 = _read_prefixed_string(head2, 28)
+            data_length = _U64.unpack_from(self._pread(8, body + p2), 0)[0]
+            if p2 + 8 + data_length > length:
+                raise ValueError(f"its records ({data_length} bytes) run past the chunk's {length} bytes")
+            info = ChunkInfo(
+                start_offset=pos,
+                length=_RECORD_HEADER + length,
+                data_offset=body + p2 + 8,
+                data_length=data_length,
+                compression=compression,
+                uncompressed_size=uncompressed_size,
+                uncompressed_crc=crc,
+            )
+            chunk_id = len(self.chunks)
+            self.chunks.append(info)
+            self._index_chunk_records(chunk_id, collector)
+        elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.METADATA):
+            stream = ReadDataStream(io.BytesIO(self._pread(length, body)))
+            if opcode == Opcode.SCHEMA:
+                schema = Schema.read(stream)
+                self.schemas.setdefault(schema.id, schema)
+            elif opcode == Opcode.CHANNEL:
+                channel = Channel.read(stream)
+                self.channels.setdefault(channel.id, channel)
+            else:
+                md = Metadata.read(stream)
+                self.metadata[md.name] = dict(md.metadata)
+        elif opcode == Opcode.MESSAGE:
+            channel_id, _, log_time, _ = _MSG_HEADER.unpack_from(self._pread(min(length, 22), body), 0)
+            collector.add(channel_id, -1, log_time, pos)
+        # DATA_END: the summary after it is unusable (or we would not be scanning); keep walking to the footer
 
     # --- reading ----------------------------------------------------------------------------------
     def chunk_data(self, chunk_id: int) -> bytes:

@@ -135,9 +135,14 @@ def png_header(data: bytes, what: str = "png") -> ImageHeader:
     while pos + 8 <= n:  # walk the chunks: length, type, data, CRC
         length = int.from_bytes(data[pos : pos + 4], "big")
         kind = data[pos + 4 : pos + 8]
+        if pos + 12 + length > n:  # OpenCV allocates a chunk's declared length before reading it (2 GB)
+            raise DecodeError(
+                f"cannot decode {what} image: its {kind.decode('latin-1')!r} chunk at offset {pos} declares "
+                f"{length} bytes, more than the {max(0, n - pos - 12)} left (truncated or forged)"
+            )
         if kind == b"IDAT":
-            idat += min(length, n - pos - 8)
-        if kind == b"IEND" or length > 0x7FFFFFFF:
+            idat += length
+        if kind == b"IEND":
             break
         pos += 12 + length
     raw = height * (1 + (width * channels * bit_depth + 7) // 8)

@@ -7,6 +7,7 @@ from typing import Any
 
 from mcap.records import Schema
 from mcap_ros2._dynamic import generate_dynamic
+from mcap_ros2._vendor.rosidl_adapter import parser as _rosidl_parser
 
 from app.recording.decoders import (
     KIND_CAMERA_INFO,
@@ -20,6 +21,10 @@ from app.recording.decoders import (
 from app.recording.decoders.common import as_bytes, camera_model, joint_state, transform
 from app.recording.decoders.images import compressed_to_array, raw_to_array
 from app.recording.errors import DecodeError
+
+# The vendored rosidl parser prints "Error with: ..." on stderr before it raises for a schema line it cannot
+# read. The error it raises says the same and reaches the user as one line; the print would be a second.
+_rosidl_parser.print = lambda *args, **kwargs: None  # type: ignore[attr-defined]
 
 
 def _image(m: Any) -> Any:

@@ -1,0 +1,113 @@
+"""The bounded fuzz test (tests/fuzz.py) and what it found.
+
+Every target of the fuzz runs a fixed number of seeded cases (about 60 s of CPU in all on an idle 2-core
+machine); each must succeed or be refused in one line. A longer campaign: ``python -m tests.fuzz --seed S
+--seconds N``. The regression tests below pin each failure the fuzz found, with the seed and case that
+found it, on a file built the same way.
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.constants import TOPIC_COLOR
+from app.recording import Recording, RecordingWriter
+from app.recording.decoders.images import compressed_to_array, set_max_image_pixels
+from app.recording.errors import DecodeError
+from tests import fuzz
+
+T0 = fuzz.T0
+
+
+@pytest.fixture(autouse=True)
+def _default_limit():  # noqa: ANN202
+    set_max_image_pixels(None)
+    yield
+    set_max_image_pixels(None)
+
+
+def _recording(path: Path, n: int = 4, compression: str = "none") -> bytes:
+    rng = np.random.default_rng(3)
+    with RecordingWriter(path, compression=compression, chunk_size=2048) as w:
+        for i in range(n):
+            w.write_compressed_image(
+                TOPIC_COLOR, T0 + i * 1000, rng.integers(0, 255, (16, 16, 3), np.uint8), format="png"
+            )
+    return path.read_bytes()
+
+
+def _one_line(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    capsys.readouterr()
+    rc = main(argv)
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert rc == 2 and len(lines) == 1 and fuzz.SAFETY_NET not in lines[0], err
+    return lines[0]
+
+
+# --------------------------------------------------------------------------------------------------
+# Found by the fuzz
+
+
+def test_a_chunk_whose_records_length_is_2_64_is_skipped_not_read(tmp_path: Path) -> None:
+    """seed 0, track #17: ``os.pread`` was asked for 2**64 - 1 bytes (OverflowError; 2**31 would have
+    allocated 2 GB). The chunk is now a problem of the recording, and reads are held to the file's size."""
+    data = bytearray(_recording(tmp_path / "a.mcap"))
+    chunk = next(pos for pos, op, _ in fuzz.mcap_records(bytes(data)) if op == fuzz.OP_CHUNK)
+    lay = fuzz._chunk_layout(bytes(data), chunk)
+    struct.pack_into("<Q", data, lay["records_length"], 2**64 - 1)
+    p = tmp_path / "b.mcap"
+    p.write_bytes(bytes(data[: len(data) - 40]))  # no footer: indexed by scanning
+    with Recording.open(p) as rec:
+        assert any("run past the chunk" in x for x in rec.problems), rec.problems
+
+
+@pytest.mark.parametrize("field_at", [0, 2, 4])
+def test_a_schema_record_whose_strings_do_not_parse_is_skipped(tmp_path: Path, field_at: int) -> None:
+    """seed 0, info #29, #43, reader #30, #33, #34: a schema or channel record whose string lengths point past
+    its end or into bytes that are not UTF-8 raised EndOfFile / UnicodeDecodeError out of the index."""
+    data = bytearray(_recording(tmp_path / "a.mcap"))
+    recs = fuzz.mcap_records(bytes(data))
+    schema = next(pos for pos, op, _ in recs if op == fuzz.OP_SCHEMA)
+    struct.pack_into("<I", data, schema + 9 + field_at, 0xFFFFFF if field_at else 0)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(bytes(data[: len(data) - 40]))
+    with Recording.open(cut) as rec:
+        assert any("unreadable" in x and "skipped" in x for x in rec.problems), rec.problems
+    assert main(["info", str(cut)]) == 0
+
+
+def test_a_png_chunk_longer_than_the_image_is_refused_before_opencv() -> None:
+    """seed 0, decoders #55: an IDAT declaring 2**31 - 1 bytes made OpenCV allocate 2 GB and spend 20 s."""
+    ok, buf = cv2.imencode(".png", (np.arange(24 * 32, dtype=np.uint16).reshape(24, 32) * 50))
+    data = bytearray(buf.tobytes())
+    assert data[37:41] == b"IDAT"
+    struct.pack_into(">I", data, 33, 2**31 - 1)
+    with pytest.raises(DecodeError, match=r"'IDAT' chunk at offset 33 declares 2147483647 bytes, more than"):
+        compressed_to_array("png", bytes(data))
+
+
+def test_a_broken_ros2_schema_prints_nothing_of_its_own(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """seed 0, labels-show-export #58: mcap_ros2's parser printed "Error with: ..." on stderr before the
+    command's own error line."""
+    from app.recording.writer import ros2_msgdef
+
+    p = tmp_path / "s.mcap"
+    schema = ros2_msgdef("sensor_msgs/msg/CompressedImage").replace("string format", "string", 1)
+    with RecordingWriter(p) as w:
+        w.write_raw(TOPIC_COLOR, T0, b"\x00\x01\x00\x00", schema_name="sensor_msgs/msg/CompressedImage",
+                    schema_encoding="ros2msg", schema_data=schema.encode(), message_encoding="cdr")  # fmt: skip
+    line = _one_line(["labels", "show", str(p)], capsys)
+    assert "no colour" in line or "cannot be parsed" in line, line
+    capsys.readouterr()
+    assert main(["info", str(p)]) == 0
+    out, err = capsys.readouterr()
+    assert "Error with" not in err and "cannot be parsed" in out
