@@ -1,8 +1,9 @@
 """Tracking and joint-angle metrics: pure, vectorised functions.
 
 Box convention everywhere: ``box_xywh`` = top-left ``x, y``, width ``w``, height ``h`` in pixels
-(GOT-10k). Arrays of boxes are ``(N, 4)``; a lost prediction is a row of NaN (or ``None`` in a list),
-which scores IoU 0 and an infinite centre error.
+(GOT-10k; the box geometry, ``iou`` included, is :mod:`pipelines.common.boxes`). Arrays of boxes are
+``(N, 4)``; a lost prediction is a row of NaN (or ``None`` in a list), which scores IoU 0 and an infinite
+centre error.
 
 Definitions (FACTS.md):
 - ``iou_mean`` (the fast-perception paper's IoU, the GOT-10k ``ao``): mean per-frame IoU.
@@ -27,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipelines.common.boxes import centre, iou
+
 SUCCESS_THRESHOLDS = np.linspace(0.0, 1.0, 21)
 
 
@@ -39,50 +42,17 @@ def as_boxes(boxes: np.ndarray | Sequence[Sequence[float] | np.ndarray | None]) 
     return np.stack(rows) if rows else np.zeros((0, 4))
 
 
-def boxes_in_image(boxes_xywh: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Each box's part inside a ``width`` x ``height`` image, as the ground truth of a tracking dataset is
-    (the object's visible extent); a box wholly outside keeps zero size at the nearest border, a NaN row
-    stays NaN. One box ``(4,)`` or ``(N, 4)``."""
-    b = np.asarray(boxes_xywh, dtype=np.float64)
-    x0 = np.clip(b[..., 0], 0.0, width)
-    y0 = np.clip(b[..., 1], 0.0, height)
-    x1 = np.clip(b[..., 0] + b[..., 2], 0.0, width)
-    y1 = np.clip(b[..., 1] + b[..., 3], 0.0, height)
-    return np.stack([x0, y0, np.maximum(x1 - x0, 0.0), np.maximum(y1 - y0, 0.0)], axis=-1)
-
-
-def iou(a_xywh: np.ndarray, b_xywh: np.ndarray) -> np.ndarray:
-    """Intersection over union of two boxes or two ``(N, 4)`` arrays of boxes (broadcast); NaN boxes give 0."""
-    a = np.asarray(a_xywh, dtype=np.float64)
-    b = np.asarray(b_xywh, dtype=np.float64)
-    ax1, ay1 = a[..., 0], a[..., 1]
-    ax2, ay2 = ax1 + a[..., 2], ay1 + a[..., 3]
-    bx1, by1 = b[..., 0], b[..., 1]
-    bx2, by2 = bx1 + b[..., 2], by1 + b[..., 3]
-    iw = np.clip(np.minimum(ax2, bx2) - np.maximum(ax1, bx1), 0.0, None)
-    ih = np.clip(np.minimum(ay2, by2) - np.maximum(ay1, by1), 0.0, None)
-    inter = iw * ih
-    union = np.clip(a[..., 2], 0, None) * np.clip(a[..., 3], 0, None)
-    union = union + np.clip(b[..., 2], 0, None) * np.clip(b[..., 3], 0, None) - inter
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
-    return np.nan_to_num(out, nan=0.0)
-
-
 def center_error(a_xywh: np.ndarray, b_xywh: np.ndarray) -> np.ndarray:
     """Euclidean distance in pixels between box centres (broadcast); ``inf`` where a box is NaN."""
-    a = np.asarray(a_xywh, dtype=np.float64)
-    b = np.asarray(b_xywh, dtype=np.float64)
-    d = (a[..., :2] + a[..., 2:4] / 2) - (b[..., :2] + b[..., 2:4] / 2)
+    d = centre(a_xywh) - centre(b_xywh)
     e = np.sqrt(np.sum(d * d, axis=-1))
     return np.where(np.isfinite(e), e, np.inf)
 
 
 def normalized_center_error(pred_xywh: np.ndarray, gt_xywh: np.ndarray) -> np.ndarray:
     """Centre error normalised per axis by the ground-truth size: ``hypot(dx / w_gt, dy / h_gt)``; ``inf`` if lost."""
-    p = np.asarray(pred_xywh, dtype=np.float64)
     g = np.asarray(gt_xywh, dtype=np.float64)
-    d = (p[..., :2] + p[..., 2:4] / 2) - (g[..., :2] + g[..., 2:4] / 2)
+    d = centre(pred_xywh) - centre(g)
     with np.errstate(invalid="ignore", divide="ignore"):
         n = np.sqrt((d[..., 0] / g[..., 2]) ** 2 + (d[..., 1] / g[..., 3]) ** 2)
     return np.where(np.isfinite(n), n, np.inf)

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from pipelines.common.boxes import clip_to_image
 from pipelines.metrics import (
-    boxes_in_image,
     center_error,
     iou,
     joint_errors_deg,
@@ -30,26 +30,26 @@ def test_iou_hand_cases() -> None:
     np.testing.assert_allclose(out, [1.0, 25 / 175])
 
 
-def test_boxes_in_image_hand_cases() -> None:
+def test_clip_to_image_hand_cases() -> None:
     W, H = 100, 80
     # inside: kept
-    np.testing.assert_allclose(boxes_in_image(np.array([10.0, 10, 20, 30]), W, H), [10, 10, 20, 30])
+    np.testing.assert_allclose(clip_to_image(np.array([10.0, 10, 20, 30]), W, H), [10, 10, 20, 30])
     # off top-left
-    np.testing.assert_allclose(boxes_in_image(np.array([-5.0, -10, 20, 30]), W, H), [0, 0, 15, 20])
+    np.testing.assert_allclose(clip_to_image(np.array([-5.0, -10, 20, 30]), W, H), [0, 0, 15, 20])
     # off bottom-right
-    np.testing.assert_allclose(boxes_in_image(np.array([90.0, 70, 20, 30]), W, H), [90, 70, 10, 10])
-    over_all = boxes_in_image(np.array([-10.0, -10, 120, 100]), W, H)
+    np.testing.assert_allclose(clip_to_image(np.array([90.0, 70, 20, 30]), W, H), [90, 70, 10, 10])
+    over_all = clip_to_image(np.array([-10.0, -10, 120, 100]), W, H)
     np.testing.assert_allclose(over_all, [0, 0, 100, 80])
     # wholly outside
-    np.testing.assert_allclose(boxes_in_image(np.array([120.0, 10, 20, 30]), W, H), [100, 10, 0, 30])
-    rows = boxes_in_image(np.array([[np.nan] * 4, [-5.0, 0, 10, 10]]), W, H)
+    np.testing.assert_allclose(clip_to_image(np.array([120.0, 10, 20, 30]), W, H), [100, 10, 0, 30])
+    rows = clip_to_image(np.array([[np.nan] * 4, [-5.0, 0, 10, 10]]), W, H)
     assert np.isnan(rows[0]).all()
     np.testing.assert_allclose(rows[1], [0, 0, 5, 10])
     # against a truth inside the image the part inside never scores lower: the same overlap, less union
     truth = np.array([0.0, 0, 30, 20])
     whole = np.array([-20.0, -15, 45, 40])
-    assert iou(boxes_in_image(whole, W, H), truth) == pytest.approx(500 / (25 * 25 + 600 - 500))
-    assert float(iou(boxes_in_image(whole, W, H), truth)) > float(iou(whole, truth))
+    assert iou(clip_to_image(whole, W, H), truth) == pytest.approx(500 / (25 * 25 + 600 - 500))
+    assert float(iou(clip_to_image(whole, W, H), truth)) > float(iou(whole, truth))
 
 
 def test_center_error() -> None:

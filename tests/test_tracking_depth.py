@@ -89,7 +89,7 @@ def test_boundaries_and_padding() -> None:
 
 
 def test_iou_pair_is_metrics_iou_for_one_pair() -> None:
-    from pipelines.fast_tracking.depth_segmentation import iou_pair
+    from pipelines.common.boxes import iou_pair
 
     rng = np.random.default_rng(5)
     for _ in range(500):

@@ -10,13 +10,14 @@ import cv2
 import numpy as np
 import pytest
 
+from pipelines.common.boxes import clip_to_image
 from pipelines.common.detectors import Detection
 from pipelines.common.errors import HandoverStudioError
 from pipelines.common.types import BLAZEPOSE_33, Frame, Keypoints
 from pipelines.fast_tracking.initialisation import Initialiser, InitResult, pick_detection, wrist_box
 from pipelines.fast_tracking.runner import ABLATIONS, FastTracker, TrackerConfig, TrackResult
 from pipelines.fast_tracking.synthetic import make_sequence
-from pipelines.metrics import boxes_in_image, iou, tracking_metrics
+from pipelines.metrics import iou, tracking_metrics
 
 
 def _cfg(**kw: object) -> TrackerConfig:
@@ -325,7 +326,7 @@ def test_the_reported_box_is_the_part_in_the_image_when_the_object_leaves_it() -
         tr.close()
     whole, part = res[False], res[True]
     assert (whole[:, 1] < -10).any()  # the whole box hangs off the top
-    np.testing.assert_allclose(part, boxes_in_image(whole, W, H))  # the same filter, its part in the image
+    np.testing.assert_allclose(part, clip_to_image(whole, W, H))  # the same filter, its part in the image
     assert (
         (part[:, :2] >= 0).all()
         and (part[:, 0] + part[:, 2] <= W).all()

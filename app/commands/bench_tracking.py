@@ -12,7 +12,7 @@ against CSRT's. Timings on a shared machine are noisy: read the ratio, measured 
 several ``--siamese-period`` values ours runs at each, and a delay sweep follows the tables.
 
 Every method's box is scored by its part inside the image, as the truth is the object's visible extent
-(``pipelines.metrics.boxes_in_image``; ours reports that part itself, ``TrackerConfig.box_in_image``);
+(``pipelines.common.boxes.clip_to_image``; ours reports that part itself, ``TrackerConfig.box_in_image``);
 ``--raw-boxes`` scores the boxes as the trackers give them, ours' whole box too, as every run saved
 before dc8e7f3 was. Each saved run says which (``"boxes"``: ``in_image`` or ``raw``; runs saved before
 have none, and count as ``raw``).
@@ -806,7 +806,8 @@ def run(args: argparse.Namespace) -> int:
 def run_all(args: argparse.Namespace, methods: list[str], periods: list[int]) -> list[dict[str, Any]]:
     """Every method on every recording (one recording in memory at a time), ours at each of ``periods``
     (the Siamese's); one dict per run."""
-    from pipelines.metrics import boxes_in_image, tracking_metrics
+    from pipelines.common.boxes import clip_to_image
+    from pipelines.metrics import tracking_metrics
 
     models_dir = Path(args.models_dir) if args.models_dir else None
     scoring = "raw" if args.raw_boxes else "in_image"
@@ -833,7 +834,7 @@ def run_all(args: argparse.Namespace, methods: list[str], periods: list[int]) ->
                 else run_peer(seq, m, models_dir)
             )
             if not args.raw_boxes:
-                boxes = boxes_in_image(boxes, w, h)
+                boxes = clip_to_image(boxes, w, h)
             met = tracking_metrics(boxes, seq.gt, seq.absent)
             run = {"recording": seq.name, "scenario": seq.scenario, "method": m, "metrics": met, "boxes": scoring,
                    "latency_ms_median": float(np.median(ms)) if ms else float("nan")}  # fmt: skip

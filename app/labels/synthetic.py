@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from app.constants import META_SCENARIO, TOPIC_COLOR
+from pipelines.common.boxes import cxcywh_to_xywh
 
 
 def scene_truth(n_frames: int, width: int, height: int) -> np.ndarray:
@@ -21,7 +22,7 @@ def scene_truth(n_frames: int, width: int, height: int) -> np.ndarray:
     w, h = base_w * s, base_h * s
     cx = width * (0.5 + 0.3 * np.sin(2 * np.pi * t * 1.3))
     cy = height * (0.5 + 0.25 * np.sin(2 * np.pi * t * 0.9 + 0.6))
-    return np.stack([cx - w / 2, cy - h / 2, w, h], axis=1).round(2)
+    return cxcywh_to_xywh(np.stack([cx, cy, w, h], axis=1)).round(2)
 
 
 def scene_frames(n_frames: int = 300, width: int = 640, height: int = 480, seed: int = 0):  # noqa: ANN201

@@ -17,6 +17,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
+from pipelines.common.boxes import cxcywh_to_xyxy, iou_xyxy
 from pipelines.common.errors import HandoverStudioError, MissingDependencyError
 from pipelines.common.registry import Registry
 
@@ -94,14 +95,7 @@ def _nms(boxes_xyxy: np.ndarray, scores: np.ndarray, thr: float) -> list[int]:
         i = int(order[0])
         keep.append(i)
         rest = order[1:]
-        xx1 = np.maximum(boxes_xyxy[i, 0], boxes_xyxy[rest, 0])
-        yy1 = np.maximum(boxes_xyxy[i, 1], boxes_xyxy[rest, 1])
-        xx2 = np.minimum(boxes_xyxy[i, 2], boxes_xyxy[rest, 2])
-        yy2 = np.minimum(boxes_xyxy[i, 3], boxes_xyxy[rest, 3])
-        inter = np.clip(xx2 - xx1, 0, None) * np.clip(yy2 - yy1, 0, None)
-        area = lambda b: (b[..., 2] - b[..., 0]) * (b[..., 3] - b[..., 1])  # noqa: E731
-        ov = inter / (area(boxes_xyxy[i]) + area(boxes_xyxy[rest]) - inter + 1e-9)
-        order = rest[ov <= thr]
+        order = rest[iou_xyxy(boxes_xyxy[i], boxes_xyxy[rest]) <= thr]
     return keep
 
 
@@ -130,7 +124,7 @@ def yolox_decode(
     if not ok.any():
         return []
     xy, wh, cid, score = xy[ok] / ratio, wh[ok] / ratio, cid[ok], score[ok]
-    xyxy = np.concatenate([xy - wh / 2, xy + wh / 2], axis=1)
+    xyxy = cxcywh_to_xyxy(np.concatenate([xy, wh], axis=1))
     out = []
     for c in np.unique(cid):
         idx = np.flatnonzero(cid == c)

@@ -18,12 +18,12 @@ Points use the pinhole ``K`` of the depth camera (the ROI is small; distortion i
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from pipelines.common.boxes import centre, iou_pair, pixel_rect, union_box
 from pipelines.common.types import CameraModel
 
 
@@ -81,48 +81,9 @@ def box_distance(
 def box_point(box_xywh: np.ndarray, K: np.ndarray, distance_m: float) -> np.ndarray:
     """The object's position (camera frame, m) without a segment: the box's centre back-projected to
     ``distance_m`` (its :func:`box_distance`) through the pinhole ``K``."""
-    cx, cy = float(box_xywh[0]) + float(box_xywh[2]) / 2, float(box_xywh[1]) + float(box_xywh[3]) / 2
+    cx, cy = (float(v) for v in centre(box_xywh))
     d = float(distance_m)
     return np.array([(cx - K[0, 2]) * d / K[0, 0], (cy - K[1, 2]) * d / K[1, 1], d])
-
-
-def _pad_box(box_xywh: np.ndarray, pad: float, width: int, height: int) -> np.ndarray:
-    x0 = max(0, int(np.floor(box_xywh[0] - pad)))
-    y0 = max(0, int(np.floor(box_xywh[1] - pad)))
-    x1 = min(width, int(np.ceil(box_xywh[0] + box_xywh[2] + pad)))
-    y1 = min(height, int(np.ceil(box_xywh[1] + box_xywh[3] + pad)))
-    return np.array([x0, y0, max(x1 - x0, 0), max(y1 - y0, 0)], dtype=np.float64)
-
-
-def _union_box(a_xywh: np.ndarray, b_xywh: np.ndarray) -> np.ndarray:
-    """The smallest xywh box holding both boxes."""
-    x0, y0 = min(a_xywh[0], b_xywh[0]), min(a_xywh[1], b_xywh[1])
-    x1 = max(a_xywh[0] + a_xywh[2], b_xywh[0] + b_xywh[2])
-    y1 = max(a_xywh[1] + a_xywh[3], b_xywh[1] + b_xywh[3])
-    return np.array([x0, y0, x1 - x0, y1 - y0], dtype=np.float64)
-
-
-def _iou1(a: tuple[float, float, float, float] | np.ndarray, b: np.ndarray) -> float:
-    """IoU of two xywh boxes (scalar; the vectorised metrics.iou costs more for one pair)."""
-    iw = min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0])
-    ih = min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1])
-    if iw <= 0 or ih <= 0:
-        return 0.0
-    inter = iw * ih
-    return float(inter / (a[2] * a[3] + b[2] * b[3] - inter))
-
-
-def iou_pair(a_xywh: np.ndarray, b_xywh: np.ndarray) -> float:
-    """``float(pipelines.metrics.iou(a, b))`` for one pair of boxes, the same arithmetic in Python floats
-    (the vectorised version costs ~0.1 ms a call, several calls a frame)."""
-    ax1, ay1, aw, ah = (float(v) for v in a_xywh)
-    bx1, by1, bw, bh = (float(v) for v in b_xywh)
-    iw = max(min(ax1 + aw, bx1 + bw) - max(ax1, bx1), 0.0)
-    ih = max(min(ay1 + ah, by1 + bh) - max(ay1, by1), 0.0)
-    inter = iw * ih
-    union = max(aw, 0.0) * max(ah, 0.0) + max(bw, 0.0) * max(bh, 0.0) - inter
-    out = inter / union if union > 0 else 0.0
-    return 0.0 if math.isnan(out) else out
 
 
 def boundary_mask(
@@ -257,7 +218,7 @@ def segment_object(
             if (left and right) or (top and bottom):
                 continue
         bx, by, bw, bh = stats[j, :4] * st
-        score = _iou1((bx + x0, by + y0, bw, bh), predicted_box_xywh)
+        score = iou_pair((bx + x0, by + y0, bw, bh), predicted_box_xywh)
         if score > 0:
             cand.append((score, j))
     cand.sort(key=lambda c: (-c[0], c[1]))
@@ -357,7 +318,7 @@ def _merge_parts(
         return u0, v0, max(r[0] + r[2], a[0] + a[2]) - u0, max(r[1] + r[3], a[1] + a[3]) - v0
 
     def iou_of(r: tuple[int, ...]) -> float:
-        return _iou1((r[0] * st + x0, r[1] * st + y0, r[2] * st, r[3] * st), predicted_box_xywh)
+        return iou_pair((r[0] * st + x0, r[1] * st + y0, r[2] * st, r[3] * st), predicted_box_xywh)
 
     z0 = med(best)
     pool = [j for _, j in cand if j != best]
@@ -425,7 +386,8 @@ class DepthSegmenter:
         # the ROI holds both where the object was (its last segment) and where the filter expects it: an
         # object at the predicted box does not span it (``skip_roi_spanning``) when the last segment
         # was a part of it
-        roi = _pad_box(_union_box(self.box_xywh, np.asarray(filter_box_xywh, float)), pad, W, H)
+        x0, y0, x1, y1 = pixel_rect(union_box(self.box_xywh, np.asarray(filter_box_xywh, float)), W, H, pad)
+        roi = np.array([x0, y0, max(x1 - x0, 0), max(y1 - y0, 0)], dtype=np.float64)
         # the object moves at most max_speed * dt in depth too (plus a margin for depth noise)
         tol = max(0.04, 2 * self.max_speed_m_s * dt_s)
         expected = self.distance_m if self._have_distance else None

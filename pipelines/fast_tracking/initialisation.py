@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from pipelines.common.boxes import centre as box_centre
 from pipelines.common.detectors import DETECTORS, HANDOVER_CLASSES, Detection
 from pipelines.common.errors import HandoverStudioError, MissingDependencyError
 from pipelines.common.types import Frame, Keypoints
@@ -83,7 +84,7 @@ def pick_detection(
         cands = [
             d
             for d in cands
-            if float(np.linalg.norm(d.box_xywh[:2] + d.box_xywh[2:] / 2 - wrist_xy)) <= max_wrist_distance_px
+            if float(np.linalg.norm(box_centre(d.box_xywh) - wrist_xy)) <= max_wrist_distance_px
         ]
     if not cands:
         return None
@@ -91,7 +92,7 @@ def pick_detection(
         return max(cands, key=lambda d: d.score)
 
     def rank(d: Detection) -> float:
-        c = d.box_xywh[:2] + d.box_xywh[2:] / 2
+        c = box_centre(d.box_xywh)
         diag = float(np.hypot(*d.box_xywh[2:])) or 1.0
         return d.score / (1.0 + float(np.linalg.norm(c - wrist_xy)) / diag)
 
@@ -148,7 +149,7 @@ class Initialiser:
         h, w = frame.color.shape[:2]
         kp = self._get_keypoints(frame)
         wb = wrist_box(kp, w, h) if kp is not None else None
-        wrist_xy = None if wb is None else wb[0][:2] + wb[0][2:] / 2
+        wrist_xy = None if wb is None else box_centre(wb[0])
         reach = None if wb is None else 2.0 * float(max(wb[0][2], wb[0][3]))
         det = self._get_detector()
         if det is not None:

@@ -39,7 +39,7 @@ import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import predict as kf_predict
 
-from pipelines.fast_tracking.depth_segmentation import iou_pair
+from pipelines.common.boxes import centre, cxcywh_to_xywh, iou_pair, xywh_to_cxcywh
 
 H_BOX = np.eye(6)[[0, 1, 4, 5]]
 """A box: ``[cx, cy, w, h]`` of the state ``[cx, cy, vx, vy, w, h]``."""
@@ -108,16 +108,6 @@ def _process_noise(dt_s: float, accel_std_px_s2: float, size_std_px_s: float) ->
         Q[np.ix_([pos, vel], [pos, vel])] = q
     Q[4, 4] = Q[5, 5] = (size_std_px_s**2) * dt_s
     return Q
-
-
-def xywh_to_cxcywh(box_xywh: np.ndarray) -> np.ndarray:
-    b = np.asarray(box_xywh, dtype=np.float64)
-    return np.array([b[0] + b[2] / 2, b[1] + b[3] / 2, b[2], b[3]])
-
-
-def cxcywh_to_xywh(z: np.ndarray) -> np.ndarray:
-    z = np.asarray(z, dtype=np.float64)
-    return np.array([z[0] - z[2] / 2, z[1] - z[3] / 2, z[2], z[3]])
 
 
 @dataclass(frozen=True)
@@ -404,9 +394,9 @@ def laplacian_variance(gray: np.ndarray) -> float:
 def centre_offset_sq(a_xywh: np.ndarray, b_xywh: np.ndarray) -> float:
     """Mean over x and y of the squared offset between the boxes' centres, in units of ``b``'s
     geometric-mean side."""
-    a, b = np.asarray(a_xywh, np.float64), np.asarray(b_xywh, np.float64)
+    b = np.asarray(b_xywh, np.float64)
     side = float(np.sqrt(max(b[2] * b[3], 1.0)))
-    d = ((a[:2] + a[2:] / 2) - (b[:2] + b[2:] / 2)) / side
+    d = (centre(a_xywh) - centre(b)) / side
     return float(np.mean(d**2))
 
 

@@ -33,6 +33,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from pipelines.common.boxes import cxcywh_to_xywh
 from pipelines.common.detectors import find_model
 from pipelines.common.errors import HandoverStudioError, MissingDependencyError
 
@@ -283,4 +284,4 @@ class SharedSearchNanoTrack:
         H, W = rgb.shape[:2]
         cx, cy = float(np.clip(cx, 0, W)), float(np.clip(cy, 0, H))
         w, h = float(np.clip(w, 10, W)), float(np.clip(h, 10, H))
-        return np.array([cx - w / 2, cy - h / 2, w, h]), d.score
+        return cxcywh_to_xywh(np.array([cx, cy, w, h])), d.score

@@ -22,6 +22,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from pipelines.common.boxes import clip_to_image, iou_pair, keep_on_image, xywh_to_cxcywh
 from pipelines.common.errors import HandoverStudioError
 from pipelines.common.types import CameraModel, Frame
 from pipelines.fast_tracking.approach_state import ApproachStateMachine, end_effector_distance
@@ -31,7 +32,6 @@ from pipelines.fast_tracking.depth_segmentation import (
     box_distance,
     box_point,
     image_size,
-    iou_pair,
     metric_size,
 )
 from pipelines.fast_tracking.flow import MIN_GOOD_FLOOR, MOTIONS, FlowTracker
@@ -48,10 +48,8 @@ from pipelines.fast_tracking.kalman import (
     motion_measurement,
     siamese_noise_scale,
     size_measurement,
-    xywh_to_cxcywh,
 )
 from pipelines.fast_tracking.siamese import MATCHERS, WORKER_MODES, SiameseResult, SiameseWorker, ThorMemory
-from pipelines.metrics import boxes_in_image
 
 ABLATIONS: tuple[str, ...] = (
     "full",
@@ -322,12 +320,6 @@ def _plausible(
     )
 
 
-def _clip_box(box: np.ndarray, width: int, height: int) -> np.ndarray:
-    x0 = float(np.clip(box[0], -box[2] + 2, width - 2))
-    y0 = float(np.clip(box[1], -box[3] + 2, height - 2))
-    return np.array([x0, y0, float(np.clip(box[2], 2, 2 * width)), float(np.clip(box[3], 2, 2 * height))])
-
-
 class FastTracker:
     """The fused tracker. ``reset(box)`` (or None: detector / skeleton), then ``step(frame)`` per frame."""
 
@@ -480,7 +472,7 @@ class FastTracker:
             worker_ms += (time.perf_counter() - t0) * 1e3
             box = self.kf.box_xywh()
             if cfg.box_in_image:  # a skeleton's wrist box can reach past the image edge
-                box = boxes_in_image(box, W, H)
+                box = clip_to_image(box, W, H)
             lat["fused"] = (time.perf_counter() - t_start) * 1e3 - worker_ms
             return TrackResult(
                 frame.index, frame.t_ns, box, self.kf.box_cov(), sources, lat, init_source=init_source
@@ -490,7 +482,7 @@ class FastTracker:
         use_flow, use_depth = cfg.sources()
         _compensate, adapt = cfg.kalman_flags()
         check_flow = adapt and cfg.flow_check_rate > 0
-        prior = _clip_box(kf.predicted_box_xywh(dt), W, H)
+        prior = keep_on_image(kf.predicted_box_xywh(dt), W, H)
         side = float(np.sqrt(max(prior[2] * prior[3], 1.0)))
         measurements: list[Measurement] = []
 
@@ -515,7 +507,7 @@ class FastTracker:
             if self._disagree >= cfg.reanchor_after > 0 and sres.box_xywh is not None:
                 self._disagree = 0
                 self._reanchor(kf, gray, sres.box_xywh, k)
-                prior = _clip_box(kf.predicted_box_xywh(dt), W, H)
+                prior = keep_on_image(kf.predicted_box_xywh(dt), W, H)
                 side = float(np.sqrt(max(prior[2] * prior[3], 1.0)))
                 init_source = "siamese"
             elif sres.box_xywh is not None and sres.score >= cfg.siamese_min_score:
@@ -632,7 +624,7 @@ class FastTracker:
         t0 = time.perf_counter()
         info = kf.step(measurements, dt)
         assert kf.k == k
-        box = _clip_box(kf.box_xywh(), W, H)
+        box = keep_on_image(kf.box_xywh(), W, H)
         lat["kalman"] = (time.perf_counter() - t0) * 1e3
         if (
             use_flow
@@ -691,7 +683,7 @@ class FastTracker:
                 box = res.box_xywh.copy()
 
         if cfg.box_in_image:
-            box = boxes_in_image(box, W, H)
+            box = clip_to_image(box, W, H)
         lat["fused"] = (time.perf_counter() - t_start) * 1e3 - worker_ms
         return TrackResult(
             index=frame.index,

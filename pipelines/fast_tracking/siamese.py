@@ -27,34 +27,25 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
+from pipelines.common.boxes import crop, iou
 from pipelines.common.detectors import find_model
 from pipelines.common.errors import HandoverStudioError, MissingDependencyError
 from pipelines.common.registry import Registry
-from pipelines.metrics import iou
 
 FEATURE_SIDE = 24
 
 
 def appearance_vector(rgb: np.ndarray, box_xywh: np.ndarray) -> np.ndarray:
     """Zero-mean, unit-norm ``FEATURE_SIDE^2 * 3`` vector of the box's pixels (THOR's Gram-matrix features)."""
-    crop = crop_box(rgb, box_xywh)
+    patch = crop(rgb, box_xywh)
     v = (
-        cv2.resize(crop, (FEATURE_SIDE, FEATURE_SIDE), interpolation=cv2.INTER_AREA)
+        cv2.resize(patch, (FEATURE_SIDE, FEATURE_SIDE), interpolation=cv2.INTER_AREA)
         .astype(np.float32)
         .ravel()
     )
     v -= v.mean()
     n = float(np.linalg.norm(v))
     return v / n if n > 1e-6 else v
-
-
-def crop_box(img: np.ndarray, box_xywh: np.ndarray) -> np.ndarray:
-    h, w = img.shape[:2]
-    x0 = int(np.clip(np.floor(box_xywh[0]), 0, w - 1))
-    y0 = int(np.clip(np.floor(box_xywh[1]), 0, h - 1))
-    x1 = int(np.clip(np.ceil(box_xywh[0] + box_xywh[2]), x0 + 1, w))
-    y1 = int(np.clip(np.ceil(box_xywh[1] + box_xywh[3]), y0 + 1, h))
-    return img[y0:y1, x0:x1]
 
 
 @dataclass(eq=False)
@@ -104,7 +95,7 @@ class NCCMatcher:
         self.scales = scales
 
     def init(self, rgb: np.ndarray, box_xywh: np.ndarray) -> Any:
-        return crop_box(rgb, box_xywh).copy()
+        return crop(rgb, box_xywh).copy()
 
     def match(self, handle: Any, rgb: np.ndarray, hint_xywh: np.ndarray) -> tuple[np.ndarray | None, float]:
         tpl: np.ndarray = handle

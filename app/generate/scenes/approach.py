@@ -46,6 +46,7 @@ from app.generate.renderer import (
     inv_rigid,
 )
 from app.generate.scenes.room import make_room
+from pipelines.common.boxes import centre
 from pipelines.common.errors import HandoverStudioError
 from pipelines.common.types import CameraModel, JointState, Transform
 
@@ -519,8 +520,7 @@ def _image_motion(
 def box_centre(box: dict[str, Any]) -> np.ndarray | None:
     if box["absent"]:
         return None
-    x, y, w, h = box["box_xywh"]
-    return np.array([x + w / 2, y + h / 2])
+    return centre(box["box_xywh"])
 
 
 def generate_approach(
