@@ -118,6 +118,10 @@ def run(args: argparse.Namespace) -> int:
     from pipelines.occlusion_pose.runner import PosePipeline
 
     config = pipeline_config(args)
+    if not Path(args.recording).exists():  # before the model and its backends load
+        from pipelines.common.errors import HandoverStudioError
+
+        raise HandoverStudioError(f"{args.recording}: no such recording")
     pipe = PosePipeline(config, model_path=Path(args.model) if args.model else None)
     if pipe.model is None:
         from pipelines.common.errors import HandoverStudioError
