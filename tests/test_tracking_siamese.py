@@ -9,15 +9,9 @@ import numpy as np
 import pytest
 
 from pipelines.common.errors import MissingDependencyError
-from pipelines.fast_tracking.siamese import (
-    MATCHERS,
-    NCCMatcher,
-    SiameseWorker,
-    ThorMemory,
-    appearance_vector,
-    gram_diversity,
-)
+from pipelines.fast_tracking.siamese import MATCHERS, NCCMatcher, SiameseWorker
 from pipelines.fast_tracking.synthetic import make_sequence
+from pipelines.fast_tracking.thor import ThorMemory, appearance_vector, gram_diversity
 from pipelines.metrics import iou
 
 

@@ -49,7 +49,8 @@ from pipelines.fast_tracking.kalman import (
     siamese_noise_scale,
     size_measurement,
 )
-from pipelines.fast_tracking.siamese import MATCHERS, WORKER_MODES, SiameseResult, SiameseWorker, ThorMemory
+from pipelines.fast_tracking.siamese import MATCHERS, WORKER_MODES, SiameseResult, SiameseWorker
+from pipelines.fast_tracking.thor import ThorMemory
 
 ABLATIONS: tuple[str, ...] = (
     "full",

@@ -1,15 +1,10 @@
-"""Siamese tracking with THOR memory (fast-perception paper, section 3.2.3), run in a slower worker.
+"""Siamese tracking for the fast tracker (fast-perception paper, section 3.2.3), run in a slower worker.
 
-- Matchers (``MATCHERS`` registry) turn a template into a box in a new image:
-  ``nanotrack`` (``cv2.TrackerNano`` with the NanoTrack v2 ONNX files; one tracker per template) and
-  ``ncc`` (weight-free normalised cross-correlation of the colour template around the hint box, at
-  three scales).
-- ``ThorMemory``: a short-term memory (STM, FIFO) updated with the tracked box every k-th call and a
-  long-term memory (LTM) of the M most diverse templates, diversity being the volume (Gram
-  determinant) of their normalised appearance vectors; the first template is kept in the LTM. A new
-  template enters the LTM only when the STM is consistent (its diversity gamma is low) and it is
-  similar enough to the first template. The STM's and the LTM's best candidates are compared by IoU:
-  above the threshold the STM box is used, otherwise the LTM box, and the STM is re-initialised.
+- Matchers (``MATCHERS`` registry) turn a template into a box in a new image: ``nanotrack-thor`` (the
+  NanoTrack v2 networks run directly, :mod:`pipelines.fast_tracking.nanotrack`), ``nanotrack``
+  (``cv2.TrackerNano`` with the NanoTrack v2 ONNX files; one tracker per template) and ``ncc``
+  (weight-free normalised cross-correlation of the colour template around the hint box, at five scales).
+- The THOR memory that keeps and chooses the templates is :mod:`pipelines.fast_tracking.thor`.
 - ``SiameseWorker`` runs the memory off the caller's thread (``mode="thread"``), or deterministically
   in lockstep (``mode="lockstep"``: every ``period``-th frame, its result delivered ``period`` frames
   later), so its measurement reaches the filter late, as on the robot.
@@ -19,60 +14,18 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import cv2
 import numpy as np
 
-from pipelines.common.boxes import crop, iou
+from pipelines.common.boxes import crop
 from pipelines.common.detectors import find_model
 from pipelines.common.errors import HandoverStudioError, MissingDependencyError
 from pipelines.common.registry import Registry
-
-FEATURE_SIDE = 24
-
-
-def appearance_vector(rgb: np.ndarray, box_xywh: np.ndarray) -> np.ndarray:
-    """Zero-mean, unit-norm ``FEATURE_SIDE^2 * 3`` vector of the box's pixels (THOR's Gram-matrix features)."""
-    patch = crop(rgb, box_xywh)
-    v = (
-        cv2.resize(patch, (FEATURE_SIDE, FEATURE_SIDE), interpolation=cv2.INTER_AREA)
-        .astype(np.float32)
-        .ravel()
-    )
-    v -= v.mean()
-    n = float(np.linalg.norm(v))
-    return v / n if n > 1e-6 else v
-
-
-@dataclass(eq=False)
-class Template:
-    """One memory slot: the matcher's handle, the box it was cut from and its appearance vector."""
-
-    handle: Any
-    box_xywh: np.ndarray
-    feature: np.ndarray
-    step: int
-
-
-class Matcher(Protocol):
-    """``init`` makes a template handle; ``match`` finds it in ``rgb`` near ``hint_xywh``: (box | None, score).
-
-    ``stateful``: a handle carries its own search state (cv2.TrackerNano), so one handle cannot sit in
-    both memories and the hint is ignored."""
-
-    name: str
-    stateful: bool
-
-    def init(self, rgb: np.ndarray, box_xywh: np.ndarray) -> Any: ...
-
-    def match(
-        self, handle: Any, rgb: np.ndarray, hint_xywh: np.ndarray
-    ) -> tuple[np.ndarray | None, float]: ...
-
+from pipelines.fast_tracking.thor import Matcher, ThorMemory
 
 MATCHERS: Registry[Matcher] = Registry("matcher")
 
@@ -195,23 +148,6 @@ def _make_nanotrack_thor(**kwargs: Any) -> Matcher:
     return SharedSearchNanoTrack(**kwargs)
 
 
-def gram_diversity(features: list[np.ndarray]) -> float:
-    """THOR's diversity gamma of a buffer: 1 minus the mean pairwise similarity (0 = all alike)."""
-    n = len(features)
-    if n < 2:
-        return 0.0
-    F = np.stack(features)
-    G = F @ F.T
-    off = G[~np.eye(n, dtype=bool)]
-    return float(1.0 - off.mean())
-
-
-def gram_volume(features: list[np.ndarray]) -> float:
-    """det of the Gram matrix: the volume the templates span (larger = more diverse)."""
-    F = np.stack(features)
-    return float(np.linalg.det(F @ F.T))
-
-
 @dataclass(frozen=True)
 class SiameseResult:
     """A Siamese measurement of frame ``step``: box (None = lost), score, which memory won, compute time."""
@@ -222,123 +158,6 @@ class SiameseResult:
     memory: str
     compute_ms: float
     hint_xywh: np.ndarray | None = None  # the caller's box for frame ``step`` (the search centre)
-
-
-class ThorMemory:
-    """THOR short- and long-term template memories over one matcher."""
-
-    def __init__(
-        self,
-        matcher: Matcher,
-        *,
-        stm_size: int = 3,
-        ltm_size: int = 3,
-        update_every: int = 2,
-        iou_threshold: float = 0.5,
-        stm_consistent_gamma: float = 0.5,
-        ltm_lower_bound: float = 0.3,
-        min_score: float = 0.3,
-        update_score: float = 0.85,
-    ) -> None:
-        self.matcher = matcher
-        self.update_score = update_score
-        self.stm_size = stm_size
-        self.ltm_size = ltm_size
-        self.update_every = update_every
-        self.iou_threshold = iou_threshold
-        self.stm_consistent_gamma = stm_consistent_gamma
-        self.ltm_lower_bound = ltm_lower_bound
-        self.min_score = min_score
-        self.stm: deque[Template] = deque(maxlen=stm_size)
-        self.ltm: list[Template] = []
-        self.calls = 0
-        self.last_box: np.ndarray | None = None
-
-    def _template(self, rgb: np.ndarray, box: np.ndarray, step: int) -> Template:
-        return Template(
-            self.matcher.init(rgb, box), np.asarray(box, float).copy(), appearance_vector(rgb, box), step
-        )
-
-    def reset(self, rgb: np.ndarray, box_xywh: np.ndarray, step: int = 0) -> None:
-        base = self._template(rgb, box_xywh, step)
-        self.ltm = [base]
-        self.stm.clear()
-        self.stm.append(self._template(rgb, box_xywh, step) if self.matcher.stateful else base)
-        self.calls = 0
-        self.last_box = np.asarray(box_xywh, float).copy()
-
-    def consider_for_ltm(self, t: Template) -> bool:
-        """Add ``t`` to the LTM if it keeps it most diverse (largest Gram volume); the base stays."""
-        base = self.ltm[0].feature
-        if float(base @ t.feature) < self.ltm_lower_bound:  # not the same object any more
-            return False
-        if len(self.ltm) < self.ltm_size:
-            self.ltm.append(t)
-            return True
-        feats = [m.feature for m in self.ltm]
-        best_vol, best_i = gram_volume(feats), -1
-        for i in range(1, len(self.ltm)):
-            trial = feats.copy()
-            trial[i] = t.feature
-            v = gram_volume(trial)
-            if v > best_vol:
-                best_vol, best_i = v, i
-        if best_i < 0:
-            return False
-        self.ltm[best_i] = t
-        return True
-
-    def update(self, rgb: np.ndarray, box_xywh: np.ndarray, step: int) -> None:
-        """Every ``update_every``-th call: push a template of ``box_xywh`` into the STM (FIFO) and offer
-        it to the LTM when the STM is consistent."""
-        self.calls += 1
-        if self.calls % self.update_every:
-            return
-        t = self._template(rgb, box_xywh, step)
-        self.stm.append(t)
-        if len(self.stm) >= 2 and gram_diversity([m.feature for m in self.stm]) < self.stm_consistent_gamma:
-            if self.matcher.stateful:  # its handle is a live tracker: the LTM gets its own
-                t = self._template(rgb, box_xywh, step)
-            self.consider_for_ltm(t)
-
-    @staticmethod
-    def _best(cands: list[tuple[np.ndarray | None, float]]) -> tuple[np.ndarray | None, float]:
-        good = [c for c in cands if c[0] is not None]
-        return max(good, key=lambda c: c[1]) if good else (None, 0.0)
-
-    def choose(
-        self, stm_best: tuple[np.ndarray | None, float], ltm_best: tuple[np.ndarray | None, float]
-    ) -> tuple[np.ndarray | None, float, str]:
-        """STM if its box agrees with the LTM's (IoU above threshold), else LTM (and the STM restarts)."""
-        sb, ss = stm_best
-        lb, ls = ltm_best
-        if sb is None:
-            return lb, ls, "ltm"
-        if lb is None or float(iou(sb, lb)) > self.iou_threshold:
-            return sb, ss, "stm"
-        return lb, ls, "ltm"
-
-    def track(
-        self, rgb: np.ndarray, hint_xywh: np.ndarray | None, step: int
-    ) -> tuple[np.ndarray | None, float, str]:
-        hint = self.last_box if hint_xywh is None else np.asarray(hint_xywh, float)
-        if hint is None:
-            raise HandoverStudioError("THOR memory used before reset()")
-        done: dict[int, tuple[np.ndarray | None, float]] = {}
-        for t in self.stm:
-            done[id(t)] = self.matcher.match(t.handle, rgb, hint)
-        stm_c = [done[id(t)] for t in self.stm]
-        # with ncc an STM template shared with the LTM (the base, at first) is matched once
-        ltm_c = [done[id(t)] if id(t) in done else self.matcher.match(t.handle, rgb, hint) for t in self.ltm]
-        box, score, which = self.choose(self._best(stm_c), self._best(ltm_c))
-        if which == "ltm" and box is not None:
-            self.stm.clear()
-            self.stm.append(self._template(rgb, box, step))
-        if box is not None and score >= self.min_score:
-            self.last_box = box
-            if which == "stm" and score >= self.update_score:  # only confident boxes become templates
-                self.update(rgb, box, step)
-        return box, score, which
 
 
 WORKER_MODES: tuple[str, ...] = ("thread", "lockstep")
