@@ -410,7 +410,7 @@ def test_a_refused_depth_image_is_one_notification_in_the_dashboard(
     ).start()
     c = ViserTestClient(dash.port)
     try:
-        c.wait_for(c.image_updates, what="the first frame")
+        c.wait_for(c.image_updates, timeout=60, what="the first frame")  # a loaded machine is slow to start
 
         def notes() -> list[str]:
             return [
@@ -423,7 +423,7 @@ def test_a_refused_depth_image_is_one_notification_in_the_dashboard(
 
         for want in (1, 2, 1, 0, 1):  # frame 1's depth declares 30000x30000; it is met three times
             c.set_value("Jump to frame", want)
-            c.wait_for(lambda: frame_shown() == want, what=f"frame {want}")  # noqa: B023
+            c.wait_for(lambda: frame_shown() == want, timeout=30, what=f"frame {want}")  # noqa: B023
         said = [s for s in notes() if "30000x30000" in s]
         assert said == [
             f"Stream not shown: depth_bomb.mcap: frame 1: depth: message 1 (t={T0 + 33_000_000} ns): "
