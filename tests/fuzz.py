@@ -58,6 +58,11 @@ DATA = SHARED / "data"
 OK, REFUSED, FAILED = "ok", "refused", "failed"
 SAFETY_NET = "internal error (a bug)"
 # stderr lines that are warnings, not the error: the log format and the commands' own warning lines
+# lines C libraries write on stderr themselves (libpng, libjpeg, FFmpeg, OpenCV's log): counted apart
+LIBRARY_LINE = re.compile(
+    r"^(?:libpng (?:warning|error): |Corrupt JPEG data|Premature end of JPEG|Invalid SOS|Unsupported marker|"
+    r"Bogus |Warning: unknown JFIF|\[\w+ @ 0x[0-9a-f]+\] |\[ WARN:|\[ERROR:|\[ INFO:)"
+)
 WARNING_LINE = re.compile(r"^(?:(?:WARNING|INFO|DEBUG) [\w.]+: |handover-studio [\w -]+: warning: )")
 TRACK_ARGS = ["--max-frames", "5", "--detector", "none", "--keypoints", "none"]
 T0 = 1_000_000_000
@@ -1487,6 +1492,24 @@ class _Collect(logging.Handler):
 
 
 @contextlib.contextmanager
+def _c_stderr() -> Iterator[list[str]]:
+    """What C code writes on file descriptor 2 meanwhile (Python's ``sys.stderr`` is captured apart)."""
+    lines: list[str] = []
+    with contextlib.suppress(AttributeError, ValueError):
+        sys.__stderr__.flush()  # type: ignore[union-attr]
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            lines += [x for x in tmp.read().decode("utf-8", "replace").splitlines() if x.strip()]
+
+
+@contextlib.contextmanager
 def _cli_warnings() -> Iterator[list[warnings.WarningMessage]]:
     """Record the Python warnings a real run would print on stderr (the interpreter's default filters)."""
     with warnings.catch_warnings(record=True) as caught:
@@ -1513,7 +1536,7 @@ def classify(rc: int | None, stderr: str) -> Outcome:
     if rc == 0:
         return Outcome(OK)
     lines = [line for line in stderr.splitlines() if line.strip()]
-    errors = [line for line in lines if not WARNING_LINE.match(line)]
+    errors = [line for line in lines if not WARNING_LINE.match(line) and not LIBRARY_LINE.match(line)]
     if rc is not None and rc < 0:
         return Outcome(FAILED, f"killed by signal {-rc}: {_first_line(stderr)}")
     if rc != 2:
@@ -1545,6 +1568,7 @@ class Harness:
         self._parser = functools.cache(app.cli.build_parser)
         self.log = _Collect()
         self.stdout = ""  # the last in-process run's standard output
+        self.library_lines: list[str] = []  # the C-library lines of the last subprocess run
 
     @contextlib.contextmanager
     def active(self) -> Iterator[None]:
@@ -1608,6 +1632,7 @@ class Harness:
                 f"$ handover-studio {' '.join(argv)}  -> exit {p.returncode}\n{p.stdout}{p.stderr}",
                 file=sys.__stderr__,
             )
+        self.library_lines = [x for x in p.stderr.splitlines() if LIBRARY_LINE.match(x)]
         return classify(p.returncode, p.stderr)
 
 
@@ -1682,6 +1707,7 @@ class Ctx:
     info: Any  # the scene's RecordingInfo, for the importers
     via_subprocess: bool = False
     notes: list[str] = field(default_factory=list)
+    library_lines: list[str] = field(default_factory=list)  # C-library lines a subprocess printed
 
     @property
     def strict(self) -> bool:
@@ -1689,7 +1715,9 @@ class Ctx:
 
     def cli(self, argv: list[str]) -> Outcome:
         if self.via_subprocess:
-            return self.harness.subprocess(argv, strict=self.strict)
+            o = self.harness.subprocess(argv, strict=self.strict)
+            self.library_lines += self.harness.library_lines
+            return o
         return self.harness.cli(argv, strict=self.strict)
 
     def write(self, rel: str, data: bytes) -> Path:
@@ -2030,6 +2058,7 @@ class CaseResult:
     outcome: Outcome
     cpu_s: float
     subprocess: bool = False
+    c_stderr: tuple[str, ...] = ()  # lines C libraries wrote on stderr during the case
 
     def repro(self, seed: int) -> str:
         sub = " --subprocess" if self.subprocess else ""
@@ -2058,10 +2087,12 @@ class Fuzzer:
         cwd = os.getcwd()
         t0 = time.process_time()
         try:
-            with self.harness.active():
+            with self.harness.active(), _c_stderr() as c_lines:
                 outcome = TARGETS[target](ctx)
         finally:
             os.chdir(cwd)
+        if self.harness.verbose and c_lines:
+            print("\n".join(["C libraries wrote on stderr:", *c_lines]), file=sys.__stderr__)
         cpu = time.process_time() - t0
         rss = _peak_rss_mb()
         if rss > self._rss0 + RSS_GROWTH_MB:
@@ -2071,7 +2102,8 @@ class Fuzzer:
             print(f"case folder kept: {work}", file=sys.__stderr__)
         else:
             shutil.rmtree(work, ignore_errors=True)
-        return CaseResult(target, index, "; ".join(ctx.notes), outcome, cpu, via_subprocess)
+        c_lines += ctx.library_lines
+        return CaseResult(target, index, "; ".join(ctx.notes), outcome, cpu, via_subprocess, tuple(c_lines))
 
     def run(
         self,
@@ -2104,16 +2136,19 @@ def _peak_rss_mb() -> float:
 
 
 def table(results: Sequence[CaseResult]) -> str:
-    rows: list[tuple[str, ...]] = [("target", "cases", "succeeded", "refused (1 line)", "failed", "CPU s")]
+    rows: list[tuple[str, ...]] = [
+        ("target", "cases", "succeeded", "refused (1 line)", "failed", "C-lib stderr", "CPU s")
+    ]
     names = list(dict.fromkeys(r.target + (" (subprocess)" if r.subprocess else "") for r in results))
-    total = [0, 0, 0, 0, 0.0]
+    total = [0, 0, 0, 0, 0, 0.0]
     for n in names:
         rs = [r for r in results if r.target + (" (subprocess)" if r.subprocess else "") == n]
         counts = [len(rs), *(sum(r.outcome.kind == k for r in rs) for k in (OK, REFUSED, FAILED))]
+        counts.append(sum(bool(r.c_stderr) for r in rs))
         cpu = sum(r.cpu_s for r in rs)
         rows.append((n, *map(str, counts), f"{cpu:.1f}"))
         total = [a + b for a, b in zip(total, [*counts, cpu], strict=True)]
-    rows.append(("all", *(str(int(x)) for x in total[:4]), f"{total[4]:.1f}"))
+    rows.append(("all", *(str(int(x)) for x in total[:5]), f"{total[5]:.1f}"))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
 
     def fmt(row: Sequence[str]) -> str:

@@ -111,3 +111,48 @@ def test_a_broken_ros2_schema_prints_nothing_of_its_own(
     assert main(["info", str(p)]) == 0
     out, err = capsys.readouterr()
     assert "Error with" not in err and "cannot be parsed" in out
+
+
+_ROT45 = [[0.5**0.5, -(0.5**0.5), 0.0], [0.5**0.5, 0.5**0.5, 0.0], [0.0, 0.0, 1.0]]
+
+
+@pytest.mark.parametrize(
+    ("rvec", "tvec", "expect"),
+    [
+        (
+            [[1.0, 1e308, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            [0.0, 0.0, 1.0],
+            "extrinsics rvec is not a rotation",
+        ),
+        (_ROT45, [1.3e308, 1.3e308, 0.0], "extrinsics tvec is too large"),
+    ],
+)
+def test_calibration_extrinsics_that_overflow_are_refused_without_a_runtime_warning(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], rvec: list, tvec: list, expect: str
+) -> None:
+    """seed 0, import-video #153: an rvec entry of 1e308 overflowed ``R @ R.T``; the RuntimeWarning (two
+    lines with the source line) reached stderr before the refusal."""
+    import json
+    import warnings
+
+    (tmp_path / "img").mkdir()
+    for i in range(2):
+        cv2.imwrite(str(tmp_path / "img" / f"{i + 1:04d}.jpg"), np.full((24, 32, 3), 40 * i, np.uint8))
+    calib = {"K_rgb": [[30.0, 0, 16], [0, 30.0, 12], [0, 0, 1]], "image_width": 32, "image_height": 24,
+             "extrinsics_rgb": {"rvec": rvec, "tvec": tvec}}  # fmt: skip
+    (tmp_path / "c.json").write_text(json.dumps(calib))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        line = _one_line(
+            [
+                "import-video",
+                str(tmp_path / "img"),
+                "--out",
+                str(tmp_path / "o.mcap"),
+                "--calib",
+                str(tmp_path / "c.json"),
+            ],
+            capsys,
+        )
+    assert expect in line
+    assert not (tmp_path / "o.mcap").exists()

@@ -181,11 +181,16 @@ def load_calibration(path: str | Path) -> Calibration:
                 path, f"extrinsics need rvec of 3 or 9 values and tvec of 3, got {r.size}, {t.size}"
             )
         R = r.reshape(3, 3) if r.size == 9 else cv2.Rodrigues(r.reshape(3, 1))[0]
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-3):
+        with np.errstate(all="ignore"):  # an entry like 1e308 overflows R @ R.T: not a rotation either
+            rotation = bool(np.all(np.isfinite(R)) and np.allclose(R @ R.T, np.eye(3), atol=1e-3))
+        if not rotation:
             raise RecordingError(path, "extrinsics rvec is not a rotation")
         T = np.eye(4)  # x_cam = R x_world + t  ->  T_world_camera = [R^T | -R^T t]
         T[:3, :3] = R.T
-        T[:3, 3] = -R.T @ t.reshape(3)
+        with np.errstate(all="ignore"):
+            T[:3, 3] = -R.T @ t.reshape(3)
+        if not np.all(np.isfinite(T)):
+            raise RecordingError(path, "extrinsics tvec is too large (the camera position is not finite)")
     return Calibration(camera, T, nominal=False, source=path.name)
 
 
