@@ -156,3 +156,26 @@ def test_calibration_extrinsics_that_overflow_are_refused_without_a_runtime_warn
         )
     assert expect in line
     assert not (tmp_path / "o.mcap").exists()
+
+
+@pytest.mark.parametrize(
+    "fields",
+    [{"confidence": [0.9, [0.9]]}, {"confidence": "high"}, {"xyz_m": [[1, 2, 3], [4, 5]]}, {"xyz_m": "x"}],
+)
+def test_keypoints_whose_confidence_or_xyz_do_not_parse_are_one_decode_error(
+    tmp_path: Path, fields: dict
+) -> None:
+    """seed 1, track #80: a keypoints message whose confidence held a list raised ValueError out of the reader."""
+    from app.constants import SCHEMA_KEYPOINTS
+    from app.recording import RecordingError
+
+    p = tmp_path / "k.mcap"
+    with RecordingWriter(p) as w:
+        w.write_json(
+            "/keypoints", T0, SCHEMA_KEYPOINTS, {"names": ["a", "b"], "x": [1, 2], "y": [3, 4], **fields}
+        )
+    with (
+        Recording.open(p) as rec,
+        pytest.raises(RecordingError, match=r"\[topic /keypoints\].*handover_studio"),
+    ):
+        rec.message("/keypoints", 0)

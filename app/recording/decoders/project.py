@@ -31,13 +31,21 @@ def keypoints_from_json(d: dict[str, Any]) -> Keypoints:
         xy = np.stack([np.asarray(d["x"], np.float64), np.asarray(d["y"], np.float64)], axis=1)
     except (KeyError, TypeError, ValueError) as e:
         raise DecodeError(f"{SCHEMA_KEYPOINTS} needs names, x and y of equal length ({e})") from None
-    conf = np.asarray(d.get("confidence", np.ones(len(names))), np.float64)
+    try:
+        conf = np.asarray(d.get("confidence", np.ones(len(names))), np.float64)
+    except (TypeError, ValueError) as e:
+        raise DecodeError(f"{SCHEMA_KEYPOINTS} confidence must be a list of numbers ({e})") from None
     if xy.shape[0] != len(names) or conf.shape != (len(names),):
         raise DecodeError(
             f"{SCHEMA_KEYPOINTS} has {len(names)} names, {xy.shape[0]} points and {conf.size} confidences"
         )
     xyz = d.get("xyz_m")
-    xyz_m = np.asarray(xyz, np.float64).reshape(len(names), 3) if xyz is not None else None
+    try:
+        xyz_m = np.asarray(xyz, np.float64).reshape(len(names), 3) if xyz is not None else None
+    except (TypeError, ValueError) as e:
+        raise DecodeError(
+            f"{SCHEMA_KEYPOINTS} xyz_m must be {len(names)} points of 3 numbers ({e})"
+        ) from None
     return Keypoints(names=names, xy=xy, confidence=conf, xyz_m=xyz_m, xyz_frame=str(d.get("xyz_frame", "")))
 
 
