@@ -18,7 +18,13 @@ from app.commands.track import (
     SIZE_DISTANCE_CHOICES,
 )
 from app.constants import SCHEMA_GT_BOX, TOPIC_COLOR, TOPIC_COLOR_INFO, TOPIC_DEPTH, TOPIC_GT_BOX
-from pipelines.fast_tracking.runner import ABLATIONS, DEPTH_SEGMENTS, FLOW_MEASURES, SIZE_DISTANCES
+from pipelines.fast_tracking.config import (
+    ABLATIONS,
+    DEPTH_SEGMENTS,
+    FLOW_MEASURES,
+    SIZE_DISTANCES,
+    TrackerConfig,
+)
 from pipelines.fast_tracking.synthetic import make_sequence
 
 
@@ -179,9 +185,7 @@ def _spy_tracker_configs(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
     configs: list[Any] = []
     real_init = runner.FastTracker.__init__
 
-    def spy(
-        self: runner.FastTracker, config: runner.TrackerConfig = runner.TrackerConfig(), **kw: Any
-    ) -> None:
+    def spy(self: runner.FastTracker, config: TrackerConfig = TrackerConfig(), **kw: Any) -> None:
         configs.append(config)
         real_init(self, config, **kw)
 

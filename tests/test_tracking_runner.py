@@ -14,8 +14,9 @@ from pipelines.common.boxes import clip_to_image
 from pipelines.common.detectors import Detection
 from pipelines.common.errors import HandoverStudioError
 from pipelines.common.types import BLAZEPOSE_33, Frame, Keypoints
+from pipelines.fast_tracking.config import ABLATIONS, TrackerConfig
 from pipelines.fast_tracking.initialisation import Initialiser, InitResult, pick_detection, wrist_box
-from pipelines.fast_tracking.runner import ABLATIONS, FastTracker, TrackerConfig, TrackResult
+from pipelines.fast_tracking.runner import FastTracker, TrackResult
 from pipelines.fast_tracking.synthetic import make_sequence
 from pipelines.metrics import iou, tracking_metrics
 
@@ -286,7 +287,8 @@ def test_a_confident_disagreeing_siamese_result_reanchors_the_filter(models_dir:
     frames, gt = _jump_sequence()
     ious = {}
     for after in (0, 1):
-        cfg = _cfg(matcher="nanotrack-thor", ablation="siamese_flow", reanchor_after=after)
+        # the flow's own box follows the background: only a re-anchoring gets the filter off it
+        cfg = _cfg(matcher="nanotrack-thor", ablation="siamese_flow", reanchor_after=after, flow_measure="box")
         tr = FastTracker(cfg, models_dir=models_dir)
         tr.reset(tuple(gt[0]))
         res = [tr.step(f) for f in frames]
@@ -360,7 +362,9 @@ def test_flow_measures_only_motion_on_the_real_textureless_cup(shared_dir: Path,
     )
     scores, used = {}, {}
     for measure in ("box", "auto"):
-        tr = FastTracker(_cfg(matcher="nanotrack-thor", flow_measure=measure), models_dir=models_dir)
+        # with THOR's template updates (0.95), the setting these figures were measured with
+        cfg = _cfg(matcher="nanotrack-thor", flow_measure=measure, thor_update_score=0.95)
+        tr = FastTracker(cfg, models_dir=models_dir)
         x, y, w, h = (float(v) for v in seq.gt[0])
         tr.reset((x, y, w, h))
         res = [tr.step(f) for f in seq.frames]

@@ -90,7 +90,7 @@ BENCH_SETS_ITSELF = {
 def tracker_overrides(items: list[str]) -> dict[str, Any]:
     """``--set NAME=VALUE`` items -> TrackerConfig fields (a wrong one fails before anything runs)."""
     from app.commands._overrides import apply_overrides, parse_overrides
-    from pipelines.fast_tracking.runner import TrackerConfig
+    from pipelines.fast_tracking.config import TrackerConfig
 
     out = parse_overrides(TrackerConfig, items, reserved=BENCH_SETS_ITSELF)
     apply_overrides(TrackerConfig(), out).check()
@@ -389,7 +389,8 @@ def run_ours(
     overrides: dict[str, Any] | None = None,
 ) -> tuple[np.ndarray, list[float]]:
     from app.commands._overrides import apply_overrides
-    from pipelines.fast_tracking.runner import FastTracker, TrackerConfig
+    from pipelines.fast_tracking.config import TrackerConfig
+    from pipelines.fast_tracking.runner import FastTracker
 
     cfg = TrackerConfig(
         matcher=matcher,
@@ -865,7 +866,7 @@ def run_all(args: argparse.Namespace, methods: list[str], periods: list[int]) ->
 def approach_metrics(seq: Sequence_, states: list[str]) -> dict[str, float]:
     """Ours' approach states (from its first frame) against those of the true object position."""
     from pipelines.fast_tracking.approach_state import state_agreement, states_of
-    from pipelines.fast_tracking.runner import TrackerConfig
+    from pipelines.fast_tracking.config import TrackerConfig
 
     dist = true_distances(seq, TrackerConfig().ee_offset_cam_m)
     if dist is None:

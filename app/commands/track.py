@@ -30,11 +30,11 @@ log = logging.getLogger(__name__)
 LATENCY_COLUMNS = ("init", "flow", "depth", "kalman", "grasp", "fused", "siamese_worker")
 
 
-# pipelines.fast_tracking.runner.ABLATIONS, spelled here so --help needs no heavy import (a test checks)
+# pipelines.fast_tracking.config.ABLATIONS, spelled here so --help needs no heavy import (a test checks)
 ABLATION_CHOICES = ("full", "siamese", "siamese_flow", "siamese_flow_depth", "compensated", "simple")
-FLOW_MEASURE_CHOICES = ("auto", "box", "motion")  # = runner.FLOW_MEASURES, likewise
-SIZE_DISTANCE_CHOICES = ("box", "segment")  # = runner.SIZE_DISTANCES, likewise
-DEPTH_SEGMENT_CHOICES = ("parts", "best")  # = runner.DEPTH_SEGMENTS, likewise
+FLOW_MEASURE_CHOICES = ("auto", "box", "motion")  # = config.FLOW_MEASURES, likewise
+SIZE_DISTANCE_CHOICES = ("box", "segment")  # = config.SIZE_DISTANCES, likewise
+DEPTH_SEGMENT_CHOICES = ("parts", "best")  # = config.DEPTH_SEGMENTS, likewise
 
 
 def register(sub: Any) -> None:
@@ -71,7 +71,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument(
         "--flow-measure",
-        default="auto",
+        default="motion",
         choices=FLOW_MEASURE_CHOICES,
         help="what the flow gives the filter: its box, its motion only, or auto (the box while its "
         "features lie inside the object, the motion when they sit on its outline)",
@@ -208,7 +208,8 @@ def run(args: argparse.Namespace) -> int:
     from app.commands._overrides import apply_overrides, parse_overrides
     from app.commands.info import parse_roles
     from pipelines.common.errors import HandoverStudioError
-    from pipelines.fast_tracking.runner import SOURCES, FastTracker, TrackerConfig
+    from pipelines.fast_tracking.config import TrackerConfig
+    from pipelines.fast_tracking.runner import SOURCES, FastTracker
     from pipelines.metrics import tracking_metrics
 
     overrides = parse_overrides(TrackerConfig, getattr(args, "overrides", []))  # a wrong one fails first

@@ -131,7 +131,8 @@ def run_fast_tracker(
     The Siamese worker runs in ``lockstep`` (every ``siamese_period`` frames, delivered that many frames
     late), so an evaluation gives the same numbers on any machine; the dashboard uses the real thread.
     """
-    from pipelines.fast_tracking.runner import FastTracker, TrackerConfig
+    from pipelines.fast_tracking.config import TrackerConfig
+    from pipelines.fast_tracking.runner import FastTracker
 
     first = next(
         (i for i in range(len(gt.boxes)) if not gt.absent[i] and np.all(np.isfinite(gt.boxes[i]))), None

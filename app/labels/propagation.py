@@ -132,7 +132,8 @@ class FastTrackerPropagator:
 
     def __init__(self, *, models_dir_path: str | Path | None = None, **config: Any) -> None:
         try:
-            from pipelines.fast_tracking.runner import FastTracker, TrackerConfig
+            from pipelines.fast_tracking.config import TrackerConfig
+            from pipelines.fast_tracking.runner import FastTracker
         except ImportError as e:
             raise MissingDependencyError(
                 f"the fast propagator needs pipelines.fast_tracking.runner ({e}); choose --backend nanotrack or csrt"

@@ -3,12 +3,8 @@
 ``FastTracker.step(frame)`` (thread-safe per instance) runs, in order: initialisation when needed
 (detector, then the wrist box), the Siamese worker's late result (THOR memory), Lucas-Kanade flow,
 depth segmentation, the adaptive delay-compensated Kalman filter, the cuboid particle filter and
-grasp, and the approach state; it returns a frozen :class:`TrackResult`.
-
-Ablations (``TrackerConfig.ablation``), as in the paper's Table 2:
-``siamese`` (THOR-f: Siamese only), ``siamese_flow`` (THOR-fo), ``full`` (THOR-fod, ours; alias
-``siamese_flow_depth``), ``compensated`` (all sources, delay compensation without noise adaptation)
-and ``simple`` (all sources, no compensation, no adaptation).
+grasp, and the approach state; it returns a frozen :class:`TrackResult`. Its settings, the ablations
+among them, are :class:`~pipelines.fast_tracking.config.TrackerConfig`.
 """
 
 from __future__ import annotations
@@ -26,6 +22,7 @@ from pipelines.common.boxes import clip_to_image, iou_pair, keep_on_image, xywh_
 from pipelines.common.errors import HandoverStudioError
 from pipelines.common.types import CameraModel, Frame
 from pipelines.fast_tracking.approach_state import ApproachStateMachine, end_effector_distance
+from pipelines.fast_tracking.config import TrackerConfig
 from pipelines.fast_tracking.depth_segmentation import (
     DepthSegment,
     DepthSegmenter,
@@ -34,7 +31,7 @@ from pipelines.fast_tracking.depth_segmentation import (
     image_size,
     metric_size,
 )
-from pipelines.fast_tracking.flow import MIN_GOOD_FLOOR, MOTIONS, FlowTracker
+from pipelines.fast_tracking.flow import FlowTracker
 from pipelines.fast_tracking.grasp import Cuboid, CuboidParticleFilter, Grasp, fit_cuboid, grasp_from_cuboid
 from pipelines.fast_tracking.initialisation import Initialiser, InitResult
 from pipelines.fast_tracking.kalman import (
@@ -49,201 +46,10 @@ from pipelines.fast_tracking.kalman import (
     siamese_noise_scale,
     size_measurement,
 )
-from pipelines.fast_tracking.siamese import MATCHERS, WORKER_MODES, SiameseResult, SiameseWorker
+from pipelines.fast_tracking.siamese import MATCHERS, SiameseResult, SiameseWorker
 from pipelines.fast_tracking.thor import ThorMemory
 
-ABLATIONS: tuple[str, ...] = (
-    "full",
-    "siamese",
-    "siamese_flow",
-    "siamese_flow_depth",
-    "compensated",
-    "simple",
-)
-FLOW_MEASURES: tuple[str, ...] = ("auto", "box", "motion")
-SIZE_DISTANCES: tuple[str, ...] = ("box", "segment")
-DEPTH_SEGMENTS: tuple[str, ...] = ("parts", "best")
 SOURCES: tuple[str, ...] = ("detector", "skeleton", "flow", "depth", "siamese")
-
-
-@dataclass(frozen=True)
-class TrackerConfig:
-    """Settings of the fast tracker (defaults: the full method, NanoTrack, a real worker thread).
-
-    Each field says what it does. Where a default departs from the paper, docs/tracker.md says why, and
-    docs/experiments/tracker-choices.md has the runs that chose it."""
-
-    matcher: str = "nanotrack-thor"
-    """Siamese matcher backend (``MATCHERS``): ``nanotrack-thor`` (NanoTrack v2 networks run directly,
-    templates share one search around the filter's box), ``nanotrack`` (``cv2.TrackerNano``, a tracker
-    per template) or ``ncc`` (weight-free)."""
-    matcher_options: tuple[tuple[str, Any], ...] = ()
-    """Keyword arguments of the matcher backend, as (name, value) pairs (e.g. ``(("size_lr", 1.0),)``)."""
-    ablation: str = "full"
-    """One of ABLATIONS."""
-    box_in_image: bool = True
-    """The box reported (``TrackResult.box_xywh``) is the filter's box's part inside the image, as a
-    tracking dataset's truth is the object's visible extent; the filter itself keeps the whole object,
-    its part out of view too, for the prediction. False: the whole box."""
-    alpha: float = 0.7
-    """Fading factor of the measurement-noise adaptation (eq. 7)."""
-    beta: float = 0.8
-    """Forgetting factor of the process-noise adaptation (eqs. 8-10)."""
-    siamese_mode: str = "thread"
-    """``thread`` (asynchronous worker, as on the robot) or ``lockstep`` (deterministic replay)."""
-    siamese_period: int = 3
-    """Lockstep: one Siamese frame every ``siamese_period`` frames, delivered that many frames late."""
-    stm_size: int = 2
-    ltm_size: int = 2
-    stm_update_every: int = 2
-    thor_iou_threshold: float = 0.5
-    thor_update_score: float = 0.95
-    """A Siamese box becomes a template only above this score (lower, ``nanotrack``'s templates drift)."""
-    siamese_min_score: float = 0.3
-    detector: str | None = "yolox"
-    keypoints: str | None = "mediapipe"
-    reanchor_after: int = 1
-    """Consecutive confident Siamese results (``reanchor_score``) that disagree with the filter's box of
-    their frame (IoU below ``reanchor_iou``) after which the filter restarts on the Siamese box: flow and
-    depth follow whatever the filter box covers, so once a fast swing has thrown all three off only the
-    Siamese search (wide, template-based) finds the object again. 0 = never."""
-    reanchor_score: float = 0.9
-    reanchor_iou: float = 0.2
-    depth_max_aspect_change: float = 1.3
-    """A depth segment whose aspect ratio differs from the predicted box's by more than this factor is
-    the object merged with the hand or the arm, and is not used."""
-    depth_max_area_change: float = 2.0
-    depth_min_iou: float = 0.2
-    """A depth segment is used only when its area is within this factor of the predicted box's and it
-    overlaps the prediction by at least this IoU."""
-    reinit_after_failures: int = 4
-    """Consecutive failed Siamese results before the detector is re-triggered."""
-    flow_features: int = 40
-    flow_min_good: int = 8
-    """The flow measures a box only from this many features tracked forward and back, or from half of
-    those it tracked when the box holds fewer corners (a small, far object's; at least 4,
-    ``flow.needed_features``). Fewer: it re-seeds on the filter's box and gives nothing that frame."""
-    flow_resync_iou: float = 0.6
-    """The flow's own box moves onto the filter's estimate when their IoU falls below this (1.0 = every
-    frame: flow then measures the motion of the filter's box); every frame while it measures motion."""
-    flow_motion: str = "similarity"
-    """How the tracked features move the box (``flow.MOTIONS``): ``similarity`` (RANSAC rotation + one
-    scale + translation), ``homography`` (RANSAC, the paper's; it can stretch the box between
-    features on two motions) or ``median`` (MedianFlow)."""
-    accel_std_px_s2: float = 1500.0
-    size_std_px_s: float = 60.0
-    siamese_std: tuple[float, float] = (0.05, 0.08)
-    """Siamese R* standard deviations (centre, size) as fractions of the box side."""
-    flow_std: tuple[float, float] = (0.04, 0.12)
-    flow_measure: str = "auto"
-    """What the flow tells the filter (``FLOW_MEASURES``): ``box`` (its own box, the paper's), ``motion``
-    (only the box's motion this frame: velocity and scale change), or ``auto``: the box while its
-    features lie inside the object's outline (``flow_interior_min``), the motion when they sit on the
-    outline (a textureless object's, where the box they carry drifts). While it measures motion, the
-    flow's box is moved onto the filter's every frame."""
-    flow_interior_min: float = 0.1
-    """``auto``: the flow measures its box while at least this fraction of its features (a running
-    mean, ``FlowResult.interior``) lie in the inner half of the box."""
-    flow_shift_std: float = 0.01
-    """``motion``: standard deviation of the flow's per-frame box displacement, a fraction of the side."""
-    flow_window: int = 15
-    """Lucas-Kanade's window (px, odd)."""
-    flow_levels: int = 3
-    """Lucas-Kanade's pyramid levels above the image."""
-    flow_fb_error_px: float = 1.0
-    """A feature is good when LK tracks it back to within this many pixels of where it started."""
-    flow_ransac_px: float = 2.0
-    """The RANSAC fit's inlier threshold (px) of the box motion."""
-    flow_check_rate: float = 0.3
-    """The flow's R grows with how far its box has been from the confident Siamese box of the same frame
-    while a depth segment agreed with the Siamese (``kalman.FlowCheck``): the running mean's rate, 0 =
-    off; only with the noise adaptation (the full tracker). Against a plain object's flow box sliding
-    onto the hand holding it, with the filter following it."""
-    flow_check_score: float = 0.9
-    """``flow_check_rate``: the Siamese score from which its box judges the flow's."""
-    flow_check_depth_iou: float = 0.6
-    """``flow_check_rate``: a disagreement counts only when a depth segment fused within 3 frames of the
-    Siamese frame overlaps the Siamese box by this IoU (0 = every disagreement counts)."""
-    flow_sharp_var: float = 100.0
-    """Eq. 7's blur term for the flow: its R grows by ``1 + flow_sharp_var / v``, ``v`` the variance of
-    the Laplacian of the predicted box's patch (low on a blurred or textureless patch); 0 = off."""
-    depth_std: tuple[float, float] = (0.05, 0.06)
-    depth_area_power: float = 4.0
-    """Depth's R* grows with ``max(r, 1/r) ** depth_area_power``, r the segment's area over the predicted
-    box's: a segment larger than the object is most often the object merged with the hand holding it;
-    0 = off."""
-    depth_max_distance_m: float = 2.0
-    """Depth's box is fused, and the flow keeps only features at the object's depth, up to this distance
-    (the segment's median depth); beyond it the segment still gives the object's distance and point
-    cloud (approach state, grasp). The segmentation's discontinuity threshold is 2 % of the depth
-    (``boundary_mask``'s ``jump_rel``), 4 cm at 2 m: further away a hand holding the object is no longer
-    cut from it (a hand is 3-5 cm thick), and depth noise grows with the square of the distance."""
-    depth_skip_roi_spanning: bool = True
-    """A depth segment that spans the ROI (reaches two opposite sides inside the image) is a surface
-    larger than the object (the body behind the hand, a wall) and is not chosen (``segment_object``'s
-    ``skip_roi_spanning``); the ROI holds the filter's prediction as well as the last segment."""
-    depth_segment: str = "parts"
-    """Which depth segments are the object (``DEPTH_SEGMENTS``): ``best``, the segment best overlapping the
-    prediction (the paper's), or ``parts``: that segment and the segments that complete it, added while
-    one raises the union box's overlap with the prediction, within ``depth_parts_depth_m`` of its
-    median depth (``segment_object``'s ``merge_parts``). The depth jump or the concave fold between an
-    object's parts (the joystick's base and stick) or the hand across it cut it into several segments,
-    and the best one alone is a part."""
-    depth_parts_depth_m: float = 0.1
-    """``parts``: a segment is a part of the object only if its median depth is within this distance of
-    the best segment's (what is seen behind the object or in front of it is not)."""
-    depth_size_std: float = 0.1
-    """Depth also measures the box's size from the object's distance (``kalman.size_measurement``), with
-    this standard deviation as a fraction of the side; 0 = off. The object's width and height in metres
-    come from a box and its distance (pinhole camera, ``depth_segmentation.metric_size``); afterwards
-    the distance alone gives the box's size (``image_size``), every frame with depth. Where the distance
-    comes from is ``depth_size_distance``. The flow's size is a random walk that grows too slowly as
-    the object approaches; the segment of a held object is often the object merged with the hand
-    holding it, which the gates reject as a box, but it is at the object's distance."""
-    depth_size_distance: str = "box"
-    """Where the size measure takes the object's distance (``SIZE_DISTANCES``): ``box``, the near depth in
-    the predicted box's centre (``depth_segmentation.box_distance``: the 25th percentile of the central
-    half), with the metric size taken from the initial box when it was given or detected (a skeleton's
-    wrist box is not the object's size: then at the first plausible segment); or ``segment``, the
-    segment's median depth, the metric size at the first plausible segment within
-    ``depth_max_distance_m``, and a size from every segment overlapping the prediction within it (an
-    object that starts beyond 2 m, or whose segment merges with the hand, is sized late or not at all)."""
-    use_grasp: bool = True
-    ee_offset_cam_m: tuple[float, float, float] = (0.0, 0.08, 0.12)
-    """End effector in the camera frame when the recording has no transform for it (camera on the arm)."""
-    default_hfov_deg: float = 60.0
-    """Horizontal field of view assumed when a frame has no camera model."""
-
-    def sources(self) -> tuple[bool, bool]:
-        """(use flow, use depth) for the ablation."""
-        return {"siamese": (False, False), "siamese_flow": (True, False)}.get(self.ablation, (True, True))
-
-    def kalman_flags(self) -> tuple[bool, bool]:
-        """(compensate delay, adapt noise) for the ablation."""
-        return {"simple": (False, False), "compensated": (True, False)}.get(self.ablation, (True, True))
-
-    def check(self) -> None:
-        """Raise :class:`HandoverStudioError` naming the field when a named choice is not one of its own
-        (the tracker checks on construction; a command line checks before it loads anything)."""
-        choices = {
-            "ablation": ABLATIONS,
-            "flow_measure": FLOW_MEASURES,
-            "depth_segment": DEPTH_SEGMENTS,
-            "depth_size_distance": SIZE_DISTANCES,
-            "flow_motion": tuple(MOTIONS),
-            "siamese_mode": tuple(WORKER_MODES),
-        }
-        for name, valid in choices.items():
-            value = getattr(self, name)
-            if value not in valid:
-                raise HandoverStudioError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
-        # Lucas-Kanade's window and pyramid (OpenCV fails deep inside the flow stage otherwise), and the
-        # flow's fewest features
-        for name, lowest in (("flow_window", 3), ("flow_levels", 0), ("flow_min_good", MIN_GOOD_FLOOR)):
-            if getattr(self, name) < lowest:
-                raise HandoverStudioError(f"{name} {getattr(self, name)!r} is below {lowest}")
-        if not 0.0 <= self.flow_check_rate <= 1.0:  # a running mean's rate
-            raise HandoverStudioError(f"flow_check_rate {self.flow_check_rate!r} is not between 0 and 1")
 
 
 @dataclass(frozen=True)
