@@ -5,11 +5,22 @@ extra ``frame_index`` and ``t_ns``. ``annotations``: ``bbox = [x, y, w, h]``, ``
 ``track_id`` and ``attributes`` (``occluded``, ``cover``, ``keyframe``, ``machine``, ``track_id``) as
 CVAT writes them. Only present frames have an annotation (interpolated ones included); a frame of a
 track without one is absent. Keyframe flags come back from ``attributes.keyframe``.
+
+Import is keyed, never ordered: an annotation's ``image_id`` is looked up by the image's ``id``, and the
+image's frame comes from one rule for the whole file, the first that every image satisfies:
+``frame_index`` (ours; ``frame_id`` also read), else the number in ``file_name`` (``frame_000123.jpg``,
+``000123.jpg``: the last run of digits in the stem, the 0-based frame as we and CVAT name them), else
+the image's position after sorting the images by ``id``. Tools that rewrite the file (datumaro writes its
+images in its own order and drops ``frame_index``) therefore keep every box on its frame. The rule used
+is logged; images whose frame is outside the recording, or two images on one frame, are an error naming
+them.
 """
 
 from __future__ import annotations
 
 import json
+import logging
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -24,12 +35,16 @@ from app.labels.formats import (
     as_list,
     as_object,
     box_of,
-    check_frame,
     cover_of,
     label_of,
     read_text,
     track_id_of,
 )
+
+log = logging.getLogger(__name__)
+
+FRAME_RULES = ("frame_index", "file_name", "id order")
+_DIGITS = re.compile(r"(\d+)(?!.*\d)")
 
 
 def export_coco(tracks: Sequence[TrackLabels], info: RecordingInfo, out: Path) -> list[Path]:
@@ -95,15 +110,7 @@ def import_coco(path: Path, info: RecordingInfo) -> list[TrackLabels]:
         raise LabelError(f"{path}: not a COCO JSON file: {e}") from None
     if not isinstance(doc, dict) or "annotations" not in doc or "images" not in doc:
         raise LabelError(f"{path}: a COCO file needs 'images' and 'annotations'")
-    frame_of: dict[int, int] = {}
-    for i, raw in enumerate(as_list(doc["images"], f"{path}", "'images'")):
-        where = f"{path}: images[{i}]"
-        img = as_object(raw, where, "an image")
-        if "id" not in img:
-            raise LabelError(f"{where}: the image has no 'id'")
-        frame_of[as_int(img["id"], where, "id")] = as_int(
-            img.get("frame_index", img.get("frame_id", i)), where, "frame_index"
-        )
+    frame_of = image_frames(path, as_list(doc["images"], f"{path}", "'images'"), info)
     cats: dict[int, str] = {}
     for i, raw in enumerate(as_list(doc.get("categories", []), f"{path}", "'categories'")):
         where = f"{path}: categories[{i}]"
@@ -127,7 +134,6 @@ def import_coco(path: Path, info: RecordingInfo) -> list[TrackLabels]:
         if image_id not in frame_of:
             raise LabelError(f"{where}: image_id {image_id} is not in 'images'")
         frame = frame_of[image_id]
-        check_frame(frame, info, where)
         cover = cover_of(attrs.get("cover", 4 if attrs.get("occluded") else 8), where)
         box = box_of(as_list(a["bbox"], where, "'bbox'"), where)
         bounds.check(box, where)
@@ -152,6 +158,61 @@ def import_coco(path: Path, info: RecordingInfo) -> list[TrackLabels]:
             TrackLabels(tid, label_of_track[tid], keys_from_labels(labels, keyframes=keyframes.get(tid)))
         )
     return out
+
+
+def image_frames(path: Path, images: list[Any], info: RecordingInfo) -> dict[int, int]:
+    """``{image id: frame}`` of a COCO file's images by the first rule of :data:`FRAME_RULES` that every
+    image satisfies (see the module docstring); logs the rule. Images on no frame of the recording,
+    repeated ids and two images on one frame are a :class:`LabelError` naming them."""
+    ids: list[int] = []
+    indexed: list[int | None] = []
+    numbered: list[int | None] = []
+    names: list[str] = []
+    for i, raw in enumerate(images):
+        where = f"{path}: images[{i}]"
+        img = as_object(raw, where, "an image")
+        if "id" not in img:
+            raise LabelError(f"{where}: the image has no 'id'")
+        image_id = as_int(img["id"], where, "id")
+        if image_id in ids:
+            raise LabelError(f"{where}: image id {image_id} appears twice in 'images'")
+        ids.append(image_id)
+        fi = img.get("frame_index", img.get("frame_id"))
+        indexed.append(None if fi is None else as_int(fi, where, "frame_index"))
+        name = img.get("file_name")
+        names.append(name if isinstance(name, str) else "")
+        m = _DIGITS.search(Path(name).stem) if isinstance(name, str) else None
+        numbered.append(int(m.group(1)) if m else None)
+    if not ids:
+        raise LabelError(f"{path}: 'images' is empty; no frame to put a box on")
+    if all(v is not None for v in indexed):
+        rule, frames = FRAME_RULES[0], [int(v) for v in indexed if v is not None]
+    elif all(v is not None for v in numbered):
+        rule, frames = FRAME_RULES[1], [int(v) for v in numbered if v is not None]
+    else:
+        rule = FRAME_RULES[2]
+        rank = {image_id: k for k, image_id in enumerate(sorted(ids))}
+        frames = [rank[image_id] for image_id in ids]
+    outside = [
+        f"id {image_id} {names[i]!r} -> frame {f}".replace(" ''", "")
+        for i, (image_id, f) in enumerate(zip(ids, frames, strict=True))
+        if not 0 <= f < info.n_frames
+    ]
+    if outside:
+        more = f" (and {len(outside) - 3} more)" if len(outside) > 3 else ""
+        raise LabelError(
+            f"{path}: {len(outside)} image{'s' if len(outside) > 1 else ''} match no frame of "
+            f"{info.name} (0..{info.n_frames - 1}) by their {rule}: {'; '.join(outside[:3])}{more}"
+        )
+    seen: dict[int, int] = {}
+    for image_id, f in zip(ids, frames, strict=True):
+        if f in seen:
+            raise LabelError(
+                f"{path}: images id {seen[f]} and id {image_id} are both frame {f} by their {rule}"
+            )
+        seen[f] = image_id
+    log.info("%s: frames of %d images from their %s", path, len(ids), rule)
+    return dict(zip(ids, frames, strict=True))
 
 
 def _short(value: object) -> str:

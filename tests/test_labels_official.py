@@ -1,0 +1,169 @@
+"""Our label exports read back by the field's own tools (datumaro, pycocotools, motmetrics, got10k,
+mcap), and their rewrites of our files imported back exactly."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.labels.boxes import BoxKey, LabelError
+from app.labels.formats import RecordingInfo, TrackLabels, export_labels, import_labels
+from tests.official_tools import datumaro_convert
+
+N = 120
+INFO = RecordingInfo("clip.mcap", N, 640, 480, np.arange(N, dtype=np.int64) * 33_333_333 + 7)
+
+
+def _tracks() -> list[TrackLabels]:
+    """Two tracks over 120 frames: covers that change, an absent span of 8 frames, machine-made keys, a
+    box crossing the right edge."""
+    return [
+        TrackLabels(
+            1,
+            "cup",
+            [
+                BoxKey(0, (10.5, 20.25, 50, 60)),
+                BoxKey(20, (90.125, 28.25, 58, 52.3333), cover=6),
+                BoxKey(40, (95, 30, 58, 52), cover=3),
+                BoxKey(50, None, absent=True, cover=0),
+                BoxKey(58, (300, 200, 40, 40), cover=2, machine=True),
+                BoxKey(90, (330.3333, 190, 44, 41), cover=0, machine=True),
+                BoxKey(100, (610, 190, 44, 41), cover=7),
+                BoxKey(119, (600, 180, 30, 30)),
+            ],
+        ),
+        TrackLabels(2, "hand", [BoxKey(5, (400, 300, 80, 90), cover=5), BoxKey(110, (480, 310, 70, 85))]),
+    ]
+
+
+def _content(t: TrackLabels) -> list:
+    return [None if lab is None else (lab.box_xywh, lab.absent, lab.cover) for lab in t.frames(N)]
+
+
+def _same_to(got: TrackLabels, orig: TrackLabels, px: float) -> None:
+    """Frame by frame: absent and cover exact, a box on the same frames, its numbers within ``px``."""
+    a, b = got.frames(N), orig.frames(N)
+    assert [None if x is None else (x.absent, x.cover, x.box_xywh is None) for x in a] == [
+        None if x is None else (x.absent, x.cover, x.box_xywh is None) for x in b
+    ]
+    for x, y in zip(a, b, strict=True):
+        if x is not None and x.box_xywh is not None and y is not None and y.box_xywh is not None:
+            assert np.abs(np.subtract(x.box_xywh, y.box_xywh)).max() <= px, (x, y)
+
+
+def _flags(t: TrackLabels) -> list:
+    return [None if lab is None else (lab.keyframe, lab.machine) for lab in t.frames(N)]
+
+
+# --- COCO ------------------------------------------------------------------------------------------
+
+
+def _coco_root(tmp_path: Path, tracks: list[TrackLabels]) -> Path:
+    root = tmp_path / "coco"
+    (root / "images" / "default").mkdir(parents=True)
+    export_labels("coco", tracks, INFO, root / "annotations" / "instances_default.json")
+    return root
+
+
+def test_coco_rewritten_by_datumaro_keeps_every_box_on_its_frame(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    tracks = _tracks()
+    root = _coco_root(tmp_path, tracks)
+    out = datumaro_convert(root, "coco_instances", tmp_path / "dm", "coco_instances")
+    path = out / "annotations" / "instances_default.json"
+    doc = json.loads(path.read_text())
+    ids = [img["id"] for img in doc["images"]]
+    assert ids == sorted(ids, reverse=True)  # what the issue saw: datumaro reverses the images...
+    assert not any("frame_index" in img for img in doc["images"])  # ...and drops frame_index
+    with caplog.at_level(logging.INFO, logger="app.labels.formats.coco"):
+        back = import_labels("coco", path, INFO)
+    assert "from their file_name" in caplog.text
+    assert [t.track_id for t in back] == [1, 2] and [t.label for t in back] == ["cup", "hand"]
+    for orig, got in zip(tracks, back, strict=True):
+        # boxes on their frames, absent and cover exact; datumaro rounds the corners to 2 decimals
+        # (COORDINATE_ROUNDING_DIGITS), so x, y agree to 0.005 px and w, h to 0.01 px
+        _same_to(got, orig, 0.01 + 1e-6)
+        # machine flags come back per frame; every keyframe comes back a key (frames between keys whose
+        # rounded box no longer interpolates become keys too: the file's boxes are reproduced exactly)
+        assert [x and x[1] for x in _flags(got)] == [x and x[1] for x in _flags(orig)]
+        assert {k.frame for k in orig.keys} <= {k.frame for k in got.keys}
+    # datumaro keeps our attributes: the keyframe, machine and cover of every annotation as we wrote them
+    ours = json.loads((root / "annotations" / "instances_default.json").read_text())
+    assert sorted(
+        (a["image_id"], a["track_id"], sorted(a["attributes"].items())) for a in ours["annotations"]
+    ) == sorted(
+        (a["image_id"], a["attributes"]["track_id"], sorted(a["attributes"].items()))
+        for a in doc["annotations"]
+    )
+
+
+def _rewrite(path: Path, edit) -> Path:
+    doc = json.loads(path.read_text())
+    edit(doc)
+    out = path.with_name("edited.json")
+    out.write_text(json.dumps(doc))
+    return out
+
+
+def test_coco_frame_rules(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    tracks = _tracks()
+    path = export_labels("coco", tracks, INFO, tmp_path / "l.json")[0]
+
+    def shuffled_no_names(doc: dict) -> None:  # no frame_index, file names without numbers, any order
+        rng = np.random.default_rng(0)
+        for img in doc["images"]:
+            del img["frame_index"]
+            img["file_name"] = f"image_{'abcdefghijklmnop'[img['id'] % 16]}.png"
+        doc["images"] = [doc["images"][i] for i in rng.permutation(len(doc["images"]))]
+
+    def plain_numbers(doc: dict) -> None:  # 000123.jpg, reversed
+        for img in doc["images"]:
+            del img["frame_index"]
+            img["file_name"] = f"{img['id'] - 1:06d}.jpg"
+        doc["images"].reverse()
+
+    for edit, rule in (
+        (shuffled_no_names, "id order"),
+        (plain_numbers, "file_name"),
+        (lambda d: None, "frame_index"),
+    ):
+        caplog.clear()
+        with caplog.at_level(logging.INFO, logger="app.labels.formats.coco"):
+            back = import_labels("coco", _rewrite(path, edit), INFO)
+        assert f"from their {rule}" in caplog.text
+        assert [_content(t) for t in back] == [_content(t) for t in tracks], rule
+
+
+def test_coco_images_matching_no_frame_are_named(tmp_path: Path) -> None:
+    path = export_labels("coco", _tracks(), INFO, tmp_path / "l.json")[0]
+
+    def past_the_end(doc: dict) -> None:
+        for img in doc["images"]:
+            del img["frame_index"]
+        doc["images"][5]["file_name"] = "frame_000500.jpg"
+
+    with pytest.raises(
+        LabelError,
+        match=r"1 image match no frame of clip.mcap \(0..119\) by their file_name: id 6 'frame_000500.jpg' -> frame 500",
+    ):
+        import_labels("coco", _rewrite(path, past_the_end), INFO)
+
+    def twice(doc: dict) -> None:
+        doc["images"][3]["frame_index"] = 2
+
+    with pytest.raises(LabelError, match="images id 3 and id 4 are both frame 2 by their frame_index"):
+        import_labels("coco", _rewrite(path, twice), INFO)
+
+    def more_images(doc: dict) -> None:  # 121 images by id order on a 120-frame recording
+        for img in doc["images"]:
+            del img["frame_index"]
+            img["file_name"] = "x.jpg"
+        doc["images"].append({"id": 999, "file_name": "x.jpg", "width": 640, "height": 480})
+
+    with pytest.raises(LabelError, match="id 999 'x.jpg' -> frame 120"):
+        import_labels("coco", _rewrite(path, more_images), INFO)
