@@ -8,11 +8,12 @@ import cv2
 import numpy as np
 import pytest
 
-from app.commands.bench_tracking import REAL_LABELS, real_clips
+from app.eval.tracking_bench.real_registry import LABELS_ROOT, find_real_clips
 from app.labels.formats import RecordingInfo
 from app.labels.formats.got10k import import_got10k
 
 CLIPS = ("handover_c1", "handover_c2")
+REAL_LABELS = LABELS_ROOT / "corsmal"
 
 
 @pytest.mark.parametrize("clip", CLIPS)
@@ -52,7 +53,7 @@ def test_each_box_holds_the_cup_and_little_else(shared_dir: Path, clip: str) -> 
 
 
 def test_the_bench_finds_the_labelled_clips(shared_dir: Path, tmp_path: Path) -> None:
-    found = real_clips(str(shared_dir / "data/corsmal"))
-    assert [v.name for v, _ in found] == [f"{c}.mp4" for c in CLIPS]
-    assert all(lab == REAL_LABELS / v.stem for v, lab in found)
-    assert real_clips("none") == [] and real_clips(str(tmp_path / "missing")) == []
+    found = [c for c in find_real_clips(shared_dir / "data") if c.set == "corsmal"]
+    assert [c.source.name for c in found] == [f"{c}.mp4" for c in CLIPS]
+    assert all(c.labels == REAL_LABELS / c.source.stem for c in found)
+    assert find_real_clips(tmp_path / "missing") == []

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from app.cli import main
-from app.commands.bench_tracking import REAL_LABELS
 from app.commands.track import (
     ABLATION_CHOICES,
     DEPTH_SEGMENT_CHOICES,
@@ -18,6 +17,7 @@ from app.commands.track import (
     SIZE_DISTANCE_CHOICES,
 )
 from app.constants import SCHEMA_GT_BOX, TOPIC_COLOR, TOPIC_COLOR_INFO, TOPIC_DEPTH, TOPIC_GT_BOX
+from app.eval.tracking_bench.real_registry import LABELS_ROOT
 from pipelines.fast_tracking.config import (
     ABLATIONS,
     DEPTH_SEGMENTS,
@@ -26,6 +26,8 @@ from pipelines.fast_tracking.config import (
     TrackerConfig,
 )
 from pipelines.fast_tracking.synthetic import make_sequence
+
+REAL_LABELS = LABELS_ROOT / "corsmal"
 
 
 def _write_recording(path: Path, n: int = 30) -> np.ndarray:
@@ -274,7 +276,7 @@ def test_bench_tracking_scores_every_box_by_its_part_in_the_image(
 ) -> None:
     """A peer's box that hangs off the top of the image is scored by its part inside it, as the truth
     is; ``--raw-boxes`` scores it whole and runs ours with its whole box too. Each saved run says which."""
-    import app.commands.bench_tracking as bench
+    import app.eval.tracking_bench.methods as bench
 
     def tall_peer(seq: Any, name: str, models_dir: Any) -> tuple[np.ndarray, list[float]]:
         g = np.asarray(seq.gt, dtype=np.float64)
@@ -349,12 +351,12 @@ def test_bench_tracking_takes_the_labelled_real_clips(
     shared_dir: Path, models_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     real = shared_dir / "data/corsmal"
-    rc = main(["bench-tracking", "--scenarios", "", "--real", str(real), "--max-frames", "20",
-               "--models-dir", str(models_dir), "--methods", "full,csrt"])  # fmt: skip
+    rc = main(["bench-tracking", "--real", str(shared_dir / "data"), "--clips", "corsmal", "--max-frames", "20",
+               "--models-dir", str(models_dir)])  # fmt: skip
     assert rc == 0
     text = capsys.readouterr().out
-    assert "handover_c1 (real, 20 frames, 1280x720)" in text and "handover_c2 (real, 20 frames, " in text
-    row = next(line for line in text.splitlines() if line.strip().startswith("THOR-fod (ours, full)"))
+    assert "handover_c1 (corsmal, 20 frames, 1280x720;" in text and "handover_c2 (corsmal, 20 frames, " in text
+    row = next(line for line in text.splitlines() if line.strip().startswith("ours "))
     assert float(row.split("IoU ")[1].split()[0]) > 0.7  # scored against the project's labels
     # any other labelled recording or video joins with --extra, its labels by path
     video = real / "handover_c1.mp4"
@@ -413,7 +415,7 @@ def test_bench_tracking_generates_approaches_with_a_plain_object(
 
 
 def test_true_distances_need_the_object_pose_in_the_camera_frame() -> None:
-    from app.commands.bench_tracking import Sequence_, true_distances
+    from app.eval.tracking_bench.data import Sequence_, true_distances
     from pipelines.common.types import CameraModel, Frame
 
     K = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])

@@ -355,10 +355,11 @@ def test_flow_measures_only_motion_on_the_real_textureless_cup(shared_dir: Path,
     # the CORSMAL cup is one red colour: the flow's features sit on its outline and the table behind
     # it, and as the cup is lifted its box stays on the table (IoU 0.37 at the end as a box
     # measurement). `auto` sees the features on the outline and fuses only the flow's motion.
-    from app.commands.bench_tracking import REAL_LABELS, load_recording
+    from app.eval.tracking_bench.data import load_recording
+    from app.eval.tracking_bench.real_registry import LABELS_ROOT
 
     seq = load_recording(
-        shared_dir / "data/corsmal/handover_c1.mp4", None, None, str(REAL_LABELS / "handover_c1")
+        shared_dir / "data/corsmal/handover_c1.mp4", None, None, str(LABELS_ROOT / "corsmal/handover_c1")
     )
     scores, used = {}, {}
     for measure in ("box", "auto"):

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from app.eval.tracking_bench.real_run import OURS, OURS_DEFAULT_START, REAL_PEERS
+from app.eval.tracking_bench.real_run import REAL_DEFAULT_START, REAL_OURS, REAL_PEERS
 
 MIN_MARGIN = 0.05  # ours' min IoU may be this far below the best peer's, on every clip
 MEAN_MARGIN = 0.03  # ours' mean over the clips must be this far above the best peer's
@@ -45,16 +45,16 @@ def _best(scores: Scores, k: int) -> tuple[str, float]:
 
 def clip_verdict(scores: Scores) -> ClipVerdict:
     """The two per-clip targets on one clip's scores (a NaN figure fails its target)."""
-    ours_mean, ours_min = scores[OURS]
+    ours_mean, ours_min = scores[REAL_OURS]
     best_mean, best_min = _best(scores, 0), _best(scores, 1)
     vs_peers = ours_mean >= best_mean[1] and ours_min >= best_min[1] - MIN_MARGIN
-    default = scores.get(OURS_DEFAULT_START, (float("nan"), float("nan")))[0]
+    default = scores.get(REAL_DEFAULT_START, (float("nan"), float("nan")))[0]
     return ClipVerdict(best_mean, best_min, bool(vs_peers), bool(default >= ours_mean - DEFAULT_START_MARGIN))
 
 
 def mean_scores(clips: list[Scores]) -> Scores:
     """Each method's mean over the clips of its mean IoU and of its min IoU."""
-    methods = [m for m in (OURS, *REAL_PEERS, OURS_DEFAULT_START) if all(m in c for c in clips)]
+    methods = [m for m in (REAL_OURS, *REAL_PEERS, REAL_DEFAULT_START) if all(m in c for c in clips)]
     return {
         m: (float(np.mean([c[m][0] for c in clips])), float(np.mean([c[m][1] for c in clips])))
         for m in methods
@@ -69,8 +69,8 @@ def overall_verdicts(clips: dict[str, Scores]) -> list[tuple[str, bool]]:
     n = len(clips)
     mean = mean_scores(list(clips.values()))
     best = _best(mean, 0)
-    ours = mean.get(OURS, (float("nan"), float("nan")))[0]
-    default = mean.get(OURS_DEFAULT_START, (float("nan"), float("nan")))[0]
+    ours = mean.get(REAL_OURS, (float("nan"), float("nan")))[0]
+    default = mean.get(REAL_DEFAULT_START, (float("nan"), float("nan")))[0]
     return [
         (
             f"on every clip, ours' mean IoU >= the best peer's and ours' min >= the best peer's - {MIN_MARGIN:g}: "
@@ -117,12 +117,13 @@ def print_real(clips: list[dict[str, Any]]) -> None:
     )
     print(
         f"  scored from the frame after the first labelled box; frames the labels mark absent are skipped "
-        f"({absent} in all); ours: TrackerConfig defaults ({'; '.join(sorted(configs))}), Siamese in lockstep"
+        f"({absent} in all); ours: TrackerConfig "
+        f"{'defaults' if configs == {'defaults'} else 'defaults with ' + '; '.join(sorted(configs))}, Siamese in lockstep"
     )
     if len({c.get("boxes", "in_image") for c in clips}) > 1:
         print("  (these clips' boxes are scored in two ways, in_image and raw: the table mixes them)")
     width = max([len("mean over 00 clips")] + [len(c["clip"]) for c in clips])
-    cols = (OURS, *REAL_PEERS, OURS_DEFAULT_START)
+    cols = (REAL_OURS, *REAL_PEERS, REAL_DEFAULT_START)
     head = (
         f"  {'clip':<{width}} {'frames':>6} {'absent':>6}  {'ours':>11}  {'CSRT':>11}  {'KCF':>11}  "
         f"{'NanoTrack':>11}  {'default st.':>11}  {'best peer mean':>20}  {'best peer min':>20}  "

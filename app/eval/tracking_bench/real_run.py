@@ -25,10 +25,10 @@ if TYPE_CHECKING:
     from app.eval.tracking_bench.data import Sequence_
     from pipelines.fast_tracking.config import TrackerConfig
 
-OURS = "ours"
-OURS_DEFAULT_START = "ours default start"
+REAL_OURS = "ours"
+REAL_DEFAULT_START = "ours default start"
 REAL_PEERS = ("CSRT", "KCF", "NanoTrack")
-REAL_METHODS = (OURS, *REAL_PEERS, OURS_DEFAULT_START)
+REAL_METHODS = (REAL_OURS, *REAL_PEERS, REAL_DEFAULT_START)
 
 
 def real_config(overrides: dict[str, Any], box_in_image: bool = True) -> TrackerConfig:
@@ -86,9 +86,9 @@ def run_clip(
         out["config"] = {k: list(v) if isinstance(v, tuple) else v for k, v in overrides.items()}
     for m in REAL_METHODS:
         t0 = time.perf_counter()
-        if m == OURS:
+        if m == REAL_OURS:
             boxes, ms = M.track(seq, cfg, models_dir)
-        elif m == OURS_DEFAULT_START:
+        elif m == REAL_DEFAULT_START:
             boxes, ms = M.track(seq, cfg, models_dir, given_box=False)
         else:
             boxes, ms = M.run_peer(seq, m, models_dir)
