@@ -201,12 +201,39 @@ def segment_object(
     edge = boundary_mask(sub, camera.K, (x0, y0), stride=st)
     n, labels, stats, _ = cv2.connectedComponentsWithStats((~edge).astype(np.uint8), connectivity=4)
     ih, iw = depth_m.shape[:2]
-    sh, sw = labels.shape
     # the ROI's sides that lie inside the image (a segment cut by the image border may be the object)
     inner = (x0 > 0, y0 > 0, x0 + w < iw, y0 + h < ih)
-    # the segment of the highest (distance-weighted) overlap, the first one on ties; the weight is at
-    # most 1, so a segment whose overlap does not beat the best weighted score needs no median
-    best, best_score = -1, 0.0
+    cand = _candidates(
+        n, labels, stats, st, (x0, y0), inner, predicted_box_xywh, min_pixels, skip_roi_spanning
+    )
+    best = _best_candidate(cand, labels, stats, sub, expected_distance_m, distance_tolerance_m)
+    if best < 0:
+        return None
+    chosen = [best]
+    if merge_parts:
+        chosen = _merge_parts(best, cand, stats, labels, sub, st, (x0, y0), predicted_box_xywh, merge_depth_m)
+    seg = _full_resolution_mask(labels, stats, chosen, patch, st, (w, h))
+    if seg is None:
+        return None
+    mrect, (fx0, fy0) = seg
+    return _segment_from_mask(mrect, (fx0, fy0), patch, camera, roi_xywh, max_points)
+
+
+def _candidates(
+    n: int,
+    labels: np.ndarray,
+    stats: np.ndarray,
+    st: int,
+    origin: tuple[int, int],
+    inner: tuple[bool, bool, bool, bool],
+    predicted_box_xywh: np.ndarray,
+    min_pixels: int,
+    skip_roi_spanning: bool,
+) -> list[tuple[float, int]]:
+    """``(IoU with the prediction, label)`` of the segments large enough, overlapping the prediction
+    and (``skip_roi_spanning``) not reaching two opposite inner sides of the ROI, best first."""
+    x0, y0 = origin
+    sh, sw = labels.shape
     cand: list[tuple[float, int]] = []
     for j in range(1, n):
         if stats[j, cv2.CC_STAT_AREA] * st * st < min_pixels:
@@ -222,6 +249,21 @@ def segment_object(
         if score > 0:
             cand.append((score, j))
     cand.sort(key=lambda c: (-c[0], c[1]))
+    return cand
+
+
+def _best_candidate(
+    cand: list[tuple[float, int]],
+    labels: np.ndarray,
+    stats: np.ndarray,
+    sub: np.ndarray,
+    expected_distance_m: float | None,
+    distance_tolerance_m: float,
+) -> int:
+    """The label of the highest (distance-weighted) overlap, the first one on ties (-1: none). The
+    weight is at most 1, so a segment whose overlap does not beat the best weighted score needs no
+    median."""
+    best, best_score = -1, 0.0
     for score, j in cand:
         if score < best_score:
             break
@@ -231,17 +273,26 @@ def segment_object(
             score *= float(np.exp(-(((zj - expected_distance_m) / distance_tolerance_m) ** 2)))
         if score > best_score or (score == best_score and score > 0 and j < best):
             best, best_score = j, score
-    if best < 0:
-        return None
-    chosen = [best]
-    if merge_parts:
-        chosen = _merge_parts(best, cand, stats, labels, sub, st, (x0, y0), predicted_box_xywh, merge_depth_m)
-    # work on the segments' own rectangle (grown by the dilation below), not the whole ROI: at full
-    # resolution the ROI of a near object is ~100k pixels, the segment a fraction of them
+    return best
+
+
+def _full_resolution_mask(
+    labels: np.ndarray,
+    stats: np.ndarray,
+    chosen: list[int],
+    patch: np.ndarray,
+    st: int,
+    roi_wh: tuple[int, int],
+) -> tuple[np.ndarray, tuple[int, int]] | None:
+    """The chosen segments' mask at full resolution over their own rectangle (grown by the dilation
+    below) and that rectangle's corner in the ROI; None when no pixel of it has depth. Not the whole
+    ROI: at full resolution the ROI of a near object is ~100k pixels, the segment a fraction of them."""
+    w, h = roi_wh
+    sh, sw = labels.shape
     bx, by, bw, bh = _stats_union(stats, chosen)
     sx0, sy0, sx1, sy1 = max(bx - 1, 0), max(by - 1, 0), min(bx + bw + 1, sw), min(by + bh + 1, sh)
     lab_rect = labels[sy0:sy1, sx0:sx1]
-    mask_sub = (lab_rect == best if len(chosen) == 1 else np.isin(lab_rect, chosen)).astype(np.uint8)
+    mask_sub = (lab_rect == chosen[0] if len(chosen) == 1 else np.isin(lab_rect, chosen)).astype(np.uint8)
     # the boundary ring eaten by the edge test belongs to the segment: grow it back by one pixel
     # (the rectangle has a one-pixel margin around the segment, so this is the ROI-wide dilation)
     mask_sub = cv2.dilate(mask_sub, np.ones((3, 3), np.uint8))  # outside the image: no growth
@@ -258,8 +309,22 @@ def segment_object(
         mrect &= np.abs(ppatch - zmed) < max(0.1, 0.15 * zmed)
     if not mrect.any():
         return None
+    return mrect, (fx0, fy0)
+
+
+def _segment_from_mask(
+    mrect: np.ndarray,
+    corner: tuple[int, int],
+    patch: np.ndarray,
+    camera: CameraModel,
+    roi_xywh: np.ndarray,
+    max_points: int,
+) -> DepthSegment:
+    """The segment's box, oriented rectangle, ROI-sized mask, point cloud and median distance."""
+    x0, y0, w, h = (int(v) for v in roi_xywh)
+    fx0, fy0 = corner
     mask = np.zeros((h, w), bool)
-    mask[fy0:fy1, fx0:fx1] = mrect
+    mask[fy0 : fy0 + mrect.shape[0], fx0 : fx0 + mrect.shape[1]] = mrect
     ys, xs = np.nonzero(mrect)
     xs, ys = xs + fx0, ys + fy0
     box = np.array([xs.min() + x0, ys.min() + y0, xs.max() - xs.min() + 1, ys.max() - ys.min() + 1], float)

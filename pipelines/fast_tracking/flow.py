@@ -247,6 +247,28 @@ def needed_features(tracked: int, min_good: int) -> int:
     return max(MIN_GOOD_FLOOR, min(min_good, tracked // 2))
 
 
+@dataclass(frozen=True)
+class _ObjectDepth:
+    """The depth image, the object's distance and the tolerance a feature's depth must be within."""
+
+    depth_m: np.ndarray
+    distance_m: float
+    tolerance_m: float
+
+
+def _mask(depth: _ObjectDepth | None, gray: np.ndarray, box: np.ndarray) -> np.ndarray | None:
+    """Image-sized mask of the object's depth, filled inside ``box`` only (all a seeding needs)."""
+    if depth is None:
+        return None
+    h, w = gray.shape[:2]
+    x0, y0 = int(max(np.floor(box[0]), 0)), int(max(np.floor(box[1]), 0))
+    x1, y1 = int(min(np.ceil(box[0] + box[2]), w)), int(min(np.ceil(box[1] + box[3]), h))
+    m = np.zeros((h, w), bool)
+    if x1 > x0 and y1 > y0:
+        m[y0:y1, x0:x1] = np.abs(depth.depth_m[y0:y1, x0:x1] - depth.distance_m) < depth.tolerance_m
+    return m
+
+
 class FlowTracker:
     """The stateful wrapper: keeps the previous grey image, the features and the flow's own box."""
 
@@ -293,45 +315,13 @@ class FlowTracker:
         With a depth image and the object's distance, features whose depth is not the object's (a
         hand passing in front, the background behind) score badly: they are dropped and not re-seeded.
         """
-        use_depth = depth_m is not None and object_distance_m is not None and depth_m.shape == gray.shape
-
-        def depth_ok(box: np.ndarray) -> np.ndarray | None:
-            """Image-sized mask of the object's depth, filled inside ``box`` only (all a seeding needs)."""
-            if not use_depth:
-                return None
-            assert depth_m is not None and object_distance_m is not None
-            h, w = gray.shape[:2]
-            x0, y0 = int(max(np.floor(box[0]), 0)), int(max(np.floor(box[1]), 0))
-            x1, y1 = int(min(np.ceil(box[0] + box[2]), w)), int(min(np.ceil(box[1] + box[3]), h))
-            m = np.zeros((h, w), bool)
-            if x1 > x0 and y1 > y0:
-                m[y0:y1, x0:x1] = np.abs(depth_m[y0:y1, x0:x1] - object_distance_m) < depth_tolerance_m
-            return m
-
+        depth = None
+        if depth_m is not None and object_distance_m is not None and depth_m.shape == gray.shape:
+            depth = _ObjectDepth(depth_m, object_distance_m, depth_tolerance_m)
         if self._prev is None or self.box_xywh is None:
             self.reset(gray, filter_box_xywh)
             return FlowResult(None, self._pts, 0, "initialised")
-        # LK on a crop around the previous and the predicted box: the pyramids of the whole image
-        # would cost more than the tracking itself
-        H_img, W_img = gray.shape[:2]
-        lo = np.minimum(self.box_xywh[:2], filter_box_xywh[:2])
-        hi = np.maximum(self.box_xywh[:2] + self.box_xywh[2:], filter_box_xywh[:2] + filter_box_xywh[2:])
-        pad = max(float(np.max(hi - lo)) * 0.5, 32.0)
-        x0, y0 = int(max(lo[0] - pad, 0)), int(max(lo[1] - pad, 0))
-        x1, y1 = int(min(hi[0] + pad, W_img)), int(min(hi[1] + pad, H_img))
-        if x1 - x0 < 8 or y1 - y0 < 8 or len(self._pts) == 0:
-            new, good = self._pts, np.zeros(len(self._pts), bool)
-        else:
-            off = np.array([x0, y0], np.float32)
-            new, good, _fb = track_features(
-                self._prev[y0:y1, x0:x1],
-                gray[y0:y1, x0:x1],
-                self._pts - off,
-                max_fb_error_px=self.max_fb_error_px,
-                win=(self.window, self.window),
-                levels=self.levels,
-            )
-            new = new + off
+        new, good = self._track(gray, filter_box_xywh)
         box: np.ndarray | None = None
         reason = ""
         if good.sum() < needed_features(len(self._pts), self.min_good):
@@ -347,10 +337,44 @@ class FlowTracker:
         if box is None:
             self._prev = gray
             self.box_xywh = np.asarray(filter_box_xywh, np.float64).copy()
-            self._pts = select_features(gray, self.box_xywh, self.n_features, mask=depth_ok(self.box_xywh))
+            self._pts = select_features(
+                gray, self.box_xywh, self.n_features, mask=_mask(depth, gray, self.box_xywh)
+            )
             return FlowResult(None, self._pts, 0, reason)
         self.box_xywh = box
-        kept = new[good]
+        self._pts = self._keep_and_reseed(gray, box, new[good], depth)
+        self._prev = gray
+        return FlowResult(box, new[good], int(good.sum()), reason, interior_fraction(new[good], box))
+
+    def _track(self, gray: np.ndarray, filter_box_xywh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The features tracked into ``gray`` and which tracked well. LK runs on a crop around the
+        previous and the predicted box: the pyramids of the whole image would cost more than the
+        tracking itself."""
+        assert self._prev is not None and self.box_xywh is not None
+        H_img, W_img = gray.shape[:2]
+        lo = np.minimum(self.box_xywh[:2], filter_box_xywh[:2])
+        hi = np.maximum(self.box_xywh[:2] + self.box_xywh[2:], filter_box_xywh[:2] + filter_box_xywh[2:])
+        pad = max(float(np.max(hi - lo)) * 0.5, 32.0)
+        x0, y0 = int(max(lo[0] - pad, 0)), int(max(lo[1] - pad, 0))
+        x1, y1 = int(min(hi[0] + pad, W_img)), int(min(hi[1] + pad, H_img))
+        if x1 - x0 < 8 or y1 - y0 < 8 or len(self._pts) == 0:
+            return self._pts, np.zeros(len(self._pts), bool)
+        off = np.array([x0, y0], np.float32)
+        new, good, _fb = track_features(
+            self._prev[y0:y1, x0:x1],
+            gray[y0:y1, x0:x1],
+            self._pts - off,
+            max_fb_error_px=self.max_fb_error_px,
+            win=(self.window, self.window),
+            levels=self.levels,
+        )
+        return new + off, good
+
+    def _keep_and_reseed(
+        self, gray: np.ndarray, box: np.ndarray, kept: np.ndarray, depth: _ObjectDepth | None
+    ) -> np.ndarray:
+        """The features for the next frame: the good ones inside ``box`` (at the object's depth, with
+        depth), topped up with fresh ones away from them when fewer than 70 % are left."""
         inside = (
             (kept[:, 0] >= box[0])
             & (kept[:, 0] <= box[0] + box[2])
@@ -358,20 +382,17 @@ class FlowTracker:
             & (kept[:, 1] <= box[1] + box[3])
         )
         kept = kept[inside]
-        if use_depth and len(kept):
-            assert depth_m is not None and object_distance_m is not None
+        if depth is not None and len(kept):
             iy = kept[:, 1].astype(int).clip(0, gray.shape[0] - 1)
             ix = kept[:, 0].astype(int).clip(0, gray.shape[1] - 1)
-            kept = kept[np.abs(depth_m[iy, ix] - object_distance_m) < depth_tolerance_m]
+            kept = kept[np.abs(depth.depth_m[iy, ix] - depth.distance_m) < depth.tolerance_m]
         if len(kept) < 0.7 * self.n_features:  # re-seed the features that scored badly
-            fresh = select_features(gray, box, self.n_features, mask=depth_ok(box))
+            fresh = select_features(gray, box, self.n_features, mask=_mask(depth, gray, box))
             if len(kept) and len(fresh):
                 d = np.min(np.linalg.norm(fresh[:, None] - kept[None], axis=-1), axis=1)
                 fresh = fresh[d > 3.0]
             kept = np.vstack([kept, fresh[: self.n_features - len(kept)]]).astype(np.float32)
-        self._pts = kept
-        self._prev = gray
-        return FlowResult(box, new[good], int(good.sum()), reason, interior_fraction(new[good], box))
+        return kept
 
     def resync(self, box_xywh: np.ndarray) -> None:
         """Move the flow's own box to the filter estimate (it drifts between Siamese corrections)."""

@@ -147,6 +147,15 @@ class KalmanStepInfo:
     delay_steps: dict[str, int] = field(default_factory=dict)
 
 
+@dataclass
+class _StepLog:
+    """What one step fused and rejected so far, and the delays used (built into ``KalmanStepInfo``)."""
+
+    fused: list[str] = field(default_factory=list)
+    rejected: list[str] = field(default_factory=list)
+    delays: dict[str, int] = field(default_factory=dict)
+
+
 class AdaptiveBoxKalman:
     """The box filter. ``step(dt_s, measurements)`` = predict, fuse the current ones (eq. 2), fuse the
     late ones (eqs. 3-6 when ``compensate_delay``, else as if they were current), adapt Q (eqs. 8-10).
@@ -231,15 +240,15 @@ class AdaptiveBoxKalman:
 
     # --- one step ------------------------------------------------------------------------------
     def step(self, measurements: list[Measurement], dt_s: float | None = None) -> KalmanStepInfo:
+        """Predict (eq. 1), fuse the current measurements (eq. 2), the late ones (eqs. 3-6), adapt Q
+        (eqs. 8-10)."""
         dt = self.dt_s if dt_s is None else float(dt_s)
         A = transition(dt)
         Q_model = process_noise(dt, self.accel_std_px_s2, self.size_std_px_s)
         Q = Q_model + (self.Q_adapt if self.adapt_process_noise else 0.0)
         x_prior, P_prior = kf_predict(self.x, self.P, F=A, Q=Q)
         self.k += 1
-        fused: list[str] = []
-        rejected: list[str] = []
-        delays: dict[str, int] = {}
+        info = _StepLog()
 
         current = [m for m in measurements if m.step is None or m.step >= self.k]
         late = [m for m in measurements if m.step is not None and m.step < self.k]
@@ -247,15 +256,35 @@ class AdaptiveBoxKalman:
             raise ValueError("a late measurement must be a box (delay compensation extrapolates boxes)")
         if not self.compensate_delay:  # "simple" filter: a late measurement is taken as current
             for m in late:
-                delays[m.source] = self.k - int(m.step or 0)
+                info.delays[m.source] = self.k - int(m.step or 0)
             current, late = current + late, []
 
-        # eq. 2: augmented observation of everything that is current
+        Q_star = self._fuse_current(current, x_prior, P_prior, A, info)
+        Q_star += self._fuse_late(late, info)
+        if self.adapt_process_noise:
+            self._adapt_Q(Q_star)
+        # sizes stay positive whatever the measurements did
+        self.x[4] = max(self.x[4], 2.0)
+        self.x[5] = max(self.x[5], 2.0)
+        return KalmanStepInfo(tuple(info.fused), tuple(info.rejected), info.delays)
+
+    def _fuse_current(
+        self,
+        current: list[Measurement],
+        x_prior: np.ndarray,
+        P_prior: np.ndarray,
+        A: np.ndarray,
+        info: _StepLog,
+    ) -> np.ndarray:
+        """Eq. 2: the augmented observation of every measurement of this step (gated ones that fail
+        their test left out), ``H' = [H_1; H_2; ...]``, ``R' = diag(R_1, R_2, ...)``, one update from the
+        prediction. Keeps the step's posterior and ``T = (I - K' H') A`` (eq. 5's factor) for the
+        late measurements to come; returns the step's ``K eps eps^T K^T`` (eq. 9)."""
         zs, Rs, Hs, names = [], [], [], []
         for m in current:
             R = self._faded_R(m)
             if m.gate and self._gated(m, R, x_prior, P_prior):
-                rejected.append(m.source)
+                info.rejected.append(m.source)
                 continue
             zs.append(np.asarray(m.z, dtype=np.float64))
             Rs.append(R)
@@ -273,18 +302,25 @@ class AdaptiveBoxKalman:
             T = (np.eye(6) - K @ Hp) @ A
             dq = K @ eps  # eq. 8: q_k = K eps
             Q_star += np.outer(dq, dq)  # eqs. 9-10
-            fused += names
+            info.fused += names
         else:
             x_post, P_post, T = x_prior, P_prior, A
         self.x, self.P = np.asarray(x_post, dtype=np.float64), np.asarray(P_post, dtype=np.float64)
         self._hist.append(_History(self.k, self.x.copy(), self.P.copy(), T))
+        return Q_star
 
-        # eqs. 3-6: late measurements, extrapolated to now with the optimal gain
+    def _fuse_late(self, late: list[Measurement], info: _StepLog) -> np.ndarray:
+        """Eqs. 3-6 (Larsen et al. 1998): each measurement of an earlier step ``s`` fused now with the
+        gain ``K = M P_s H^T (H P_s H^T + R)^-1``, ``M = T_k T_{k-1} ... T_{s+1}`` (eq. 5), and the
+        innovation ``y_s - H x_s`` (the extrapolated measurement of eq. 4 minus ``H x_k``);
+        ``P_k+ = P_k - K H P_s M^T`` (eq. 6). One whose step fell out of the history, that fails its
+        gate, or that overlaps the previous late one is rejected. Returns their ``K eps eps^T K^T``."""
+        Q_star = np.zeros((6, 6))
         for m in late:
             s = int(m.step or 0)
             found = self._state_at(s)
             if found is None:
-                rejected.append(m.source)
+                info.rejected.append(m.source)
                 continue
             hs, later = found
             M = np.eye(6)
@@ -294,10 +330,10 @@ class AdaptiveBoxKalman:
             S = H_BOX @ hs.P @ H_BOX.T + R
             innovation = np.asarray(m.z, dtype=np.float64) - H_BOX @ hs.x  # = y_exp - H x_k (eq. 4)
             if m.gate and float(innovation @ solve_spd(S, innovation)) > CHI2_4DOF_999:
-                rejected.append(m.source)
+                info.rejected.append(m.source)
                 continue
             if s < self._last_late_fused_step:  # overlaps the previous late measurement
-                rejected.append(m.source)
+                info.rejected.append(m.source)
                 continue
             K = solve_spd(S, (M @ hs.P @ H_BOX.T).T).T  # eq. 6: M P_s H^T S^-1
             dq = K @ innovation
@@ -306,17 +342,16 @@ class AdaptiveBoxKalman:
             self.P = 0.5 * (self.P + self.P.T)
             self._last_late_fused_step = self.k
             Q_star += np.outer(dq, dq)
-            fused.append(m.source)
-            delays[m.source] = self.k - s
+            info.fused.append(m.source)
+            info.delays[m.source] = self.k - s
             self._hist[-1].x = self.x.copy()
             self._hist[-1].P = self.P.copy()
+        return Q_star
 
-        if self.adapt_process_noise:  # eqs. 8-10 with forgetting factor beta
-            self.Q_adapt = self.beta * self.Q_adapt + (1 - self.beta) * Q_star
-        # sizes stay positive whatever the measurements did
-        self.x[4] = max(self.x[4], 2.0)
-        self.x[5] = max(self.x[5], 2.0)
-        return KalmanStepInfo(tuple(fused), tuple(rejected), delays)
+    def _adapt_Q(self, Q_star: np.ndarray) -> None:
+        """Eqs. 8-10: ``Q* = K eps eps^T K^T`` of the step's updates (eqs. 8-9, summed by the fusions)
+        into ``Q_{k+1} = beta Q_k + (1 - beta) Q*`` (eq. 10; the model Q stays below it as a floor)."""
+        self.Q_adapt = self.beta * self.Q_adapt + (1 - self.beta) * Q_star
 
 
 def motion_measurement(

@@ -37,6 +37,7 @@ from pipelines.fast_tracking.initialisation import Initialiser, InitResult
 from pipelines.fast_tracking.kalman import (
     AdaptiveBoxKalman,
     FlowCheck,
+    KalmanStepInfo,
     Measurement,
     box_R,
     depth_noise_scale,
@@ -125,6 +126,49 @@ def _plausible(
         and 1 / max_aspect_ratio <= aspect <= max_aspect_ratio
         and iou_pair(box, prior) >= min_iou
     )
+
+
+@dataclass
+class _FrameWork:
+    """What one ``FastTracker.step`` builds up, stage by stage."""
+
+    frame: Frame
+    rgb: np.ndarray
+    gray: np.ndarray
+    H: int
+    W: int
+    dt: float
+    k: int  # the filter's step of this frame
+    t_start: float
+    lat: dict[str, float] = field(default_factory=dict)
+    sources: dict[str, np.ndarray | None] = field(default_factory=lambda: {s: None for s in SOURCES})
+    init_source: str = ""
+    worker_ms: float = 0.0
+    prior: np.ndarray = field(default_factory=lambda: np.zeros(4))  # the filter's prediction (xywh)
+    measurements: list[Measurement] = field(default_factory=list)
+    siamese_score: float | None = None
+    siamese_delay: int | None = None
+    seg: DepthSegment | None = None  # the plausible depth segment
+    near: bool = False  # depth close enough to tell the object from the hand (depth_max_distance_m)
+    depth: np.ndarray | None = None  # depth at the colour image's size
+    cam: CameraModel | None = None
+    d_box: float | None = None  # the near depth in the predicted box's centre (box_distance)
+    flow_measure: str = ""
+    flow_check: float = 1.0
+    box: np.ndarray = field(default_factory=lambda: np.zeros(4))  # the filter's box after the update
+
+    @property
+    def side(self) -> float:
+        """The predicted box's geometric-mean side (px)."""
+        return float(np.sqrt(max(self.prior[2] * self.prior[3], 1.0)))
+
+    @staticmethod
+    def adapt(cfg: TrackerConfig) -> bool:
+        return cfg.kalman_flags()[1]
+
+    @staticmethod
+    def check_flow(cfg: TrackerConfig) -> bool:
+        return cfg.kalman_flags()[1] and cfg.flow_check_rate > 0
 
 
 class FastTracker:
@@ -248,268 +292,302 @@ class FastTracker:
             return self._step_locked(frame)
 
     def _step_locked(self, frame: Frame) -> TrackResult:
+        """One frame: each measurement source in turn, the filter, then what follows from its box."""
         if frame.color is None:
             raise HandoverStudioError(f"frame {frame.index} has no colour image; the tracker needs one")
-        cfg = self.config
-        t_start = time.perf_counter()
-        lat: dict[str, float] = {}
-        rgb = frame.color
-        H, W = rgb.shape[:2]
-        dt = 1 / 30 if self._last_t_ns is None else max((frame.t_ns - self._last_t_ns) * 1e-9, 1e-3)
-        self._last_t_ns = frame.t_ns
-        gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-        sources: dict[str, np.ndarray | None] = {s: None for s in SOURCES}
-        init_source = ""
-        worker_ms = 0.0
-        self._step += 1
-        k = self._step
-
+        f = self._begin(frame)
         if self.kf is None:
-            t0 = time.perf_counter()
-            res = self._initialise(frame, rgb, gray)
-            lat["init"] = (time.perf_counter() - t0) * 1e3
-            if self.kf is None:
-                lat["fused"] = (time.perf_counter() - t_start) * 1e3
-                return TrackResult(frame.index, frame.t_ns, None, None, sources, lat, approach_state="wait")
-            init_source = res.source
-            if res.source in ("detector", "skeleton"):
-                sources[res.source] = res.box_xywh
-            t0 = time.perf_counter()
-            self.worker.submit(k, rgb, res.box_xywh)
-            worker_ms += (time.perf_counter() - t0) * 1e3
-            box = self.kf.box_xywh()
-            if cfg.box_in_image:  # a skeleton's wrist box can reach past the image edge
-                box = clip_to_image(box, W, H)
-            lat["fused"] = (time.perf_counter() - t_start) * 1e3 - worker_ms
-            return TrackResult(
-                frame.index, frame.t_ns, box, self.kf.box_cov(), sources, lat, init_source=init_source
-            )
-
+            return self._first_frame(f)
         kf = self.kf
-        use_flow, use_depth = cfg.sources()
-        _compensate, adapt = cfg.kalman_flags()
-        check_flow = adapt and cfg.flow_check_rate > 0
-        prior = keep_on_image(kf.predicted_box_xywh(dt), W, H)
-        side = float(np.sqrt(max(prior[2] * prior[3], 1.0)))
-        measurements: list[Measurement] = []
-
-        # Siamese (late): its own step s < k
-        sres: SiameseResult | None = self.worker.poll(k)
-        siamese_score = None
-        siamese_delay = None
-        if sres is not None:
-            siamese_score = sres.score
-            siamese_delay = k - sres.step
-            lat["siamese_worker"] = sres.compute_ms
-            if (
-                cfg.reanchor_after > 0
-                and sres.box_xywh is not None
-                and sres.hint_xywh is not None
-                and sres.score >= cfg.reanchor_score
-                and iou_pair(sres.box_xywh, sres.hint_xywh) < cfg.reanchor_iou
-            ):
-                self._disagree += 1
-            else:
-                self._disagree = 0
-            if self._disagree >= cfg.reanchor_after > 0 and sres.box_xywh is not None:
-                self._disagree = 0
-                self._reanchor(kf, gray, sres.box_xywh, k)
-                prior = keep_on_image(kf.predicted_box_xywh(dt), W, H)
-                side = float(np.sqrt(max(prior[2] * prior[3], 1.0)))
-                init_source = "siamese"
-            elif sres.box_xywh is not None and sres.score >= cfg.siamese_min_score:
-                if check_flow:
-                    self.flow_check.add_siamese(sres.step, sres.box_xywh, sres.score)
-                self._failures = 0
-                sources["siamese"] = sres.box_xywh
-                R = box_R(sres.box_xywh, *cfg.siamese_std)
-                if adapt:
-                    R = R * siamese_noise_scale(kf.speed_px_s(), side, sres.score)
-                # not gated: when flow and depth drift (occlusion), the Siamese box is what pulls back
-                measurements.append(Measurement("siamese", xywh_to_cxcywh(sres.box_xywh), R, step=sres.step))
-            else:
-                self._failures += 1
-
-        # depth segmentation
-        seg: DepthSegment | None = None
-        near = False  # depth close enough to tell the object from the hand (depth_max_distance_m)
-        depth: np.ndarray | None = None
-        cam: CameraModel | None = None
-        d_box: float | None = None  # the near depth in the predicted box's centre (box_distance)
-        if use_depth and frame.depth_m is not None:
-            t0 = time.perf_counter()
-            depth, cam = _depth_and_camera(frame, frame.depth_m, H, W, cfg.default_hfov_deg)
-            seg = self.depth.step(depth, cam, prior, dt)
-            raw_seg = seg
-            if seg is not None and not _plausible(
-                seg.box_xywh,
-                prior,
-                max_area_ratio=cfg.depth_max_area_change,
-                min_iou=cfg.depth_min_iou,
-                max_aspect_ratio=cfg.depth_max_aspect_change,
-            ):
-                seg = None  # a segment of another size or place is the hand, the arm or the body
-                self.depth.box_xywh = prior.copy()
-            if seg is not None:
-                sources["depth"] = seg.box_xywh
-            near = seg is not None and seg.distance_m <= cfg.depth_max_distance_m
-            if seg is not None and near:
-                if check_flow:
-                    self.flow_check.add_segment(k, seg.box_xywh)
-                R = box_R(seg.box_xywh, *cfg.depth_std)
-                if adapt:
-                    ratio = _area_ratio(seg.box_xywh, prior)
-                    R = R * depth_noise_scale(seg.distance_m, ratio, area_power=cfg.depth_area_power)
-                measurements.append(Measurement("depth", xywh_to_cxcywh(seg.box_xywh), R, gate=True))
-            if cfg.depth_size_std > 0:
-                # the object's distance now, and (without a metric size yet) at a plausible near segment
-                if cfg.depth_size_distance == "box":
-                    d_now = d_first = d_box = box_distance(depth, prior)
-                else:
-                    # a segment the gates reject (the object merged with the hand holding it) is still at
-                    # the object's distance
-                    d_now = None
-                    if (
-                        raw_seg is not None
-                        and raw_seg.distance_m <= cfg.depth_max_distance_m
-                        and iou_pair(raw_seg.box_xywh, prior) > 0
-                    ):
-                        d_now = raw_seg.distance_m
-                    d_first = seg.distance_m if seg is not None else None
-                fx, fy = float(cam.K[0, 0]), float(cam.K[1, 1])
-                if self._size_m is None and seg is not None and near and d_first is not None:
-                    # the object's size in metres from the filter's box: from then on its distance alone
-                    # tells the box's size
-                    self._size_m = metric_size(prior[2:], d_first, fx, fy)
-                if self._size_m is not None and d_now is not None:
-                    wh = image_size(self._size_m, d_now, fx, fy)
-                    measurements.append(size_measurement("depth_size", wh, cfg.depth_size_std * side))
-            lat["depth"] = (time.perf_counter() - t0) * 1e3
-
-        # optical flow
-        flow_measure = ""
-        flow_check = 1.0
-        if use_flow:
-            t0 = time.perf_counter()
-            flow_before = None if self.flow.box_xywh is None else self.flow.box_xywh.copy()
-            fr = self.flow.step(
-                gray,
-                prior,
-                depth_m=depth,
-                object_distance_m=seg.distance_m if seg is not None and near else None,
-            )
-            if fr.box_xywh is not None:
-                sources["flow"] = fr.box_xywh
-                noise = 1.0
-                if adapt:
-                    x0, y0 = max(int(prior[0]), 0), max(int(prior[1]), 0)
-                    patch = gray[y0 : y0 + max(int(prior[3]), 4), x0 : x0 + max(int(prior[2]), 4)]
-                    noise = flow_noise_scale(
-                        laplacian_variance(patch) if patch.size >= 16 else 0.0, sharp_var=cfg.flow_sharp_var
-                    )
-                R = box_R(fr.box_xywh, *cfg.flow_std) * noise
-                if check_flow:
-                    self.flow_check.add_flow(k, fr.box_xywh)
-                    flow_check = self.flow_check.scale(cfg.siamese_std[0], cfg.flow_std[0])
-                    R = R * flow_check
-                self._flow_interior = 0.8 * self._flow_interior + 0.2 * fr.interior
-                measure = cfg.flow_measure
-                if measure == "auto":
-                    measure = "box" if self._flow_interior >= cfg.flow_interior_min else "motion"
-                if flow_before is not None and measure == "motion":
-                    flow_measure = "motion"
-                    shift_var = (cfg.flow_shift_std * side / dt) ** 2 * noise
-                    measurements.append(
-                        motion_measurement("flow", flow_before, fr.box_xywh, prior, dt, shift_var, R[2:, 2:])
-                    )
-                else:  # the box (also on the first flow frame, when there is no motion yet)
-                    flow_measure = "box"
-                    measurements.append(Measurement("flow", xywh_to_cxcywh(fr.box_xywh), R, gate=True))
-            lat["flow"] = (time.perf_counter() - t0) * 1e3
-
-        # the filter
-        t0 = time.perf_counter()
-        info = kf.step(measurements, dt)
-        assert kf.k == k
-        box = keep_on_image(kf.box_xywh(), W, H)
-        lat["kalman"] = (time.perf_counter() - t0) * 1e3
-        if (
-            use_flow
-            and self.flow.box_xywh is not None
-            # measuring only motion, the flow's box just carries the features: kept on the filter's,
-            # the features it keeps (those inside it) stay on the object, not on the background
-            and (flow_measure == "motion" or iou_pair(self.flow.box_xywh, box) < cfg.flow_resync_iou)
-        ):
-            self.flow.resync(box)
-
-        # grasp from the object's point cloud
-        cuboid = grasp = None
-        if cfg.use_grasp and seg is not None:
-            t0 = time.perf_counter()
-            pts = seg.points_m
-            if len(pts) > 300:  # a cuboid needs no more points than this
-                pts = pts[:: len(pts) // 300 + 1]
-            self.pf.predict(dt)
-            meas = fit_cuboid(pts)
-            if meas is not None:
-                self.pf.update(meas)
-            cuboid = self.pf.estimate()
-            if cuboid is not None:
-                grasp = grasp_from_cuboid(cuboid)
-            lat["grasp"] = (time.perf_counter() - t0) * 1e3
-        obj = None
-        if cuboid is not None:
-            obj = cuboid.position_m
-        elif seg is not None and len(seg.points_m):
-            obj = np.median(seg.points_m, axis=0)
-        elif depth is not None and cam is not None:
-            # no segment (the object merged with the hand holding it, or no depth edge around it): the
-            # box's centre at the near depth inside it, so the state does not fall back to wait while
-            # the object is tracked (the size measure's distance, when it took one this frame)
-            d_box = box_distance(depth, box) if d_box is None else d_box
-            obj = None if d_box is None else box_point(box, cam.K, d_box)
-        dist = None if obj is None else end_effector_distance(obj, np.asarray(cfg.ee_offset_cam_m))
-        state = self.state_machine.step(dist if self._failures < cfg.reinit_after_failures else None)
-
-        # hand the newest frame to the Siamese worker (if idle), centred on the filter's estimate
-        t0 = time.perf_counter()
-        self.worker.submit(k, rgb, box)
-        worker_ms += (time.perf_counter() - t0) * 1e3 if cfg.siamese_mode == "lockstep" else 0.0
-
-        # lost: re-trigger the detector (the next frame starts from its box)
-        if self._failures >= cfg.reinit_after_failures:
-            t0 = time.perf_counter()
-            res = self.initialiser(frame) if cfg.detector or cfg.keypoints else InitResult(None, "none")
-            lat["init"] = (time.perf_counter() - t0) * 1e3
-            if res.box_xywh is not None:
-                self._failures = 0
-                sources[res.source] = res.box_xywh
-                init_source = res.source
-                self._reanchor(kf, gray, res.box_xywh, k)
-                self.worker.reset(rgb, res.box_xywh, k)
-                box = res.box_xywh.copy()
-
-        if cfg.box_in_image:
-            box = clip_to_image(box, W, H)
-        lat["fused"] = (time.perf_counter() - t_start) * 1e3 - worker_ms
+        f.prior = keep_on_image(kf.predicted_box_xywh(f.dt), f.W, f.H)
+        self._measure_siamese(f, kf)
+        self._measure_depth(f, kf)
+        self._measure_flow(f, kf)
+        info = self._fuse(f, kf)
+        cuboid, grasp = self._grasp(f)
+        dist, state = self._approach(f, cuboid)
+        self._submit(f)
+        self._reinit_if_lost(f, kf)
+        if self.config.box_in_image:
+            f.box = clip_to_image(f.box, f.W, f.H)
+        f.lat["fused"] = (time.perf_counter() - f.t_start) * 1e3 - f.worker_ms
+        seg = f.seg
         return TrackResult(
             index=frame.index,
             t_ns=frame.t_ns,
-            box_xywh=box,
+            box_xywh=f.box,
             box_cov=kf.box_cov(),
-            sources=sources,
-            latency_ms=lat,
+            sources=f.sources,
+            latency_ms=f.lat,
             cuboid=cuboid,
             grasp=grasp,
             approach_state=state,
-            siamese_score=siamese_score,
-            siamese_delay_frames=siamese_delay,
-            init_source=init_source,
+            siamese_score=f.siamese_score,
+            siamese_delay_frames=f.siamese_delay,
+            init_source=f.init_source,
             fused=info.fused,
             rejected=info.rejected,
-            flow_measure=flow_measure,
-            flow_check=flow_check,
+            flow_measure=f.flow_measure,
+            flow_check=f.flow_check,
             object_points_m=None if seg is None else seg.points_m,
             object_distance_m=None if seg is None else seg.distance_m,
             ee_distance_m=dist,
         )
+
+    def _begin(self, frame: Frame) -> _FrameWork:
+        """The frame's working state: its grey image, the interval since the last frame, the step."""
+        rgb = frame.color
+        assert rgb is not None
+        H, W = rgb.shape[:2]
+        dt = 1 / 30 if self._last_t_ns is None else max((frame.t_ns - self._last_t_ns) * 1e-9, 1e-3)
+        self._last_t_ns = frame.t_ns
+        t_start = time.perf_counter()
+        gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        self._step += 1
+        return _FrameWork(frame, rgb, gray, H, W, dt, self._step, t_start)
+
+    def _first_frame(self, f: _FrameWork) -> TrackResult:
+        """No filter yet: initialise (the given box, else the detector, else the wrist) and start the
+        Siamese worker on the box; no box yet is a result without one."""
+        t0 = time.perf_counter()
+        res = self._initialise(f.frame, f.rgb, f.gray)
+        f.lat["init"] = (time.perf_counter() - t0) * 1e3
+        if self.kf is None:
+            f.lat["fused"] = (time.perf_counter() - f.t_start) * 1e3
+            return TrackResult(
+                f.frame.index, f.frame.t_ns, None, None, f.sources, f.lat, approach_state="wait"
+            )
+        assert res.box_xywh is not None
+        if res.source in ("detector", "skeleton"):
+            f.sources[res.source] = res.box_xywh
+        t0 = time.perf_counter()
+        self.worker.submit(f.k, f.rgb, res.box_xywh)
+        f.worker_ms += (time.perf_counter() - t0) * 1e3
+        box = self.kf.box_xywh()
+        if self.config.box_in_image:  # a skeleton's wrist box can reach past the image edge
+            box = clip_to_image(box, f.W, f.H)
+        f.lat["fused"] = (time.perf_counter() - f.t_start) * 1e3 - f.worker_ms
+        return TrackResult(
+            f.frame.index, f.frame.t_ns, box, self.kf.box_cov(), f.sources, f.lat, init_source=res.source
+        )
+
+    def _measure_siamese(self, f: _FrameWork, kf: AdaptiveBoxKalman) -> None:
+        """The Siamese worker's late result (its own step s < k): a measurement of step s, or, after
+        ``reanchor_after`` confident results away from the filter's box of their frame, a re-anchor."""
+        cfg = self.config
+        sres: SiameseResult | None = self.worker.poll(f.k)
+        if sres is None:
+            return
+        f.siamese_score = sres.score
+        f.siamese_delay = f.k - sres.step
+        f.lat["siamese_worker"] = sres.compute_ms
+        if (
+            cfg.reanchor_after > 0
+            and sres.box_xywh is not None
+            and sres.hint_xywh is not None
+            and sres.score >= cfg.reanchor_score
+            and iou_pair(sres.box_xywh, sres.hint_xywh) < cfg.reanchor_iou
+        ):
+            self._disagree += 1
+        else:
+            self._disagree = 0
+        if self._disagree >= cfg.reanchor_after > 0 and sres.box_xywh is not None:
+            self._disagree = 0
+            self._reanchor(kf, f.gray, sres.box_xywh, f.k)
+            f.prior = keep_on_image(kf.predicted_box_xywh(f.dt), f.W, f.H)
+            f.init_source = "siamese"
+        elif sres.box_xywh is not None and sres.score >= cfg.siamese_min_score:
+            if f.check_flow(cfg):
+                self.flow_check.add_siamese(sres.step, sres.box_xywh, sres.score)
+            self._failures = 0
+            f.sources["siamese"] = sres.box_xywh
+            R = box_R(sres.box_xywh, *cfg.siamese_std)
+            if f.adapt(cfg):
+                R = R * siamese_noise_scale(kf.speed_px_s(), f.side, sres.score)
+            # not gated: when flow and depth drift (occlusion), the Siamese box is what pulls back
+            f.measurements.append(Measurement("siamese", xywh_to_cxcywh(sres.box_xywh), R, step=sres.step))
+        else:
+            self._failures += 1
+
+    def _measure_depth(self, f: _FrameWork, kf: AdaptiveBoxKalman) -> None:
+        """Depth segmentation (full tracker, a frame with depth): the segment's box, gated on the
+        prediction's size and place, when near enough; the box's size from the object's distance."""
+        cfg = self.config
+        if not cfg.sources()[1] or f.frame.depth_m is None:
+            return
+        t0 = time.perf_counter()
+        prior = f.prior
+        f.depth, f.cam = _depth_and_camera(f.frame, f.frame.depth_m, f.H, f.W, cfg.default_hfov_deg)
+        seg = raw_seg = self.depth.step(f.depth, f.cam, prior, f.dt)
+        if seg is not None and not _plausible(
+            seg.box_xywh,
+            prior,
+            max_area_ratio=cfg.depth_max_area_change,
+            min_iou=cfg.depth_min_iou,
+            max_aspect_ratio=cfg.depth_max_aspect_change,
+        ):
+            seg = None  # a segment of another size or place is the hand, the arm or the body
+            self.depth.box_xywh = prior.copy()
+        if seg is not None:
+            f.sources["depth"] = seg.box_xywh
+        f.seg = seg
+        f.near = seg is not None and seg.distance_m <= cfg.depth_max_distance_m
+        if seg is not None and f.near:
+            if f.check_flow(cfg):
+                self.flow_check.add_segment(f.k, seg.box_xywh)
+            R = box_R(seg.box_xywh, *cfg.depth_std)
+            if f.adapt(cfg):
+                ratio = _area_ratio(seg.box_xywh, prior)
+                R = R * depth_noise_scale(seg.distance_m, ratio, area_power=cfg.depth_area_power)
+            f.measurements.append(Measurement("depth", xywh_to_cxcywh(seg.box_xywh), R, gate=True))
+        if cfg.depth_size_std > 0:
+            self._measure_depth_size(f, raw_seg)
+        f.lat["depth"] = (time.perf_counter() - t0) * 1e3
+
+    def _measure_depth_size(self, f: _FrameWork, raw_seg: DepthSegment | None) -> None:
+        """The box's size from the object's distance (``depth_size_std``): the object's distance now,
+        and (without a metric size yet) at a plausible near segment."""
+        cfg = self.config
+        assert f.depth is not None and f.cam is not None
+        prior, seg = f.prior, f.seg
+        if cfg.depth_size_distance == "box":
+            d_now = d_first = f.d_box = box_distance(f.depth, prior)
+        else:
+            # a segment the gates reject (the object merged with the hand holding it) is still at
+            # the object's distance
+            d_now = None
+            if (
+                raw_seg is not None
+                and raw_seg.distance_m <= cfg.depth_max_distance_m
+                and iou_pair(raw_seg.box_xywh, prior) > 0
+            ):
+                d_now = raw_seg.distance_m
+            d_first = seg.distance_m if seg is not None else None
+        fx, fy = float(f.cam.K[0, 0]), float(f.cam.K[1, 1])
+        if self._size_m is None and seg is not None and f.near and d_first is not None:
+            # the object's size in metres from the filter's box: from then on its distance alone
+            # tells the box's size
+            self._size_m = metric_size(prior[2:], d_first, fx, fy)
+        if self._size_m is not None and d_now is not None:
+            wh = image_size(self._size_m, d_now, fx, fy)
+            f.measurements.append(size_measurement("depth_size", wh, cfg.depth_size_std * f.side))
+
+    def _measure_flow(self, f: _FrameWork, kf: AdaptiveBoxKalman) -> None:
+        """Lucas-Kanade flow: its box (gated), or only the box's motion (``flow_measure``), with an R
+        from the blur and from its disagreement with the Siamese (``FlowCheck``)."""
+        cfg = self.config
+        if not cfg.sources()[0]:
+            return
+        t0 = time.perf_counter()
+        prior = f.prior
+        flow_before = None if self.flow.box_xywh is None else self.flow.box_xywh.copy()
+        fr = self.flow.step(
+            f.gray,
+            prior,
+            depth_m=f.depth,
+            object_distance_m=f.seg.distance_m if f.seg is not None and f.near else None,
+        )
+        if fr.box_xywh is not None:
+            f.sources["flow"] = fr.box_xywh
+            noise = 1.0
+            if f.adapt(cfg):
+                x0, y0 = max(int(prior[0]), 0), max(int(prior[1]), 0)
+                patch = f.gray[y0 : y0 + max(int(prior[3]), 4), x0 : x0 + max(int(prior[2]), 4)]
+                noise = flow_noise_scale(
+                    laplacian_variance(patch) if patch.size >= 16 else 0.0, sharp_var=cfg.flow_sharp_var
+                )
+            R = box_R(fr.box_xywh, *cfg.flow_std) * noise
+            if f.check_flow(cfg):
+                self.flow_check.add_flow(f.k, fr.box_xywh)
+                f.flow_check = self.flow_check.scale(cfg.siamese_std[0], cfg.flow_std[0])
+                R = R * f.flow_check
+            self._flow_interior = 0.8 * self._flow_interior + 0.2 * fr.interior
+            measure = cfg.flow_measure
+            if measure == "auto":
+                measure = "box" if self._flow_interior >= cfg.flow_interior_min else "motion"
+            if flow_before is not None and measure == "motion":
+                f.flow_measure = "motion"
+                shift_var = (cfg.flow_shift_std * f.side / f.dt) ** 2 * noise
+                f.measurements.append(
+                    motion_measurement("flow", flow_before, fr.box_xywh, prior, f.dt, shift_var, R[2:, 2:])
+                )
+            else:  # the box (also on the first flow frame, when there is no motion yet)
+                f.flow_measure = "box"
+                f.measurements.append(Measurement("flow", xywh_to_cxcywh(fr.box_xywh), R, gate=True))
+        f.lat["flow"] = (time.perf_counter() - t0) * 1e3
+
+    def _fuse(self, f: _FrameWork, kf: AdaptiveBoxKalman) -> KalmanStepInfo:
+        """The filter's step over the frame's measurements; the flow's box moved onto the filter's."""
+        cfg = self.config
+        t0 = time.perf_counter()
+        info = kf.step(f.measurements, f.dt)
+        assert kf.k == f.k
+        f.box = keep_on_image(kf.box_xywh(), f.W, f.H)
+        f.lat["kalman"] = (time.perf_counter() - t0) * 1e3
+        if (
+            cfg.sources()[0]
+            and self.flow.box_xywh is not None
+            # measuring only motion, the flow's box just carries the features: kept on the filter's,
+            # the features it keeps (those inside it) stay on the object, not on the background
+            and (f.flow_measure == "motion" or iou_pair(self.flow.box_xywh, f.box) < cfg.flow_resync_iou)
+        ):
+            self.flow.resync(f.box)
+        return info
+
+    def _grasp(self, f: _FrameWork) -> tuple[Cuboid | None, Grasp | None]:
+        """The grasp from the depth segment's point cloud: the cuboid particle filter (3.3)."""
+        if not self.config.use_grasp or f.seg is None:
+            return None, None
+        t0 = time.perf_counter()
+        pts = f.seg.points_m
+        if len(pts) > 300:  # a cuboid needs no more points than this
+            pts = pts[:: len(pts) // 300 + 1]
+        self.pf.predict(f.dt)
+        meas = fit_cuboid(pts)
+        if meas is not None:
+            self.pf.update(meas)
+        cuboid = self.pf.estimate()
+        grasp = grasp_from_cuboid(cuboid) if cuboid is not None else None
+        f.lat["grasp"] = (time.perf_counter() - t0) * 1e3
+        return cuboid, grasp
+
+    def _approach(self, f: _FrameWork, cuboid: Cuboid | None) -> tuple[float | None, str]:
+        """The end effector's distance to the object and the approach state (section 4)."""
+        cfg = self.config
+        obj = None
+        if cuboid is not None:
+            obj = cuboid.position_m
+        elif f.seg is not None and len(f.seg.points_m):
+            obj = np.median(f.seg.points_m, axis=0)
+        elif f.depth is not None and f.cam is not None:
+            # no segment (the object merged with the hand holding it, or no depth edge around it): the
+            # box's centre at the near depth inside it, so the state does not fall back to wait while
+            # the object is tracked (the size measure's distance, when it took one this frame)
+            d_box = box_distance(f.depth, f.box) if f.d_box is None else f.d_box
+            obj = None if d_box is None else box_point(f.box, f.cam.K, d_box)
+        dist = None if obj is None else end_effector_distance(obj, np.asarray(cfg.ee_offset_cam_m))
+        state = self.state_machine.step(dist if self._failures < cfg.reinit_after_failures else None)
+        return dist, state
+
+    def _submit(self, f: _FrameWork) -> None:
+        """Hand the newest frame to the Siamese worker (if idle), centred on the filter's estimate."""
+        t0 = time.perf_counter()
+        self.worker.submit(f.k, f.rgb, f.box)
+        f.worker_ms += (time.perf_counter() - t0) * 1e3 if self.config.siamese_mode == "lockstep" else 0.0
+
+    def _reinit_if_lost(self, f: _FrameWork, kf: AdaptiveBoxKalman) -> None:
+        """Lost (``reinit_after_failures`` Siamese failures): re-trigger the detector; its box is this
+        frame's and the next frame starts from it."""
+        cfg = self.config
+        if self._failures < cfg.reinit_after_failures:
+            return
+        t0 = time.perf_counter()
+        res = self.initialiser(f.frame) if cfg.detector or cfg.keypoints else InitResult(None, "none")
+        f.lat["init"] = (time.perf_counter() - t0) * 1e3
+        if res.box_xywh is not None:
+            self._failures = 0
+            f.sources[res.source] = res.box_xywh
+            f.init_source = res.source
+            self._reanchor(kf, f.gray, res.box_xywh, f.k)
+            self.worker.reset(f.rgb, res.box_xywh, f.k)
+            f.box = res.box_xywh.copy()
