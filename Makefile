@@ -29,6 +29,8 @@ install: $(STAMP)
 
 $(DEVSTAMP): $(STAMP)
 	$(BIN)/pip install -q -e ".[dev]"
+	test -x $(VENV)/datumaro-env/bin/python || $(PY) -m venv $(VENV)/datumaro-env
+	$(VENV)/datumaro-env/bin/pip install -q "datumaro>=1.13,<2"
 	touch $(DEVSTAMP)
 
 dev: $(DEVSTAMP)

@@ -167,3 +167,101 @@ def test_coco_images_matching_no_frame_are_named(tmp_path: Path) -> None:
 
     with pytest.raises(LabelError, match="id 999 'x.jpg' -> frame 120"):
         import_labels("coco", _rewrite(path, more_images), INFO)
+
+
+# --- GOT-10k ---------------------------------------------------------------------------------------
+
+
+def _jpeg(frame: int) -> bytes:
+    import cv2
+
+    img = np.full((48, 64, 3), frame % 256, np.uint8)
+    return cv2.imencode(".jpg", img)[1].tobytes()
+
+
+def _got10k_root(tmp_path: Path) -> tuple[Path, dict[str, TrackLabels]]:
+    """A GOT-10k root of two exported sequences (``ROOT/val/NAME``, ``list.txt`` written by the export)."""
+    root = tmp_path / "got10k"
+    tracks = _tracks()
+    seqs = {"clip_a": tracks[0], "clip_b": tracks[1]}
+    for name, t in seqs.items():
+        export_labels("got10k", [t], INFO, root / "val" / name, images=_jpeg)
+    return root, seqs
+
+
+def test_got10k_export_is_a_sequence_the_official_toolkit_loads(tmp_path: Path) -> None:
+    from got10k.datasets import GOT10k
+
+    root, seqs = _got10k_root(tmp_path)
+    assert (root / "val" / "list.txt").read_text() == "clip_a\nclip_b\n"
+    ds = GOT10k(str(root), subset="val", return_meta=True)
+    assert ds.seq_names == ["clip_a", "clip_b"]
+    for name, t in seqs.items():
+        img_files, anno, meta = ds[name]
+        assert len(img_files) == N and Path(img_files[0]).name == "00000001.jpg"
+        labels = t.frames(N)
+        present = [lab is not None and not lab.absent for lab in labels]
+        want = np.array(
+            [lab.box_xywh if p and lab else (0, 0, 0, 0) for lab, p in zip(labels, present, strict=True)]
+        )
+        np.testing.assert_array_equal(anno, want)  # boxes equal frame by frame
+        np.testing.assert_array_equal(meta["absence"], [0 if p else 1 for p in present])
+        np.testing.assert_array_equal(
+            meta["cover"], [lab.cover if p and lab else 0 for lab, p in zip(labels, present, strict=True)]
+        )
+        cut = [
+            p and lab is not None and lab.box_xywh is not None and lab.box_xywh[0] + lab.box_xywh[2] > 640
+            for lab, p in zip(labels, present, strict=True)
+        ]
+        np.testing.assert_array_equal(meta["cut_by_image"], cut)
+        assert meta["resolution"] == "(640, 480)" and meta["anno_fps"] == "30Hz"
+        assert meta["object_class"] == t.label and meta["motion_class"] == "unknown"
+        assert {"major_class", "root_class", "motion_adverb"} <= meta.keys()
+    # and back: the sequence folder imports to the same labels (the unlabelled head comes back absent)
+    back = import_labels("got10k", root / "val" / "clip_b", INFO)[0]
+    assert back.label == "hand"
+    assert _content(back)[5:] == _content(seqs["clip_b"])[5:]
+
+
+def test_experiment_got10k_reports_on_an_exported_root(tmp_path: Path) -> None:
+    from got10k.experiments import ExperimentGOT10k
+
+    root, seqs = _got10k_root(tmp_path)
+    exp = ExperimentGOT10k(
+        str(root), subset="val", result_dir=str(tmp_path / "results"), report_dir=str(tmp_path / "reports")
+    )
+    for name in seqs:  # the truth as a tracker's result: every counted frame scores IoU 1
+        anno = exp.dataset[name][1]
+        rec = tmp_path / "results" / "GOT-10k" / "truth" / name / f"{name}_001.txt"
+        rec.parent.mkdir(parents=True)
+        np.savetxt(rec, anno, fmt="%.4f", delimiter=",")
+        np.savetxt(rec.parent / f"{name}_time.txt", np.full(N, 0.01), fmt="%.8f")  # the toolkit needs it
+    perf = exp.report(["truth"])["truth"]
+    assert perf["overall"]["ao"] == pytest.approx(1.0, abs=1e-9) and perf["overall"]["sr"] == 1.0
+    assert perf["seq_wise"]["clip_a"]["length"] == N - 1
+
+
+def test_labels_export_got10k_writes_the_frames(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from got10k.datasets import GOT10k
+
+    from app.cli import main
+    from app.labels.store import LabelStore
+    from app.labels.synthetic import write_scene
+
+    path = tmp_path / "recs" / "scene.mcap"
+    truth = write_scene(path, 12, 160, 120)
+    store = LabelStore(path.parent, author="ana")
+    store.set_box("scene.mcap", 1, 0, tuple(truth[0]))
+    store.set_box("scene.mcap", 1, 11, tuple(truth[11]))
+    out = tmp_path / "root" / "val" / "scene"
+    assert main(["labels", "export", str(path), "--format", "got10k", "--out", str(out)]) == 0
+    assert "12 frames as" in capsys.readouterr().out
+    img_files, anno, meta = GOT10k(str(tmp_path / "root"), subset="val", return_meta=True)[0]
+    assert len(img_files) == len(anno) == 12 and meta["resolution"] == "(160, 120)"
+    from app.recording.reader import Recording
+
+    with Recording.open(path) as rec:  # the frames written are the recording's
+        import cv2
+
+        first = cv2.cvtColor(cv2.imread(img_files[0]), cv2.COLOR_BGR2RGB).astype(int)
+        assert np.abs(first - rec.frame(0).color.astype(int)).mean() < 3

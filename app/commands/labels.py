@@ -101,7 +101,19 @@ def run_export(args: argparse.Namespace) -> int:
     tracks = tracks_from_store(store, key)
     if not tracks:
         raise LabelError(f"no labels for {key} in {store.db_path}")
-    paths = export_labels(args.format, tracks, info, args.out, track_id=args.track)
+    if args.format == "got10k":  # a GOT-10k sequence holds its frames: 00000001.jpg, ...
+        from app.labels.io import frame_jpegs
+        from app.recording.reader import Recording
+
+        with Recording.open(args.recording) as rec:
+            paths = export_labels(
+                args.format, tracks, info, args.out, track_id=args.track, images=frame_jpegs(rec)
+            )
+        n_images = sum(1 for p in paths if p.suffix == ".jpg")
+        paths = [p for p in paths if p.suffix != ".jpg"]
+        print(f"{n_images} frames as {args.out}/00000001.jpg...")
+    else:
+        paths = export_labels(args.format, tracks, info, args.out, track_id=args.track)
     for p in paths:
         print(p)
     return 0

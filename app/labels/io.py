@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from app.labels.boxes import LabelError
-from app.labels.formats import RecordingInfo, TrackLabels, export_labels, import_labels
+from app.labels.formats import FrameJpeg, RecordingInfo, TrackLabels, export_labels, import_labels
 from app.labels.store import LabelStore
 
 
@@ -42,12 +42,47 @@ def recording_info(path: str | Path, recording: Any | None = None) -> RecordingI
                     raise LabelError(f"recording {path} [topic {topic}]: frame 0 has no colour image: {why}")
                 raise LabelError(f"recording {path}: frame 0 has no colour image and no camera_info")
             height, width = int(color.shape[0]), int(color.shape[1])
+        from app.constants import META_SCENARIO
+
+        scenario = getattr(recording, "metadata", {}).get(META_SCENARIO, {})
         return RecordingInfo(
-            Path(path).name, n, width, height, np.asarray(recording.timeline_ns, dtype=np.int64)
+            Path(path).name,
+            n,
+            width,
+            height,
+            np.asarray(recording.timeline_ns, dtype=np.int64),
+            {str(k): str(v) for k, v in scenario.items()} if isinstance(scenario, dict) else {},
         )
     finally:
         if own:
             recording.close()
+
+
+def frame_jpegs(recording: Any) -> FrameJpeg:
+    """Frame ``i`` of an open recording as JPEG bytes: the recorded bytes when the colour stream is JPEG,
+    else the decoded frame encoded at quality 95 (what a GOT-10k sequence folder holds)."""
+    import cv2
+
+    from app.constants import ROLE_COLOR
+
+    topic = recording.roles.get(ROLE_COLOR, "")
+    direct = bool(topic) and topic == recording.timeline_topic
+
+    def jpeg(i: int) -> bytes:
+        if direct:
+            enc = recording.encoded_image(topic, i)
+            if enc is not None and bytes(enc[2][:3]) == b"\xff\xd8\xff":  # JPEG as recorded
+                return bytes(enc[2])
+        color = recording.frame(i).color
+        if color is None:
+            raise LabelError(f"{recording.path}: frame {i} has no colour image to write as {i + 1:08d}.jpg")
+        img = cv2.cvtColor(color, cv2.COLOR_RGB2BGR) if color.ndim == 3 else color
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 95])
+        if not ok:
+            raise LabelError(f"{recording.path}: frame {i} could not be encoded as JPEG")
+        return buf.tobytes()
+
+    return jpeg
 
 
 def tracks_from_store(store: LabelStore, recording: str) -> list[TrackLabels]:

@@ -37,6 +37,14 @@ class RecordingInfo:
     width: int
     height: int
     timeline_ns: np.ndarray | None = None  # int64 (n_frames,), log time of each colour frame
+    attributes: dict[str, str] = field(default_factory=dict)  # the recording's scenario metadata, if any
+
+    def fps(self) -> float | None:
+        """Frames a second from the timeline's median step (``None`` without one)."""
+        if self.timeline_ns is None or len(self.timeline_ns) < 2:
+            return None
+        step = float(np.median(np.diff(np.asarray(self.timeline_ns, dtype=np.float64))))
+        return 1e9 / step if step > 0 else None
 
     def frame_time_ns(self, frame: int) -> int:
         if self.timeline_ns is not None and len(self.timeline_ns) > frame:
@@ -57,6 +65,7 @@ class TrackLabels:
 
 
 Exporter = Callable[[Sequence[TrackLabels], RecordingInfo, Path], list[Path]]
+FrameJpeg = Callable[[int], bytes]  # frame index -> the frame as JPEG bytes (GOT-10k sequences hold them)
 Importer = Callable[[Path, RecordingInfo], list[TrackLabels]]
 
 
@@ -95,18 +104,20 @@ def export_labels(
     out: str | Path,
     *,
     track_id: int | None = None,
+    images: FrameJpeg | None = None,
 ) -> list[Path]:
     """Write ``tracks`` in format ``fmt`` to ``out`` (a folder for got10k/mot, a file otherwise); each file
-    appears whole or not at all. ``track_id`` picks GOT-10k's one track (default: the first)."""
+    appears whole or not at all. ``track_id`` picks GOT-10k's one track (default: the first); ``images``
+    gives GOT-10k the frames it writes beside the labels (``00000001.jpg``...: a complete sequence)."""
     table = _exporters()
     if fmt not in table:
         raise LabelError(f"unknown label format {fmt!r}; valid: {', '.join(EXPORT_FORMATS)}")
-    if track_id is not None:
-        if fmt != "got10k":
-            raise LabelError(f"--track picks the one track of a got10k export; {fmt} writes every track")
+    if track_id is not None and fmt != "got10k":
+        raise LabelError(f"--track picks the one track of a got10k export; {fmt} writes every track")
+    if fmt == "got10k" and (track_id is not None or images is not None):
         from app.labels.formats.got10k import export_got10k
 
-        table = {fmt: lambda t, i, o: export_got10k(t, i, o, track_id=track_id)}
+        table = {fmt: lambda t, i, o: export_got10k(t, i, o, track_id=track_id, images=images)}
     past = boxes_past_the_image(tracks, info)
     if past:
         log.warning(

@@ -1,10 +1,27 @@
-"""GOT-10k sequence labels: ``groundtruth.txt`` (``x,y,w,h`` a line per frame), ``absence.label``
-(0/1 a line) and ``cover.label`` (visible eighths 0..8 a line), the files the got10k toolkit loads.
+"""GOT-10k sequences: the files of a sequence folder as the official toolkit (``got10k`` 0.1.3) loads them.
 
-One object per sequence: the first track (or the one asked for). Absent frames, and frames before
-the first label, are written as ``0,0,0,0`` with absence 1 and cover 0, so an unlabelled head comes
-back absent. Keyframe flags are not in the format: the importer recovers the fewest keys that
-reproduce every line exactly.
+- ``groundtruth.txt``: ``x,y,w,h`` a line per frame (pixels, top-left origin);
+- ``absence.label``: 0/1 a line (1 = the object is not in the picture);
+- ``cover.label``: visible eighths 0..8 a line (0 = fully covered or absent: frames the official
+  evaluation skips);
+- ``cut_by_image.label``: 0/1 a line (1 = the box crosses the image's edge);
+- ``meta_info.ini``: ``[METAINFO]`` and the toolkit's keys, ``object_class`` (the track's label; the
+  default name ``object`` is ``unknown``; the importer reads it back as the label), ``motion_class``,
+  ``major_class``, ``root_class``, ``motion_adverb`` (from the recording's scenario metadata where it
+  names them, else ``unknown``), ``resolution`` (``(width, height)``: the bound the
+  official IoU clips to) and ``anno_fps`` (the recording's frame rate, ``30Hz``);
+- with ``images`` (the CLI passes the recording's frames), the frames as ``00000001.jpg``...: a
+  sequence ``got10k.datasets.GOT10k`` lists (it wants one JPEG per line of ``groundtruth.txt``).
+
+When the folder sits in a ``train``, ``val`` or ``test`` folder, that folder's ``list.txt`` is rewritten
+to name every sequence in it: ``handover-studio labels export A.mcap --format got10k --out ROOT/val/A``
+for each recording makes ``ROOT`` a GOT-10k root that ``GOT10k(ROOT, subset="val")`` and
+``ExperimentGOT10k(ROOT, subset="val")`` load unmodified.
+
+One object per sequence: the first track (or the one asked for). Absent frames, and frames before the
+first label, are written as ``0,0,0,0`` with absence 1 and cover 0 (GOT-10k's convention), so an
+unlabelled head comes back absent. Keyframe flags are not in the format: the importer recovers the
+fewest keys that reproduce every line exactly.
 """
 
 from __future__ import annotations
@@ -15,19 +32,79 @@ from pathlib import Path
 
 import numpy as np
 
+from app import atomic
 from app.atomic import Outputs
 from app.labels.boxes import FrameLabel, LabelError, format_number, keys_from_labels, quantize_box
-from app.labels.formats import ImageBounds, RecordingInfo, TrackLabels, as_int, as_number, box_of, read_text
+from app.labels.formats import (
+    FrameJpeg,
+    ImageBounds,
+    RecordingInfo,
+    TrackLabels,
+    as_int,
+    as_number,
+    box_of,
+    label_of,
+    outside_image,
+    read_text,
+)
 
 GROUNDTRUTH = "groundtruth.txt"
 ABSENCE = "absence.label"
 COVER = "cover.label"
+CUT_BY_IMAGE = "cut_by_image.label"
+META_INFO = "meta_info.ini"
+LIST = "list.txt"
+SUBSETS = ("train", "val", "test")
+UNKNOWN = "unknown"
+# meta_info.ini keys the official toolkit and GOT-10k's own files carry (in GOT-10k's order)
+META_KEYS = (
+    "object_class",
+    "motion_class",
+    "major_class",
+    "root_class",
+    "motion_adverb",
+    "resolution",
+    "anno_fps",
+)
+
+
+def image_name(frame: int) -> str:
+    """GOT-10k's name of frame ``frame`` (0-based): ``00000001.jpg`` for frame 0."""
+    return f"{frame + 1:08d}.jpg"
+
+
+def _meta_value(value: object) -> str:
+    """One line of text without the toolkit's separator ``": "`` (it splits each line on it)."""
+    text = " ".join(str(value).split()).replace(": ", " - ")
+    return text or UNKNOWN
+
+
+def meta_info(track: TrackLabels, info: RecordingInfo) -> dict[str, str]:
+    """The ``meta_info.ini`` values: what the recording knows, ``unknown`` elsewhere."""
+    attrs = info.attributes
+    label = track.label if track.label != "object" else ""  # the default name says nothing: unknown
+    fps = info.fps()
+    meta = {
+        "object_class": label,
+        "motion_class": attrs.get("motion_class", ""),
+        "major_class": attrs.get("major_class", ""),
+        "root_class": attrs.get("root_class", ""),
+        "motion_adverb": attrs.get("motion_adverb", ""),
+        "resolution": f"({info.width}, {info.height})" if info.width > 0 and info.height > 0 else "",
+        "anno_fps": f"{format_number(round(fps, 3))}Hz" if fps else "",
+    }
+    return {k: _meta_value(v) for k, v in meta.items()}
 
 
 def export_got10k(
-    tracks: Sequence[TrackLabels], info: RecordingInfo, out: Path, *, track_id: int | None = None
+    tracks: Sequence[TrackLabels],
+    info: RecordingInfo,
+    out: Path,
+    *,
+    track_id: int | None = None,
+    images: FrameJpeg | None = None,
 ) -> list[Path]:
-    """Write the three GOT-10k files into folder ``out`` (created)."""
+    """Write a GOT-10k sequence into folder ``out`` (created); see the module docstring."""
     if not tracks:
         raise LabelError(f"{info.name}: no labelled track to export")
     track = tracks[0]
@@ -37,22 +114,47 @@ def export_got10k(
             raise LabelError(f"{info.name}: no track {track_id}; tracks: {[t.track_id for t in tracks]}")
         track = found[0]
     out.mkdir(parents=True, exist_ok=True)
-    gt, absent, cover = [], [], []
+    gt, absent, cover, cut = [], [], [], []
     for lab in track.frames(info.n_frames):
         if lab is None or lab.absent or lab.box_xywh is None:
             gt.append("0,0,0,0")
             absent.append("1")
-            cover.append(str(lab.cover if lab is not None else 0))
+            cover.append("0")
+            cut.append("0")
         else:
             gt.append(",".join(format_number(v) for v in lab.box_xywh))
             absent.append("0")
             cover.append(str(lab.cover))
-    paths = [out / GROUNDTRUTH, out / ABSENCE, out / COVER]
-    with Outputs() as outs:  # the three files appear together or not at all
-        for p, lines in zip(paths, (gt, absent, cover), strict=True):
+            cut.append("1" if outside_image(lab.box_xywh, info) else "0")
+    meta = meta_info(track, info)
+    files = {
+        GROUNDTRUTH: gt,
+        ABSENCE: absent,
+        COVER: cover,
+        CUT_BY_IMAGE: cut,
+        META_INFO: ["[METAINFO]"] + [f"{k}: {meta[k]}" for k in META_KEYS],
+    }
+    paths = [out / name for name in files]
+    with Outputs() as outs:  # the files appear together or not at all
+        for p, lines in zip(paths, files.values(), strict=True):
             outs.write_text(p, "\n".join(lines) + "\n")
+        if images is not None:
+            for f in range(info.n_frames):
+                p = out / image_name(f)
+                outs.path(p).write_bytes(images(f))
+                paths.append(p)
         outs.commit()
+    if out.parent.name in SUBSETS:
+        paths.append(update_list(out.parent))
     return paths
+
+
+def update_list(subset_dir: Path) -> Path:
+    """Rewrite ``subset_dir/list.txt`` to name every sequence folder there (sorted)."""
+    names = sorted(d.name for d in subset_dir.iterdir() if d.is_dir() and (d / GROUNDTRUTH).is_file())
+    path = subset_dir / LIST
+    atomic.write_text(path, "\n".join(names) + "\n")
+    return path
 
 
 def _read_column(path: Path, n: int, name: str, valid: range) -> list[int] | None:
@@ -159,4 +261,20 @@ def import_got10k(path: Path, info: RecordingInfo) -> list[TrackLabels]:
     bounds.report()
     labels += [None] * (info.n_frames - n)
     # frames past the end of the file stay unlabelled only if the file ended with a box: hold it
-    return [TrackLabels(1, "object", keys_from_labels(labels))]
+    label = read_meta(folder / META_INFO).get("object_class", UNKNOWN) if gt_path.name == GROUNDTRUTH else ""
+    return [TrackLabels(1, label if label and label != UNKNOWN else "object", keys_from_labels(labels))]
+
+
+def read_meta(path: Path) -> dict[str, str]:
+    """``meta_info.ini``'s ``key: value`` lines (``{}`` when there is no such file); the label name it
+    gives is checked like every label name."""
+    if not path.is_file():
+        return {}
+    out: dict[str, str] = {}
+    for i, line in enumerate(read_text(path, "GOT-10k meta_info.ini").split("\n")):
+        key, sep, value = line.partition(": ")
+        if sep:
+            out[key.strip()] = value.strip()
+            if key.strip() == "object_class" and value.strip() != UNKNOWN:
+                label_of(value, f"{path}:{i + 1}")
+    return out
