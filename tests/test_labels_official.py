@@ -264,4 +264,5 @@ def test_labels_export_got10k_writes_the_frames(tmp_path: Path, capsys: pytest.C
         import cv2
 
         first = cv2.cvtColor(cv2.imread(img_files[0]), cv2.COLOR_BGR2RGB).astype(int)
-        assert np.abs(first - rec.frame(0).color.astype(int)).mean() < 3
+        color = rec.frame(0).color
+        assert color is not None and np.abs(first - color.astype(int)).mean() < 3
