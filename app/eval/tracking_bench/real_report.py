@@ -54,7 +54,9 @@ def clip_verdict(scores: Scores) -> ClipVerdict:
 
 def mean_scores(clips: list[Scores]) -> Scores:
     """Each method's mean over the clips of its mean IoU and of its min IoU."""
-    methods = [m for m in (REAL_OURS, *REAL_PEERS, REAL_DEFAULT_START) if all(m in c for c in clips)]
+    methods = [
+        m for m in (REAL_OURS, *REAL_PEERS, REAL_DEFAULT_START) if clips and all(m in c for c in clips)
+    ]
     return {
         m: (float(np.mean([c[m][0] for c in clips])), float(np.mean([c[m][1] for c in clips])))
         for m in methods
