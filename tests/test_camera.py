@@ -8,13 +8,11 @@ import cv2
 import numpy as np
 import pytest
 
+from app.recording.camera_msgs import camera_from_ros, camera_to_foxglove_fields, camera_to_ros_fields
 from pipelines.common.camera import (
     CameraError,
     Undistorter,
     cached_undistorter,
-    camera_from_ros,
-    camera_to_foxglove_fields,
-    camera_to_ros_fields,
     depth_to_points,
     fisheye_camera,
     horizontal_fov_deg,

@@ -87,7 +87,7 @@ def test_bench_grid_is_a_cache_the_dashboard_leaves_out(tmp_path: Path) -> None:
     from app.cache_dir import is_cache_dir
     from app.commands.bench_pose import ensure_grid
     from app.generate.scenes.grid import GridConfig
-    from app.server.state import RecordingLibrary
+    from app.server.library import RecordingLibrary
 
     small = GridConfig(frames_per_variation=1, width=160, height=120)
     grid = tmp_path / "recordings" / "grid"

@@ -13,14 +13,12 @@ import numpy as np
 import pytest
 
 from app.cache_dir import CACHEDIR_TAG, is_cache_dir, mark_cache_dir
+from app.server.cache import ResultCache
+from app.server.errors import DashboardError
+from app.server.library import RecordingLibrary
 from app.server.main import Dashboard
-from app.server.state import (
-    DashboardError,
-    Playback,
-    RecordingLibrary,
-    ResultCache,
-    ServerConfig,
-)
+from app.server.playback import Playback
+from app.server.state import ServerConfig
 from app.server.workers import PipelineSpec
 from pipelines.common.types import Frame
 from tests.server_support import ViserTestClient, gt_box, write_recording

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from app.server import limits as L
-from app.server.state import DashboardError, Playback
+from app.server.errors import DashboardError
+from app.server.playback import Playback
 from app.server.workers import PipelineSpec
 from pipelines.common.types import Frame
 from tests.server_support import ViserTestClient, write_recording

@@ -14,9 +14,11 @@ from typing import Any
 import numpy as np
 import pytest
 
+from app.server.cache import ResultCache
+from app.server.library import RecordingLibrary
 from app.server.main import Dashboard
-from app.server.scene.image2d import C_GT, DrawContext, default_toggles, render_2d
-from app.server.state import RecordingLibrary, ResultCache, ServerConfig
+from app.server.scene.drawers import C_GT, DrawContext, default_toggles, render_2d
+from app.server.state import ServerConfig
 from app.server.workers import PipelineSpec, PipelineWorker, WorkerKey, params_key
 from pipelines.common.camera import cached_undistorter, fisheye_camera
 from pipelines.common.types import Frame
@@ -48,7 +50,7 @@ def test_gt_box_is_drawn_where_the_defisheye_puts_it() -> None:
 
 
 def test_the_flow_box_is_dashed_when_only_its_motion_is_fused() -> None:
-    from app.server.scene.image2d import SOURCE_COLORS
+    from app.server.scene.drawers import SOURCE_COLORS
     from pipelines.fast_tracking.runner import SOURCES, TrackResult
 
     frame = Frame(index=0, t_ns=0, color=np.full((480, 640, 3), 40, np.uint8))

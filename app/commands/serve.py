@@ -75,8 +75,9 @@ def run(args: argparse.Namespace) -> int:
     import os
 
     from app.server.access import token_from
+    from app.server.errors import DashboardError
     from app.server.main import Dashboard
-    from app.server.state import DashboardError, ServerConfig
+    from app.server.state import ServerConfig
 
     folder = Path(args.recordings)
     models_dir = args.models_dir

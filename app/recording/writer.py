@@ -22,11 +22,11 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_ros2._dynamic import serialize_dynamic
 
+from app.recording.camera_msgs import camera_to_foxglove_fields, camera_to_ros_fields
 from app.recording.decoders import foxglove
 from app.recording.decoders.images import RAW_ENCODINGS, encode_compressed_depth
 from app.recording.decoders.project import keypoints_to_json
 from app.recording.errors import RecordingError
-from pipelines.common.camera import camera_to_foxglove_fields, camera_to_ros_fields
 from pipelines.common.types import CameraModel, JointState, Keypoints, Transform
 
 PROFILES = ("ros2", "foxglove-protobuf", "foxglove-json")

@@ -23,7 +23,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from app.server.state import SPEED_MAX, SPEED_MIN, VIEWS, ClientState, DashboardError
+from app.server.errors import DashboardError
+from app.server.playback import SPEED_MAX, SPEED_MIN
+from app.server.tabs import VIEWS, ClientState
 from app.server.text import plain
 
 if TYPE_CHECKING:

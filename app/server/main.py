@@ -6,7 +6,7 @@ Extension points for other slices (labels, scores)::
     register_panel("Labels", build_labels_panel, icon=viser.Icon.TAG, order=40)
     # build_labels_panel(client, app_state, client_state) adds widgets; it runs inside its own tab.
     register_frame_listener(lambda cs, frame: ...)   # after each frame a tab shows
-    from app.server.scene.image2d import register_overlay   # draw onto the 2D image
+    from app.server.scene.drawers import register_overlay   # draw onto the 2D image
     cs.extras["view2d"]  # View2D: .plane (on_click / on_drag), .root, pixel <-> world mappings
 
 Panels register when their module is imported; :data:`EXTRA_PANEL_MODULES` are imported on start
@@ -33,6 +33,8 @@ import numpy as np
 import viser
 
 from app.server import access
+from app.server.cache import ResultCache
+from app.server.library import RecordingLibrary
 from app.server.limits import guard_of
 from app.server.panels import overlays as overlays_panel
 from app.server.panels import pipelines as pipelines_panel
@@ -40,15 +42,8 @@ from app.server.panels import playback as playback_panel
 from app.server.panels import recordings as recordings_panel
 from app.server.player import Player, on_result
 from app.server.scene.image2d import View2D
-from app.server.state import (
-    VIEW_2D,
-    AppState,
-    ClientState,
-    PanelBuilder,
-    RecordingLibrary,
-    ResultCache,
-    ServerConfig,
-)
+from app.server.state import AppState, PanelBuilder, ServerConfig
+from app.server.tabs import VIEW_2D, ClientState
 from app.server.text import inert
 from app.server.workers import WorkerPool
 

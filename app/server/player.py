@@ -20,8 +20,9 @@ from typing import Any
 from app.server.panels import overlays as overlays_panel
 from app.server.panels import pipelines as pipelines_panel
 from app.server.panels import playback as playback_panel
-from app.server.scene.image2d import present_overlays, render_2d
-from app.server.state import VIEW_2D, AppState, ClientState
+from app.server.scene.drawers import present_overlays, render_2d
+from app.server.state import AppState
+from app.server.tabs import VIEW_2D, ClientState
 from pipelines.common.types import Frame
 
 log = logging.getLogger("handover_studio.server.player")

@@ -28,7 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from app.server.state import RecordingKey, ResultCache, SharedRecording
+from app.server.cache import ResultCache
+from app.server.library import RecordingKey, SharedRecording
 from pipelines.common.errors import HandoverStudioError, MissingDependencyError, warn_or_raise
 from pipelines.common.types import Frame
 

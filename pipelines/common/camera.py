@@ -1,4 +1,7 @@
-"""Camera geometry: projection, unprojection, de-fisheye, depth to points, ROS ``CameraInfo`` conversion.
+"""Camera geometry: projection, unprojection, de-fisheye, depth to points.
+
+Conversion to and from ROS ``CameraInfo`` / Foxglove ``CameraCalibration`` messages is in
+:mod:`app.recording.camera_msgs` (recordings are the app's business).
 
 Models (``CameraModel.distortion_model``):
 
@@ -21,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import cv2
@@ -121,7 +124,7 @@ def make_camera(
     )
 
 
-def _checked(camera: CameraModel) -> CameraModel:
+def normalised_camera(camera: CameraModel) -> CameraModel:
     """``camera`` with its model name and ``D`` normalised (cheap when already normalised)."""
     if not (
         isinstance(camera.K, np.ndarray) and camera.K.shape == (3, 3) and isinstance(camera.D, np.ndarray)
@@ -241,7 +244,7 @@ def project(camera: CameraModel, points_cam: np.ndarray) -> np.ndarray:
     Points that the model cannot see (``z <= 0`` for pinhole and radial-tangential models, the optical
     centre itself) come back as NaN. Any leading shape ``(..., 3)`` is kept: ``(..., 2)`` comes out.
     """
-    camera = _checked(camera)
+    camera = normalised_camera(camera)
     P, lead = _as_points(points_cam, 3, "points_cam")
     x, y, z = P[:, 0], P[:, 1], P[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -318,7 +321,7 @@ def pixel_rays(camera: CameraModel, uv: np.ndarray) -> np.ndarray:
     Works for any incidence angle, including fisheye rays beyond 90 degrees (``z < 0``). Pixels where the
     inverse does not converge to 1e-4 px (outside the lens polynomial's valid domain) are NaN.
     """
-    camera = _checked(camera)
+    camera = normalised_camera(camera)
     UV, lead = _as_points(uv, 2, "uv")
     xy_d = _from_pixels(camera, UV)
     f = max(camera.fx, camera.fy)
@@ -474,7 +477,7 @@ class Undistorter:
             raise CameraError(f"balance must be in [0, 1], got {balance}")
         if fov_scale <= 0:
             raise CameraError(f"fov_scale must be positive, got {fov_scale}")
-        self.camera = _checked(camera)
+        self.camera = normalised_camera(camera)
         self.balance = float(balance)
         self.fov_scale = float(fov_scale)
         w, h = out_size or (self.camera.width, self.camera.height)
@@ -598,7 +601,7 @@ def depth_to_points(
         raise CameraError(f"stride must be >= 1, got {stride}")
     if colors is not None and (colors.shape[:2] != depth.shape or colors.ndim != 3 or colors.shape[2] < 3):
         raise CameraError(f"colors must be HxWx3 of the depth image's size {depth.shape}, got {colors.shape}")
-    camera = _checked(camera)
+    camera = normalised_camera(camera)
     d = depth[::stride, ::stride].astype(np.float32, copy=False)
     grid, grid_ok = _ray_grid(camera, stride)
     with np.errstate(invalid="ignore"):
@@ -613,90 +616,6 @@ def depth_to_points(
         c = np.ascontiguousarray(colors[::stride, ::stride, :3]).reshape(-1, 3)
         cols = np.compress(flat, c, axis=0).astype(np.uint8, copy=False)
     return pts, cols
-
-
-# --------------------------------------------------------------------------------------------------
-# ROS CameraInfo
-
-
-def _field(msg: Any, *names: str) -> Any:
-    for name in names:
-        if isinstance(msg, Mapping):
-            if name in msg:
-                return msg[name]
-        elif hasattr(msg, name):
-            return getattr(msg, name)
-    return None
-
-
-def camera_from_ros(msg: Any) -> CameraModel:
-    """A :class:`CameraModel` from a decoded ``sensor_msgs/CameraInfo`` (ROS 2 lowercase or ROS 1 uppercase
-    fields), a Foxglove ``CameraCalibration``, or a dict with the same keys.
-
-    Uses ``k`` (3x3 row-major), ``d``, ``distortion_model``, ``width``, ``height`` and ``header.frame_id``
-    (or a top-level ``frame_id``). An all-zero ``K`` (an uncalibrated camera) raises :class:`CameraError`.
-    """
-    K = _field(msg, "k", "K")
-    if K is None:
-        raise CameraError(f"CameraInfo has no K/k field ({type(msg).__name__})")
-    K_arr = np.asarray(list(K) if not isinstance(K, np.ndarray) else K, dtype=np.float64)
-    if K_arr.size == 9 and not np.any(K_arr):
-        raise CameraError("CameraInfo K is all zeros (uncalibrated camera)")
-    D = _field(msg, "d", "D")
-    D_arr = np.asarray([] if D is None else list(D) if not isinstance(D, np.ndarray) else D, dtype=np.float64)
-    model = _field(msg, "distortion_model") or ""
-    width, height = _field(msg, "width"), _field(msg, "height")
-    if width is None or height is None:
-        raise CameraError("CameraInfo has no width/height")
-    header = _field(msg, "header")
-    frame_id = _field(header, "frame_id") if header is not None else None
-    if frame_id is None:
-        frame_id = _field(msg, "frame_id") or ""
-    try:
-        return make_camera(int(width), int(height), K_arr, D_arr, str(model), str(frame_id))
-    except CameraError as e:
-        raise CameraError(f"CameraInfo (frame {frame_id!r}): {e}") from None
-
-
-def camera_to_ros_fields(camera: CameraModel) -> dict[str, Any]:
-    """The fields of a ROS 2 ``sensor_msgs/msg/CameraInfo`` for ``camera`` (lowercase names, lists of floats).
-
-    ``header`` carries ``frame_id`` and a zero stamp (writers set the stamp); ``r`` is identity and
-    ``p`` is ``[K | 0]`` (a monocular camera). An ideal pinhole (model ``"none"``) is written with an
-    empty ``distortion_model`` and no coefficients, which :func:`camera_from_ros` reads back as ``"none"``.
-    """
-    camera = _checked(camera)
-    K = np.asarray(camera.K, dtype=np.float64).reshape(3, 3)
-    P = np.concatenate([K, np.zeros((3, 1))], axis=1)
-    none = camera.distortion_model == "none"
-    return {
-        "header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": camera.frame_id},
-        "height": int(camera.height),
-        "width": int(camera.width),
-        "distortion_model": "" if none else camera.distortion_model,
-        "d": [] if none else [float(x) for x in np.asarray(camera.D, np.float64).ravel()],
-        "k": [float(x) for x in K.ravel()],
-        "r": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        "p": [float(x) for x in P.ravel()],
-        "binning_x": 0,
-        "binning_y": 0,
-        "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0, "do_rectify": False},
-    }
-
-
-def camera_to_foxglove_fields(camera: CameraModel) -> dict[str, Any]:
-    """The fields of a ``foxglove.CameraCalibration`` for ``camera`` (the ROS fields, Foxglove's names)."""
-    ros = camera_to_ros_fields(camera)
-    return {
-        "frame_id": ros["header"]["frame_id"],
-        "width": ros["width"],
-        "height": ros["height"],
-        "distortion_model": ros["distortion_model"],
-        "D": ros["d"],
-        "K": ros["k"],
-        "R": ros["r"],
-        "P": ros["p"],
-    }
 
 
 def horizontal_fov_deg(camera: CameraModel) -> float:

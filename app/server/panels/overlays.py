@@ -5,8 +5,9 @@ from __future__ import annotations
 import viser
 
 from app.server import limits as L
-from app.server.scene.image2d import all_overlays, legend_html
-from app.server.state import VIEWS, AppState, ClientState
+from app.server.scene.drawers import all_overlays, legend_html
+from app.server.state import AppState
+from app.server.tabs import VIEWS, ClientState
 
 LAYERS_3D: tuple[tuple[str, str, bool], ...] = (
     ("frustum", "Camera frustum + image", True),

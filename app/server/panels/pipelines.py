@@ -16,7 +16,8 @@ import viser
 import viser.uplot as uplot
 
 from app.server import limits as L
-from app.server.state import AppState, ClientState
+from app.server.state import AppState
+from app.server.tabs import ClientState
 from app.server.text import inert, plain
 from app.server.workers import ParamSpec, PipelineWorker, WorkerPool
 

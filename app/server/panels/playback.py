@@ -11,7 +11,8 @@ from collections.abc import Callable
 import viser
 
 from app.server import limits as L
-from app.server.state import AppState, ClientState
+from app.server.state import AppState
+from app.server.tabs import ClientState
 
 STEP_OPTIONS = ("−10", "−1", "Play", "+1", "+10")
 STEP_OPTIONS_PLAYING = ("−10", "−1", "Pause", "+1", "+10")

@@ -18,7 +18,11 @@ import viser
 
 from app.constants import ROLES
 from app.server import limits as L
-from app.server.state import AppState, ClientState, DashboardError, Playback, RecordingEntry
+from app.server.errors import DashboardError
+from app.server.library import RecordingEntry
+from app.server.playback import Playback
+from app.server.state import AppState
+from app.server.tabs import ClientState
 from app.server.text import inert, inert_code, plain
 
 log = logging.getLogger("handover_studio.server")

@@ -34,8 +34,9 @@ from app.labels.scores import (
 )
 from app.server import limits as L
 from app.server.main import register_frame_listener, register_panel
-from app.server.panels.labels import recording_key, store_for
-from app.server.state import AppState, ClientState
+from app.server.panels.label_tab import recording_key, store_for
+from app.server.state import AppState
+from app.server.tabs import ClientState
 from app.server.text import inert
 
 log = logging.getLogger("handover_studio.scores")

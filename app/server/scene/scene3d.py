@@ -20,8 +20,10 @@ from pipelines.common.types import Frame, Transform
 if TYPE_CHECKING:
     import viser
 
-    from app.server.scene.image2d import DisplayImage
-    from app.server.state import AppState, ClientState, SharedRecording
+    from app.server.library import SharedRecording
+    from app.server.scene.drawers import DisplayImage
+    from app.server.state import AppState
+    from app.server.tabs import ClientState
 
 log = logging.getLogger("handover_studio.server.scene3d")
 
