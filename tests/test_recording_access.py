@@ -18,8 +18,8 @@ from app.constants import (
     TOPIC_COLOR_INFO,
     TOPIC_JOINTS,
 )
+from app.lru import ByteLRU
 from app.recording import Recording, RecordingError, RecordingWriter
-from app.recording.cache import ByteLRU
 from app.recording.index import McapIndex
 from pipelines.common.types import CameraModel, JointState
 

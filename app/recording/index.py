@@ -27,7 +27,7 @@ from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Header, Metadata, Schema
 
-from app.recording.cache import ByteLRU
+from app.lru import ByteLRU
 from app.recording.errors import RecordingError
 
 log = logging.getLogger(__name__)

@@ -50,7 +50,7 @@ from app.constants import (
     TOPIC_KEYPOINTS,
     TOPIC_TF,
 )
-from app.recording.cache import ByteLRU
+from app.lru import ByteLRU
 from app.recording.decoders import (
     KIND_CAMERA_INFO,
     KIND_IMAGE,

@@ -11,7 +11,6 @@ import logging
 import os
 import threading
 import time
-from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +19,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from app.cache_dir import is_cache_dir
+from app.lru import ByteLRU
 from app.server.errors import DashboardError
 from pipelines.common.errors import HandoverStudioError
 from pipelines.common.types import Frame
@@ -67,14 +67,6 @@ def _jpeg_size(data: bytes) -> tuple[int, int] | None:
     return None
 
 
-def _frame_nbytes(frame: Frame) -> int:
-    n = 512
-    for arr in (frame.color, frame.depth_m):
-        if arr is not None:
-            n += int(arr.nbytes)
-    return n
-
-
 @dataclass(frozen=True)
 class RecordingKey:
     """Identifies an open recording together with its role overrides (results depend on both)."""
@@ -102,10 +94,9 @@ class SharedRecording:
         self.n_frames = len(recording)
         self.duration_s = float(recording.duration_s)
         self.frame_cache_bytes = int(frame_cache_bytes)
-        self._frames: OrderedDict[int, Frame] = OrderedDict()
-        self._frames_bytes = 0
+        # the newest frame stays whatever its size: the tab and the workers want the one just decoded
+        self._frames = ByteLRU(self.frame_cache_bytes, min_entries=1)
         self._read_lock = threading.Lock()
-        self._cache_lock = threading.Lock()
         self.refcount = 0
         self.decode_ms: float = 0.0
         self._passthrough: bool | None = None
@@ -122,23 +113,14 @@ class SharedRecording:
     def frame(self, index: int) -> Frame:
         if not 0 <= index < self.n_frames:
             raise DashboardError(f"{self.path}: frame {index} out of range 0..{self.n_frames - 1}")
-        with self._cache_lock:
-            fr = self._frames.get(index)
-            if fr is not None:
-                self._frames.move_to_end(index)
-                return fr
+        fr = self._frames.get(index)
+        if fr is not None:
+            return fr
         with self._read_lock:
             t0 = time.perf_counter()
             fr = self.recording.frame(index)
             self.decode_ms = (time.perf_counter() - t0) * 1e3
-        size = _frame_nbytes(fr)
-        with self._cache_lock:
-            if index not in self._frames:
-                self._frames[index] = fr
-                self._frames_bytes += size
-            while self._frames and self._frames_bytes > self.frame_cache_bytes and len(self._frames) > 1:
-                _, old = self._frames.popitem(last=False)
-                self._frames_bytes -= _frame_nbytes(old)
+        self._frames.put(index, fr)
         return fr
 
     def encoded_color(self, index: int) -> tuple[bytes, tuple[int, int]] | None:
@@ -177,9 +159,7 @@ class SharedRecording:
     def close(self) -> None:
         with self._read_lock:
             self.recording.close()
-        with self._cache_lock:
-            self._frames.clear()
-            self._frames_bytes = 0
+        self._frames.clear()
 
 
 def _open_recording(path: Path, roles: dict[str, str] | None, cache_bytes: int) -> RecordingLike:

@@ -1,11 +1,16 @@
-"""A least-recently-used cache bounded by the bytes its values hold, not by their number."""
+"""A least-recently-used cache bounded by the bytes its values hold, not by their number.
+
+One class for the three caches of the app: the recording reader's decoded frames and MCAP chunks
+(:mod:`app.recording.reader`, :mod:`app.recording.index`), the dashboard's shared recordings' decoded
+frames (:mod:`app.server.library`) and its per-frame pipeline results (:mod:`app.server.cache`).
+"""
 
 from __future__ import annotations
 
 import sys
 import threading
 from collections import OrderedDict
-from collections.abc import Hashable
+from collections.abc import Callable, Hashable
 from dataclasses import fields, is_dataclass
 from typing import Any
 
@@ -32,19 +37,40 @@ def approx_nbytes(value: Any, _depth: int = 0) -> int:
 class ByteLRU:
     """``get``/``put`` with eviction of the least recently used entries once ``max_bytes`` is exceeded.
 
-    A value larger than ``max_bytes`` is not kept at all. Thread-safe (the dashboard reads from a pool).
+    ``put`` takes the value's size in bytes, or estimates it with ``sizer`` (default
+    :func:`approx_nbytes`). ``max_entries`` also bounds the number of entries. The newest
+    ``min_entries`` entries are never evicted: with 0 (the default) a value larger than ``max_bytes``
+    is not kept at all; with 1 the last value put is kept whatever its size (the dashboard's frame
+    cache: the tab and the workers want the frame just decoded). Thread-safe: the dashboard reads
+    from a pool of threads.
     """
 
-    def __init__(self, max_bytes: int) -> None:
+    def __init__(
+        self,
+        max_bytes: int,
+        *,
+        max_entries: int | None = None,
+        min_entries: int = 0,
+        sizer: Callable[[Any], int] = approx_nbytes,
+    ) -> None:
         self.max_bytes = int(max_bytes)
+        self.max_entries = max_entries
+        self.min_entries = int(min_entries)
+        self.sizer = sizer
         self.nbytes = 0
         self.hits = 0
         self.misses = 0
+        self.evictions = 0
         self._data: OrderedDict[Hashable, tuple[Any, int]] = OrderedDict()
         self._lock = threading.Lock()
 
     def __len__(self) -> int:
-        return len(self._data)
+        with self._lock:
+            return len(self._data)
+
+    def __contains__(self, key: Hashable) -> bool:
+        with self._lock:
+            return key in self._data
 
     def get(self, key: Hashable) -> Any | None:
         with self._lock:
@@ -57,18 +83,28 @@ class ByteLRU:
             return item[0]
 
     def put(self, key: Hashable, value: Any, nbytes: int | None = None) -> None:
-        size = approx_nbytes(value) if nbytes is None else int(nbytes)
+        size = self.sizer(value) if nbytes is None else int(nbytes)
         with self._lock:
             old = self._data.pop(key, None)
             if old is not None:
                 self.nbytes -= old[1]
-            if size > self.max_bytes:
+            if size > self.max_bytes and self.min_entries == 0:
                 return
             self._data[key] = (value, size)
             self.nbytes += size
-            while self.nbytes > self.max_bytes and self._data:
+            while len(self._data) > self.min_entries and (
+                self.nbytes > self.max_bytes
+                or (self.max_entries is not None and len(self._data) > self.max_entries)
+            ):
                 _, (_, evicted) = self._data.popitem(last=False)
                 self.nbytes -= evicted
+                self.evictions += 1
+
+    def discard(self, key: Hashable) -> None:
+        with self._lock:
+            old = self._data.pop(key, None)
+            if old is not None:
+                self.nbytes -= old[1]
 
     def clear(self) -> None:
         with self._lock:
