@@ -71,6 +71,33 @@ def test_inert_code_is_one_code_span_of_exactly_the_text(payload: str) -> None:
     assert text == one_line(payload)
 
 
+# What GFM's autolink finder (mdast-util-gfm-autolink-literal) matches in one text node, once escapes
+# are resolved: markdown-it's CommonMark above does not autolink, viser's renderer does.
+_GFM_URL = re.compile(r"(?i)(?:https?://|www(?=\.))[-.\w]+")
+_GFM_EMAIL = re.compile(r"[-.\w+]+@[-\w]+(?:\.[-\w]+)+")
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        P.AUTOLINK,
+        P.MD_IMAGE,
+        "mailto:x@evil.example",
+        "xmpp:y@evil.example",
+        "HTTPS://evil.example",
+        "WwW.a.b",
+    ],
+)
+def test_inert_leaves_no_autolink_within_one_text_node(text: str) -> None:
+    out = inert(text)
+    for node in out.split("<!---->"):
+        shown = re.sub(r"\\(.)", r"\1", node)
+        assert not _GFM_URL.search(shown) and not _GFM_EMAIL.search(shown), (out, shown)
+    tags, shown = rendered(out)
+    assert tags == [("p", [])] and shown == text
+    assert not inert("@x").startswith("<!--") and not inert("://x").startswith("<!--")
+
+
 @pytest.mark.parametrize(
     "line_start", ["# h", "## h", "> q", "- l", "+ l", "* l", "1. l", "3) l", "---", "===", "    code", "***"]
 )

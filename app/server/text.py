@@ -7,7 +7,9 @@ How viser 1.1.1's browser client shows a string decides what it needs:
   ``<iframe srcdoc="<script>...">`` in a file name ran its script. Markdown syntax is live too (links,
   images, emphasis, code spans, tables, autolinked ``www.`` / ``http://`` / e-mail addresses). Every
   string from outside goes into markdown through :func:`inert` (inline text) or :func:`inert_code`
-  (a code span).
+  (a code span). GFM finds autolinks in the parsed text, after backslash escapes are resolved
+  (``http\\://x``, ``www\\.x`` and ``a\\@b.c`` were links in Chromium), so :func:`inert` also
+  splits them with an empty HTML comment, which the page does not show.
 - **Raw HTML** (``add_html``) is set as ``innerHTML``: :func:`inert_html`.
 - **Everything else** (notification titles and bodies, labels, hints, dropdown and button options,
   text input values) is put into the page by React as text, so markup cannot run there;
@@ -36,7 +38,11 @@ _ALWAYS = frozenset("\\`*~[]<>&|")
 _BIDI = frozenset("\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069")
 _LINE_START = re.compile(r"^(?:[#>+=\-]|\d{1,9}[.)])")
 _AUTOLINK_DOT = re.compile(r"(?i)(?<=www)\.")
-_AUTOLINK_COLON = re.compile(r":(?=//)")
+_AUTOLINK_COLON = re.compile(r"(?<=.):(?=//)")
+_AUTOLINK_AT = re.compile(r"(?<=.)\\@")
+# GFM's autolink finder matches within one text node: an empty comment splits the node and shows
+# nothing. Never first in the string, where a line starting "<!--" would begin an HTML block.
+_SPLIT = "<!---->"
 
 
 def plain(text: object, limit: int = MAX_TEXT) -> str:
@@ -67,7 +73,8 @@ def inert(text: object, limit: int = MAX_TEXT) -> str:
     the browser shows them anyway), and a backslash goes before every character that could start
     markdown or HTML: ``\\ ` * ~ [ ] < > & |`` always, ``_`` unless it sits between two letters or
     digits (where it cannot be emphasis), the ``.`` of ``www.`` and the ``:`` of ``://`` (autolinks),
-    ``@`` (e-mail autolinks), and a heading, quote, list or rule marker at the start.
+    ``@`` (e-mail autolinks), and a heading, quote, list or rule marker at the start. Before those
+    three autolink characters (not at the very start) goes an empty HTML comment, ``<!---->``.
     """
     s = " ".join(plain(text, limit).split())
     out: list[str] = []
@@ -82,8 +89,9 @@ def inert(text: object, limit: int = MAX_TEXT) -> str:
         else:
             out.append(ch)
     s = "".join(out)
-    s = _AUTOLINK_DOT.sub(r"\\.", s)
-    s = _AUTOLINK_COLON.sub(r"\\:", s)
+    s = _AUTOLINK_DOT.sub(_SPLIT + r"\\.", s)
+    s = _AUTOLINK_COLON.sub(_SPLIT + r"\\:", s)
+    s = _AUTOLINK_AT.sub(_SPLIT + r"\\@", s)
     m = _LINE_START.match(s)
     if m:
         s = s[: m.end() - 1] + "\\" + s[m.end() - 1 :]

@@ -94,8 +94,8 @@ def streams_markdown(cs: ClientState) -> str:
     meta = getattr(rec, "metadata", {}) or {}
     for name, attrs in list(meta.items())[:12]:
         if attrs:
-            pairs = ", ".join(f"{inert(k, 80)}={inert(v, 200)}" for k, v in list(attrs.items())[:12])
-            lines += ["", f"**{inert(name, 80)}**: {pairs}"]
+            pairs = ", ".join(f"{inert(k, 200)}={inert(v, 200)}" for k, v in list(attrs.items())[:12])
+            lines += ["", f"**{inert(name, 200)}**: {pairs}"]
     return "\n".join(lines)
 
 
