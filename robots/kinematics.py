@@ -352,9 +352,3 @@ class ArmKinematics:
 def _velocity_limit(limit: object) -> float:
     v = getattr(limit, "velocity", None)
     return float(v) if v is not None and v > 0 else float("inf")
-
-
-def arm_kinematics(profile: RobotProfile | str) -> dict[str, ArmKinematics]:
-    """One :class:`ArmKinematics` per arm of ``profile``."""
-    p = get_profile(profile)
-    return {arm: ArmKinematics(p, arm) for arm in p.arms}

@@ -250,10 +250,10 @@ def test_wrist_box_and_detection_choice() -> None:
 
 @pytest.mark.slow
 def test_end_to_end_on_a_generated_recording(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    gen = pytest.importorskip("app.generate.approach")
     from app.commands.track import load_ground_truth, open_source
+    from app.generate.scenes.approach import generate_approach
 
-    path = gen.generate_approach(tmp_path / "a.mcap", scenario="simple", seed=3, seconds=1.5)
+    path = generate_approach(tmp_path / "a.mcap", scenario="simple", seed=3, seconds=1.5)
     src = open_source(path)
     gt = load_ground_truth(path, src, None)
     assert gt is not None

@@ -244,7 +244,7 @@ def ensure_grid(grid: Path, *, participants: int, seed: int, config: GridConfig 
     participants out (they still open by path); a grid made with ``generate grid`` is left as it is."""
     if grid.is_dir() and any(grid.rglob("*.mcap")):
         return False
-    from app.generate.grid import generate_grid
+    from app.generate.scenes.grid import generate_grid
 
     mark_cache_dir(grid, "handover-studio bench-pose")
     print(f"generating the grid ({participants} participants, seed {seed}) in {grid} ...")

@@ -91,7 +91,7 @@ def register(sub: Any) -> None:
 
 
 def run_grid(args: argparse.Namespace) -> int:
-    from app.generate.grid import GridConfig, generate_grid
+    from app.generate.scenes.grid import GridConfig, generate_grid
 
     cfg = GridConfig(
         frames_per_variation=args.frames, depth=args.depth, first_participant=args.first_participant
@@ -102,7 +102,7 @@ def run_grid(args: argparse.Namespace) -> int:
 
 
 def run_approach(args: argparse.Namespace) -> int:
-    from app.generate.approach import ApproachConfig, generate_approach
+    from app.generate.scenes.approach import ApproachConfig, generate_approach
 
     cfg = ApproachConfig(
         fps=args.fps,

@@ -274,13 +274,5 @@ def _greedy_present_keys(target: Sequence[FrameLabel | None], max_span: int) -> 
     return keys
 
 
-def upsert_key(keys: Sequence[BoxKey], key: BoxKey) -> list[BoxKey]:
-    """Keys with ``key`` added or replacing the key at its frame, sorted by frame."""
-    out = [k for k in keys if k.frame != key.frame]
-    out.append(key)
-    out.sort(key=lambda k: k.frame)
-    return out
-
-
 def accepted(key: BoxKey) -> BoxKey:
     return replace(key, machine=False)

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from app.labels.boxes import LabelError
-from app.labels.formats import FrameJpeg, RecordingInfo, TrackLabels, export_labels, import_labels
+from app.labels.formats import FrameJpeg, RecordingInfo, TrackLabels, import_labels
 from app.labels.store import LabelStore
 
 
@@ -108,15 +108,6 @@ def _put_tracks(store: LabelStore, tx: Any, recording: str, tracks: Sequence[Tra
                 tx.put("box_keys", {"recording": recording, "track_id": t.track_id, "frame": old.frame}, None)
         for k in t.keys:
             store.put_key(tx, t.track_id, k)
-
-
-def export_recording(
-    store: LabelStore, recording: str, info: RecordingInfo, fmt: str, out: str | Path
-) -> list[Path]:
-    tracks = tracks_from_store(store, recording)
-    if not tracks:
-        raise LabelError(f"no labels for {recording} in {store.db_path}")
-    return export_labels(fmt, tracks, info, out)
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ import csv
 import io
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -294,7 +294,3 @@ def plot_summary(summary: ScoreSummary, path: str | Path | None = None, *, title
     if path is not None:
         Path(path).write_bytes(data)
     return data
-
-
-def with_attributes(score: TrialScore, attributes: Mapping[str, str]) -> TrialScore:
-    return replace(score, attributes={**score.attributes, **attributes})

@@ -70,8 +70,7 @@ def load_sequences(opts: BenchOptions) -> Iterator[Sequence_]:
     version = 0
     if not opts.synthetic:
         try:
-            from app.generate.approach import generate_approach
-            from app.generate.scenes.approach import APPROACH_VERSION
+            from app.generate.scenes.approach import APPROACH_VERSION, generate_approach
 
             gen = generate_approach
             version = APPROACH_VERSION

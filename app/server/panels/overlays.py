@@ -31,15 +31,6 @@ def set_view(app: AppState, cs: ClientState, view: str) -> None:
     cs.request_render()
 
 
-def set_overlay(cs: ClientState, key: str, on: bool) -> None:
-    cs.overlays[key] = bool(on)
-    boxes = cs.handles.get("overlay_toggles", {})
-    if key in boxes and bool(boxes[key].value) != bool(on):
-        with cs.gui_writes():
-            boxes[key].value = bool(on)
-    cs.request_render()
-
-
 def update_legend(cs: ClientState, present: set[str] | None = None) -> None:
     md = cs.handles.get("legend")
     if md is not None:

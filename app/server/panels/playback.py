@@ -29,18 +29,6 @@ def toggle_play(cs: ClientState) -> None:
     cs.request_render()
 
 
-def set_playing(cs: ClientState, playing: bool) -> None:
-    with cs.lock:
-        if cs.playback is None:
-            return
-        if playing and not cs.playback.playing:
-            cs.playback.play()
-        elif not playing:
-            cs.playback.pause()
-    _sync_play_button(cs, playing)
-    cs.request_render()
-
-
 def step(cs: ClientState, delta: int) -> None:
     with cs.lock:
         if cs.playback is None:
