@@ -110,3 +110,35 @@ def test_pose_pairs_and_table_i() -> None:
     assert overall["RT"] == pytest.approx((0.2 + 0.18 + 0.1) / 3)
     by_obj = {r["value"]: r for r in rows if r["group"] == "object"}
     assert by_obj["cushion"]["MAE"] == pytest.approx(1.0) and by_obj["box2"]["frames"] == 2
+
+
+def test_tracking_protocols_pool_like_the_toolkits() -> None:
+    gt = _gt(10)
+    cover = np.full(10, 8)
+    cover[4] = 0  # fully covered: GOT-10k does not count it
+    gt = tr.GroundTruth(gt.boxes, gt.absent, "test", cover)
+    perfect = gt.boxes.copy()
+    shifted = gt.boxes.copy()
+    shifted[:, 0] += 20  # IoU 1/3 on every frame
+    runs = [
+        tr.evaluate_run("a.mcap", "simple", "ours", perfect, gt, (640, 480)),
+        tr.evaluate_run("b.mcap", "simple", "ours", shifted, gt, (640, 480)),
+    ]
+    rows = tr.protocol_rows(runs)
+    g = rows["got10k"][0]
+    # 10 frames - frame 0 - 2 absent - 1 cover 0 = 6 frames a run, pooled over the two runs
+    assert g["frames"] == 12 and g["AO"] == pytest.approx(100 * (1 + 1 / 3) / 2)
+    assert g["SR50"] == pytest.approx(50) and g["SR75"] == pytest.approx(50)
+    o = rows["otb"][0]
+    # OTB: 8 present frames a run, frame 0 set to the truth; curves averaged over the runs
+    assert o["frames"] == 16
+    auc_shifted = (7 / 8) * 7 / 21 + (1 / 8) * 20 / 21  # IoU 1/3 passes 7 thresholds (0..0.3); frame 0 20
+    assert o["AUC"] == pytest.approx(100 * (20 / 21 + auc_shifted) / 2)
+    assert o["Prec20"] == pytest.approx(100)  # a 20 px shift is within 20 px
+    report = tr.protocol_report(runs)
+    assert set(report["counts"]) == {"paper", "got10k", "otb"}
+    group = report["groups"][0]
+    assert group["paper"]["iou_mean"] == pytest.approx((1 + 1 / 3) / 2)
+    assert group["got10k"]["n_frames"] == 12 and len(group["got10k"]["success_curve"]) == 101
+    assert [r["recording"] for r in report["runs"]] == ["a.mcap", "b.mcap"]
+    assert report["runs"][1]["got10k"]["ao"] == pytest.approx(1 / 3)

@@ -68,13 +68,14 @@ def test_track_writes_boxes_stages_and_metrics(tmp_path: Path) -> None:
         "iou_min",
         "precision",
         "ncle",
-        "ao",
-        "sr50",
-        "auc",
-        "prec20px",
         "latency_ms_median",
     ):
         assert k in m
+    # the named protocols, each saying what it counts
+    assert {"ao", "sr50", "sr75", "success_curve", "counts"} <= m["got10k"].keys()
+    assert {"success_auc", "precision_20px", "counts"} <= m["otb"].keys()
+    assert m["paper"]["iou_mean"] == m["iou_mean"] and len(m["got10k"]["success_curve"]) == 101
+    assert m["got10k"]["n_frames"] == len(gt) - 1  # frame 0 is not counted
     assert m["iou_mean"] > 0.6
     header = (out / "stages.csv").read_text().splitlines()[0].split(",")
     assert {"depth_x", "flow_w", "siamese_score", "ms_fused", "var_cx", "ee_distance_m", "flow_check"} <= set(
@@ -355,7 +356,9 @@ def test_bench_tracking_takes_the_labelled_real_clips(
                "--models-dir", str(models_dir)])  # fmt: skip
     assert rc == 0
     text = capsys.readouterr().out
-    assert "handover_c1 (corsmal, 20 frames, 1280x720;" in text and "handover_c2 (corsmal, 20 frames, " in text
+    assert (
+        "handover_c1 (corsmal, 20 frames, 1280x720;" in text and "handover_c2 (corsmal, 20 frames, " in text
+    )
     row = next(line for line in text.splitlines() if line.strip().startswith("ours "))
     assert float(row.split("IoU ")[1].split()[0]) > 0.7  # scored against the project's labels
     # any other labelled recording or video joins with --extra, its labels by path

@@ -2,7 +2,10 @@
 
 - ``eval tracking REC... --pred METHOD=DIR`` (GOT-10k-style ``DIR/NAME.txt`` per recording) and/or
   ``--run full,simple,...`` (the fast tracker with those ablations): Tables 1-2 (IoU, min IoU, P, nCLE)
-  by scenario and method, CSV and PNG.
+  by scenario and method, CSV and PNG. Those are the ``paper`` protocol's figures; the same runs by the
+  ``got10k`` (AO, SR50, SR75) and ``otb`` (success AUC, 20 px precision) protocols are printed too and
+  written to ``tracking_got10k.csv``, ``tracking_otb.csv`` and ``protocols.json`` (each block with what
+  it counts).
 - ``eval pose REC...``: the pose pipeline against the recorded joints: Table I (MAE, RMSE, RT) and the
   breakdowns by object, pose, height, depth.
 - ``eval scores FOLDER``: Table II and Fig. 5 from the subjective scores.
@@ -80,22 +83,35 @@ def run_tracking(args: argparse.Namespace) -> int:
     ablations = [a for a in args.run.split(",") if a]
     if not preds and not ablations:
         raise LabelError("give tracker results with --pred METHOD=DIR or run the tracker with --run full")
+    from app.labels.io import recording_info
+
     runs = []
     for path in map(Path, args.recordings):
         with Recording.open(path) as rec:
             gt = ev.ground_truth(path, rec)
             scenario = ev.scenario_of(rec)
+            info = recording_info(path, rec)
+            size = (info.width, info.height)  # GOT-10k's clip bound
             for method, folder in preds.items():
                 pred = ev.predictions_from_file(folder / f"{path.stem}.txt", len(rec))
-                runs.append(ev.evaluate_run(path.name, scenario, method, pred, gt))
+                runs.append(ev.evaluate_run(path.name, scenario, method, pred, gt, size))
             for ablation in ablations:
                 models = Path(args.models_dir) if args.models_dir else None
                 pred = ev.run_fast_tracker(rec, gt, ablation=ablation, models_dir=models)
-                runs.append(ev.evaluate_run(path.name, scenario, ablation, pred, gt))
+                runs.append(ev.evaluate_run(path.name, scenario, ablation, pred, gt, size))
             print(f"{path.name}: ground truth from {gt.source}")
     rows = ev.table_rows(runs)
+    print(f"paper: {ev.PROTOCOL_COUNTS['paper']}")
     print(text_table(rows, ev.TABLE_COLUMNS))
     _write(args.out, "tracking.csv", csv_text(rows, ev.TABLE_COLUMNS))
+    protocols = ev.protocol_rows(runs)
+    for name, columns in (("got10k", ev.GOT10K_COLUMNS), ("otb", ev.OTB_COLUMNS)):
+        print(f"\n{name}: {ev.PROTOCOL_COUNTS[name]}")
+        print(text_table(protocols[name], columns))
+        _write(args.out, f"tracking_{name}.csv", csv_text(protocols[name], columns))
+    import json
+
+    _write(args.out, "protocols.json", json.dumps(ev.protocol_report(runs), indent=1) + "\n")
     if args.out:
         for p in ev.plot_rows(rows, Path(args.out)):
             print(f"-> {p}")

@@ -143,7 +143,13 @@ def load_ground_truth(
     rec_path: Path, source: Any, gt_arg: str | None
 ) -> tuple[np.ndarray, np.ndarray, str] | None:
     """``(boxes (N,4), absent (N,), where)`` from --gt, the recording's gt topic, or NAME.gt/; else None."""
-    from app.eval.tracking import gt_from_got10k, gt_from_topic
+    gt = find_ground_truth(rec_path, source, gt_arg)
+    return None if gt is None else (gt.boxes, gt.absent, gt.source)
+
+
+def find_ground_truth(rec_path: Path, source: Any, gt_arg: str | None) -> Any:
+    """:func:`load_ground_truth` as an ``app.eval.tracking.GroundTruth`` (with cover when known)."""
+    from app.eval.tracking import GroundTruth, gt_from_got10k, gt_from_topic
     from pipelines.common.errors import HandoverStudioError
 
     n = len(source)
@@ -156,19 +162,16 @@ def load_ground_truth(
             boxes = read_box_rows(p, "--gt box file")
             if len(boxes) != n:
                 raise HandoverStudioError(f"{p} has {len(boxes)} boxes, the recording has {n} frames")
-            return boxes, np.zeros(n, bool), str(p)
+            return GroundTruth(boxes, np.zeros(n, bool), str(p))
         gt = gt_from_got10k(folder, n)
         if gt is None:
             raise HandoverStudioError(f"--gt {gt_arg}: no groundtruth.txt there")
-        return gt.boxes, gt.absent, gt.source
+        return gt
     if hasattr(source, "roles"):
         gt = gt_from_topic(source)
         if gt is not None:
-            return gt.boxes, gt.absent, gt.source
-    gt = gt_from_got10k(rec_path.with_suffix(".gt"), n)
-    if gt is not None:
-        return gt.boxes, gt.absent, gt.source
-    return None
+            return gt
+    return gt_from_got10k(rec_path.with_suffix(".gt"), n)
 
 
 def _fmt_box(b: np.ndarray | None) -> list[str]:
@@ -210,7 +213,7 @@ def run(args: argparse.Namespace) -> int:
     from pipelines.common.errors import HandoverStudioError
     from pipelines.fast_tracking.config import TrackerConfig
     from pipelines.fast_tracking.runner import SOURCES, FastTracker
-    from pipelines.metrics import tracking_metrics
+    from pipelines.metrics import protocol_blocks, tracking_metrics
 
     overrides = parse_overrides(TrackerConfig, getattr(args, "overrides", []))  # a wrong one fails first
     apply_overrides(TrackerConfig(), overrides).check()
@@ -226,7 +229,9 @@ def run(args: argparse.Namespace) -> int:
             raise HandoverStudioError(
                 f"{rec_path}: no colour frames to track (no colour topic, or it is empty)"
             )
-        gt = load_ground_truth(rec_path, source, args.gt)
+        truth = find_ground_truth(rec_path, source, args.gt)
+        gt = None if truth is None else (truth.boxes, truth.absent, truth.source)
+        image_size: tuple[int, int] | None = None  # GOT-10k's clip bound: the colour image's size
         init_box: tuple[float, float, float, float] | None = None
         if args.init_box == "gt":
             if gt is None:
@@ -292,6 +297,7 @@ def run(args: argparse.Namespace) -> int:
                                 init_box, w_px, h_px, f"--init-box ({rec_path.name} frame {frame.index}):"
                             )
                         used += 1
+                        image_size = image_size or (int(frame.color.shape[1]), int(frame.color.shape[0]))
                         boxes.append(r.box_xywh)
                         fused_ms.append(r.latency_ms.get("fused", float("nan")))
                         var = [""] * 4 if r.box_cov is None else [f"{v:.3f}" for v in np.diag(r.box_cov)]
@@ -338,10 +344,14 @@ def run(args: argparse.Namespace) -> int:
                 "latency_ms_median": float(np.nanmedian(fused_ms)) if used else float("nan"),
                 "config": dataclasses.asdict(cfg),  # every setting the run used, --set's included
             }
-            if gt is not None:
+            if gt is not None and truth is not None:
                 n = len(boxes)
                 m = tracking_metrics(boxes, gt[0][:n], gt[1][:n])
-                summary = {**m, **summary, "gt": gt[2]}
+                cover = None if truth.cover is None else truth.cover[:n]
+                blocks = protocol_blocks(boxes, gt[0][:n], gt[1][:n], cover, image_size)
+                # the flat keys are the paper block's (older readers use them); the blocks name their protocol
+                flat = {k: m[k] for k in ("iou_mean", "iou_min", "precision", "ncle", "n_frames", "n_lost")}
+                summary = {**flat, **summary, "gt": gt[2], **blocks}
                 outs.write_text(out / "metrics.json", json.dumps(summary, indent=2) + "\n")
             outs.commit()
         print(
@@ -354,6 +364,12 @@ def run(args: argparse.Namespace) -> int:
                 else "; no ground truth"
             )
         )
+        if gt is not None:
+            g, o = summary["got10k"], summary["otb"]
+            print(
+                f"got10k: AO {g['ao']:.3f}, SR50 {g['sr50']:.3f}, SR75 {g['sr75']:.3f} ({g['n_frames']} frames); "
+                f"otb: AUC {o['success_auc']:.3f}, precision 20 px {o['precision_20px']:.3f}"
+            )
         print(
             f"wrote {out / 'boxes.txt'}, {out / 'stages.csv'}" + (", metrics.json" if gt is not None else "")
         )

@@ -222,6 +222,12 @@ def read_flags(path: Path, n: int, name: str = "absence") -> np.ndarray:
     return np.zeros(n, bool) if vals is None else np.asarray(vals, dtype=bool)
 
 
+def read_cover(path: Path, n: int) -> np.ndarray | None:
+    """``(n,)`` int visible eighths of a ``cover.label`` with ``n`` lines; ``None`` when there is none."""
+    vals = _read_column(path, n, "cover", range(9))
+    return None if vals is None else np.asarray(vals, dtype=np.int64)
+
+
 def import_got10k(path: Path, info: RecordingInfo) -> list[TrackLabels]:
     """Read a GOT-10k sequence folder (or its ``groundtruth.txt``); absence/cover files are optional."""
     gt_path = path / GROUNDTRUTH if path.is_dir() else path
