@@ -28,7 +28,7 @@ $(STAMP): $(BIN)/python pyproject.toml
 install: $(STAMP)
 
 $(DEVSTAMP): $(STAMP)
-	$(BIN)/pip install -q -e ".[dev]"
+	$(BIN)/pip install -q -e ".[dev,cluster]"
 	test -x $(VENV)/datumaro-env/bin/python || $(PY) -m venv $(VENV)/datumaro-env
 	$(VENV)/datumaro-env/bin/pip install -q "datumaro>=1.13,<2"
 	touch $(DEVSTAMP)

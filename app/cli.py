@@ -32,6 +32,7 @@ COMMANDS: tuple[str, ...] = (
     "labels",
     "scores",
     "eval",
+    "batch",
     "robots",
     # benchmarks (each prints a peer measured in the same run)
     "bench_recording",
@@ -41,6 +42,7 @@ COMMANDS: tuple[str, ...] = (
     "bench_pose",
     "bench_dashboard",
     "bench_labels",
+    "bench_batch",
 )
 
 
@@ -84,7 +86,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    head, tail = _split_batch_options(argv)
+    args = parser.parse_args(head)
+    if getattr(args, "command", None) == "batch":
+        args.batch_options = tail
+    elif tail is not None:
+        args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
     )
@@ -111,6 +119,14 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+
+
+def _split_batch_options(argv: list[str]) -> tuple[list[str], list[str] | None]:
+    """``batch ... -- OPTIONS``: the options after the first ``--`` go to each single run unparsed."""
+    if "batch" in argv and "--" in argv and argv.index("batch") < argv.index("--"):
+        i = argv.index("--")
+        return argv[:i], argv[i + 1 :]
+    return argv, None
 
 
 def _os_error(e: OSError) -> str:

@@ -2,10 +2,11 @@
 
 - ``eval tracking REC... --pred METHOD=DIR`` (GOT-10k-style ``DIR/NAME.txt`` per recording) and/or
   ``--run full,simple,...`` (the fast tracker with those ablations): Tables 1-2 (IoU, min IoU, P, nCLE)
-  by scenario and method, CSV and PNG. Those are the ``paper`` protocol's figures; the same runs by the
-  ``got10k`` (AO, SR50, SR75) and ``otb`` (success AUC, 20 px precision) protocols are printed too and
-  written to ``tracking_got10k.csv``, ``tracking_otb.csv`` and ``protocols.json`` (each block with what
-  it counts).
+  by scenario and method, CSV and PNG; with ``--out``, ``runs.json`` holds each run's figures (what
+  ``batch eval`` builds its whole-set tables from).
+  Those are the ``paper`` protocol's figures; the same runs by the ``got10k`` (AO, SR50, SR75) and
+  ``otb`` (success AUC, 20 px precision) protocols are printed too and written to
+  ``tracking_got10k.csv``, ``tracking_otb.csv`` and ``protocols.json`` (each block with what it counts).
 - ``eval pose REC...``: the pose pipeline against the recorded joints: Table I (MAE, RMSE, RT) and the
   breakdowns by object, pose, height, depth.
 - ``eval scores FOLDER``: Table II and Fig. 5 from the subjective scores.
@@ -69,6 +70,7 @@ def _write(out: str | None, name: str, text: str) -> None:
 
 
 def run_tracking(args: argparse.Namespace) -> int:
+    from app.batch.summary import runs_json
     from app.eval import tracking as ev
     from app.eval.tables import csv_text, text_table
     from app.labels.boxes import LabelError
@@ -112,6 +114,7 @@ def run_tracking(args: argparse.Namespace) -> int:
     import json
 
     _write(args.out, "protocols.json", json.dumps(ev.protocol_report(runs), indent=1) + "\n")
+    _write(args.out, "runs.json", runs_json(runs))
     if args.out:
         for p in ev.plot_rows(rows, Path(args.out)):
             print(f"-> {p}")
@@ -119,6 +122,7 @@ def run_tracking(args: argparse.Namespace) -> int:
 
 
 def run_pose(args: argparse.Namespace) -> int:
+    from app.batch.summary import runs_json
     from app.eval import pose as ev
     from app.eval.tables import csv_text, text_table
     from app.recording.reader import Recording
@@ -134,6 +138,7 @@ def run_pose(args: argparse.Namespace) -> int:
     rows = ev.table_rows(runs)
     print(text_table(rows, ev.TABLE_COLUMNS))
     _write(args.out, "pose.csv", csv_text(rows, ev.TABLE_COLUMNS))
+    _write(args.out, "runs.json", runs_json(runs))
     if args.out:
         from app.eval.tables import bar_plot
 
