@@ -532,6 +532,23 @@ COMMAND_CASES: list[CommandCase] = [
     CommandCase("generate-out-under-a-file", lambda w: ["generate", "approach", "--seconds", "0.1", "--width", "32", "--height", "24", "--out", _file(w, "f.txt", b"x") + "/a.mcap"], "f.txt/a.gt: Not a directory"),
     CommandCase("contact-sheet-columns-0", lambda w: ["contact-sheet", "--out", str(w / "s.png"), "--columns", "0"], "argument --columns"),
     CommandCase("contact-sheet-not-an-image", lambda w: ["contact-sheet", "--out", str(w / "s.txt")], "the sheet is a .png"),
+    # serve and the benchmarks: a bad number is refused at parse time, before anything is bound or generated
+    CommandCase("serve-port-negative", lambda w: ["serve", "--recordings", str(w / "recs"), "--port", "-1"], "argument --port: must be a port in 0..65535"),
+    CommandCase("serve-port-huge", lambda w: ["serve", "--recordings", str(w / "recs"), "--port", "99999"], "argument --port"),
+    CommandCase("serve-cache-negative", lambda w: ["serve", "--recordings", str(w / "recs"), "--result-cache-mb", "-5"], "argument --result-cache-mb"),
+    CommandCase("bench-dashboard-play-nan", lambda w: ["bench-dashboard", "--recording", str(w / "b.mcap"), "--play-s", "nan"], "argument --play-s"),
+    CommandCase("bench-dashboard-seeks-negative", lambda w: ["bench-dashboard", "--recording", str(w / "b.mcap"), "--seeks", "-3"], "argument --seeks"),
+    CommandCase("bench-dashboard-port-0", lambda w: ["bench-dashboard", "--recording", str(w / "b.mcap"), "--port", "0"], "argument --port"),
+    CommandCase("bench-recording-size-nan", lambda w: ["bench-recording", "--dir", str(w), "--size-gb", "nan"], "argument --size-gb"),
+    CommandCase("bench-recording-size-negative", lambda w: ["bench-recording", "--dir", str(w), "--size-gb", "-1"], "argument --size-gb"),
+    CommandCase("bench-recording-seeks-negative", lambda w: ["bench-recording", "--dir", str(w), "--seeks", "-1"], "argument --seeks"),
+    CommandCase("bench-recording-seed-negative", lambda w: ["bench-recording", "--dir", str(w), "--seed", "-1"], "argument --seed"),
+    CommandCase("bench-generate-frames-0", lambda w: ["bench-generate", "--frames", "0"], "argument --frames"),
+    CommandCase("bench-geometry-targets-negative", lambda w: ["bench-geometry", "--targets", "-1"], "argument --targets"),
+    CommandCase("bench-labels-frames-0", lambda w: ["bench-labels", "--frames", "0"], "argument --frames"),
+    CommandCase("bench-labels-width-negative", lambda w: ["bench-labels", "--width", "-5"], "argument --width"),
+    CommandCase("bench-tracking-seconds-nan", lambda w: ["bench-tracking", "--seconds", "nan"], "argument --seconds"),
+    CommandCase("bench-tracking-max-frames-negative", lambda w: ["bench-tracking", "--max-frames", "-1"], "argument --max-frames"),
 ]
 # fmt: on
 

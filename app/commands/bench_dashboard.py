@@ -8,6 +8,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from app.commands._args import float_in, int_in, nonnegative_int
+
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -23,10 +25,15 @@ def register(sub: Any) -> None:
         default=Path("/tmp/handover-studio-bench/bench_1gb.mcap"),
         help="recording to serve (default: the recordings benchmark's 1 GB file, generated if missing)",
     )
-    p.add_argument("--play-s", type=float, default=10.0, help="seconds of playback measured (default 10)")
-    p.add_argument("--seeks", type=int, default=20, help="random seeks measured (default 20)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--port", type=int, default=8765)
+    p.add_argument(
+        "--play-s",
+        type=float_in(0.0, 3600.0, lo_open=True),
+        default=10.0,
+        help="seconds of playback measured (default 10)",
+    )
+    p.add_argument("--seeks", type=int_in(1, 100_000), default=20, help="random seeks measured (default 20)")
+    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--port", type=int_in(1, 65534, "a port in 1..65534"), default=8765)
     p.add_argument(
         "--overlays", action="store_true", help="measure with overlays on (frames decoded, drawn, re-encoded)"
     )

@@ -6,6 +6,8 @@ import argparse
 import json
 from typing import Any
 
+from app.commands._args import int_in
+
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -15,7 +17,9 @@ def register(sub: Any) -> None:
         "without depth) and of an approach (RGB-D, moving camera) on one pinned core; print frames/s and the "
         "projected time of the full 15-participant grid (target: >= 20 frames/s, < 10 minutes).",
     )
-    p.add_argument("--frames", type=int, default=120, help="frames per measurement (default 120)")
+    p.add_argument(
+        "--frames", type=int_in(1, 10_000), default=120, help="frames per measurement (default 120)"
+    )
     p.add_argument("--no-pin", action="store_true", help="do not pin the process to one CPU")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)

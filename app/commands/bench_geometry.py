@@ -14,6 +14,8 @@ from collections.abc import Callable
 from functools import partial
 from typing import Any
 
+from app.commands._args import int_in, nonnegative_int
+
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -22,11 +24,15 @@ def register(sub: Any) -> None:
         description="Median timings of the de-fisheye remap, depth to points, unprojection, and of FK and IK "
         "(single cold, single warm, batched) for each arm of the built-in robot profiles.",
     )
-    p.add_argument("--targets", type=int, default=200, help="IK targets per arm (random reachable q)")
-    p.add_argument("--singles", type=int, default=20, help="single IK calls per arm and mode")
+    p.add_argument(
+        "--targets", type=int_in(1, 1_000_000), default=200, help="IK targets per arm (random reachable q)"
+    )
+    p.add_argument(
+        "--singles", type=int_in(1, 1_000_000), default=20, help="single IK calls per arm and mode"
+    )
     p.add_argument("--skip-camera", action="store_true", help="only the kinematics")
     p.add_argument("--skip-kinematics", action="store_true", help="only the camera models")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=nonnegative_int, default=0)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 

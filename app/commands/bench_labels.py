@@ -16,6 +16,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from app.commands._args import int_in
+
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -23,9 +25,9 @@ def register(sub: Any) -> None:
         help="time tracker-assisted propagation over 300 frames of 640x480 (and a peer, CSRT)",
         description=__doc__,
     )
-    p.add_argument("--frames", type=int, default=300)
-    p.add_argument("--width", type=int, default=640)
-    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--frames", type=int_in(2, 100_000), default=300)
+    p.add_argument("--width", type=int_in(16, 4096), default=640)
+    p.add_argument("--height", type=int_in(16, 4096), default=480)
     p.add_argument("--backend", default="fast", help="the propagator to time (fast, nanotrack, csrt, kcf)")
     p.add_argument("--peer", default="csrt", help="the propagator to compare with ('' for none)")
     p.add_argument("--models-dir", default=None)

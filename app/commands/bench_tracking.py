@@ -29,6 +29,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from app.commands._args import float_in, positive_int
 from app.commands._overrides import add_set_option
 from app.commands.track import DEPTH_SEGMENT_CHOICES
 from app.eval.tracking_bench.methods import DEFAULT_SIAMESE_PERIOD
@@ -63,7 +64,12 @@ def register(sub: Any) -> None:
         help=f"comma-separated generator seeds per scenario (default {DEFAULT_SEEDS}; constants were chosen "
         "looking at 0-5; 6-11 held out)",
     )
-    p.add_argument("--seconds", type=float, default=4.0, help="length of each generated recording")
+    p.add_argument(
+        "--seconds",
+        type=float_in(0.0, 600.0, lo_open=True),
+        default=4.0,
+        help="length of each generated recording",
+    )
     p.add_argument(
         "--object",
         default=None,
@@ -126,7 +132,9 @@ def register(sub: Any) -> None:
         "a field of our TrackerConfig for every one of ours' runs (repeatable; e.g. thor_iou_threshold=0.85, "
         "siamese_std=0.04,0.1); saved with each run, and --baseline says when the two ran with different ones",
     )
-    p.add_argument("--max-frames", type=int, default=None, help="use the first N frames of each recording")
+    p.add_argument(
+        "--max-frames", type=positive_int, default=None, help="use the first N frames of each recording"
+    )
     p.add_argument(
         "--models-dir",
         default=None,

@@ -7,6 +7,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
+from app.commands._args import int_in
 from app.commands._image_limit import add_max_image_pixels
 from app.server.access import TOKEN_ENV
 
@@ -35,7 +36,10 @@ def register(sub: Any) -> None:
         help="interface to bind (default: 127.0.0.1; anything else needs a token and is warned about)",
     )
     p.add_argument(
-        "--port", type=int, default=8080, help="port (default: 8080; a busy port moves to the next free one)"
+        "--port",
+        type=int_in(0, 65535, "a port in 0..65535"),
+        default=8080,
+        help="port (default: 8080; a busy port moves to the next free one)",
     )
     p.add_argument(
         "--open", dest="initial", default=None, metavar="NAME", help="recording opened in new tabs"
@@ -45,7 +49,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument(
         "--result-cache-mb",
-        type=int,
+        type=int_in(1, 1 << 20, "a size in MB in 1..1048576"),
         default=192,
         help="memory for cached per-frame pipeline results (default 192)",
     )
