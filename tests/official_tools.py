@@ -27,6 +27,23 @@ dm.Dataset.import_from(src, src_fmt).export(dst, dst_fmt, save_media=False)
 """
 
 
+_DUMP = """
+import json
+import sys
+import datumaro as dm
+ds = dm.Dataset.import_from(sys.argv[1], sys.argv[2])
+cats = ds.categories().get(dm.AnnotationType.label)
+out = []
+for item in ds:
+    for a in item.annotations:
+        if a.type == dm.AnnotationType.bbox:
+            attrs = {k: v if isinstance(v, (bool, int, float, str)) else str(v) for k, v in a.attributes.items()}
+            out.append({"item": item.id, "frame": item.attributes.get("frame"), "bbox": list(a.get_bbox()),
+                        "label": None if a.label is None else cats[a.label].name, "attributes": attrs})
+print(json.dumps(out))
+"""
+
+
 def datumaro_python() -> Path:
     """The datumaro venv's interpreter (made when missing); skips the test when it cannot be had."""
     py = DATUMARO_ENV / "bin" / "python"
@@ -42,6 +59,17 @@ def datumaro_python() -> Path:
         except (OSError, subprocess.SubprocessError) as e:
             pytest.skip(f"datumaro is not installed in {DATUMARO_ENV} and could not be installed: {e}")
     return py
+
+
+def datumaro_boxes(src: Path, fmt: str) -> list[dict]:
+    """The boxes ``datumaro`` reads from ``src`` as ``fmt``: item id, its ``frame`` attribute, the box
+    ``[x, y, w, h]``, label name and attributes, one dict a box."""
+    import json
+
+    py = datumaro_python()
+    res = subprocess.run([str(py), "-c", _DUMP, str(src), fmt], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    return json.loads(res.stdout)
 
 
 def datumaro_convert(src: Path, src_fmt: str, dst: Path, dst_fmt: str) -> Path:

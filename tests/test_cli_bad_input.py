@@ -239,7 +239,7 @@ LABEL_CASES: list[LabelCase] = [
     LabelCase("cvat-empty", "cvat", {"c.xml": b""}, "c.xml", "not a CVAT XML file"),
     LabelCase("cvat-not-utf8", "cvat", {"c.xml": _cvat(_track(_box())).replace(b"cup", b"c\xffp")}, "c.xml", "not a CVAT XML file"),
     LabelCase("cvat-root", "cvat", {"c.xml": b"<foo/>"}, "c.xml", "root element is <foo>"),
-    LabelCase("cvat-images-export", "cvat", {"c.xml": b"<annotations><image id='0'/></annotations>"}, "c.xml", "*images* export"),
+    LabelCase("cvat-images-export", "cvat", {"c.xml": b"<annotations><image id='0'/></annotations>"}, "c.xml", "CVAT for images file whose <image>s hold no <box>"),
     LabelCase("cvat-no-tracks", "cvat", {"c.xml": _cvat("")}, "c.xml", "no boxes"),
     LabelCase("cvat-only-outside", "cvat", {"c.xml": _cvat(_track(_box(outside="1")))}, "c.xml", "no boxes"),
     LabelCase("cvat-track-id-text", "cvat", {"c.xml": _cvat(_track(_box(), tid="x"))}, "c.xml", "track id must be an integer"),

@@ -10,12 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.labels.boxes import BoxKey, LabelError
+from app.labels.boxes import BoxKey, FrameLabel, LabelError
 from app.labels.formats import RecordingInfo, TrackLabels, export_labels, import_labels
-from tests.official_tools import datumaro_convert
+from tests.official_tools import datumaro_boxes, datumaro_convert
 
 N = 120
-INFO = RecordingInfo("clip.mcap", N, 640, 480, np.arange(N, dtype=np.int64) * 33_333_333 + 7)
+TIMES = np.arange(N, dtype=np.int64) * 33_333_333 + 7
+INFO = RecordingInfo("clip.mcap", N, 640, 480, TIMES)
 
 
 def _tracks() -> list[TrackLabels]:
@@ -266,3 +267,197 @@ def test_labels_export_got10k_writes_the_frames(tmp_path: Path, capsys: pytest.C
         first = cv2.cvtColor(cv2.imread(img_files[0]), cv2.COLOR_BGR2RGB).astype(int)
         color = rec.frame(0).color
         assert color is not None and np.abs(first - color.astype(int)).mean() < 3
+
+
+# --- every export read back by its peers -----------------------------------------------------------
+
+
+def _present(tracks: list[TrackLabels]) -> dict[tuple[int, int], FrameLabel]:
+    """``{(frame, track id): label}`` of every present frame."""
+    return {
+        (lab.frame, t.track_id): lab
+        for t in tracks
+        for lab in t.frames(N)
+        if lab is not None and not lab.absent and lab.box_xywh is not None
+    }
+
+
+def test_coco_read_by_pycocotools(tmp_path: Path) -> None:
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    tracks = _tracks()
+    path = export_labels("coco", tracks, INFO, tmp_path / "l.json")[0]
+    coco = COCO(str(path))
+    want = _present(tracks)
+    got = {}
+    for img_id, anns in coco.imgToAnns.items():
+        frame = coco.imgs[img_id]["frame_index"]
+        for a in anns:
+            got[(frame, a["track_id"])] = a
+    assert got.keys() == want.keys()
+    for key, a in got.items():
+        lab = want[key]
+        assert tuple(a["bbox"]) == lab.box_xywh  # exact
+        assert (a["attributes"]["cover"], a["attributes"]["keyframe"], a["attributes"]["machine"]) == (
+            lab.cover, lab.keyframe, lab.machine,
+        )  # fmt: skip
+        assert coco.cats[a["category_id"]]["name"] == ("cup" if key[1] == 1 else "hand")
+    # COCOeval of the truth against itself: AP 1.0
+    dets = coco.loadRes([{**a, "score": 1.0} for a in coco.dataset["annotations"]])
+    ev = COCOeval(coco, dets, "bbox")
+    ev.evaluate()
+    ev.accumulate()
+    ev.summarize()
+    assert ev.stats[0] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("fmt", ["coco", "cvat", "mot"])
+def test_datumaro_reads_every_export(fmt: str, tmp_path: Path) -> None:
+    """datumaro's own importer (coco_instances, cvat, mot_seq) finds every present box on its frame and
+    track, the numbers within its float32 storage and 2-decimal rounding, and the flags the format has."""
+    tracks = _tracks()
+    if fmt == "coco":
+        src, dm_fmt = _coco_root(tmp_path, tracks), "coco_instances"
+    elif fmt == "cvat":
+        src, dm_fmt = tmp_path / "cvat", "cvat"
+        export_labels("cvat", tracks, INFO, src / "annotations.xml")
+    else:
+        src, dm_fmt = tmp_path / "mot", "mot_seq"
+        export_labels("mot", tracks, INFO, src / "gt")
+        (src / "img1").mkdir()
+    boxes = datumaro_boxes(src, dm_fmt)
+    got = {}
+    for b in boxes:
+        # the frame: coco's item is the file name, cvat's item carries the frame, mot's item is 1-based
+        if fmt == "coco":
+            frame = int(b["item"][-6:])  # frame_000123
+        elif fmt == "cvat":
+            frame = int(b["frame"])
+        else:
+            frame = int(b["item"]) - 1  # MOT's frames are 1-based
+        if b["attributes"].get("outside"):  # CVAT's absent frames: datumaro keeps them as outside boxes
+            assert not any(
+                lab.frame == frame and not lab.absent
+                for t in tracks
+                if t.track_id == b["attributes"]["track_id"]
+                for lab in [t.frames(N)[frame]]
+                if lab
+            )
+            continue
+        got[(frame, int(b["attributes"]["track_id"]))] = b
+    want = _present(tracks)
+    assert got.keys() == want.keys()
+    for key, b in got.items():
+        lab = want[key]
+        assert lab.box_xywh is not None
+        assert np.abs(np.subtract(b["bbox"], lab.box_xywh)).max() <= 0.01 + 1e-4, (key, b, lab)
+        assert b["label"] == ("cup" if key[1] == 1 else "hand")
+        a = b["attributes"]
+        if fmt == "mot":  # MOT carries cover as visibility = cover / 8
+            assert a["visibility"] == pytest.approx(lab.cover / 8)
+        else:
+            assert int(a["cover"]) == lab.cover and bool(a["keyframe"]) == lab.keyframe
+            assert bool(a["machine"]) == lab.machine and bool(a["occluded"]) == lab.occluded
+
+
+@pytest.mark.parametrize("fmt", ["cvat", "mot"])
+def test_datumaro_rewrite_imports_back(fmt: str, tmp_path: Path) -> None:
+    """datumaro re-exports our CVAT (as 'CVAT for images', without track ids: the tracks' labels differ
+    here) and MOT files; importing its files gives our labels back frame by frame."""
+    tracks = _tracks()
+    if fmt == "cvat":
+        export_labels("cvat", tracks, INFO, tmp_path / "src" / "annotations.xml")
+        out = datumaro_convert(tmp_path / "src", "cvat", tmp_path / "dm", "cvat")
+        back = import_labels("cvat", out / "annotations.xml", INFO)
+    else:
+        export_labels("mot", tracks, INFO, tmp_path / "src" / "gt")
+        (tmp_path / "src" / "img1").mkdir()
+        out = datumaro_convert(tmp_path / "src", "mot_seq", tmp_path / "dm", "mot_seq_gt")
+        back = import_labels("mot", out / "gt" / "gt.txt", INFO)
+    assert [(t.track_id, t.label) for t in back] == [(1, "cup"), (2, "hand")]
+    for orig, got in zip(tracks, back, strict=True):
+        _same_to(got, orig, 0.01 + 1e-6)
+        if fmt == "cvat":  # CVAT keeps the machine flag and every keyframe
+            assert [x and x[1] for x in _flags(got)] == [x and x[1] for x in _flags(orig)]
+            assert {k.frame for k in orig.keys} <= {k.frame for k in got.keys}
+
+
+def test_mot_read_by_motmetrics(tmp_path: Path) -> None:
+    """The MOT convention: we write the box's top-left as given (0-based pixels), as CVAT and datumaro
+    do; motmetrics' MOT loader subtracts 1 from x and y (MOT Challenge's 1-based pixels)."""
+    import motmetrics as mm
+
+    tracks = _tracks()
+    gt_path = export_labels("mot", tracks, INFO, tmp_path / "gt")[0]
+    df = mm.io.loadtxt(str(gt_path), fmt="mot15-2D")
+    want = _present(tracks)
+    assert len(df) == len(want)
+    for (frame_1, tid), row in df.iterrows():
+        lab = want[(int(frame_1) - 1, int(tid))]
+        assert lab.box_xywh is not None
+        x, y, w, h = lab.box_xywh
+        assert (row["X"], row["Y"]) == (pytest.approx(x - 1), pytest.approx(y - 1))  # the loader's -1
+        assert (row["Width"], row["Height"]) == (pytest.approx(w), pytest.approx(h))
+        assert row["Visibility"] == pytest.approx(lab.cover / 8)
+    # the truth against itself: MOTA 1, no switches
+    acc = mm.utils.compare_to_groundtruth(df, df, "iou", distth=0.5)
+    summary = mm.metrics.create().compute(acc, metrics=["mota", "num_switches", "num_false_positives"])
+    assert summary["mota"].iloc[0] == 1.0 and summary["num_switches"].iloc[0] == 0
+
+
+def _protobuf_time(obj: object) -> object:
+    """Foxglove JSON's ``{"sec", "nsec"}`` times as protobuf JSON's RFC 3339 text."""
+    if isinstance(obj, list):
+        return [_protobuf_time(v) for v in obj]
+    if isinstance(obj, dict):
+        if set(obj) == {"sec", "nsec"}:
+            import datetime
+
+            t = datetime.datetime.fromtimestamp(obj["sec"], datetime.UTC)
+            return t.strftime("%Y-%m-%dT%H:%M:%S") + f".{obj['nsec']:09d}Z"
+        return {k: _protobuf_time(v) for k, v in obj.items()}
+    return obj
+
+
+def test_mcap_sidecar_read_with_foxglove_field_names(tmp_path: Path) -> None:
+    """The sidecar read by the mcap reader: one message per labelled frame at the frame's time, every field
+    name one of foxglove.ImageAnnotations' (the protobuf schema's), each box a 4-point LINE_LOOP."""
+    from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+    from google.protobuf.json_format import ParseDict
+    from mcap.reader import make_reader
+
+    tracks = _tracks()
+    path = export_labels("mcap", tracks, INFO, tmp_path / "clip.labels.mcap")[0]
+
+    def check_names(obj: object, desc) -> None:  # type: ignore[no-untyped-def]
+        if isinstance(obj, list):
+            for v in obj:
+                check_names(v, desc)
+        elif isinstance(obj, dict) and desc.full_name == "google.protobuf.Timestamp":
+            assert set(obj) == {"sec", "nsec"}  # time as Foxglove's JSON schemas spell it
+        elif isinstance(obj, dict):
+            fields = {f.name: f for f in desc.fields}
+            assert set(obj) <= set(fields), (set(obj) - set(fields), desc.full_name)
+            for k, v in obj.items():
+                if fields[k].message_type is not None:
+                    check_names(v, fields[k].message_type)
+
+    want = _present(tracks)
+    seen: dict[int, list[tuple[float, float, float, float]]] = {}
+    with open(path, "rb") as f:
+        for schema, _channel, msg in make_reader(f).iter_messages():
+            assert schema is not None and schema.name == "foxglove.ImageAnnotations"
+            doc = json.loads(msg.data)
+            check_names(doc, ImageAnnotations.DESCRIPTOR)
+            pb = ParseDict(_protobuf_time(doc), ImageAnnotations())  # and protobuf itself parses it
+            frame = int(np.searchsorted(TIMES, msg.log_time))
+            assert TIMES[frame] == msg.log_time
+            for p in pb.points:
+                xs, ys = [q.x for q in p.points], [q.y for q in p.points]
+                assert p.type == 2 and len(xs) == 4  # LINE_LOOP
+                seen.setdefault(frame, []).append((min(xs), min(ys), max(xs) - min(xs), max(ys) - min(ys)))
+    for (frame, _tid), lab in want.items():
+        assert lab.box_xywh is not None
+        assert any(bool(np.allclose(b, lab.box_xywh, atol=1e-6)) for b in seen[frame]), (frame, lab)
+    assert sum(len(v) for v in seen.values()) == len(want)

@@ -4,6 +4,12 @@ ybr z_order>`` with per-box ``<attribute name="cover">`` (visible eighths) and `
 Each track lists every frame from its first key to the end of the recording, as CVAT's own export
 does: keyframes flagged, interpolated frames written out, absent frames ``outside="1"`` (with the last
 box seen). Files from CVAT without the ``cover`` attribute read ``occluded="1"`` as 4/8 visible.
+
+"CVAT for images 1.1" files import too (what CVAT's images export and datumaro's ``cvat`` exporter
+write: ``<image id name>`` elements holding the boxes, no ``<track>``): an image's frame is its ``id``,
+a box's track its ``track_id`` attribute where it has one, else its label: neither CVAT's images export
+nor datumaro's writes track ids, so tracks that share a label cannot be told apart there (two boxes of
+one label on a frame are refused, naming the frame), and tracks are numbered in label order.
 """
 
 from __future__ import annotations
@@ -109,10 +115,10 @@ def import_cvat(path: Path, info: RecordingInfo) -> list[TrackLabels]:
         raise LabelError(f"{path}: not a CVAT XML file: {e}") from None
     if root.tag != "annotations":
         raise LabelError(f"{path}: root element is <{root.tag}>, CVAT video XML has <annotations>")
-    if root.find("track") is None and root.find("image") is not None:
-        raise LabelError(f"{path}: a CVAT *images* export; export the task as 'CVAT for video 1.1'")
     bounds = ImageBounds(path, info)
-    out = []
+    tracks: list[tuple[int, str, list[FrameLabel | None], set[int]]] = []
+    if root.find("track") is None and root.find("image") is not None:
+        tracks = _image_tracks(root, path, info, bounds)
     seen: set[int] = set()
     for n_track, tr in enumerate(root.iter("track")):
         tid = track_id_of(tr.get("id", "0"), f"{path}: track #{n_track + 1}")
@@ -129,25 +135,10 @@ def import_cvat(path: Path, info: RecordingInfo) -> list[TrackLabels]:
             frame = as_int(el.get("frame"), where, "frame")
             where = f"{path}: track {tid} frame {frame}"
             check_frame(frame, info, where)
-            coords = []
-            for k in ("xtl", "ytl", "xbr", "ybr"):
-                if el.get(k) is None:
-                    raise LabelError(f"{where}: no {k} attribute")
-                coords.append(as_number(el.get(k), where, k))
-            xtl, ytl, xbr, ybr = coords
-            attrs = {a.get("name"): (a.text or "").strip() for a in el.iter("attribute")}
-            occluded = el.get("occluded", "0") == "1"
-            cover = cover_of(attrs.get("cover") or (OCCLUDED_DEFAULT_COVER if occluded else 8), where)
-            machine = attrs.get("machine", "false").lower() == "true"
-            if el.get("keyframe", "0") == "1":
-                keyframes.add(frame)
-            if el.get("outside", "0") == "1":
-                labels[frame] = FrameLabel(frame, None, True, cover, False, machine)
-            else:
-                xtl, ytl = quantize(xtl), quantize(ytl)
-                box = box_of((xtl, ytl, quantize(xbr) - xtl, quantize(ybr) - ytl), where)
-                bounds.check(box, where)
-                labels[frame] = FrameLabel(frame, box, False, cover, False, machine)
+            labels[frame] = _frame_label(el, frame, where, bounds, keyframes)
+        tracks.append((tid, label, labels, keyframes))
+    out = []
+    for tid, label, labels, keyframes in tracks:
         # CVAT may leave out frames after an outside key, or write only keyframes: fill them as CVAT would
         keyed = [lab for lab in labels if lab is not None]
         if not keyed:
@@ -162,6 +153,64 @@ def import_cvat(path: Path, info: RecordingInfo) -> list[TrackLabels]:
             labels = [lab if lab is not None else filled[f] for f, lab in enumerate(labels)]
         out.append(TrackLabels(tid, label, keys_from_labels(labels, keyframes=keyframes)))
     if not any(k.box_xywh is not None for t in out for k in t.keys):
+        if root.find("track") is None and root.find("image") is not None:
+            raise LabelError(f"{path}: no boxes in it (a CVAT for images file whose <image>s hold no <box>)")
         raise LabelError(f"{path}: no boxes in it (no <track> with a <box> inside the image's frames)")
     bounds.report()
     return out
+
+
+def _frame_label(
+    el: ET.Element, frame: int, where: str, bounds: ImageBounds, keyframes: set[int]
+) -> FrameLabel:
+    """One ``<box>``: its frame label (``keyframes`` gets the frame when it is a keyframe)."""
+    coords = []
+    for k in ("xtl", "ytl", "xbr", "ybr"):
+        if el.get(k) is None:
+            raise LabelError(f"{where}: no {k} attribute")
+        coords.append(as_number(el.get(k), where, k))
+    xtl, ytl, xbr, ybr = coords
+    attrs = {a.get("name"): (a.text or "").strip() for a in el.iter("attribute")}
+    occluded = el.get("occluded", "0") == "1"
+    cover = cover_of(attrs.get("cover") or (OCCLUDED_DEFAULT_COVER if occluded else 8), where)
+    machine = attrs.get("machine", "false").lower() == "true"
+    if el.get("keyframe", "0") == "1":
+        keyframes.add(frame)
+    if el.get("outside", "0") == "1":
+        return FrameLabel(frame, None, True, cover, False, machine)
+    xtl, ytl = quantize(xtl), quantize(ytl)
+    box = box_of((xtl, ytl, quantize(xbr) - xtl, quantize(ybr) - ytl), where)
+    bounds.check(box, where)
+    return FrameLabel(frame, box, False, cover, False, machine)
+
+
+def _image_tracks(
+    root: ET.Element, path: Path, info: RecordingInfo, bounds: ImageBounds
+) -> list[tuple[int, str, list[FrameLabel | None], set[int]]]:
+    """The tracks of a "CVAT for images" file: frame = the image's ``id``, track = the box's ``track_id``
+    attribute, else one track per label (numbered in label order)."""
+    boxes: list[tuple[int, str, int | None, ET.Element, str]] = []
+    for n_image, img in enumerate(root.iter("image")):
+        where = f"{path}: image #{n_image + 1}" + (f" ({img.get('name')})" if img.get("name") else "")
+        if img.get("id") is None:
+            raise LabelError(f"{where}: no id attribute (the frame)")
+        frame = as_int(img.get("id"), where, "id")
+        check_frame(frame, info, where)
+        for el in img.iter("box"):
+            label = label_of(el.get("label", "object"), where)
+            raw = next((a.text for a in el.iter("attribute") if a.get("name") == "track_id"), None)
+            tid = None if raw is None else track_id_of(raw.strip(), where)
+            boxes.append((frame, label, tid, el, where))
+    names = sorted({b[1] for b in boxes})
+    per_track: dict[int, tuple[str, list[FrameLabel | None], set[int]]] = {}
+    for frame, label, tid, el, where in boxes:
+        t = tid if tid is not None else names.index(label) + 1
+        name, labels, keyframes = per_track.setdefault(t, (label, [None] * info.n_frames, set()))
+        if labels[frame] is not None:
+            raise LabelError(
+                f"{where}: two boxes of track {t}"
+                + ("" if tid is not None else f" (label {label!r}; the boxes have no track_id attribute)")
+                + f" on frame {frame}"
+            )
+        labels[frame] = _frame_label(el, frame, f"{where} track {t}", bounds, keyframes)
+    return [(t, v[0], v[1], v[2]) for t, v in sorted(per_track.items())]
