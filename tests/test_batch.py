@@ -206,3 +206,17 @@ def test_ray_cluster_of_two_nodes_runs_the_batch(tmp_path: Path, recordings: Pat
         assert len(nodes) == 2, rows  # both nodes ran tasks
     finally:
         subprocess.run([ray_cli, "stop", "--force"], capture_output=True, env=env, timeout=120)
+
+
+def test_engines_map_a_function_in_order() -> None:
+    """The engines' ``map`` (what the benchmarks' own loops run on): results in the items' order."""
+    from app.batch.engines import LocalEngine, RayEngine
+
+    items = [-5, 3, -1, 0, 7]
+    seen: list[int] = []
+    assert LocalEngine(2).map(abs, items, seen.append) == [5, 3, 1, 0, 7]
+    assert sorted(seen) == [0, 1, 2, 3, 4]
+    assert LocalEngine(1).map(abs, items) == [5, 3, 1, 0, 7]
+    assert RayEngine(2).map(abs, items) == [5, 3, 1, 0, 7]
+    with pytest.raises(TypeError):
+        LocalEngine(2).map(abs, ["a", "b"])

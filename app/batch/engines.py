@@ -20,7 +20,7 @@ import multiprocessing
 import os
 import shutil
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, as_completed, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
@@ -117,6 +117,35 @@ def _stop(pool: ProcessPoolExecutor) -> None:
         if p.is_alive():
             p.terminate()
 
+    def map(
+        self, fn: Callable[[Any], Any], items: Sequence[Any], on_each: Callable[[int], None] | None = None
+    ) -> list[Any]:
+        """``[fn(x) for x in items]`` over the workers, in ``items``' order (``fn`` and the items picklable,
+        ``fn`` importable by name); ``on_each(i)`` as item ``i`` finishes. A failure raises."""
+        if self.workers == 1 or len(items) <= 1:
+            out = []
+            for i, x in enumerate(items):
+                out.append(fn(x))
+                if on_each is not None:
+                    on_each(i)
+            return out
+        results: list[Any] = [None] * len(items)
+        pool = ProcessPoolExecutor(
+            max_workers=min(self.workers, len(items)), mp_context=multiprocessing.get_context("spawn")
+        )
+        try:
+            futures = {pool.submit(fn, x): i for i, x in enumerate(items)}
+            for f in as_completed(futures):
+                results[futures[f]] = f.result()
+                if on_each is not None:
+                    on_each(futures[f])
+        except KeyboardInterrupt:
+            _stop(pool)
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+        return results
+
 
 class RayEngine:
     name = "ray"
@@ -130,17 +159,7 @@ class RayEngine:
         ray = _import_ray()
         started_here = not ray.is_initialized()
         if started_here:
-            kw: dict[str, Any] = {
-                "include_dashboard": False,
-                "log_to_driver": False,
-                "logging_level": logging.WARNING,
-                # a cluster's workers were started elsewhere: the project's settings travel with the tasks
-                "runtime_env": {"env_vars": project_env()},
-            }
-            if self.address:
-                ray.init(address=self.address, **kw)
-            else:
-                ray.init(num_cpus=self.workers, **kw)
+            _init_ray(ray, self.workers, self.address)
         task = ray.remote(num_cpus=1, max_retries=0)(run_job)
         refs: dict[Any, Job] = {task.remote(j): j for j in jobs}
         cpus = int(ray.cluster_resources().get("CPU", self.workers))
@@ -165,10 +184,48 @@ class RayEngine:
             if started_here:
                 ray.shutdown()
 
+    def map(
+        self, fn: Callable[[Any], Any], items: Sequence[Any], on_each: Callable[[int], None] | None = None
+    ) -> list[Any]:
+        """As :meth:`LocalEngine.map`, one Ray task an item."""
+        ray = _import_ray()
+        started_here = not ray.is_initialized()
+        if started_here:
+            _init_ray(ray, self.workers, self.address)
+        try:
+            task = ray.remote(num_cpus=1, max_retries=0)(fn)
+            refs = {task.remote(x): i for i, x in enumerate(items)}
+            results: list[Any] = [None] * len(items)
+            pending = list(refs)
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                for ref in done:
+                    results[refs[ref]] = ray.get(ref)
+                    if on_each is not None:
+                        on_each(refs[ref])
+            return results
+        finally:
+            if started_here:
+                ray.shutdown()
+
 
 def project_env() -> dict[str, str]:
     """The ``HANDOVER_STUDIO_*`` settings of this process (models folder, image limit, strict mode)."""
     return {k: v for k, v in os.environ.items() if k.startswith("HANDOVER_STUDIO_")}
+
+
+def _init_ray(ray: Any, workers: int, address: str | None) -> None:
+    kw: dict[str, Any] = {
+        "include_dashboard": False,
+        "log_to_driver": False,
+        "logging_level": logging.WARNING,
+        # a cluster's workers were started elsewhere: the project's settings travel with the tasks
+        "runtime_env": {"env_vars": project_env()},
+    }
+    if address:
+        ray.init(address=address, **kw)
+    else:
+        ray.init(num_cpus=workers, **kw)
 
 
 def _import_ray() -> Any:
