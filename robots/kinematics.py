@@ -22,7 +22,8 @@ from collections.abc import Iterator
 import numpy as np
 import torch
 
-from robots.profiles import RobotProfile, RobotProfileError, get_profile
+from robots.profiles import get_profile
+from robots.types import RobotProfile, RobotProfileError
 
 _PARSE_LOCK = threading.Lock()
 

@@ -23,73 +23,18 @@ frame (x right, y down, z forward) is ``camera_link`` composed with ``T_camera_l
 from __future__ import annotations
 
 import functools
-import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from pipelines.common.errors import HandoverStudioError
 from pipelines.common.registry import Registry
+from robots.types import RobotProfile, RobotProfileError, joint_vector, pose_matrix
+from robots.urdf import load_urdf, resolve_uri, urdf_joint_limits, urdf_joint_names
 
 PROFILE_DIR = Path(__file__).resolve().parent / "profiles"
-
-
-class RobotProfileError(HandoverStudioError):
-    """A robot profile or URDF that cannot be used (the message names the file and the problem)."""
-
-
-def pose_matrix(xyz: Any = (0.0, 0.0, 0.0), rpy: Any = (0.0, 0.0, 0.0)) -> np.ndarray:
-    """4x4 transform from a translation (m) and URDF roll-pitch-yaw (rad, ``R = Rz(yaw) Ry(pitch) Rx(roll)``)."""
-    r, p, y = (float(a) for a in rpy)
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    T = np.eye(4)
-    T[:3, :3] = [
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ]
-    T[:3, 3] = [float(a) for a in xyz]
-    return T
-
-
-@dataclass(frozen=True, eq=False)
-class RobotProfile:
-    """One robot as the pipelines and the dashboard see it (build with :func:`get_profile`).
-
-    ``arms`` maps an arm name (``"left"``, ``"right"``, ``"arm"``) to its joint names, base to tip;
-    ``end_effectors`` maps the same names to the link whose pose IK controls. ``T_world_base`` (4x4)
-    places the URDF root link in the world. ``predicted_joints`` are the joints a pose pipeline
-    predicts (the 14 arm joints of ``dual_arm_humanoid``). ``reference_q`` fixes the joints no arm
-    drives; ``home_q`` is a ready pose. ``package_dirs`` are searched for ``package://`` URIs.
-    """
-
-    name: str
-    urdf_path: Path
-    arms: Mapping[str, tuple[str, ...]]
-    end_effectors: Mapping[str, str]
-    camera_link: str
-    T_world_base: np.ndarray
-    predicted_joints: tuple[str, ...]
-    T_camera_link_optical: np.ndarray = field(default_factory=lambda: np.eye(4))
-    reference_q: Mapping[str, float] = field(default_factory=dict)
-    home_q: Mapping[str, float] = field(default_factory=dict)
-    package_dirs: tuple[Path, ...] = ()
-    description: str = ""
-    source: Path | None = None  # the .toml it came from
-
-    @property
-    def arm_joints(self) -> tuple[str, ...]:
-        """Every arm joint, arm after arm in the order of ``arms``."""
-        return tuple(j for joints in self.arms.values() for j in joints)
-
-    def home(self, arm: str | None = None) -> dict[str, float]:
-        """The home pose of one arm (or all) as ``{joint: value}``; joints without a value get 0."""
-        names = self.arms[arm] if arm is not None else self.arm_joints
-        return {j: float(self.home_q.get(j, 0.0)) for j in names}
 
 
 def _pose_from_table(table: Any, what: str, src: Path) -> np.ndarray:
@@ -116,8 +61,6 @@ def _float_table(table: Any, what: str, src: Path) -> dict[str, float]:
 
 
 def _resolve_urdf_ref(ref: str, src: Path, package_dirs: tuple[Path, ...]) -> Path:
-    from robots.urdf import resolve_uri
-
     return resolve_uri(ref, package_dirs=package_dirs, relative_to=src.parent)
 
 
@@ -169,8 +112,6 @@ def load_profile(path: str | Path) -> RobotProfile:
 
 def _validate(profile: RobotProfile) -> None:
     """Every joint and link the profile names must exist in its URDF (and the arm joints must move)."""
-    from robots.urdf import load_urdf
-
     urdf = load_urdf(profile, load_meshes=False)
     where = f"{profile.source or profile.name}"
     actuated = set(urdf.actuated_joint_names)
@@ -250,36 +191,13 @@ def joint_limits(profile: RobotProfile) -> dict[str, tuple[float, float]]:
 
     Continuous joints (and joints without a ``<limit>``) get ``(-inf, inf)``.
     """
-    from robots.urdf import urdf_joint_limits
-
     return urdf_joint_limits(profile)
 
 
 def cfg_vector(
     profile: RobotProfile, values: Mapping[str, float], actuated_joint_names: Any = None
 ) -> np.ndarray:
-    """A joint vector in yourdfpy's ``actuated_joint_names`` order (what ``ViserUrdf.update_cfg`` takes).
-
-    Joints in ``values`` take that value; others take ``reference_q`` or, for arm joints, ``home_q``
-    (0 when neither names them). Unknown joint names raise :class:`RobotProfileError` with the valid ones.
-    ``actuated_joint_names`` defaults to the profile URDF's own order.
-    """
-    if actuated_joint_names is None:
-        from robots.urdf import urdf_joint_names
-
-        actuated_joint_names = urdf_joint_names(profile)
-    names = tuple(actuated_joint_names)
-    unknown = [k for k in values if k not in names]
-    if unknown:
-        raise RobotProfileError(
-            f"joints {unknown} are not movable joints of {profile.name} ({profile.urdf_path.name}); valid: {', '.join(names)}"
-        )
-    out = np.empty(len(names))
-    for i, n in enumerate(names):
-        if n in values:
-            out[i] = float(values[n])
-        elif n in profile.reference_q:
-            out[i] = profile.reference_q[n]
-        else:
-            out[i] = profile.home_q.get(n, 0.0)
-    return out
+    """:func:`robots.types.joint_vector` in ``actuated_joint_names`` order, by default the order of the
+    profile URDF's own movable joints."""
+    names = urdf_joint_names(profile) if actuated_joint_names is None else actuated_joint_names
+    return joint_vector(profile, values, names)

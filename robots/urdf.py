@@ -17,12 +17,15 @@ import sys
 import threading
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import yourdfpy
 
 from pipelines.common.errors import warn_or_raise
-from robots.profiles import RobotProfile, RobotProfileError
+from robots.types import RobotProfile, RobotProfileError, joint_vector
+
+if TYPE_CHECKING:
+    import yourdfpy
 
 log = logging.getLogger("handover_studio.robots")
 ERD_PACKAGE = "example-robot-data"
@@ -112,6 +115,8 @@ def load_urdf(
     :mod:`robots.meshes`); the first call per robot builds the copies (seconds), later calls read them.
     The configuration starts at the profile's reference pose with arms at ``home_q``.
     """
+    import yourdfpy  # lazy: it pulls in trimesh (about 0.6 s), which listing profiles does not need
+
     handler = make_filename_handler(profile.urdf_path, profile.package_dirs, browser_meshes=browser_meshes)
     try:
         urdf = yourdfpy.URDF.load(
@@ -126,9 +131,7 @@ def load_urdf(
         raise
     except Exception as e:
         raise RobotProfileError(f"{profile.urdf_path}: cannot load the URDF: {e}") from None
-    from robots.profiles import cfg_vector
-
-    urdf.update_cfg(cfg_vector(profile, {}, urdf.actuated_joint_names))
+    urdf.update_cfg(joint_vector(profile, {}, urdf.actuated_joint_names))
     return urdf
 
 
@@ -165,11 +168,9 @@ def urdf_joint_limits(profile: RobotProfile) -> dict[str, tuple[float, float]]:
 
 def T_base_link(profile: RobotProfile, link: str, q: Mapping[str, float] | None = None) -> np.ndarray:
     """4x4 pose of ``link`` in the URDF root ("base") frame at joint values ``q`` (others at the reference pose)."""
-    from robots.profiles import cfg_vector
-
     km = _kinematic_model(profile)
     with km.lock:
-        km.urdf.update_cfg(cfg_vector(profile, q or {}, km.urdf.actuated_joint_names))
+        km.urdf.update_cfg(joint_vector(profile, q or {}, km.urdf.actuated_joint_names))
         if link not in km.urdf.link_map:
             raise RobotProfileError(f"{profile.name}: no link {link!r} in {profile.urdf_path.name}")
         return np.array(km.urdf.get_transform(link, km.urdf.base_link), dtype=np.float64)

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from app.labels.geometry import box_from_corners, drag_handle, intersect_plane, screen_ray, world_to_screen
+from app.server.scene.image2d import View2D
 
 MARK = (100, 60, 48, 36)  # x, y, w, h of the red square in a 640x480 frame
 
@@ -23,8 +24,6 @@ class _Camera(SimpleNamespace):
 
 
 def _view(aspect: float, fov: float) -> tuple[Any, _Camera]:
-    image2d = pytest.importorskip("app.server.scene.image2d")
-
     class _Node:
         visible = True
 
@@ -34,7 +33,7 @@ def _view(aspect: float, fov: float) -> tuple[Any, _Camera]:
         camera=cam,
         atomic=lambda: __import__("contextlib").nullcontext(),
     )
-    view = image2d.View2D(client)
+    view = View2D(client)  # type: ignore[arg-type]  # a stand-in: scene.add_frame, camera and atomic only
     view.size = (640, 480)
     view.fit_camera()
     return view, cam

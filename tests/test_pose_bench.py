@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.commands._pose_data import scenario_attrs
 from app.commands.bench_pose import breakdown, split_by_participant
 from app.constants import META_SCENARIO
+from app.eval.pose_features import scenario_attrs
 from pipelines.common.errors import HandoverStudioError
 
 

@@ -11,8 +11,8 @@ import pytest
 
 from app.cli import main
 from app.constants import META_SCENARIO, TOPIC_COLOR, TOPIC_GT_JOINTS, TOPIC_KEYPOINTS
+from app.eval.pose_features import default_joint_names
 from pipelines.common.types import JointState
-from pipelines.occlusion_pose.model import default_joint_names
 from tests.test_pose_runner import PTS, draw_scene, keypoints
 
 

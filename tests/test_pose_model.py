@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 import torch
 
+from app.eval.pose_features import default_joint_names
 from pipelines.common.errors import HandoverStudioError
 from pipelines.occlusion_pose.model import (
     ModelSpec,
     Normaliser,
     PoseModel,
     PoseNet,
-    default_joint_names,
     parse_branches,
 )
 from pipelines.occlusion_pose.runner import DEFAULT_MODEL_PATH, PoseConfig
@@ -137,7 +137,7 @@ def test_bad_checkpoint_names_the_file(tmp_path: Path) -> None:
 
 
 def test_default_model_loads_into_current_architecture() -> None:
-    """The committed default (``handover-studio bench-pose --save-default``, see README) loads and runs."""
+    """The committed default (``handover-studio bench-pose --save-default``, see docs/pose.md) loads and runs."""
     if not DEFAULT_MODEL_PATH.is_file():
         pytest.skip(f"{DEFAULT_MODEL_PATH} not produced yet")
     model = PoseModel.load(DEFAULT_MODEL_PATH)

@@ -10,7 +10,8 @@ import trimesh
 
 from pipelines.common.errors import HandoverStudioError, UnknownBackendError
 from robots.kinematics import ArmKinematics, _rotation_error
-from robots.profiles import RobotProfileError, cfg_vector, get_profile, joint_limits, load_profile
+from robots.profiles import cfg_vector, get_profile, joint_limits, load_profile
+from robots.types import RobotProfileError
 from robots.urdf import T_world_camera, load_urdf, resolve_uri, visual_vertex_count
 
 ARMS = [("dual_arm_humanoid", "left"), ("dual_arm_humanoid", "right"), ("legged_manipulator", "arm")]

@@ -257,7 +257,7 @@ def ensure_grid(grid: Path, *, participants: int, seed: int, config: GridConfig 
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from app.commands._pose_data import DEFAULT_CACHE, expand_recordings, extract_features
+    from app.eval.pose_features import DEFAULT_CACHE, expand_recordings, extract_features
     from pipelines.occlusion_pose.train import joint_errors_deg, predict, train_model
 
     grid = Path(args.grid)

@@ -113,7 +113,7 @@ def _write(
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from app.commands._pose_data import run_recording
+    from app.eval.pose_features import run_recording
     from app.recording.sources import open_source
     from pipelines.occlusion_pose.runner import PosePipeline
 

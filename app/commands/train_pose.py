@@ -149,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from app.commands._pose_data import DEFAULT_CACHE, expand_recordings, extract_features
+    from app.eval.pose_features import DEFAULT_CACHE, expand_recordings, extract_features
     from pipelines.occlusion_pose.model import parse_branches
     from pipelines.occlusion_pose.train import train_model
 

@@ -59,9 +59,9 @@ from app.recording.decoders import (
     KIND_KEYPOINTS,
     KIND_TF,
     TopicDecoder,
-    factories,
     find_decoder,
 )
+from app.recording.decoders.families import factories
 from app.recording.decoders.images import image_header, to_color, to_depth_m
 from app.recording.errors import DecodeError, ImageSizeError, ImageTooLargeError, RecordingError
 from app.recording.index import McapIndex

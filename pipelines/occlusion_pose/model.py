@@ -3,9 +3,10 @@
 Branch 1 (``angles``): the four shoulder/elbow angles -> an MLP. Branch 2 (``mask``): the refined object
 mask (``1 x S x S``) -> a small CNN. Branch 3 (``descriptor``): Fourier descriptor + pose vector -> an MLP.
 The outputs of the enabled branches are concatenated and pass through dense layers to the 14 joint angles
-of the ``dual_arm_humanoid`` profile (degrees). Any non-empty subset of branches can be enabled, which gives
-the paper's ablations (pose only = ``angles``; segmentation only = ``mask``; pose + segmentation =
-``angles,mask``; full = all three).
+(degrees) of a robot profile's ``predicted_joints`` (``dual_arm_humanoid``'s for the committed weights),
+which come in as data: from the training features, then from the checkpoint. Any non-empty subset of
+branches can be enabled, which gives the paper's ablations (pose only = ``angles``; segmentation only =
+``mask``; pose + segmentation = ``angles,mask``; full = all three).
 
 Inputs and targets are standardised with statistics of the training set, which the checkpoint stores so the
 model takes raw features and returns degrees.
@@ -25,24 +26,6 @@ from pipelines.common.errors import HandoverStudioError
 
 BRANCHES: tuple[str, ...] = ("angles", "mask", "descriptor")
 CHECKPOINT_VERSION = 1
-
-#: TALOS (the dual_arm_humanoid stand-in) arm joints, used when robots/ is not importable.
-DEFAULT_JOINT_NAMES: tuple[str, ...] = tuple(f"arm_left_{i}_joint" for i in range(1, 8)) + tuple(
-    f"arm_right_{i}_joint" for i in range(1, 8)
-)
-
-
-def default_joint_names() -> tuple[str, ...]:
-    """The 14 predicted joints of the ``dual_arm_humanoid`` profile (TALOS arm joints as fallback)."""
-    try:
-        from robots.profiles import get_profile  # type: ignore[import-not-found,unused-ignore]
-
-        names = tuple(get_profile("dual_arm_humanoid").predicted_joints)
-        if len(names) == 14:
-            return names
-    except Exception:  # robots/ may be absent or broken: the fallback is the same TALOS list
-        pass
-    return DEFAULT_JOINT_NAMES
 
 
 def parse_branches(text: str | tuple[str, ...] | list[str]) -> tuple[str, ...]:
@@ -67,7 +50,9 @@ class ModelSpec:
     n_joints: int = 14
     hidden: int = 64
     mask_channels: tuple[int, ...] = (8, 16, 32)
-    joint_names: tuple[str, ...] = field(default_factory=default_joint_names)
+    #: the predicted joints, in output order: a robot profile's ``predicted_joints`` (given by the
+    #: caller, or read from the checkpoint; this module knows no robot)
+    joint_names: tuple[str, ...] = field(kw_only=True)
     #: dropout after every hidden ReLU (branches and head); 0 adds no layers
     dropout: float = 0.0
     #: batch norm after every convolution of the mask CNN

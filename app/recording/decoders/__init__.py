@@ -50,14 +50,6 @@ class DecoderFactoryLike(Protocol):
     def decoder_for(self, message_encoding: str, schema: Schema | None) -> TopicDecoder | None: ...
 
 
-def factories() -> list[DecoderFactoryLike]:
-    from app.recording.decoders.foxglove import FoxgloveJsonFactory, FoxgloveProtobufFactory
-    from app.recording.decoders.project import ProjectJsonFactory
-    from app.recording.decoders.ros2 import Ros2Factory
-
-    return [Ros2Factory(), FoxgloveProtobufFactory(), FoxgloveJsonFactory(), ProjectJsonFactory()]
-
-
 def find_decoder(
     message_encoding: str, schema: Schema | None, facs: list[DecoderFactoryLike]
 ) -> TopicDecoder | str:
@@ -73,13 +65,6 @@ def find_decoder(
     if schema is None:
         return f"no schema and message encoding {message_encoding!r} has no decoder"
     return f"no decoder for schema {schema.name!r} (schema encoding {schema.encoding!r}, message encoding {message_encoding!r})"
-
-
-def encoded_image(msg: Any) -> tuple[str, bytes]:
-    """``(format, data)`` of a decoded CompressedImage message (ROS 2 or Foxglove)."""
-    from app.recording.decoders.common import as_bytes
-
-    return str(field(msg, "format", "")), as_bytes(field(msg, "data"))
 
 
 def field(msg: Any, name: str, default: Any = None) -> Any:

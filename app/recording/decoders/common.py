@@ -66,3 +66,8 @@ def transform(parent: Any, child: Any, translation: Any, rotation: Any) -> Trans
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))):
         raise DecodeError(f"transform {parent}->{child} has non-finite values")
     return Transform(parent=str(parent or ""), child=str(child or ""), translation=t, rotation_xyzw=q)
+
+
+def encoded_image(msg: Any) -> tuple[str, bytes]:
+    """``(format, data)`` of a decoded CompressedImage message (ROS 2 or Foxglove)."""
+    return str(field(msg, "format", "")), as_bytes(field(msg, "data"))

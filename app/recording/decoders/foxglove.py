@@ -17,8 +17,8 @@ from typing import Any
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, timestamp_pb2
 from mcap.records import Schema
 
-from app.recording.decoders import KIND_CAMERA_INFO, KIND_IMAGE, KIND_TF, TopicDecoder, encoded_image, field
-from app.recording.decoders.common import as_bytes, camera_model, transform
+from app.recording.decoders import KIND_CAMERA_INFO, KIND_IMAGE, KIND_TF, TopicDecoder, field
+from app.recording.decoders.common import as_bytes, camera_model, encoded_image, transform
 from app.recording.decoders.images import compressed_to_array, raw_to_array
 from app.recording.errors import DecodeError
 

@@ -15,10 +15,9 @@ from app.recording.decoders import (
     KIND_JOINTS,
     KIND_TF,
     TopicDecoder,
-    encoded_image,
     field,
 )
-from app.recording.decoders.common import as_bytes, camera_model, joint_state, transform
+from app.recording.decoders.common import as_bytes, camera_model, encoded_image, joint_state, transform
 from app.recording.decoders.images import compressed_to_array, raw_to_array
 from app.recording.errors import DecodeError
 

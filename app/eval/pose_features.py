@@ -1,8 +1,11 @@
-"""Recordings -> pose features (shared by ``pose``, ``train-pose`` and ``bench-pose``).
+"""Recordings -> pose features and per-frame pose results (used by ``pose``, ``train-pose`` and ``bench-pose``).
 
 Feature extraction (de-fisheye, keypoints, segmentation, descriptors) is the slow part; it runs once per
 recording and configuration and is cached as ``.npz`` under the cache folder, keyed by the recording's
 path, size and modification time and the pipeline settings.
+
+The predicted joints are a robot profile's ``predicted_joints`` (:data:`POSE_ROBOT` unless a trained
+model says otherwise): they reach the features, and through training the checkpoint, as data.
 """
 
 from __future__ import annotations
@@ -18,12 +21,19 @@ import numpy as np
 from app.constants import META_SCENARIO, ROLE_GT_JOINTS
 from pipelines.common.errors import HandoverStudioError
 from pipelines.common.types import Frame, JointState
-from pipelines.occlusion_pose.model import default_joint_names
 from pipelines.occlusion_pose.runner import PoseConfig, PosePipeline, PoseResult
 from pipelines.occlusion_pose.train import ATTRIBUTES, FeatureSet
+from robots.profiles import get_profile
 
 FEATURE_VERSION = 3  # bump when feature extraction changes meaning
 DEFAULT_CACHE = Path.home() / ".cache" / "handover-studio" / "pose-features"
+POSE_ROBOT = "dual_arm_humanoid"  # the robot whose arm joints the pose stage predicts
+
+
+def default_joint_names(robot: str = POSE_ROBOT) -> tuple[str, ...]:
+    """The joints the pose stage predicts: ``robot``'s profile's ``predicted_joints`` (14 for the
+    dual-arm humanoid). A profile that does not load raises its own error."""
+    return tuple(get_profile(robot).predicted_joints)
 
 
 def expand_recordings(items: list[str]) -> list[Path]:
