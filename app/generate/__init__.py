@@ -1,1 +1,1 @@
-"""The scenario generator: synthetic handover recordings with exact ground truth (see README)."""
+"""The scenario generator: synthetic handover recordings with exact ground truth (docs/generator.md)."""

@@ -127,8 +127,8 @@ class TrainConfig:
 
     Defaults: dropout 0.1 and blocks ``(32, 6)`` (the Fourier part of ``PoseConfig``'s default 8
     coefficients, and the 6-keypoint pose vector), then width 128 (``hidden``; was 64), each chosen by
-    5-fold participant-grouped cross-validation over the 10 training participants of the grid (README,
-    occlusion-pose section).
+    5-fold participant-grouped cross-validation over the 10 training participants of the grid
+    (docs/experiments/pose.md).
     """
 
     epochs: int = 100
