@@ -108,15 +108,6 @@ class LocalEngine:
                 again.append(job)
         return again
 
-
-def _stop(pool: ProcessPoolExecutor) -> None:
-    """Ctrl-C: cancel what has not started and end the workers now."""
-    procs = list(getattr(pool, "_processes", {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for p in procs:
-        if p.is_alive():
-            p.terminate()
-
     def map(
         self, fn: Callable[[Any], Any], items: Sequence[Any], on_each: Callable[[int], None] | None = None
     ) -> list[Any]:
@@ -145,6 +136,15 @@ def _stop(pool: ProcessPoolExecutor) -> None:
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
         return results
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Ctrl-C: cancel what has not started and end the workers now."""
+    procs = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
 
 
 class RayEngine:
@@ -193,8 +193,8 @@ class RayEngine:
         if started_here:
             _init_ray(ray, self.workers, self.address)
         try:
-            task = ray.remote(num_cpus=1, max_retries=0)(fn)
-            refs = {task.remote(x): i for i, x in enumerate(items)}
+            task = ray.remote(num_cpus=1, max_retries=0)(_call)
+            refs = {task.remote(fn, x): i for i, x in enumerate(items)}
             results: list[Any] = [None] * len(items)
             pending = list(refs)
             while pending:
@@ -207,6 +207,10 @@ class RayEngine:
         finally:
             if started_here:
                 ray.shutdown()
+
+
+def _call(fn: Callable[[Any], Any], x: Any) -> Any:
+    return fn(x)
 
 
 def project_env() -> dict[str, str]:
