@@ -11,8 +11,6 @@ import pytest
 from app.recording.camera_msgs import camera_from_ros, camera_to_foxglove_fields, camera_to_ros_fields
 from pipelines.common.camera import (
     CameraError,
-    Undistorter,
-    cached_undistorter,
     depth_to_points,
     fisheye_camera,
     horizontal_fov_deg,
@@ -23,6 +21,7 @@ from pipelines.common.camera import (
     unproject,
 )
 from pipelines.common.types import CameraModel
+from pipelines.common.undistort import Undistorter, cached_undistorter
 
 K = np.array([[520.0, 0.0, 318.0], [0.0, 515.0, 243.0], [0.0, 0.0, 1.0]])
 D5 = (-0.28, 0.09, 0.001, -0.0015, -0.012)  # a typical wide-ish webcam lens

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from app.eval.pose_features import default_joint_names
-from pipelines.common.camera import Undistorter, fisheye_camera
+from pipelines.common.camera import fisheye_camera
 from pipelines.common.types import BLAZEPOSE_33, Frame, Keypoints
+from pipelines.common.undistort import Undistorter
 from pipelines.occlusion_pose.arm_correction import arm_angles
 from pipelines.occlusion_pose.model import ModelSpec, Normaliser, PoseModel, PoseNet
 from pipelines.occlusion_pose.runner import PoseConfig, PosePipeline

@@ -20,8 +20,9 @@ from app.server.main import Dashboard
 from app.server.scene.drawers import C_GT, DrawContext, default_toggles, render_2d
 from app.server.state import ServerConfig
 from app.server.workers import PipelineSpec, PipelineWorker, WorkerKey, params_key
-from pipelines.common.camera import cached_undistorter, fisheye_camera
+from pipelines.common.camera import fisheye_camera
 from pipelines.common.types import Frame
+from pipelines.common.undistort import cached_undistorter
 from tests.server_support import ViserTestClient, write_recording
 
 

@@ -52,7 +52,8 @@ def _median_ms(fn: Callable[[], object], repeats: int) -> float:
 def bench_camera() -> dict[str, float]:
     import numpy as np
 
-    from pipelines.common.camera import Undistorter, depth_to_points, fisheye_camera, unproject
+    from pipelines.common.camera import depth_to_points, fisheye_camera, unproject
+    from pipelines.common.undistort import Undistorter
 
     out: dict[str, float] = {}
     for w, h in ((640, 480), (1280, 720)):

@@ -1,6 +1,6 @@
 """De-fisheye (section III): every frame is rectified to a pinhole image before keypoints and masks.
 
-A thin, caching wrapper over :class:`pipelines.common.camera.Undistorter`: colour is remapped bilinearly,
+A thin, caching wrapper over :class:`pipelines.common.undistort.Undistorter`: colour is remapped bilinearly,
 depth (aligned with colour) by nearest neighbour, and results found in the rectified image (keypoints,
 polygons, masks) are mapped back to the frame's own pixels so every output of the pipeline is in frame
 pixels. A frame without a camera model, or with a pinhole one, passes through unchanged.
@@ -13,8 +13,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipelines.common.camera import Undistorter, is_pinhole
+from pipelines.common.camera import is_pinhole
 from pipelines.common.types import CameraModel
+from pipelines.common.undistort import Undistorter
 
 
 @dataclass(frozen=True)

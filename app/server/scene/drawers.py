@@ -18,6 +18,7 @@ import numpy as np
 
 from app.server.text import inert_html
 from pipelines.common.types import CameraModel, Frame, Keypoints
+from pipelines.common.undistort import cached_undistorter
 
 RGB = tuple[int, int, int]
 
@@ -426,8 +427,6 @@ def display_geometry(frame: Frame, undistort: bool) -> DisplayImage | None:
     image = frame.color
     cam = frame.camera
     if undistort and cam is not None and cam.distortion_model not in ("none", ""):
-        from pipelines.common.camera import cached_undistorter
-
         und = cached_undistorter(cam)
         if image.shape[:2] == (cam.height, cam.width):
             return DisplayImage(und(image), und.camera_out, und.undistort_points, und.distort_points, True)
@@ -455,8 +454,6 @@ def render_2d(
         return disp
     canvas = np.ascontiguousarray(disp.image).copy()
     if disp.undistorted:
-        from pipelines.common.camera import cached_undistorter
-
         und = cached_undistorter(frame.camera)  # type: ignore[arg-type]
 
         def warp_mask(m: np.ndarray) -> np.ndarray:
