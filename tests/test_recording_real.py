@@ -52,10 +52,14 @@ def test_spot_bag_converts_frame_exact(shared_dir: Path, tmp_path: Path, bag: st
             np.testing.assert_array_equal(got, ref, err_msg=conn.topic)
             n += 1
         assert n == sum(t.message_count for t in rec.topics)
-        # roles: the colour camera is the colour stream, the depth topic the depth stream (in metres)
+        # roles: the colour camera is the colour stream; the hand camera has no depth, and frontleft's
+        # depth is another camera's, so it is no role beside the hand colour (app.recording.cameras)
         if bag != "compressedDepth":
             assert "hand_color" in rec.roles[ROLE_COLOR]
-        assert "depth" in rec.roles[ROLE_DEPTH]
+            assert ROLE_DEPTH not in rec.roles
+        depth_topic = next(t.name for t in rec.topics if "depth" in t.name)
+    # the depth topic as the depth stream (in metres)
+    with Recording.open(out, roles={ROLE_DEPTH: depth_topic}) as rec:
         depth_t = rec.roles[ROLE_DEPTH]
         d = rec.at(int(rec.log_times(depth_t)[0])).depth_m
         mm = rec.message(depth_t, 0)[1]

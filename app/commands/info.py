@@ -1,4 +1,9 @@
-"""``handover-studio info REC.mcap``: topics, roles, duration and frame count of a recording."""
+"""``handover-studio info REC.mcap``: topics, roles, cameras, duration and frame count of a recording.
+
+Roles keep a camera together: depth and CameraInfo come from the colour stream's camera
+(:mod:`app.recording.cameras`). A recording with several cameras lists each one's streams
+(``hand``, ``frontleft``); ``--camera NAME`` takes the roles from that camera.
+"""
 
 from __future__ import annotations
 
@@ -24,6 +29,12 @@ def register(sub: Any) -> None:
         default=[],
         metavar="ROLE=TOPIC",
         help="override a detected role, e.g. --role color=/cam/image (repeatable; ROLE= drops it)",
+    )
+    p.add_argument(
+        "--camera",
+        default=None,
+        metavar="NAME",
+        help="take colour, depth and CameraInfo from this camera (a name the cameras line lists)",
     )
     add_max_image_pixels(p)
     p.set_defaults(func=run)
@@ -55,6 +66,7 @@ def summary(rec: Any) -> dict[str, Any]:
         "indexed_by": rec.indexed_by,
         "problems": list(rec.problems),
         "metadata": rec.metadata,
+        "cameras": [{"name": c.name, "streams": c.streams} for c in rec.cameras()],
         "topics": [
             {
                 "name": t.name,
@@ -100,6 +112,10 @@ def format_table(info: dict[str, Any]) -> str:
         lines.append("  " + "  ".join(c.ljust(w) for c, w in zip(r[:-1], widths, strict=True)) + "  " + r[-1])
     if info["roles"]:
         lines += ["", "  roles: " + ", ".join(f"{k}={v}" for k, v in info["roles"].items())]
+    if len(info.get("cameras", [])) > 1:
+        for cam in info["cameras"]:
+            streams = ", ".join(f"{kind} {' '.join(ts)}" for kind, ts in sorted(cam["streams"].items()))
+            lines.append(f"  camera {cam['name']}: {streams}")
     for name, md in info["metadata"].items():
         items = []
         for k, v in md.items():
@@ -111,10 +127,43 @@ def format_table(info: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def camera_roles(rec: Any, name: str) -> dict[str, str]:
+    """Role overrides that take colour, depth and their CameraInfo from camera ``name`` of ``rec`` (the
+    roles a camera lacks are dropped, never taken from another camera)."""
+    from app.recording.errors import RecordingError
+
+    cams = {c.name: c for c in rec.cameras()}
+    if name not in cams:
+        raise RecordingError(
+            rec.path, f"--camera {name!r}: no such camera; cameras: {', '.join(cams) or 'none'}"
+        )
+    streams = cams[name].streams
+
+    def best(topics: list[str], words: tuple[str, ...]) -> str:
+        return max(topics, key=lambda t: (any(w in t.lower() for w in words), t)) if topics else ""
+
+    color = best(streams.get("image", []), ("color", "colour", "rgb"))
+    depth = best(streams.get("depth", []), ("aligned",))
+    infos = streams.get("camera_info", [])
+    depth_infos = [t for t in infos if "depth" in t.lower()]
+    return {
+        "color": color,
+        "depth": depth,
+        "camera_info": best([t for t in infos if t not in depth_infos] or infos, ("color", "rgb"))
+        if color
+        else "",
+        "depth_camera_info": best(depth_infos, ()) if depth else "",
+    }
+
+
 def run(args: argparse.Namespace) -> int:
     from app.recording import Recording
 
-    with Recording.open(args.recording, roles=parse_roles(args.role) or None) as rec:
+    roles = parse_roles(args.role)
+    if args.camera:
+        with Recording.open(args.recording) as rec:
+            roles = {**camera_roles(rec, args.camera), **roles}
+    with Recording.open(args.recording, roles=roles or None) as rec:
         info = summary(rec)
     print(json.dumps(info, indent=2) if args.json else format_table(info))
     return 0

@@ -51,6 +51,7 @@ from app.constants import (
     TOPIC_TF,
 )
 from app.lru import ByteLRU
+from app.recording.cameras import camera_key, cameras, same_camera
 from app.recording.decoders import (
     KIND_CAMERA_INFO,
     KIND_IMAGE,
@@ -266,6 +267,22 @@ class Recording:
             return False
         return bool(img.ndim == 2 and img.dtype in (np.uint16, np.float32))
 
+    def _first_camera_info(self, topic: str) -> Any:
+        """The first CameraInfo of ``topic`` (a ``CameraModel``), or ``None`` when it cannot be read."""
+        if not self._count(topic):
+            return None
+        try:
+            return self._decoders[topic].decode(self._index.message_data(self._channel_of[topic], 0)[1])
+        except (DecodeError, RecordingError, ValueError):
+            return None
+
+    def cameras(self) -> list[Any]:
+        """The recording's cameras (:func:`app.recording.cameras.cameras`): each one's colour, depth and
+        CameraInfo topics, by name (``hand``, ``frontleft``)."""
+        images = {t: self._looks_like_depth(t) for t, d in self._decoders.items() if d.kind == KIND_IMAGE}
+        infos = [t for t, d in self._decoders.items() if d.kind == KIND_CAMERA_INFO]
+        return cameras(images, infos)
+
     def _assign_roles(self, overrides: dict[str, str]) -> dict[str, str]:
         roles: dict[str, str] = {}
         dropped: set[str] = set()
@@ -318,21 +335,32 @@ class Recording:
 
         pick(ROLE_COLOR, [t for t in images if not depth_like[t]], color_score)
         color = roles.get(ROLE_COLOR, "")
+        # depth and the CameraInfo come from the colour's camera (app.recording.cameras), never another
+        # (same camera key, or CameraInfo registered to the colour's); a stream whose key is no other
+        # colour stream's camera goes with the colour too (one camera, oddly named topics)
+        camera_infos = {t: self._first_camera_info(t) for t in free(KIND_CAMERA_INFO)}
+        others = {camera_key(t) for t in images if not depth_like[t]} - {camera_key(color)}
+
+        def colour_camera(t: str) -> bool:
+            return not color or same_camera(t, color, camera_infos) or camera_key(t) not in others
+
         pick(
             ROLE_DEPTH,
-            [t for t in free(KIND_IMAGE) if depth_like.get(t, False)],
+            [t for t in free(KIND_IMAGE) if depth_like.get(t, False) and colour_camera(t)],
             lambda t: 100 * (t == TOPIC_DEPTH) + 5 * ("aligned" in t.lower()) + _common_prefix_len(t, color),
         )
         depth = roles.get(ROLE_DEPTH, "")
         infos = free(KIND_CAMERA_INFO)
         pick(
             ROLE_DEPTH_CAMERA_INFO,
-            [t for t in infos if "depth" in t.lower()] if depth else [],
+            [t for t in infos if "depth" in t.lower() and (same_camera(t, depth) or colour_camera(t))]
+            if depth
+            else [],
             lambda t: 100 * (t == TOPIC_DEPTH_INFO) + _common_prefix_len(t, depth),
         )
         pick(
             ROLE_CAMERA_INFO,
-            free(KIND_CAMERA_INFO),
+            [t for t in free(KIND_CAMERA_INFO) if colour_camera(t)],
             lambda t: (
                 100 * (t == TOPIC_COLOR_INFO) + 10 * _common_prefix_len(t, color) - 5 * ("depth" in t.lower())
             ),
