@@ -113,6 +113,8 @@ def import_cvat(path: Path, info: RecordingInfo) -> list[TrackLabels]:
         root = ET.fromstring(data)
     except ET.ParseError as e:
         raise LabelError(f"{path}: not a CVAT XML file: {e}") from None
+    except (LookupError, ValueError) as e:  # the declaration names an unknown or multi-byte encoding
+        raise LabelError(f"{path}: not a CVAT XML file: its encoding cannot be read ({e})") from None
     if root.tag != "annotations":
         raise LabelError(f"{path}: root element is <{root.tag}>, CVAT video XML has <annotations>")
     bounds = ImageBounds(path, info)
