@@ -25,8 +25,8 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -381,26 +381,39 @@ def camera_key(camera: CameraModel) -> tuple[Any, ...]:
 # --------------------------------------------------------------------------------------------------
 # depth images
 
+T = TypeVar("T")
+
+
+def cached_per_camera(cache: OrderedDict[Any, T], key: Any, make: Callable[[], T], maxsize: int = 8) -> T:
+    """``cache[key]``, built by ``make()`` on a miss; beyond ``maxsize`` the least recently used go.
+
+    For per-camera grids (rays, remap tables): a handful of cameras, each entry costly to build."""
+    value = cache.get(key)
+    if value is None:
+        value = make()
+        cache[key] = value
+        while len(cache) > maxsize:
+            cache.popitem(last=False)
+    else:
+        cache.move_to_end(key)
+    return value
+
+
 _RAY_GRIDS: OrderedDict[tuple[Any, ...], tuple[np.ndarray, np.ndarray]] = OrderedDict()
 
 
 def _ray_grid(camera: CameraModel, stride: int) -> tuple[np.ndarray, np.ndarray]:
     """Per-pixel ``(h, w, 3)`` float32 rays scaled to ``z = 1`` and where they exist (``(h, w)`` bool), cached."""
-    key = (*camera_key(camera), stride)
-    entry = _RAY_GRIDS.get(key)
-    if entry is None:
+
+    def make() -> tuple[np.ndarray, np.ndarray]:
         cols = np.arange(0, camera.width, stride, dtype=np.float64)
         rows = np.arange(0, camera.height, stride, dtype=np.float64)
         jj, ii = np.meshgrid(cols, rows)
         uv = np.stack([jj.ravel(), ii.ravel()], axis=1)
         grid = unproject(camera, uv, 1.0).reshape(len(rows), len(cols), 3).astype(np.float32)
-        entry = (grid, np.all(np.isfinite(grid), axis=2))
-        _RAY_GRIDS[key] = entry
-        while len(_RAY_GRIDS) > 8:
-            _RAY_GRIDS.popitem(last=False)
-    else:
-        _RAY_GRIDS.move_to_end(key)
-    return entry
+        return grid, np.all(np.isfinite(grid), axis=2)
+
+    return cached_per_camera(_RAY_GRIDS, (*camera_key(camera), stride), make)
 
 
 def depth_to_points(

@@ -19,6 +19,7 @@ from pipelines.common.camera import (
     FISHEYE_MODELS,
     RADTAN_MODELS,
     CameraError,
+    cached_per_camera,
     camera_key,
     is_pinhole,
     make_camera,
@@ -193,12 +194,6 @@ _UNDISTORTERS: OrderedDict[tuple[Any, ...], Undistorter] = OrderedDict()
 def cached_undistorter(camera: CameraModel, *, balance: float = 0.0, fov_scale: float = 1.0) -> Undistorter:
     """An :class:`Undistorter` shared by every caller with the same camera and settings (8 kept, LRU)."""
     key = (*camera_key(camera), float(balance), float(fov_scale))
-    und = _UNDISTORTERS.get(key)
-    if und is None:
-        und = Undistorter(camera, balance=balance, fov_scale=fov_scale)
-        _UNDISTORTERS[key] = und
-        while len(_UNDISTORTERS) > 8:
-            _UNDISTORTERS.popitem(last=False)
-    else:
-        _UNDISTORTERS.move_to_end(key)
-    return und
+    return cached_per_camera(
+        _UNDISTORTERS, key, lambda: Undistorter(camera, balance=balance, fov_scale=fov_scale)
+    )
