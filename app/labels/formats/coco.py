@@ -211,7 +211,13 @@ def image_frames(path: Path, images: list[Any], info: RecordingInfo) -> dict[int
                 f"{path}: images id {seen[f]} and id {image_id} are both frame {f} by their {rule}"
             )
         seen[f] = image_id
-    log.info("%s: frames of %d images from their %s", path, len(ids), rule)
+    log.info(
+        "%s: the frames of %d images from their %s (rules in turn: %s)",
+        path,
+        len(ids),
+        rule,
+        ", ".join(FRAME_RULES),
+    )
     return dict(zip(ids, frames, strict=True))
 
 
