@@ -89,10 +89,10 @@ def test_coco_rewritten_by_datumaro_keeps_every_box_on_its_frame(
         # boxes on their frames, absent and cover exact; datumaro rounds the corners to 2 decimals
         # (COORDINATE_ROUNDING_DIGITS), so x, y agree to 0.005 px and w, h to 0.01 px
         _same_to(got, orig, 0.01 + 1e-6)
-        # machine flags come back per frame; every keyframe comes back a key (frames between keys whose
-        # rounded box no longer interpolates become keys too: the file's boxes are reproduced exactly)
-        assert [x and x[1] for x in _flags(got)] == [x and x[1] for x in _flags(orig)]
-        assert {k.frame for k in orig.keys} <= {k.frame for k in got.keys}
+        # keyframe and machine flags come back per frame: the keys are ours (the boxes between them,
+        # rounded by datumaro, lie within its rounding of the interpolation and are taken as interpolated)
+        assert _flags(got) == _flags(orig)
+        assert [k.frame for k in got.keys] == [k.frame for k in orig.keys]
     # datumaro keeps our attributes: the keyframe, machine and cover of every annotation as we wrote them
     ours = json.loads((root / "annotations" / "instances_default.json").read_text())
     assert sorted(
@@ -378,9 +378,9 @@ def test_datumaro_rewrite_imports_back(fmt: str, tmp_path: Path) -> None:
     assert [(t.track_id, t.label) for t in back] == [(1, "cup"), (2, "hand")]
     for orig, got in zip(tracks, back, strict=True):
         _same_to(got, orig, 0.01 + 1e-6)
-        if fmt == "cvat":  # CVAT keeps the machine flag and every keyframe
-            assert [x and x[1] for x in _flags(got)] == [x and x[1] for x in _flags(orig)]
-            assert {k.frame for k in orig.keys} <= {k.frame for k in got.keys}
+        if fmt == "cvat":  # CVAT keeps the keyframe and machine flags: our keys come back
+            assert _flags(got) == _flags(orig)
+            assert [k.frame for k in got.keys] == [k.frame for k in orig.keys]
 
 
 def test_mot_read_by_motmetrics(tmp_path: Path) -> None:

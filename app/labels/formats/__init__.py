@@ -20,6 +20,10 @@ import numpy as np
 
 from app.labels.boxes import BoxKey, BoxXYWH, FrameLabel, LabelError, quantize_box, resolve
 
+ROUNDED_PX = 0.03
+"""How far a tool that rewrites a file may move a box by rounding: datumaro rounds both corners to 2
+decimals, so x, y move by up to 0.005 px and w, h by up to 0.01, at the keyframes as between them."""
+
 log = logging.getLogger(__name__)
 
 # Limits every importer enforces (the label database stores track ids as SQLite integers).
@@ -321,6 +325,30 @@ class ImageBounds:
                 self.info.name,
                 self.first,
             )
+
+
+def snap_to_keyframes(
+    labels: Sequence[FrameLabel | None], keyframes: set[int] | None, tol: float = ROUNDED_PX
+) -> list[FrameLabel | None]:
+    """``labels`` with each box between the file's ``keyframes`` that lies within ``tol`` px of the
+    interpolation between them replaced by that interpolation (same presence, cover and machine flag).
+
+    A file a tool rewrote with rounded coordinates then comes back with its own keyframes rather than a
+    key wherever rounding broke the interpolation; a file of ours is unchanged (its boxes are the
+    interpolation exactly)."""
+    out = list(labels)
+    if not keyframes:
+        return out
+    keys = [lab.as_key() for lab in labels if lab is not None and lab.frame in keyframes]
+    interp = resolve(keys, len(labels))
+    for f, lab in enumerate(labels):
+        r = interp[f]
+        if lab is None or r is None or f in keyframes or lab.box_xywh is None or r.box_xywh is None:
+            continue
+        same = (r.absent, r.cover, r.machine) == (lab.absent, lab.cover, lab.machine)
+        if same and max(abs(a - b) for a, b in zip(r.box_xywh, lab.box_xywh, strict=True)) <= tol:
+            out[f] = FrameLabel(f, r.box_xywh, False, lab.cover, False, lab.machine)
+    return out
 
 
 def check_keys(tracks: Sequence[TrackLabels], info: RecordingInfo, where: str) -> None:

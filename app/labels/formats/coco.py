@@ -38,6 +38,7 @@ from app.labels.formats import (
     cover_of,
     label_of,
     read_text,
+    snap_to_keyframes,
     track_id_of,
 )
 
@@ -155,7 +156,11 @@ def import_coco(path: Path, info: RecordingInfo) -> list[TrackLabels]:
         for f in range(min(frames), info.n_frames):
             labels[f] = frames.get(f) or FrameLabel(f, None, True, 0, False, False)
         out.append(
-            TrackLabels(tid, label_of_track[tid], keys_from_labels(labels, keyframes=keyframes.get(tid)))
+            TrackLabels(
+                tid,
+                label_of_track[tid],
+                keys_from_labels(snap_to_keyframes(labels, keyframes.get(tid)), keyframes=keyframes.get(tid)),
+            )
         )
     return out
 

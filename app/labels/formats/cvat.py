@@ -31,6 +31,7 @@ from app.labels.formats import (
     cover_of,
     label_of,
     read_bytes,
+    snap_to_keyframes,
     track_id_of,
 )
 
@@ -153,6 +154,7 @@ def import_cvat(path: Path, info: RecordingInfo) -> list[TrackLabels]:
             ]
             filled = resolve(sparse, info.n_frames)
             labels = [lab if lab is not None else filled[f] for f, lab in enumerate(labels)]
+        labels = snap_to_keyframes(labels, keyframes)  # a rewrite with rounded boxes keeps its keyframes
         out.append(TrackLabels(tid, label, keys_from_labels(labels, keyframes=keyframes)))
     if not any(k.box_xywh is not None for t in out for k in t.keys):
         if root.find("track") is None and root.find("image") is not None:
