@@ -414,3 +414,143 @@ def test_serve_on_every_interface_warns_and_prints_the_token_url(
     assert f"listening on 0.0.0.0:{seen['url'].split(':')[2].split('/')[0]}" in out
     assert seen["url"] == f"{seen['url'].split('/?')[0]}/?token={token}" and seen["url"] in out
     assert (seen["with"], seen["without"], seen["ws"]) == (200, 403, 403)
+
+
+# --------------------------------------------------------------------------------------------------
+# Paths: nothing outside the recordings folder opens from "Open path", nothing outside viser's client
+# folder comes back over HTTP
+# --------------------------------------------------------------------------------------------------
+
+
+def _outside_files(tmp: Path) -> tuple[Path, Path]:
+    """A real recording beside the folder (it would open if a path reached it) and links to it inside."""
+    from tests.server_support import write_recording
+
+    root = tmp / "recordings"
+    write_recording(root / "a_scene.mcap", frames=3, width=64, height=48, with_depth=False)  # opens first
+    outside = tmp / "secret" / "outside.mcap"
+    write_recording(outside, frames=3, width=64, height=48, with_depth=False)
+    (root / "link.mcap").symlink_to(outside)
+    (root / "linked_dir").symlink_to(outside.parent, target_is_directory=True)
+    return root, outside
+
+
+OPEN_PATH_PROBES = (
+    "../secret/outside.mcap",
+    "../secret/outside",
+    "../../secret/outside.mcap",
+    "./../secret/outside.mcap",
+    "scene.mcap/../../secret/outside.mcap",
+    "{outside}",
+    "{outside_stem}",
+    "{root}/../secret/outside.mcap",
+    "//{outside}",
+    "link.mcap",
+    "link",
+    "linked_dir/outside.mcap",
+    "linked_dir",
+    "/etc/passwd",
+    "/etc",
+    "/",
+    "..",
+    "../secret",
+    "~/../../etc/passwd",
+    "%2e%2e/secret/outside.mcap",
+    "..\\secret\\outside.mcap",
+    " ../secret/outside.mcap ",
+    "/proc/self/environ",
+)
+
+
+def test_open_path_refuses_every_way_out_of_the_folder(tmp_path: Path) -> None:
+    from tests.server_support import ViserTestClient
+
+    root, outside = _outside_files(tmp_path)
+    d = Dashboard(ServerConfig(recordings_dir=root, port=0), pipelines={}).start()
+    c = ViserTestClient(d.port)
+    try:
+        c.wait_for(
+            lambda: any("**a_scene.mcap**" in m for m in c.markdowns()), timeout=30, what="a_scene.mcap"
+        )
+
+        def notes() -> list[str]:
+            return [
+                f"{m['props']['title']}: {m['props']['body']}" for m in c.of_type("NotificationShowMessage")
+            ]
+
+        for probe in OPEN_PATH_PROBES:
+            path = probe.format(outside=outside, outside_stem=outside.with_suffix(""), root=root)
+            seen = len(notes())
+            c.set_value("Open path", path)
+            time.sleep(0.05)
+            c.click("Open")
+            note = c.wait_for(lambda seen=seen: notes()[seen:], what=f"the answer to {path!r}")[0]
+            assert note.startswith("Cannot open recording: "), (path, note)
+            assert any(
+                w in note for w in ("outside the recordings folder", "no such recording", "not a recording")
+            ), (path, note)
+        # the tab still shows its own recording, the only one open
+        assert [r.path for r in d.app.library.open_recordings()] == [(root / "a_scene.mcap").resolve()]
+    finally:
+        c.close()
+        d.stop()
+
+
+HTTP_PROBES = (
+    "/../../../../../../etc/passwd",
+    "/..%2f..%2f..%2f..%2f..%2fetc%2fpasswd",
+    "/%2e%2e/%2e%2e/%2e%2e/%2e%2e/%2e%2e/etc/passwd",
+    "/%2e%2e%2f%2e%2e%2f%2e%2e%2fetc%2fpasswd",
+    "/..\\..\\..\\..\\..\\etc\\passwd",
+    "/..%5c..%5c..%5c..%5cetc%5cpasswd",
+    "/%252e%252e/%252e%252e/%252e%252e/etc/passwd",
+    "//etc/passwd",
+    "/%2fetc%2fpasswd",
+    "/etc/passwd",
+    "/./../../../etc/passwd",
+    "/assets/../../../../../etc/passwd",
+    "/index.html/../../../../../etc/passwd",
+    "/..;/..;/..;/etc/passwd",
+    "/....//....//....//etc/passwd",
+    "/%c0%ae%c0%ae/%c0%ae%c0%ae/%c0%ae%c0%ae/etc/passwd",
+    "/..%00/..%00/etc/passwd",
+    "/..",
+    "/%2e%2e",
+    "/../__init__.py",
+    "/../../__init__.py",
+    "/../../../_viser.py",
+    "/{root}/a_scene.mcap",
+)
+
+
+def test_http_serves_nothing_outside_the_client_folder(tmp_path: Path) -> None:
+    import http.client
+
+    import viser as viser_pkg
+
+    root, _ = _outside_files(tmp_path)
+    d = Dashboard(ServerConfig(recordings_dir=root, port=0), pipelines={}).start()
+    package = Path(viser_pkg.__file__).parent
+    secrets = [
+        Path("/etc/passwd").read_bytes()[:64],
+        (package / "__init__.py").read_bytes()[:64],
+        (package / "_viser.py").read_bytes()[:64],
+        (root / "a_scene.mcap").read_bytes()[:64],
+    ]
+    try:
+        conn = http.client.HTTPConnection("127.0.0.1", d.port, timeout=10)
+        conn.request("GET", "/")
+        index = conn.getresponse().read()
+        assert b"<html" in index.lower()
+        for probe in HTTP_PROBES:
+            path = probe.format(root=str(root).lstrip("/"))
+            conn = http.client.HTTPConnection("127.0.0.1", d.port, timeout=10)
+            conn.putrequest("GET", path, skip_host=False, skip_accept_encoding=True)
+            conn.endheaders()
+            r = conn.getresponse()
+            body = r.read()
+            conn.close()
+            assert r.status in (400, 403, 404) or body == index, (path, r.status, body[:80])
+            assert not any(s and s in body for s in secrets), (path, body[:80])
+    finally:
+        d.stop()

@@ -241,7 +241,7 @@ class RecordingLibrary:
         if not resolved.exists() and not resolved.suffix:  # "sample_approach" for sample_approach.mcap
             found = [resolved.with_suffix(x) for x in RECORDING_SUFFIXES if resolved.with_suffix(x).is_file()]
             if len(found) == 1:
-                resolved = found[0]
+                resolved = found[0].resolve()  # a link found by its stem is followed too
         if resolved != self.root and self.root not in resolved.parents:
             raise DashboardError(f"{text}: refused, outside the recordings folder {self.root}")
         if not resolved.exists():
