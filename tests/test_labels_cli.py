@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import json
 from pathlib import Path
 
 import numpy as np
@@ -181,3 +182,11 @@ def test_scores_cli_and_eval(
     assert float(by["half"]["nCLE"]) == pytest.approx(0.5, abs=1e-3)
     assert by["half"]["scenario"] == "synthetic"
     assert (tmp_path / "ev" / "tracking_iou.png").is_file()
+    # the same runs by the GOT-10k and OTB protocols, each block saying what it counts
+    g10 = {r["method"]: r for r in csv.DictReader((tmp_path / "ev" / "tracking_got10k.csv").open())}
+    assert float(g10["perfect"]["AO"]) == pytest.approx(100) and float(g10["half"]["SR50"]) == 0
+    otb = {r["method"]: r for r in csv.DictReader((tmp_path / "ev" / "tracking_otb.csv").open())}
+    assert float(otb["perfect"]["AUC"]) == pytest.approx(100 * 20 / 21)
+    report = json.loads((tmp_path / "ev" / "protocols.json").read_text())
+    assert {g["method"] for g in report["groups"]} == {"perfect", "half"}
+    assert all("frame 0" in c for c in report["counts"].values())
