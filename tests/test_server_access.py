@@ -8,6 +8,7 @@ client); the token over a real page uses Chromium. Token enforcement is tested w
 from __future__ import annotations
 
 import asyncio
+import functools
 import time
 import types
 import urllib.error
@@ -484,7 +485,9 @@ def test_open_path_refuses_every_way_out_of_the_folder(tmp_path: Path) -> None:
             c.set_value("Open path", path)
             time.sleep(0.05)
             c.click("Open")
-            note = c.wait_for(lambda seen=seen: notes()[seen:], what=f"the answer to {path!r}")[0]
+            note = c.wait_for(functools.partial(lambda n: notes()[n:], seen), what=f"the answer to {path!r}")[
+                0
+            ]
             assert note.startswith("Cannot open recording: "), (path, note)
             assert any(
                 w in note for w in ("outside the recordings folder", "no such recording", "not a recording")
