@@ -220,3 +220,24 @@ def test_engines_map_a_function_in_order() -> None:
     assert RayEngine(2).map(abs, items) == [5, 3, 1, 0, 7]
     with pytest.raises(TypeError):
         LocalEngine(2).map(abs, ["a", "b"])
+
+
+def test_pose_features_extracted_in_parallel_are_the_serial_ones(tmp_path: Path) -> None:
+    """bench-pose and train-pose extract each recording's features in a worker of their own: the same
+    arrays as one after another."""
+    import numpy as np
+
+    from app.batch.engines import LocalEngine
+    from app.eval.pose_features import extract_features
+    from pipelines.occlusion_pose.runner import PoseConfig
+
+    grid = tmp_path / "grid"
+    assert main(["generate", "grid", "--participants", "2", "--frames", "1", "--out", str(grid)]) == 0
+    paths = sorted(grid.glob("*.mcap"))
+    config = PoseConfig(keypoints="topic")
+    serial = extract_features(paths, config, cache_dir=None)
+    parallel = extract_features(paths, config, cache_dir=tmp_path / "cache", engine=LocalEngine(2))
+    assert len(serial) == len(parallel) > 0
+    for name in ("angles", "masks", "descriptor", "target", "filtered", "mask_found", "index", "recording"):
+        np.testing.assert_array_equal(getattr(serial, name), getattr(parallel, name), err_msg=name)
+    assert len(list((tmp_path / "cache").glob("*.npz"))) == 2

@@ -107,4 +107,4 @@ def test_pose_on_the_real_clip_as_a_video_file(
         (out / "metrics.json").read_text()
     )
     assert main(["pose", str(tmp_path / "missing.mp4"), "--out", str(out)]) == 2
-    assert "missing.mp4: video file not found" in capsys.readouterr().err
+    assert "missing.mp4: no such recording" in capsys.readouterr().err

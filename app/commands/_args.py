@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from typing import Any
 
 MAX_INT = 2**31 - 1
 
@@ -66,3 +67,18 @@ def float_in(
 finite_float = float_in()
 positive_float = float_in(0.0, lo_open=True, what="a positive finite number")
 nonnegative_float = float_in(0.0, what="a finite number >= 0")
+
+
+def add_engine_args(p: argparse.ArgumentParser, what: str = "recordings") -> None:
+    """``--workers`` / ``--engine`` / ``--address``: the batch engine a command's own loop runs on."""
+    p.add_argument(
+        "--workers", type=positive_int, default=None, help=f"{what} processed at once (default: the cores)"
+    )
+    p.add_argument("--engine", default="local", choices=("local", "ray"), help="local processes or Ray tasks")
+    p.add_argument("--address", default=None, help="--engine ray: an existing cluster (default: a local Ray)")
+
+
+def engine_from_args(args: argparse.Namespace) -> Any:
+    from app.batch.engines import make_engine
+
+    return make_engine(args.engine, args.workers, args.address)

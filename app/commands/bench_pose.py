@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from app.cache_dir import mark_cache_dir
+from app.commands._args import add_engine_args, engine_from_args
 from app.commands.train_pose import add_pipeline_args, add_train_args, pipeline_config, train_config
 
 if TYPE_CHECKING:
@@ -67,6 +68,7 @@ def register(sub: Any) -> None:
     p.add_argument("--epochs", type=int, default=100)
     p.add_argument("--out", default="bench/pose", metavar="DIR", help="tables, PNG and JSON go here")
     p.add_argument("--cache", default=None, metavar="DIR", help="feature cache folder")
+    add_engine_args(p)
     p.add_argument("--rt-frames", type=int, default=40, help="test frames timed with mediapipe keypoints")
     p.add_argument("--corsmal", default="../shared/data/corsmal/handover_c1.mp4", metavar="MP4")
     p.add_argument("--save-default", default=None, metavar="MODEL.pt", help="also save the full model here")
@@ -267,7 +269,9 @@ def run(args: argparse.Namespace) -> int:
     cache = Path(args.cache) if args.cache else DEFAULT_CACHE
     t0 = time.perf_counter()
     with tqdm(desc=f"features ({config.keypoints} keypoints)", unit="frame") as bar:
-        data = extract_features(paths, config, cache_dir=cache, progress=bar.update)
+        data = extract_features(
+            paths, config, cache_dir=cache, progress=bar.update, engine=engine_from_args(args)
+        )
     t_feat = time.perf_counter() - t0
     is_train, train_p, test_p = split_by_participant(data.attrs["participant"], args.train_participants)
     usable = data.usable()

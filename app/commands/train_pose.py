@@ -7,7 +7,14 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from app.commands._args import float_in, nonnegative_float, positive_float, positive_int
+from app.commands._args import (
+    add_engine_args,
+    engine_from_args,
+    float_in,
+    nonnegative_float,
+    positive_float,
+    positive_int,
+)
 from app.commands._overrides import add_set_option, parse_overrides
 
 
@@ -139,6 +146,7 @@ def register(sub: Any) -> None:
         "--cache", default=None, metavar="DIR", help="feature cache folder (default ~/.cache/handover-studio)"
     )
     p.add_argument("--no-cache", action="store_true", help="do not read or write the feature cache")
+    add_engine_args(p)
     add_train_args(p)
     add_pipeline_args(p, default_keypoints="topic")
     p.set_defaults(func=run)
@@ -161,7 +169,9 @@ def run(args: argparse.Namespace) -> int:
     tc = train_config(args)  # a bad option fails before the features are extracted
     # progress bars on a terminal only (disable=None): a script's stderr keeps just an error's one line
     with tqdm(desc="features", unit="frame", disable=None) as bar:
-        data = extract_features(paths, config, cache_dir=cache, progress=bar.update)
+        data = extract_features(
+            paths, config, cache_dir=cache, progress=bar.update, engine=engine_from_args(args)
+        )
     t_feat = time.perf_counter() - t0
     usable = int(data.usable().sum())
     print(f"{len(data)} frames from {len(paths)} recordings, {int(data.filtered.sum())} filtered "

@@ -143,29 +143,58 @@ def run_recording(
     return results, gts, attrs
 
 
+def recording_features(job: tuple[Path, PoseConfig, Path | None]) -> FeatureSet:
+    """One recording's features, from a pipeline of its own (and its cache file when there is a cache
+    folder): the unit of work a batch engine runs in a worker."""
+    path, config, cache_dir = job
+    cached = _cache_file(path, config, cache_dir)
+    if cached is not None and cached.is_file():
+        return FeatureSet.load(cached)
+    results, gts, attrs = run_recording(path, PosePipeline(config, load_model=False))
+    fs = features_of(results, gts, attrs, path.stem, config, default_joint_names())
+    if cached is not None:
+        fs.save(cached)
+    return fs
+
+
+def _cache_file(path: Path, config: PoseConfig, cache_dir: Path | None) -> Path | None:
+    if cache_dir is None:
+        return None
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    return cache_dir / f"{path.stem}.{cache_key(path, config)}.npz"
+
+
 def extract_features(
     paths: list[Path], config: PoseConfig, *, cache_dir: Path | None = DEFAULT_CACHE, progress: Any = None,
-    pipeline: PosePipeline | None = None,
+    pipeline: PosePipeline | None = None, engine: Any = None,
 ) -> FeatureSet:  # fmt: skip
-    """Features of every frame of ``paths`` (cached per recording); ``progress(n_frames)`` after each frame."""
-    joint_names = default_joint_names()
-    sets: list[FeatureSet] = []
-    for p in paths:
-        cached = None
-        if cache_dir is not None:
-            cache_dir.mkdir(parents=True, exist_ok=True)
-            cached = cache_dir / f"{p.stem}.{cache_key(p, config)}.npz"
-            if cached.is_file():
-                fs = FeatureSet.load(cached)
-                if progress is not None:
-                    progress(len(fs))
-                sets.append(fs)
-                continue
-        if pipeline is None:
-            pipeline = PosePipeline(config, load_model=False)
-        results, gts, attrs = run_recording(
-            p, pipeline, on_result=(lambda _r: progress(1)) if progress else None
+    """Features of every frame of ``paths`` (cached per recording); ``progress(n_frames)`` after each frame,
+    or after each recording when an ``engine`` (``app.batch.engines``: ``LocalEngine(n)`` or
+    ``RayEngine``) extracts the recordings not cached yet in parallel, each with a pipeline of its own."""
+    if engine is not None and getattr(engine, "workers", 1) > 1 and pipeline is None:
+        todo = [p for p in paths if not ((c := _cache_file(p, config, cache_dir)) and c.is_file())]
+        done = dict(
+            zip(todo, engine.map(recording_features, [(p, config, cache_dir) for p in todo]), strict=True)
         )
+        sets = [done[p] if p in done else recording_features((p, config, cache_dir)) for p in paths]
+        if progress is not None:
+            for fs in sets:
+                progress(len(fs))
+        return FeatureSet.concat(sets)
+    joint_names = default_joint_names()
+    sets = []
+    for p in paths:
+        cached = _cache_file(p, config, cache_dir)
+        if cached is not None and cached.is_file():
+            fs = FeatureSet.load(cached)
+            if progress is not None:
+                progress(len(fs))
+            sets.append(fs)
+            continue
+        # a pipeline of its own for each recording (unless one is given): what came before does not
+        # change a recording's features, serial or in parallel
+        pipe = pipeline if pipeline is not None else PosePipeline(config, load_model=False)
+        results, gts, attrs = run_recording(p, pipe, on_result=(lambda _r: progress(1)) if progress else None)
         fs = features_of(results, gts, attrs, p.stem, config, joint_names)
         if cached is not None:
             fs.save(cached)

@@ -123,6 +123,9 @@ class GraphSegmenter:
         if not (gc == cv2.GC_FGD).any():
             return mask
         bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+        # GrabCut seeds its colour models with k-means on OpenCV's thread RNG: seeded here, a frame's mask
+        # does not depend on what the process segmented before it
+        cv2.setRNGSeed(0)
         try:
             cv2.grabCut(  # type: ignore[call-overload]
                 np.ascontiguousarray(small[:, :, ::-1]),
