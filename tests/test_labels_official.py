@@ -269,6 +269,24 @@ def test_labels_export_got10k_writes_the_frames(tmp_path: Path, capsys: pytest.C
         assert color is not None and np.abs(first - color.astype(int)).mean() < 3
 
 
+def test_labels_export_got10k_labels_only_writes_no_frames(tmp_path: Path) -> None:
+    """Labels committed beside third-party video: the label files, no copy of the frames."""
+    from app.cli import main
+    from app.labels.store import LabelStore
+    from app.labels.synthetic import write_scene
+
+    path = tmp_path / "recs" / "scene.mcap"
+    truth = write_scene(path, 6, 160, 120)
+    LabelStore(path.parent, author="ana").set_box("scene.mcap", 1, 0, tuple(truth[0]))
+    out = tmp_path / "labels"
+    assert (
+        main(["labels", "export", str(path), "--format", "got10k", "--out", str(out), "--labels-only"]) == 0
+    )
+    names = sorted(p.name for p in out.iterdir())
+    assert "groundtruth.txt" in names and "absence.label" in names and "cover.label" in names
+    assert not [n for n in names if n.endswith(".jpg")]
+
+
 # --- every export read back by its peers -----------------------------------------------------------
 
 

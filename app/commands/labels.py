@@ -33,6 +33,12 @@ def register(sub: Any) -> None:
         "--out", required=True, help="folder (got10k, mot) or file (coco .json, cvat .xml, mcap .mcap)"
     )
     e.add_argument("--track", type=track_id, default=None, help="got10k: which track (default: the first)")
+    e.add_argument(
+        "--labels-only",
+        action="store_true",
+        help="got10k: the label files without the frames (labels to commit beside third-party video); "
+        "the toolkit's loaders need the frames",
+    )
     add_max_image_pixels(e)
     e.set_defaults(func=run_export)
 
@@ -101,7 +107,7 @@ def run_export(args: argparse.Namespace) -> int:
     tracks = tracks_from_store(store, key)
     if not tracks:
         raise LabelError(f"no labels for {key} in {store.db_path}")
-    if args.format == "got10k":  # a GOT-10k sequence holds its frames: 00000001.jpg, ...
+    if args.format == "got10k" and not args.labels_only:  # a GOT-10k sequence holds its frames
         from app.labels.io import frame_jpegs
         from app.recording.reader import Recording
 
