@@ -10,7 +10,9 @@ BlazePose landmarks in 3D (all on or inside the body's surface, so a visible one
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
+import cv2
 import numpy as np
 
 from app.generate.renderer import ENTITY_PERSON, Primitive
@@ -85,6 +87,32 @@ def sample_participant(rng: np.random.Generator, index: int) -> Participant:
         trousers=TROUSERS[int(rng.integers(len(TROUSERS)))],
         hair=HAIR[int(rng.integers(len(HAIR)))],
         long_sleeves=bool(rng.random() < 0.6),
+    )
+
+
+EYES = [(0.25, 0.15, 0.08), (0.12, 0.08, 0.05), (0.3, 0.42, 0.55), (0.35, 0.4, 0.25)]
+LIPS = (0.78, 0.42, 0.4)
+
+
+@dataclass(frozen=True)
+class Looks:
+    """What a participant looks like beyond :class:`Participant`'s colours: drawn from the participant's
+    own seeded rng (never the scene's stream, so adding looks left every scene's other draws as they were)."""
+
+    eyes: tuple[float, float, float]
+    hair_style: str  # "short", "long" or "cropped" (no volume: the hair line only)
+    stripes: bool  # a striped shirt
+    beard: bool
+
+
+def participant_looks(p: Participant) -> Looks:
+    rng = np.random.default_rng([p.index, int(round(p.height_m * 1e6)), 17])
+    u = rng.random(5)  # u[2] is spare (it chose a collar, which looked like a ring and was dropped)
+    return Looks(
+        eyes=EYES[int(u[0] * len(EYES)) % len(EYES)],
+        hair_style=("short", "long", "cropped")[0 if u[1] < 0.55 else (1 if u[1] < 0.85 else 2)],
+        stripes=bool(u[3] < 0.3),
+        beard=bool(u[4] < 0.15),
     )
 
 
@@ -184,7 +212,9 @@ def pose_person(
 
 
 def person_primitives(p: Participant, pose: BodyPose) -> list[Primitive]:
-    """The body as ~22 primitives (entity person; parts head/torso/upper arm/forearm/hand/leg)."""
+    """The body as ~30 primitives (entity person; parts head/torso/upper arm/forearm/hand/leg): a textured
+    head (:func:`face_texture`) with hair, nose and ears, neck, shoulder girdle, chest, abdomen, pelvis,
+    sleeved or bare arms, palms, fingers and thumbs, legs and feet."""
     H = p.height_m
     j = pose.joints
     Rw = pose.R_world_person
@@ -207,6 +237,7 @@ def person_primitives(p: Participant, pose: BodyPose) -> list[Primitive]:
         col: np.ndarray,
         part: int,
         spec: float = 0.0,
+        tex: np.ndarray | None = None,
     ) -> None:
         prims.append(
             Primitive(
@@ -218,47 +249,65 @@ def person_primitives(p: Participant, pose: BodyPose) -> list[Primitive]:
                 entity=ENTITY_PERSON,
                 part=part,
                 specular=spec,
+                texture=tex,
+                tex_px_per_m=SHIRT_PPM,
             )
         )
 
     cd = p.chest_depth_m / 2
     sw = p.shoulder_width_m / 2
-    # head, hair, nose
+    looks = participant_looks(p)
+    # head (its colour is the face texture: skin, eyes, brows, lips, hair line), hair volume, nose, ears
     hc = j["head"]
-    hr = (0.055 * H, 0.043 * H, 0.066 * H)
-    ell(hc, pose.R_head, hr, skin, PART_HEAD, 0.05)
-    ell(
-        hc + pose.R_head @ np.array([-0.012 * H, 0.0, 0.012 * H]),
-        pose.R_head,
-        (hr[0] * 1.03, hr[1] * 1.06, hr[2] * 0.92),
-        hair,
-        PART_HEAD,
-    )
-    ell(
-        hc + pose.R_head @ np.array([hr[0] * 0.95, 0.0, -0.1 * hr[2]]),
-        pose.R_head,
-        (0.012, 0.008, 0.016),
-        skin * 0.95,
-        PART_HEAD,
-    )
-    # neck, torso, pelvis
-    cap(j["neck"], hc - pose.R_head @ np.array([0.0, 0.0, hr[2] * 0.6]), 0.028 * H * 0.75, skin, PART_HEAD)
-    cap(j["left_shoulder"], j["right_shoulder"], 0.032 * H, shirt, PART_TORSO)  # the shoulder girdle
-    ell(j["chest"], R_up, (cd, sw * 0.98, 0.12 * H), shirt, PART_TORSO)
-    # a flat-sided core gives the trunk a human, not a ball-shaped, outline
-    core = j["pelvis"] + R_up @ np.array([0.0, 0.0, 0.17 * H])
+    hr = head_radii(H)
+    Rh = pose.R_head
+    face_tex, face_ppm = face_texture(p)
     prims.append(
         Primitive(
-            "box",
-            shirt,
-            center=core,
-            R=R_up,
-            size=np.array([cd * 0.78, sw * 0.86, 0.12 * H]),
+            "ellipsoid",
+            np.ones(3, np.float32),
+            center=hc,
+            R=Rh,
+            size=np.array(hr),
             entity=ENTITY_PERSON,
-            part=PART_TORSO,
+            part=PART_HEAD,
+            specular=0.04,
+            texture=face_tex,
+            tex_px_per_m=face_ppm,
         )
     )
-    ell(j["abdomen"], R_up, (cd * 0.95, sw * 0.9, 0.1 * H), shirt, PART_TORSO)
+    if looks.hair_style != "cropped":
+        ell(
+            hc + Rh @ np.array([-0.014 * H, 0.0, 0.013 * H]),
+            Rh,
+            (hr[0] * 1.02, hr[1] * 1.07, hr[2] * 0.9),
+            hair,
+            PART_HEAD,
+        )
+    if looks.hair_style == "long":  # falls behind the neck to the shoulders
+        ell(
+            hc + Rh @ np.array([-0.5 * hr[0], 0.0, -0.7 * hr[2]]),
+            Rh,
+            (0.05, hr[1] * 1.05, 0.12),
+            hair,
+            PART_HEAD,
+        )
+    nose_tip = head_point(hc, Rh, hr, *FACE_DIRECTIONS["nose"])
+    ell(nose_tip - Rh @ np.array([0.013, 0.0, -0.008]), Rh, (0.016, 0.011, 0.024), skin * 0.97, PART_HEAD)
+    for s in (1.0, -1.0):
+        ear = head_point(hc, Rh, hr, *FACE_DIRECTIONS["ear"], side=s)
+        ell(ear, Rh, (0.013, 0.009, 0.029), skin * 0.92, PART_HEAD)
+    # neck, torso, pelvis
+    neck_r = 0.029 * H
+    cap(j["neck"], hc - Rh @ np.array([0.15 * hr[0], 0.0, hr[2] * 0.55]), neck_r, skin, PART_HEAD)
+    shirt_tex = shirt_texture(p)
+    # the shoulder girdle, below the joints enough to leave the neck in view above it; a chest and an
+    # abdomen of smooth ellipsoids (a flat-fronted box in the trunk made BlazePose's detector miss the
+    # person: 8 of 60 grid frames found against 17 without it)
+    drop = R_up @ np.array([0.0, 0.0, -0.008 * H])
+    cap(j["left_shoulder"] + drop, j["right_shoulder"] + drop, 0.027 * H, shirt, PART_TORSO)
+    ell(j["chest"], R_up, (cd, sw * 1.0, 0.12 * H), shirt, PART_TORSO, tex=shirt_tex)
+    ell(j["abdomen"], R_up, (cd * 0.92, sw * 0.86, 0.12 * H), shirt, PART_TORSO, tex=shirt_tex)
     ell(
         j["pelvis"] + Rw @ np.array([0.0, 0.0, 0.01 * H]),
         Rw,
@@ -268,16 +317,24 @@ def person_primitives(p: Participant, pose: BodyPose) -> list[Primitive]:
     )
     for side in SIDES:
         sh, el, wr = j[f"{side}_shoulder"], j[f"{side}_elbow"], j[f"{side}_wrist"]
-        cap(sh, el, 0.026 * H * 0.85, shirt, PART_UPPER_ARM)
-        fore_col = shirt if p.long_sleeves else skin
-        cap(el, wr, 0.021 * H * 0.85, fore_col, PART_FOREARM)
-        palm_c, Rh = j[f"{side}_palm"], pose.R_hand[side]
-        ell(palm_c, Rh, (0.046, 0.04, 0.016), skin, PART_HAND)
-        Rf = Rh @ rot_y(-pose.curl.get(side, 0.35))  # fingers curl towards the palm's side
+        cap(sh, el, 0.027 * H, shirt, PART_UPPER_ARM)
+        if p.long_sleeves:
+            cap(el, wr, 0.021 * H, shirt, PART_FOREARM)
+            cap(wr - (wr - el) * 0.08, wr, 0.0215 * H, shirt * 0.85, PART_FOREARM)  # the cuff
+        else:
+            sleeve_end = sh + (el - sh) * 0.55
+            cap(sh, sleeve_end, 0.03 * H, shirt, PART_UPPER_ARM)  # a short sleeve over the upper arm
+            cap(sleeve_end, el, 0.024 * H, skin, PART_UPPER_ARM)
+            cap(el, wr, 0.019 * H, skin, PART_FOREARM)
+        palm_c, Rhd = j[f"{side}_palm"], pose.R_hand[side]
+        ell(palm_c, Rhd, (0.046, 0.04, 0.016), skin, PART_HAND)
+        Rf = Rhd @ rot_y(-pose.curl.get(side, 0.35))  # fingers curl towards the palm's side
         ell(finger_center(pose, side), Rf, (0.045, 0.037, 0.012), skin, PART_HAND)
+        base, tip = thumb_segment(pose, side)
+        cap(base, tip, 0.0105, skin * 0.97, PART_HAND)
         hip, knee, ankle = j[f"{side}_hip"], j[f"{side}_knee"], j[f"{side}_ankle"]
-        cap(hip, knee, 0.034 * H, trousers, PART_LEG)
-        cap(knee, ankle, 0.026 * H, trousers, PART_LEG)
+        cap(hip, knee, 0.039 * H, trousers, PART_LEG)
+        cap(knee, ankle, 0.029 * H, trousers, PART_LEG)
         foot_c = ankle + Rw @ np.array([0.045, 0.0, -0.03 * H * 0.6])
         prims.append(
             Primitive(
@@ -302,26 +359,187 @@ def finger_center(pose: BodyPose, side: str) -> np.ndarray:
     return pose.joints[f"{side}_palm"] + R[:, 0] * 0.036 + Rf[:, 0] * 0.04 + R[:, 2] * 0.006
 
 
+SHIRT_PPM = 256.0
+FACE_PPM = 900.0
+SOCKET_SHADE = 0.4
+HEAD_SCALE = 1.0
+EYE_OPEN = 0.45
+SCLERA = (0.93, 0.92, 0.9)
+# face landmarks as directions from the head's centre (head frame: x forward, y left, z up; y is mirrored
+# for the right side); the face texture paints the eyes, mouth and brows exactly where these land
+FACE_DIRECTIONS: dict[str, tuple[float, float, float]] = {
+    "nose": (1.0, 0.0, -0.16),
+    "eye_inner": (1.0, 0.16, 0.08),
+    "eye": (1.0, 0.4, 0.08),
+    "eye_outer": (1.0, 0.66, 0.08),
+    "ear": (0.0, 1.0, 0.02),
+    "mouth": (1.0, 0.32, -0.52),
+}
+
+
+def head_radii(height_m: float) -> tuple[float, float, float]:
+    """Half depth, half width and half height of the head ellipsoid."""
+    k = HEAD_SCALE * height_m
+    return 0.055 * k, 0.044 * k, 0.066 * k
+
+
+def _on_head(hr: tuple[float, float, float] | np.ndarray, x: float, y: float, z: float) -> np.ndarray:
+    """Head-frame point 93 % of the way from the centre to the surface along direction (x, y, z)."""
+    d = np.array([x, y, z]) / np.linalg.norm([x, y, z])
+    return 0.93 * np.asarray(hr) * d
+
+
+def head_point(
+    hc: np.ndarray,
+    R_head: np.ndarray,
+    hr: tuple[float, float, float],
+    x: float,
+    y: float,
+    z: float,
+    *,
+    side: float = 1.0,
+) -> np.ndarray:
+    return hc + R_head @ _on_head(hr, x, side * y, z)
+
+
+def _smoothstep(e0: float, e1: float, x: np.ndarray) -> np.ndarray:
+    t = np.clip((x - e0) / (e1 - e0), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+@lru_cache(maxsize=64)
+def face_texture(p: Participant) -> tuple[np.ndarray, float]:
+    """The head ellipsoid's colour (absolute RGB: the primitive's own colour is white) and its px/m.
+
+    The kernel maps a hit on an ellipsoid to ``u = atan2(y, x) * rx`` (x forward) and ``v = z`` (head
+    frame), both wrapping; each texel is placed back on the ellipsoid and coloured by its 3D distance to
+    the face's features, which sit on the :data:`FACE_DIRECTIONS` landmarks (so the truth and the image
+    agree): eyes (sclera, iris, pupil, lid), brows, the socket's shade, lips, nostrils, the hair line
+    (by :func:`participant_looks`' style), a beard for some, and a little skin mottling.
+    """
+    looks = participant_looks(p)
+    hr = np.array(head_radii(p.height_m))
+    sx, sy, sz = hr
+    ppm = FACE_PPM
+    tw = int(round(2 * np.pi * sx * ppm))
+    th = 2 * int(np.ceil(sz * ppm)) + 2
+    c = np.arange(tw, dtype=np.float64)
+    r = np.arange(th, dtype=np.float64)
+    theta = np.where(c < tw / 2, c + 0.5, c - tw + 0.5) / (sx * ppm)
+    lz = np.where(r < th / 2, r + 0.5, r - th + 0.5) / ppm
+    th_g, lz_g = np.meshgrid(theta, lz)
+    lz_c = np.clip(lz_g, -sz, sz)
+    ring = np.sqrt(np.maximum(0.0, 1.0 - (lz_c / sz) ** 2))
+    t = ring / np.sqrt((np.cos(th_g) / sx) ** 2 + (np.sin(th_g) / sy) ** 2)
+    P = np.stack([t * np.cos(th_g), t * np.sin(th_g), lz_c], axis=-1)  # texel centres on the head (m)
+
+    def surf(x: float, y: float, z: float) -> np.ndarray:  # a landmark pushed onto the surface
+        q = _on_head(hr, x, y, z)
+        return q / np.linalg.norm(q / hr)
+
+    rng = np.random.default_rng([p.index, int(round(p.height_m * 1e6)), 18])
+    skin = np.asarray(p.skin, np.float64)
+    hair = np.asarray(p.hair, np.float64)
+    mottle = cv2.GaussianBlur(rng.standard_normal((th, tw)), (0, 0), 3.0) * 0.25
+    col = skin[None, None, :] * (1.0 + 0.04 * mottle[..., None])
+    absz = np.abs(th_g)
+
+    def blend(mask: np.ndarray, colour: np.ndarray | tuple[float, float, float], a: float = 1.0) -> None:
+        w = np.clip(mask, 0.0, 1.0)[..., None] * a
+        col[:] = col * (1.0 - w) + np.asarray(colour, np.float64) * w
+
+    def soft(d: np.ndarray, r0: float, edge: float = 0.0015) -> np.ndarray:
+        return 1.0 - _smoothstep(r0 - edge, r0 + edge, d)
+
+    brow_col = hair * 0.8
+    for s_ in (1.0, -1.0):
+        e = surf(*FACE_DIRECTIONS["eye"][:1], s_ * FACE_DIRECTIONS["eye"][1], FACE_DIRECTIONS["eye"][2])
+        ei = surf(1.0, s_ * FACE_DIRECTIONS["eye_inner"][1], FACE_DIRECTIONS["eye_inner"][2])
+        eo = surf(1.0, s_ * FACE_DIRECTIONS["eye_outer"][1], FACE_DIRECTIONS["eye_outer"][2])
+        half_w = 0.5 * float(np.linalg.norm(eo - ei)) * 1.05
+        d = P - e
+        dy = d[..., 1] * s_  # across the face, towards the outer corner
+        dz = d[..., 2]
+        # the socket's shade, then the eye (an almond: sclera), iris, pupil and a dark upper lid
+        blend(soft(np.hypot(dy / 1.4, (dz - 0.004) / 1.0), 1.25 * half_w, 0.005), skin * 0.5, SOCKET_SHADE)
+        almond = np.hypot(dy / half_w, dz / (EYE_OPEN * half_w))
+        blend(soft(almond, 1.0, 0.08), np.asarray(SCLERA))
+        blend(soft(np.hypot(dy, dz), 0.42 * half_w, 0.0008) * (almond < 1.05), looks.eyes)
+        blend(soft(np.hypot(dy, dz), 0.18 * half_w, 0.0006) * (almond < 1.05), (0.03, 0.03, 0.03))
+        lid = (np.abs(almond - 1.0) < 0.18) & (dz > -0.1 * half_w)
+        blend(lid.astype(float), (0.12, 0.08, 0.07), 0.9)
+        # the brow: an arc above the eye
+        bz = dz - (0.012 + 0.004 * np.cos(np.clip(dy / (1.2 * half_w), -1.5, 1.5)))
+        brow = (np.abs(dy) < 1.25 * half_w) & (np.abs(bz) < 0.0036)
+        blend(brow.astype(float), brow_col, 0.95)
+    ml = surf(1.0, FACE_DIRECTIONS["mouth"][1], FACE_DIRECTIONS["mouth"][2])
+    mr = surf(1.0, -FACE_DIRECTIONS["mouth"][1], FACE_DIRECTIONS["mouth"][2])
+    mc = (ml + mr) / 2
+    mw = 0.5 * float(np.linalg.norm(ml - mr))
+    d = P - mc
+    lips = np.hypot(d[..., 1] / mw, d[..., 2] / (0.3 * mw))
+    lip_col = skin * 0.55 + np.asarray(LIPS) * 0.35
+    blend(soft(lips, 1.0, 0.1), lip_col)
+    blend(((np.abs(d[..., 2]) < 0.0012) & (np.abs(d[..., 1]) < mw)).astype(float), lip_col * 0.45)
+    # nostrils and the shade under the nose, the chin's shade
+    n = surf(*FACE_DIRECTIONS["nose"])
+    for s_ in (1.0, -1.0):
+        dn = P - (n + np.array([0.0, s_ * 0.008, -0.009]))
+        blend(soft(np.hypot(dn[..., 1], dn[..., 2] * 1.6), 0.004, 0.0015), skin * 0.35, 0.8)
+    if looks.beard:
+        beard = (lz_g < mc[2] + 0.012) & (absz < 1.45) & (lips > 1.25)
+        blend(beard.astype(float) * _smoothstep(-0.02, 0.0, -(lz_g - (mc[2] + 0.012))), hair * 0.9, 0.85)
+    # hair: above a hair line high on the forehead, down over the sides and to the nape at the back
+    strands = 1.0 + 0.18 * cv2.GaussianBlur(rng.standard_normal((th, tw)), (0, 0), sigmaX=0.8, sigmaY=6.0)
+    hair_tex = hair[None, None, :] * strands[..., None]
+    low = -0.9 * sz if looks.hair_style == "long" else -0.45 * sz
+    hl = sz * 0.52 + (low - sz * 0.52) * _smoothstep(0.75, 2.3, absz)
+    w_h = _smoothstep(-0.004, 0.004, lz_g - hl)
+    if looks.hair_style != "long":  # ears stay uncovered by a short cut
+        w_h *= 1.0 - (np.abs(absz - np.pi / 2) < 0.28) * (lz_g < 0.25 * sz)
+    w = np.clip(w_h, 0.0, 1.0)[..., None]
+    col = col * (1.0 - w) + hair_tex * w
+    return np.clip(col, 0.0, 1.0).astype(np.float32), ppm
+
+
+@lru_cache(maxsize=64)
+def shirt_texture(p: Participant) -> np.ndarray:
+    """Cloth on the torso's ellipsoids and box: woven noise, soft folds, stripes for some."""
+    rng = np.random.default_rng([p.index, int(round(p.height_m * 1e6)), 19])
+    size = 256
+    weave = rng.standard_normal((size, size)) * 0.03
+    folds = cv2.GaussianBlur(rng.standard_normal((size, size)), (0, 0), sigmaX=14, sigmaY=5) * 0.6
+    g = 1.0 + weave + 0.08 * folds
+    tex = np.repeat(g[..., None], 3, axis=2)
+    if participant_looks(p).stripes:
+        y = np.arange(size)[:, None]
+        band = ((y // 10) % 2 == 0).astype(np.float64)
+        tex *= (1.0 - 0.35 * band)[..., None]
+    return np.clip(tex, 0.3, 1.6).astype(np.float32)
+
+
+def thumb_segment(pose: BodyPose, side: str) -> tuple[np.ndarray, np.ndarray]:
+    """The thumb's capsule, from the palm's thumb side near the wrist to its tip (the thumb landmark)."""
+    R = pose.R_hand[side]
+    palm = pose.joints[f"{side}_palm"]
+    base = palm - R[:, 0] * 0.02 + R[:, 1] * 0.03 + R[:, 2] * 0.004
+    tip = palm + R[:, 0] * 0.03 + R[:, 1] * 0.05 + R[:, 2] * 0.012
+    return base, tip
+
+
 def blazepose_points(p: Participant, pose: BodyPose) -> np.ndarray:
     """``(33, 3)`` world positions of the BlazePose landmarks, in :data:`BLAZEPOSE_33` order."""
     H = p.height_m
     j = pose.joints
     Rh = pose.R_head
-    hr = np.array([0.055 * H, 0.043 * H, 0.066 * H])
+    hr = head_radii(H)
     hc = j["head"]
-
-    def head(x: float, y: float, z: float) -> np.ndarray:  # on the ellipsoid surface, slightly inside
-        d = np.array([x, y, z]) / np.linalg.norm([x, y, z])
-        return hc + Rh @ (0.93 * hr * d)
-
     Rw = pose.R_world_person
-    pts: dict[str, np.ndarray] = {"nose": head(1.0, 0.0, -0.1)}
+    pts: dict[str, np.ndarray] = {"nose": head_point(hc, Rh, hr, *FACE_DIRECTIONS["nose"])}
     for side, s in (("left", 1.0), ("right", -1.0)):
-        pts[f"{side}_eye_inner"] = head(1.0, s * 0.18, 0.12)
-        pts[f"{side}_eye"] = head(1.0, s * 0.33, 0.12)
-        pts[f"{side}_eye_outer"] = head(1.0, s * 0.48, 0.12)
-        pts[f"{side}_ear"] = head(0.0, s * 1.0, 0.05)
-        pts[f"mouth_{side}"] = head(1.0, s * 0.25, -0.45)
+        for name in ("eye_inner", "eye", "eye_outer", "ear"):
+            pts[f"{side}_{name}"] = head_point(hc, Rh, hr, *FACE_DIRECTIONS[name], side=s)
+        pts[f"mouth_{side}"] = head_point(hc, Rh, hr, *FACE_DIRECTIONS["mouth"], side=s)
         pts[f"{side}_shoulder"] = j[f"{side}_shoulder"]
         pts[f"{side}_elbow"] = j[f"{side}_elbow"]
         pts[f"{side}_wrist"] = j[f"{side}_wrist"]
@@ -330,7 +548,7 @@ def blazepose_points(p: Participant, pose: BodyPose) -> np.ndarray:
         Rf = R @ rot_y(-pose.curl.get(side, 0.35))
         pts[f"{side}_index"] = fc + Rf[:, 0] * 0.025 + Rf[:, 1] * 0.018
         pts[f"{side}_pinky"] = fc + Rf[:, 0] * 0.01 - Rf[:, 1] * 0.024
-        pts[f"{side}_thumb"] = j[f"{side}_palm"] + R[:, 1] * 0.032
+        pts[f"{side}_thumb"] = thumb_segment(pose, side)[1] - R[:, 1] * 0.006
         pts[f"{side}_hip"] = j[f"{side}_hip"]
         pts[f"{side}_knee"] = j[f"{side}_knee"]
         pts[f"{side}_ankle"] = j[f"{side}_ankle"]

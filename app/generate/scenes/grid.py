@@ -76,6 +76,7 @@ class GridConfig:
     depth: bool = False  # the paper's fisheye is an RGB camera; --depth adds a (fisheye) depth stream
     first_participant: int = 0
     clearance_m: float = 0.045
+    only_variations: tuple[int, ...] = ()  # render only these of the 80 (all when empty), in this order
     sensor: SensorParams = field(default_factory=SensorParams)
 
 
@@ -365,11 +366,16 @@ def generate_participant(path: Path, index: int, seed: int, cfg: GridConfig) -> 
     frame = 0
     with SequenceOutput(path, scene.camera, gt_joint_names=tuple(scene.profile.predicted_joints)) as seq:
         seq.metadata(META_SCENARIO, scene.metadata())
-        for v in scene.variations:
+        chosen = (
+            [scene.variations[i] for i in cfg.only_variations] if cfg.only_variations else scene.variations
+        )
+        for v in chosen:
             for f in range(cfg.frames_per_variation):
                 fr = scene.render(v, f)
+                # the running frame count (= the render's own time for the whole grid) keeps a selection
+                # of variations contiguous in time
                 seq.frame(
-                    fr.t_ns,
+                    T0_NS + int(round(frame / cfg.fps * 1e9)),
                     jpeg=scene.sensor.jpeg(fr.rgb),
                     depth_m=fr.depth_m if cfg.depth else None,
                     gt_box=fr.gt_box,
