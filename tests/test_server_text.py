@@ -260,7 +260,7 @@ def test_state_notify_and_report_error_make_text_plain(hostile: Any) -> None:
 
 def test_the_failed_panel_line_is_inert() -> None:
     """A panel that fails to build says so in its tab, its error message as text."""
-    from app.server.main import _PANELS, register_panel
+    from app.server.extensions import _PANELS, register_panel
     from app.server.state import ServerConfig
 
     def broken(client: Any, app: Any, cs: Any) -> None:

@@ -1,31 +1,27 @@
 """Wiring of the dashboard: the viser server, the shared state, one set of panels and a player per tab.
 
-Extension points for other slices (labels, scores)::
+Extension points (what the Labels and Scores panels use)::
 
-    from app.server.main import register_panel, register_frame_listener
+    from app.server.extensions import register_panel, register_frame_listener
     register_panel("Labels", build_labels_panel, icon=viser.Icon.TAG, order=40)
     # build_labels_panel(client, app_state, client_state) adds widgets; it runs inside its own tab.
     register_frame_listener(lambda cs, frame: ...)   # after each frame a tab shows
     from app.server.scene.drawers import register_overlay   # draw onto the 2D image
     cs.extras["view2d"]  # View2D: .plane (on_click / on_drag), .root, pixel <-> world mappings
 
-Panels register when their module is imported; :data:`EXTRA_PANEL_MODULES` are imported on start
-when present (``app.server.panels.labels``, ``app.server.panels.scores``).
+Panels register when their module is imported; this module imports every panel of the dashboard, so a
+panel that does not import stops the server with its error.
 """
 
 from __future__ import annotations
 
 import base64
 import contextlib
-import importlib
 import io
 import logging
 import math
-import threading
 import time
 import warnings
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -34,57 +30,29 @@ import viser
 
 from app.server import access
 from app.server.cache import ResultCache
+from app.server.extensions import frame_listeners, register_panel, registered_panels
 from app.server.library import RecordingLibrary
 from app.server.limits import guard_of
+from app.server.panels import labels as labels_panel  # noqa: F401 - registers the Labels panel
 from app.server.panels import overlays as overlays_panel
 from app.server.panels import pipelines as pipelines_panel
 from app.server.panels import playback as playback_panel
 from app.server.panels import recordings as recordings_panel
+from app.server.panels import scores as scores_panel  # noqa: F401 - registers the Scores panel
 from app.server.player import Player, on_result
 from app.server.scene.image2d import View2D
-from app.server.state import AppState, PanelBuilder, ServerConfig
+from app.server.scene.scene3d import Scene3D
+from app.server.state import AppState, ServerConfig
 from app.server.tabs import VIEW_2D, ClientState
 from app.server.text import inert
 from app.server.workers import WorkerPool
 
-__all__ = ["Dashboard", "ServerConfig", "register_frame_listener", "register_panel"]
+__all__ = ["Dashboard", "ServerConfig"]
 
 log = logging.getLogger("handover_studio.server")
 
 STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 BRAND_RGB = (31, 119, 180)
-EXTRA_PANEL_MODULES: tuple[str, ...] = ("app.server.panels.labels", "app.server.panels.scores")
-
-
-@dataclass(frozen=True)
-class PanelRegistration:
-    title: str
-    builder: PanelBuilder
-    icon: Any = None
-    order: float = 100.0
-
-
-_PANELS: list[PanelRegistration] = []
-_FRAME_LISTENERS: list[Callable[[ClientState, Any], None]] = []
-_REG_LOCK = threading.Lock()
-
-
-def register_panel(title: str, builder: PanelBuilder, *, icon: Any = None, order: float = 100.0) -> None:
-    """Add a tab to every browser tab's control panel (built per client with ``(client, app, cs)``).
-
-    Built-in tabs have orders 10 (Recording), 20 (View), 30 (Pipelines) and 90 (Help). Registering
-    a title again replaces it.
-    """
-    with _REG_LOCK:
-        _PANELS[:] = [p for p in _PANELS if p.title != title]
-        _PANELS.append(PanelRegistration(title, builder, icon, order))
-
-
-def register_frame_listener(fn: Callable[[ClientState, Any], None]) -> None:
-    """Call ``fn(client_state, frame)`` after each frame a tab shows."""
-    with _REG_LOCK:
-        if fn not in _FRAME_LISTENERS:
-            _FRAME_LISTENERS.append(fn)
 
 
 def _help_panel(client: viser.ClientHandle, app: AppState, cs: ClientState) -> None:
@@ -136,14 +104,6 @@ class Dashboard:
         warnings.filterwarnings(
             "ignore", message=r"Queued a \w+ on a closed connection", category=UserWarning
         )
-        for mod in EXTRA_PANEL_MODULES:
-            try:
-                importlib.import_module(mod)
-            except ModuleNotFoundError as e:
-                if e.name != mod:
-                    log.warning("panel module %s failed to import: %s", mod, e)
-            except Exception as e:
-                log.warning("panel module %s failed to import: %s", mod, e)
         self.app.workers.warm_up()
         # viser prints its own banner whatever ``verbose`` says, with "localhost" for 0.0.0.0 and no
         # token; ``serve`` prints the addresses and the token URL instead.
@@ -264,7 +224,7 @@ class Dashboard:
 
     def _build_client(self, client: viser.ClientHandle, cs: ClientState) -> None:
         app = self.app
-        app.frame_listeners = list(_FRAME_LISTENERS)
+        app.frame_listeners = frame_listeners()
         view2d = View2D(client, jpeg_quality=self.config.jpeg_quality)
         cs.extras["view2d"] = view2d
         cs.extras["scene3d"] = self._make_scene3d(client, cs)
@@ -287,9 +247,7 @@ class Dashboard:
         with client.gui.add_folder("Playback", expand_by_default=True):
             playback_panel.build_playback_panel(client, app, cs)
         tabs = client.gui.add_tab_group()
-        with _REG_LOCK:
-            panels = sorted(_PANELS, key=lambda p: p.order)
-        for reg in panels:
+        for reg in registered_panels():
             with tabs.add_tab(reg.title, reg.icon):
                 try:
                     reg.builder(client, app, cs)
@@ -308,11 +266,7 @@ class Dashboard:
         entries = self.app.library.list()
         return entries[0].name if entries else None
 
-    def _make_scene3d(self, client: viser.ClientHandle, cs: ClientState) -> Any:
-        try:
-            from app.server.scene.scene3d import Scene3D
-        except ImportError:
-            return None
+    def _make_scene3d(self, client: viser.ClientHandle, cs: ClientState) -> Scene3D:
         return Scene3D(client, self.app, cs)
 
     def _apply_view(self, cs: ClientState) -> None:

@@ -58,8 +58,8 @@ class ServerConfig:
     allowed_origins: tuple[str, ...] = ()  # websocket origins admitted besides the server's own
 
 
-# A panel builder adds one panel's widgets for one tab. Other slices (labels, scores) append theirs
-# to AppState.panel_builders (see main.register_panel).
+# A panel builder adds one panel's widgets for one tab (registered with
+# app.server.extensions.register_panel).
 PanelBuilder = Callable[["viser.ClientHandle", "AppState", ClientState], None]
 # A frame listener is told each time a tab shows a new frame (after the image is sent): panels that
 # show per-frame data (labels) update from it.
@@ -75,7 +75,6 @@ class AppState:
     cache: ResultCache
     server: viser.ViserServer | None = None
     clients: dict[int, ClientState] = field(default_factory=dict)
-    panel_builders: list[tuple[str, PanelBuilder]] = field(default_factory=list)
     frame_listeners: list[FrameListener] = field(default_factory=list)
     workers: Any = None  # app.server.workers.WorkerPool, set by main
     lock: threading.RLock = field(default_factory=threading.RLock)

@@ -22,7 +22,7 @@ import viser
 
 from app.labels.boxes import LabelError
 from app.server import limits as L
-from app.server.main import register_frame_listener, register_panel
+from app.server.extensions import register_frame_listener, register_panel
 from app.server.panels.label_tab import LabelTab
 from app.server.scene.drawers import DrawContext, register_overlay
 from app.server.scene.labels import LABELS_OVERLAY, draw_label_boxes

@@ -33,7 +33,7 @@ from app.labels.scores import (
     trial_attributes_from_metadata,
 )
 from app.server import limits as L
-from app.server.main import register_frame_listener, register_panel
+from app.server.extensions import register_frame_listener, register_panel
 from app.server.panels.label_tab import recording_key, store_for
 from app.server.state import AppState
 from app.server.tabs import ClientState
