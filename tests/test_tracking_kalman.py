@@ -12,6 +12,7 @@ from pipelines.fast_tracking.kalman import (
     H_MOTION,
     AdaptiveBoxKalman,
     FlowCheck,
+    FlowMotionCheck,
     Measurement,
     box_R,
     centre_offset_sq,
@@ -316,3 +317,43 @@ def test_flow_check_blames_the_flow_only_when_depth_sides_with_the_siamese_box()
     lenient.add_flow(0, drifted)
     lenient.add_siamese(0, siamese, score=0.97)
     assert lenient.e2 == pytest.approx(0.3 * 0.065)
+
+
+def test_flow_motion_check_measures_the_flow_against_the_siamese_displacement() -> None:
+    # a Siamese box every third frame moving 3 px a frame to the right; a flow that says the object
+    # stands still (its features on the background) is given the variance of its shortfall, a flow
+    # that moves with it none, and a result below the score counts for nothing
+    box = np.array([100.0, 100.0, 40.0, 40.0])
+    for flow_px, expected_var in ((0.0, 9.0 * 3), (3.0, 0.0)):
+        check = FlowMotionCheck(1.0, min_score=0.9)
+        for k in range(1, 13):
+            before = box + (3.0 * (k - 1) + 0.0, 0, 0, 0)
+            check.add_shift(k, before, before + (flow_px, 0, 0, 0))
+            if k % 3 == 0:
+                check.add_siamese(k, box + (3.0 * k, 0, 0, 0), 0.95, 0.0)
+        # (9 px in x, 0 in y over three frames: mean of squares 81 / 2, over 3 frames: 13.5 px^2)
+        assert check.var_px2 == pytest.approx(expected_var / 2), (flow_px, check.var_px2)
+    low = FlowMotionCheck(1.0, min_score=0.9)
+    for k in range(1, 7):
+        low.add_shift(k, box, box)
+        if k % 3 == 0:
+            low.add_siamese(k, box + (3.0 * k, 0, 0, 0), 0.5, 0.0)
+    assert low.var_px2 == 0.0
+
+
+def test_restart_forgets_the_motion_and_its_certainty() -> None:
+    # after a steady motion the filter is sure of its velocity; restarted on a box it is at rest there
+    # with its initial covariance, and the next step's history starts from it
+    f = AdaptiveBoxKalman(np.array([100.0, 100.0, 40.0, 40.0]), dt_s=DT)
+    P0 = f.P.copy()
+    for k in range(30):
+        f.step([Measurement("siamese", np.array([120.0 + 5 * k, 120.0, 40.0, 40.0]), np.eye(4) * 4)], DT)
+    assert f.P[2, 2] < 0.1 * P0[2, 2] and abs(f.x[2]) > 100
+    f.restart(np.array([300.0, 50.0, 30.0, 20.0]))
+    np.testing.assert_allclose(f.x, [315.0, 60.0, 0.0, 0.0, 30.0, 20.0])
+    np.testing.assert_allclose(f.P, P0)
+    # a measurement of this step, arriving late, is fused against the restarted state
+    late = Measurement("siamese", np.array([317.0, 60.0, 30.0, 20.0]), np.eye(4) * 4, step=f.k)
+    f.step([], DT)
+    info = f.step([late], DT)
+    assert info.fused == ("siamese",) and abs(f.x[0] - 316.0) < 1.5

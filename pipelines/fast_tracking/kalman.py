@@ -180,9 +180,10 @@ class AdaptiveBoxKalman:
     ) -> None:
         z = xywh_to_cxcywh(box_xywh)
         self.x = np.array([z[0], z[1], 0.0, 0.0, z[2], z[3]])
-        self.P = np.diag(
+        self.P0 = np.diag(
             [init_pos_std_px**2] * 2 + [init_vel_std_px_s**2] * 2 + [init_pos_std_px**2] * 2
         ).astype(np.float64)
+        self.P = self.P0.copy()
         self.dt_s = dt_s
         self.accel_std_px_s2 = accel_std_px_s2
         self.size_std_px_s = size_std_px_s
@@ -197,6 +198,15 @@ class AdaptiveBoxKalman:
         self._last_late_fused_step = -1
         self._hist: deque[_History] = deque(maxlen=history)
         self._hist.append(_History(step0, self.x.copy(), self.P.copy(), np.eye(6)))
+
+    def restart(self, box_xywh: np.ndarray) -> None:
+        """Start again from ``box_xywh`` at rest with the initial covariance (the motion unknown), as
+        the current step's estimate."""
+        z = xywh_to_cxcywh(box_xywh)
+        self.x = np.array([z[0], z[1], 0.0, 0.0, z[2], z[3]])
+        self.P = self.P0.copy()
+        self._hist[-1].x = self.x.copy()
+        self._hist[-1].P = self.P.copy()
 
     # --- pieces --------------------------------------------------------------------------------
     def box_xywh(self) -> np.ndarray:
@@ -489,3 +499,49 @@ class FlowCheck:
     def scale(self, siamese_std: float, flow_std: float) -> float:
         """The factor on the flow's R now."""
         return max(1.0, (self.e2 - siamese_std**2) / flow_std**2)
+
+
+class FlowMotionCheck:
+    """The flow's motion noise from its disagreement with the Siamese's own displacement
+    (``TrackerConfig.flow_check_rate``, with ``flow_measure`` ``motion``).
+
+    Measuring only the motion, the flow's box is moved onto the filter's every frame, so
+    :class:`FlowCheck` (the flow's box against the Siamese box) sees the filter's offset, not the flow's
+    error. Its error is in the motion: on a real lift the features sit on the fingers and the cup's
+    outline, and on a fast swing the lagging box leaves them on the background, which stands still.
+    Each frame's flow displacement is kept by its step; when a confident Siamese box (score
+    ``>= min_score``) of step ``s`` arrives after another of step ``s0``, the flow's summed displacement
+    over ``s0 + 1 .. s`` is compared with the Siamese centre's displacement. The squared difference (the
+    mean of x and y), less what two Siamese boxes' noise explains (``2 sigma_s^2``), over the ``n = s -
+    s0`` frames, is the flow's displacement variance a frame, and enters a running mean at ``rate``;
+    the flow's motion variance is at least that. A colour-only clip has no depth to side with the
+    Siamese, so unlike :class:`FlowCheck` every confident result counts.
+    """
+
+    def __init__(self, rate: float, *, min_score: float = 0.9, keep: int = 40) -> None:
+        self.rate = rate
+        self.min_score = min_score
+        self.keep = keep
+        self.var_px2 = 0.0  # the flow's displacement variance a frame (px^2), running mean
+        self._shift: dict[int, np.ndarray] = {}
+        self._last: tuple[int, np.ndarray] | None = None
+
+    def add_shift(self, step: int, before_xywh: np.ndarray, after_xywh: np.ndarray) -> None:
+        self._shift[step] = centre(after_xywh) - centre(before_xywh)
+        self._shift.pop(step - self.keep, None)
+
+    def add_siamese(self, step: int, box_xywh: np.ndarray, score: float, siamese_std_px: float) -> None:
+        """A Siamese result of ``step``: updates the variance when the flow measured every frame since
+        the previous confident one."""
+        if score < self.min_score:
+            return
+        c = centre(box_xywh)
+        if self._last is not None and step > self._last[0]:
+            s0, c0 = self._last
+            steps = range(s0 + 1, step + 1)
+            if all(j in self._shift for j in steps):
+                d_flow = np.sum([self._shift[j] for j in steps], axis=0)
+                e2 = float(np.mean((d_flow - (c - c0)) ** 2))
+                var = max(0.0, e2 - 2 * siamese_std_px**2) / len(steps)
+                self.var_px2 = (1 - self.rate) * self.var_px2 + self.rate * var
+        self._last = (step, c)

@@ -37,6 +37,7 @@ from pipelines.fast_tracking.initialisation import Initialiser, InitResult
 from pipelines.fast_tracking.kalman import (
     AdaptiveBoxKalman,
     FlowCheck,
+    FlowMotionCheck,
     KalmanStepInfo,
     Measurement,
     box_R,
@@ -221,6 +222,9 @@ class FastTracker:
             min_score=self.config.flow_check_score,
             depth_iou=self.config.flow_check_depth_iou,
         )
+        self.flow_motion_check = FlowMotionCheck(
+            self.config.flow_check_rate, min_score=self.config.flow_check_score
+        )
         self._flow_interior = 0.3  # running mean of FlowResult.interior (auto flow measure)
         self._size_m: np.ndarray | None = None  # the object's width and height in metres (depth size)
         self._last_t_ns: int | None = None
@@ -281,9 +285,10 @@ class FastTracker:
         return res
 
     def _reanchor(self, kf: AdaptiveBoxKalman, gray: np.ndarray, box_xywh: np.ndarray, k: int) -> None:
-        """Move the filter (at rest) and the flow and depth stages onto ``box_xywh``."""
-        kf.x[[0, 1, 4, 5]] = xywh_to_cxcywh(box_xywh)
-        kf.x[2:4] = 0.0
+        """Move the filter and the flow and depth stages onto ``box_xywh``: the filter starts again there,
+        at rest with its initial covariance, so the flow's next motion is not gated against a velocity
+        it is sure is zero."""
+        kf.restart(box_xywh)
         self.flow.reset(gray, box_xywh)
         self.depth.reset(box_xywh)
 
@@ -399,6 +404,9 @@ class FastTracker:
         elif sres.box_xywh is not None and sres.score >= cfg.siamese_min_score:
             if f.check_flow(cfg):
                 self.flow_check.add_siamese(sres.step, sres.box_xywh, sres.score)
+                self.flow_motion_check.add_siamese(
+                    sres.step, sres.box_xywh, sres.score, cfg.siamese_std[0] * f.side
+                )
             self._failures = 0
             f.sources["siamese"] = sres.box_xywh
             R = box_R(sres.box_xywh, *cfg.siamese_std)
@@ -508,6 +516,9 @@ class FastTracker:
             if flow_before is not None and measure == "motion":
                 f.flow_measure = "motion"
                 shift_var = (cfg.flow_shift_std * f.side / f.dt) ** 2 * noise
+                if f.check_flow(cfg):
+                    self.flow_motion_check.add_shift(f.k, flow_before, fr.box_xywh)
+                    shift_var = max(shift_var, self.flow_motion_check.var_px2 / f.dt**2)
                 f.measurements.append(
                     motion_measurement("flow", flow_before, fr.box_xywh, prior, f.dt, shift_var, R[2:, 2:])
                 )
