@@ -241,3 +241,25 @@ def test_pose_features_extracted_in_parallel_are_the_serial_ones(tmp_path: Path)
     for name in ("angles", "masks", "descriptor", "target", "filtered", "mask_found", "index", "recording"):
         np.testing.assert_array_equal(getattr(serial, name), getattr(parallel, name), err_msg=name)
     assert len(list((tmp_path / "cache").glob("*.npz"))) == 2
+
+
+def test_bench_tracking_runs_through_the_engines_with_the_serial_figures(
+    tmp_path: Path, models_dir: Path
+) -> None:
+    """bench-tracking's own loop on the batch engine: each worker loads and runs its recordings, and
+    every run's figures are the serial ones (latencies aside: measured, not computed)."""
+    from app.batch.engines import LocalEngine
+    from app.eval.tracking_bench.options import BenchOptions
+    from app.eval.tracking_bench.runs import run_all
+
+    opts = BenchOptions(scenarios=("simple",), seeds=(0, 1), seconds=1.0, cache=tmp_path / "cache",
+                        max_frames=12, models_dir=models_dir)  # fmt: skip
+    methods = ["THOR-fod (ours, full)", "CSRT"]
+    serial = run_all(opts, methods)
+    parallel = run_all(opts, methods, LocalEngine(2))
+    assert [(r["recording"], r["method"]) for r in parallel] == [
+        (r["recording"], r["method"]) for r in serial
+    ]
+    assert len(serial) == 4
+    for a, b in zip(serial, parallel, strict=True):
+        assert a["metrics"] == b["metrics"], (a["recording"], a["method"])

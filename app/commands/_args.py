@@ -69,10 +69,16 @@ positive_float = float_in(0.0, lo_open=True, what="a positive finite number")
 nonnegative_float = float_in(0.0, what="a finite number >= 0")
 
 
-def add_engine_args(p: argparse.ArgumentParser, what: str = "recordings") -> None:
+def add_engine_args(
+    p: argparse.ArgumentParser, what: str = "recordings", default_workers: int | None = None, why: str = ""
+) -> None:
     """``--workers`` / ``--engine`` / ``--address``: the batch engine a command's own loop runs on."""
+    default = "the cores" if default_workers is None else str(default_workers)
     p.add_argument(
-        "--workers", type=positive_int, default=None, help=f"{what} processed at once (default: the cores)"
+        "--workers",
+        type=positive_int,
+        default=default_workers,
+        help=f"{what} processed at once (default: {default}{why})",
     )
     p.add_argument("--engine", default="local", choices=("local", "ray"), help="local processes or Ray tasks")
     p.add_argument("--address", default=None, help="--engine ray: an existing cluster (default: a local Ray)")

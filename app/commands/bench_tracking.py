@@ -29,7 +29,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from app.commands._args import float_in, positive_int
+from app.commands._args import add_engine_args, float_in, positive_int
 from app.commands._overrides import add_set_option
 from app.commands.track import DEPTH_SEGMENT_CHOICES
 from app.eval.tracking_bench.methods import DEFAULT_SIAMESE_PERIOD
@@ -145,6 +145,9 @@ def register(sub: Any) -> None:
         "--synthetic", action="store_true", help="use the built-in synthetic scenes, not the generator"
     )
     p.add_argument("--json", default=None, help="also write every run's metrics to this JSON file")
+    add_engine_args(
+        p, "recordings (real clips)", 1, "; more runs at once measure the latencies under that load"
+    )
     p.add_argument(
         "--load",
         action="append",
@@ -205,6 +208,9 @@ def options(args: argparse.Namespace) -> BenchOptions:
         synthetic=args.synthetic,
         real=real,
         clips=clips,
+        workers=args.workers or 1,
+        engine=args.engine,
+        address=args.address,
         json_out=Path(args.json) if args.json else None,
         load=tuple(Path(p) for p in args.load),
         baseline=tuple(Path(p) for p in args.baseline),

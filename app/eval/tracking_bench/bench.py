@@ -59,7 +59,14 @@ def run_bench(opts: BenchOptions) -> int:
             )
     else:
         clips = select_clips(find_real_clips(opts.real), opts.clips) if opts.real is not None else []
-        runs = run_all(opts, methods) if opts.runs_generated else []
+        from app.batch.engines import make_engine
+
+        engine = make_engine(opts.engine, opts.workers, opts.address)
+        if opts.workers > 1:
+            print(
+                f"{opts.workers} recordings at once ({opts.engine}): the latencies are measured under that load"
+            )
+        runs = run_all(opts, methods, engine) if opts.runs_generated else []
         real = run_real(
             clips,
             Path(opts.cache) / REAL_CACHE,
@@ -67,6 +74,7 @@ def run_bench(opts: BenchOptions) -> int:
             opts.real_overrides,
             max_frames=opts.max_frames,
             raw_boxes=opts.raw_boxes,
+            engine=engine,
         )
     if runs or not real:
         report_generated(runs, methods, opts, baseline)

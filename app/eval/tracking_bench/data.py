@@ -60,44 +60,60 @@ def load_recording(
     return Sequence_(path.stem, sc, frames, gt[0][:n], gt[1][:n], obj)
 
 
+SequenceSpec = tuple[Any, ...]
+"""What to load, before it is loaded: ``("synthetic", scenario, seed)``, ``("generated", scenario, seed)``
+or ``("extra", recording, ground truth or None)``; small and picklable, so a worker loads its own."""
+
+
+def sequence_specs(opts: BenchOptions) -> list[SequenceSpec]:
+    """The bench's recordings in order; a wrong ``--extra`` path is reported before anything runs."""
+    for rec, _gt in opts.extras:
+        if not Path(rec).exists():
+            raise HandoverStudioError(f"--extra {rec}: no such file")
+    kind = "synthetic" if opts.synthetic or _generator() is None else "generated"
+    specs: list[SequenceSpec] = [(kind, sc, seed) for sc in opts.scenarios for seed in opts.seeds]
+    return specs + [("extra", rec, gt_arg or None) for rec, gt_arg in opts.extras]
+
+
+def _generator() -> Any:
+    try:
+        from app.generate.scenes.approach import generate_approach
+    except ImportError as e:
+        log.warning("scenario generator unavailable (%s): using the built-in synthetic scenes", e)
+        return None
+    return generate_approach
+
+
+def load_spec(opts: BenchOptions, spec: SequenceSpec) -> Sequence_:
+    """One recording decoded (a generated one made into ``opts.cache`` first when missing)."""
+    kind = spec[0]
+    if kind == "extra":
+        return load_recording(Path(spec[1]), None, opts.max_frames, spec[2])
+    sc, seed = spec[1], spec[2]
+    if kind == "synthetic":
+        from pipelines.fast_tracking.synthetic import make_sequence
+
+        n = int(round(opts.seconds * 30))
+        s = make_sequence(sc, seed=seed, n_frames=n if opts.max_frames is None else min(n, opts.max_frames))
+        return Sequence_(f"synthetic_{sc}_s{seed}", sc, s.frames, s.gt_xywh, s.absent)
+    from app.generate.scenes.approach import APPROACH_VERSION, generate_approach
+
+    obj = f"_{opts.object_name}" if opts.object_name else ""
+    # the generator's version in the name: a recording cached by another version is not reused
+    path = Path(opts.cache) / f"approach_{sc}_s{seed}_{opts.seconds:g}s{obj}_v{APPROACH_VERSION}.mcap"
+    mark_cache_dir(path.parent, "handover-studio bench-tracking")  # the dashboard leaves it out
+    if not path.is_file():
+        t0 = time.perf_counter()
+        generate_approach(path, scenario=sc, seed=seed, seconds=opts.seconds, object_name=opts.object_name)
+        print(f"generated {path} in {time.perf_counter() - t0:.0f} s", flush=True)
+    return load_recording(path, sc, opts.max_frames)
+
+
 def load_sequences(opts: BenchOptions) -> Iterator[Sequence_]:
     """The bench's recordings, one at a time (a 4 s recording decoded is ~250 MB with its depth, so
     only the one being run is kept in memory), generated into ``opts.cache`` when missing."""
-    for rec, _gt in opts.extras:  # a wrong path is reported before anything runs
-        if not Path(rec).exists():
-            raise HandoverStudioError(f"--extra {rec}: no such file")
-    gen = None
-    version = 0
-    if not opts.synthetic:
-        try:
-            from app.generate.scenes.approach import APPROACH_VERSION, generate_approach
-
-            gen = generate_approach
-            version = APPROACH_VERSION
-        except ImportError as e:
-            log.warning("scenario generator unavailable (%s): using the built-in synthetic scenes", e)
-    for sc in opts.scenarios:
-        for seed in opts.seeds:
-            if gen is None:
-                from pipelines.fast_tracking.synthetic import make_sequence
-
-                n = int(round(opts.seconds * 30))
-                s = make_sequence(
-                    sc, seed=seed, n_frames=n if opts.max_frames is None else min(n, opts.max_frames)
-                )
-                yield Sequence_(f"synthetic_{sc}_s{seed}", sc, s.frames, s.gt_xywh, s.absent)
-                continue
-            obj = f"_{opts.object_name}" if opts.object_name else ""
-            # the generator's version in the name: a recording cached by another version is not reused
-            path = Path(opts.cache) / f"approach_{sc}_s{seed}_{opts.seconds:g}s{obj}_v{version}.mcap"
-            mark_cache_dir(path.parent, "handover-studio bench-tracking")  # the dashboard leaves it out
-            if not path.is_file():
-                t0 = time.perf_counter()
-                gen(path, scenario=sc, seed=seed, seconds=opts.seconds, object_name=opts.object_name)
-                print(f"generated {path} in {time.perf_counter() - t0:.0f} s", flush=True)
-            yield load_recording(path, sc, opts.max_frames)
-    for rec, gt_arg in opts.extras:
-        yield load_recording(Path(rec), None, opts.max_frames, gt_arg or None)
+    for spec in sequence_specs(opts):
+        yield load_spec(opts, spec)
 
 
 def true_distances(seq: Sequence_, ee_cam_m: tuple[float, float, float]) -> list[float | None] | None:

@@ -54,6 +54,9 @@ class BenchOptions:
     synthetic: bool = False
     real: Path | None = None  # the shared data root of the real sequences; None: none
     clips: tuple[str, ...] = ()  # real clips or sets by name; () = every labelled one
+    workers: int = 1  # recordings (real clips) run at once, by the batch engine
+    engine: str = "local"
+    address: str | None = None
     json_out: Path | None = None
     load: tuple[Path, ...] = ()
     baseline: tuple[Path, ...] = ()

@@ -113,11 +113,20 @@ def run_real(
     *,
     max_frames: int | None = None,
     raw_boxes: bool = False,
+    engine: Any = None,
 ) -> list[dict[str, Any]]:
-    """:func:`run_clip` on each clip, one clip decoded at a time."""
-    out = []
-    for clip in clips:
-        seq = load_clip(clip, cache, max_frames)
-        out.append(run_clip(clip, seq, models_dir, overrides, raw_boxes))
-        del seq
-    return out
+    """:func:`run_clip` on each clip, in order: one clip decoded at a time, or, with an ``engine`` of more
+    than one worker (``app.batch.engines``), each worker decoding its own."""
+    jobs = [(clip, cache, models_dir, overrides, max_frames, raw_boxes) for clip in clips]
+    if engine is not None and getattr(engine, "workers", 1) > 1 and len(jobs) > 1:
+        for clip in clips:  # imports into the cache first, once each, not by two workers at once
+            if clip.kind != "videos":
+                load_clip(clip, cache, 1)
+        return list(engine.map(_clip_job, jobs))
+    return [_clip_job(job) for job in jobs]
+
+
+def _clip_job(job: tuple[RealClip, Path, Path | None, dict[str, Any], int | None, bool]) -> dict[str, Any]:
+    clip, cache, models_dir, overrides, max_frames, raw_boxes = job
+    seq = load_clip(clip, cache, max_frames)
+    return run_clip(clip, seq, models_dir, overrides, raw_boxes)

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from app.eval.tracking_bench import methods as M
-from app.eval.tracking_bench.data import Sequence_, load_sequences, true_distances
+from app.eval.tracking_bench.data import Sequence_, SequenceSpec, load_spec, sequence_specs, true_distances
 from app.eval.tracking_bench.options import BenchOptions
 from pipelines.common.errors import HandoverStudioError
 
@@ -58,62 +58,77 @@ def main_period(runs: list[dict[str, Any]], wanted: int) -> int:
     return max(counts, key=lambda p: counts[p])
 
 
-def run_all(opts: BenchOptions, methods: list[str]) -> list[dict[str, Any]]:
-    """Every method on every recording (one recording in memory at a time), ours at each of
-    ``opts.periods`` (the Siamese's); one dict per run."""
+def run_all(opts: BenchOptions, methods: list[str], engine: Any = None) -> list[dict[str, Any]]:
+    """Every method on every recording, ours at each of ``opts.periods`` (the Siamese's); one dict per
+    run, in the recordings' order. Serial: one recording in memory at a time. With an ``engine`` of more
+    than one worker (``app.batch.engines``), each worker loads and runs its own recordings."""
+    specs = sequence_specs(opts)
+    if engine is not None and getattr(engine, "workers", 1) > 1 and len(specs) > 1:
+        per_sequence = engine.map(_sequence_job, [(opts, methods, spec) for spec in specs])
+        return [run for runs in per_sequence for run in runs]
+    runs: list[dict[str, Any]] = []
+    for spec in specs:
+        runs += _sequence_job((opts, methods, spec))
+    return runs
+
+
+def _sequence_job(job: tuple[BenchOptions, list[str], SequenceSpec]) -> list[dict[str, Any]]:
+    """One recording loaded and every method run on it (a batch engine's unit of work)."""
+    opts, methods, spec = job
+    return runs_of_sequence(opts, methods, load_spec(opts, spec))
+
+
+def runs_of_sequence(opts: BenchOptions, methods: list[str], seq: Sequence_) -> list[dict[str, Any]]:
+    """Every method on one recording, ours at each of ``opts.periods``."""
     from pipelines.common.boxes import clip_to_image
     from pipelines.metrics import tracking_metrics
 
     periods = list(opts.periods)
     scoring = "raw" if opts.raw_boxes else "in_image"
     runs: list[dict[str, Any]] = []
-    for seq in load_sequences(opts):
-        h, w = seq.frames[0].color.shape[:2]
-        print(f"{seq.name} ({seq.scenario}, {len(seq.frames)} frames, {w}x{h})", flush=True)
-        for m, period in [(name, p) for name in methods for p in (periods if name in M.OURS else [None])]:
-            t0 = time.perf_counter()
-            states: list[str] = []
-            boxes, ms = (
-                M.run_ours(
-                    seq,
-                    M.OURS[m],
-                    opts.matcher,
-                    opts.models_dir,
-                    period,
-                    states,
-                    opts.depth_segment,
-                    not opts.raw_boxes,
-                    opts.overrides,
-                )
-                if period is not None
-                else M.run_peer(seq, m, opts.models_dir)
+    h, w = seq.frames[0].color.shape[:2]
+    print(f"{seq.name} ({seq.scenario}, {len(seq.frames)} frames, {w}x{h})", flush=True)
+    for m, period in [(name, p) for name in methods for p in (periods if name in M.OURS else [None])]:
+        t0 = time.perf_counter()
+        states: list[str] = []
+        boxes, ms = (
+            M.run_ours(
+                seq,
+                M.OURS[m],
+                opts.matcher,
+                opts.models_dir,
+                period,
+                states,
+                opts.depth_segment,
+                not opts.raw_boxes,
+                opts.overrides,
             )
-            if not opts.raw_boxes:
-                boxes = clip_to_image(boxes, w, h)
-            met = tracking_metrics(boxes, seq.gt, seq.absent)
-            run = {"recording": seq.name, "scenario": seq.scenario, "method": m, "metrics": met, "boxes": scoring,
-                   "latency_ms_median": float(np.median(ms)) if ms else float("nan")}  # fmt: skip
-            if period is not None:
-                run["siamese_period"] = period
-                if opts.overrides:
-                    run["config"] = {
-                        k: list(v) if isinstance(v, tuple) else v for k, v in opts.overrides.items()
-                    }
-            if seq.obj:
-                run["object"] = seq.obj
-            if states:
-                run.update(approach_metrics(seq, states))
-            if (w, h) == (640, 480):  # the latency target's image size
-                run["latency_ms_frames"] = [round(float(v), 4) for v in ms]
-            runs.append(run)
-            label = m if period is None or len(periods) == 1 else f"{m} @{period}"
-            print(
-                f"  {label:<30} IoU {met['iou_mean']:.3f} worst frame {met['iou_min']:.3f} P {met['precision']:.3f} "
-                f"nCLE {met['ncle']:.3f} lost {int(met['n_lost'])}  {np.median(ms) if ms else float('nan'):.1f} ms/frame "
-                f"({time.perf_counter() - t0:.0f} s)",
-                flush=True,
-            )
-        del seq  # the next recording replaces it
+            if period is not None
+            else M.run_peer(seq, m, opts.models_dir)
+        )
+        if not opts.raw_boxes:
+            boxes = clip_to_image(boxes, w, h)
+        met = tracking_metrics(boxes, seq.gt, seq.absent)
+        run = {"recording": seq.name, "scenario": seq.scenario, "method": m, "metrics": met, "boxes": scoring,
+               "latency_ms_median": float(np.median(ms)) if ms else float("nan")}  # fmt: skip
+        if period is not None:
+            run["siamese_period"] = period
+            if opts.overrides:
+                run["config"] = {k: list(v) if isinstance(v, tuple) else v for k, v in opts.overrides.items()}
+        if seq.obj:
+            run["object"] = seq.obj
+        if states:
+            run.update(approach_metrics(seq, states))
+        if (w, h) == (640, 480):  # the latency target's image size
+            run["latency_ms_frames"] = [round(float(v), 4) for v in ms]
+        runs.append(run)
+        label = m if period is None or len(periods) == 1 else f"{m} @{period}"
+        print(
+            f"  {label:<30} IoU {met['iou_mean']:.3f} worst frame {met['iou_min']:.3f} P {met['precision']:.3f} "
+            f"nCLE {met['ncle']:.3f} lost {int(met['n_lost'])}  {np.median(ms) if ms else float('nan'):.1f} ms/frame "
+            f"({time.perf_counter() - t0:.0f} s)",
+            flush=True,
+        )
     return runs
 
 
