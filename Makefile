@@ -10,7 +10,7 @@ SAMPLE := recordings/sample_approach.mcap
 HOST ?= 127.0.0.1
 PORT ?= 8080
 
-.PHONY: run test install dev lint typecheck pytest sample browser clean
+.PHONY: run test install dev lint typecheck pytest sample browser postgres pg-up pg-down clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -28,7 +28,7 @@ $(STAMP): $(BIN)/python pyproject.toml
 install: $(STAMP)
 
 $(DEVSTAMP): $(STAMP)
-	$(BIN)/pip install -q -e ".[dev,cluster]"
+	$(BIN)/pip install -q -e ".[dev,cluster,team]"
 	test -x $(VENV)/datumaro-env/bin/python || $(PY) -m venv $(VENV)/datumaro-env
 	$(VENV)/datumaro-env/bin/pip install -q "datumaro>=1.13,<2"
 	touch $(DEVSTAMP)
@@ -37,6 +37,18 @@ dev: $(DEVSTAMP)
 
 browser:
 	@command -v chromium >/dev/null 2>&1 || (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null)
+
+# Debian's PostgreSQL server binaries (initdb, pg_ctl): the tests start a throwaway cluster with them
+postgres:
+	@ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || command -v initdb >/dev/null 2>&1 || (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null)
+
+# a throwaway cluster by hand: make pg-up prints its URL (use it as --labels-db); make pg-down removes it
+PGDIR ?= /tmp/handover-studio-pg
+pg-up: postgres $(DEVSTAMP)
+	$(BIN)/python -m app.labels.store_pg_cluster start $(PGDIR)
+
+pg-down:
+	$(BIN)/python -m app.labels.store_pg_cluster stop $(PGDIR)
 
 $(SAMPLE): $(STAMP)
 	$(BIN)/handover-studio generate approach --scenario simple --seconds 6 --seed 0 --out $(SAMPLE)
@@ -53,7 +65,7 @@ lint: $(DEVSTAMP)
 typecheck: $(DEVSTAMP)
 	$(BIN)/mypy app pipelines robots tests
 
-pytest: $(DEVSTAMP) browser
+pytest: $(DEVSTAMP) browser postgres
 	$(BIN)/pytest -q
 
 test: lint typecheck pytest

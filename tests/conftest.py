@@ -10,6 +10,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 
+pytest_plugins = ["tests.pg_cluster"]  # pg_cluster / pg_url: a throwaway PostgreSQL
+
 os.environ.setdefault("HANDOVER_STUDIO_STRICT", "1")
 if (SHARED / "models").is_dir():
     os.environ.setdefault("HANDOVER_STUDIO_MODELS", str(SHARED / "models"))

@@ -1,4 +1,9 @@
-"""The SQLite label store: edits, history, undo/redo, migrations, concurrent writers."""
+"""The label store: edits, history, undo/redo, migrations, concurrent writers, on both engines.
+
+``folder`` is parametrized: SQLite (the file beside the recordings) and PostgreSQL (a fresh schema of
+the session's throwaway cluster, through ``$HANDOVER_STUDIO_LABELS_DB``); the tests that open the SQLite
+file themselves use ``sqlite_folder``.
+"""
 
 from __future__ import annotations
 
@@ -17,12 +22,35 @@ REC = "run1.mcap"
 
 
 @pytest.fixture()
-def folder(tmp_path: Path) -> Path:
+def sqlite_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    monkeypatch.delenv(store_mod.DB_ENV, raising=False)
     (tmp_path / REC).write_bytes(b"not really an mcap, but it must stay byte for byte the same")
     return tmp_path
 
 
-def test_edits_are_logged_with_author_and_wal(folder: Path) -> None:
+@pytest.fixture(params=["sqlite", "postgresql"])
+def folder(request: pytest.FixtureRequest, sqlite_folder: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    if request.param == "postgresql":
+        monkeypatch.setenv(store_mod.DB_ENV, request.getfixturevalue("pg_url"))
+    return sqlite_folder
+
+
+def test_edits_are_logged_with_author(folder: Path) -> None:
+    s = LabelStore(folder, author="ana")
+    s.set_box(REC, 1, 0, (10, 20, 30, 40))
+    s.set_box(REC, 1, 10, (110, 20, 30, 40))
+    assert s.label_at(REC, 1, 5).box_xywh == (60.0, 20.0, 30.0, 40.0)  # type: ignore[union-attr]
+    hist = s.history(REC)
+    assert [e.op for e in hist] == ["draw box", "draw box"]
+    assert {e.author for e in hist} == {"ana"}
+    assert hist[0].t_ns >= hist[1].t_ns > 0
+    assert s.schema_version() == store_mod.SCHEMA_VERSION
+    assert s.engine == ("postgresql" if store_mod.DB_ENV in __import__("os").environ else "sqlite")
+    assert (folder / REC).read_bytes().startswith(b"not really an mcap")
+
+
+def test_sqlite_file_is_wal(sqlite_folder: Path) -> None:
+    folder = sqlite_folder
     s = LabelStore(folder, author="ana")
     s.set_box(REC, 1, 0, (10, 20, 30, 40))
     s.set_box(REC, 1, 10, (110, 20, 30, 40))
@@ -94,7 +122,8 @@ def test_occluded_cover_and_keyframe(folder: Path) -> None:
     assert lab is not None and lab.cover == 3 and lab.occluded and lab.box_xywh == (6.0, 0.0, 10.0, 10.0)
 
 
-def test_migration_from_version_1(folder: Path) -> None:
+def test_migration_from_version_1(sqlite_folder: Path) -> None:
+    folder = sqlite_folder
     db = sqlite3.connect(folder / LABELS_DB_NAME)
     store_mod.MIGRATIONS[0](db)
     db.execute("PRAGMA user_version = 1")
@@ -111,7 +140,8 @@ def test_migration_from_version_1(folder: Path) -> None:
     assert s.score_rows() == []
 
 
-def test_newer_schema_is_refused(folder: Path) -> None:
+def test_newer_schema_is_refused(sqlite_folder: Path) -> None:
+    folder = sqlite_folder
     db = sqlite3.connect(folder / LABELS_DB_NAME)
     db.execute("PRAGMA user_version = 99")
     db.commit()

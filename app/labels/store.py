@@ -117,19 +117,23 @@ _R = TypeVar("_R")
 def _guarded(
     doing: str,
 ) -> Callable[[Callable[Concatenate[LabelStore, _P], _R]], Callable[Concatenate[LabelStore, _P], _R]]:
-    """Turn the SQLite errors of a store method into :class:`LabelStoreError` (one clear line)."""
+    """Turn the engine's errors of a store method into :class:`LabelStoreError` (one clear line)."""
 
     def deco(fn: Callable[Concatenate[LabelStore, _P], _R]) -> Callable[Concatenate[LabelStore, _P], _R]:
         @functools.wraps(fn)
         def wrapper(self: LabelStore, *args: _P.args, **kwargs: _P.kwargs) -> _R:
             try:
                 return fn(self, *args, **kwargs)
-            except (sqlite3.Error, OverflowError) as e:
-                raise storage_error(self.db_path, e, doing, self.busy_timeout_s) from e
-            except (TypeError, ValueError) as e:  # a row that does not decode: written by something else
-                raise LabelStoreError(
-                    f"labels database {self.db_path}: a damaged row while {doing} ({e})"
-                ) from e
+            except LabelError:
+                raise
+            except Exception as e:
+                if isinstance(e, (OverflowError, *self.engine_errors)):
+                    raise self.storage_error(e, doing) from e
+                if isinstance(e, TypeError | ValueError):  # a row that does not decode: written elsewhere
+                    raise LabelStoreError(
+                        f"labels database {self.db_path}: a damaged row while {doing} ({e})"
+                    ) from e
+                raise
 
         return wrapper
 
@@ -154,10 +158,10 @@ def _retry_busy(fn: Callable[[], _R], timeout_s: float) -> _R:
         time.sleep(random.uniform(0.002, 0.02))
 
 
-def _rollback(db: sqlite3.Connection) -> None:
+def _rollback(db: Any) -> None:
     """Roll back the open transaction, if SQLite has not already (it does on a full disk)."""
     if db.in_transaction:
-        with contextlib.suppress(sqlite3.Error):
+        with contextlib.suppress(Exception):  # the engine's error: the connection may be gone too
             db.execute("ROLLBACK")
 
 
@@ -306,10 +310,40 @@ def db_path_for(folder: str | Path) -> Path:
     return Path(folder) / LABELS_DB_NAME
 
 
+DB_ENV = "HANDOVER_STUDIO_LABELS_DB"
+
+
+def parse_db(db: str | None) -> tuple[str, str | None]:
+    """``(engine, where)`` of a ``--labels-db`` value (``None``: ``$HANDOVER_STUDIO_LABELS_DB``, else the
+    SQLite file beside the recordings, ``("sqlite", None)``).
+
+    ``sqlite:PATH`` or a plain path is a SQLite file; ``postgresql://...`` (or ``postgres://``) a
+    PostgreSQL database. Anything else with a scheme is refused with one line naming the valid ones."""
+    if db is None:
+        db = os.environ.get(DB_ENV) or None
+    if db is None or not db.strip():
+        return "sqlite", None
+    text = db.strip()
+    if text.startswith(("postgresql://", "postgres://")):
+        return "postgresql", text
+    if text.startswith("sqlite:"):
+        rest = text[len("sqlite:") :]
+        rest = rest[2:] if rest.startswith("//") else rest
+        if not rest:
+            raise LabelError(f"labels database {db!r}: sqlite: needs a path (sqlite:PATH)")
+        return "sqlite", rest
+    scheme = text.split("://", 1)[0] if "://" in text else ""
+    if scheme:
+        raise LabelError(
+            f"labels database {db!r}: unknown kind {scheme!r}; use sqlite:PATH or postgresql://user@host:port/db"
+        )
+    return "sqlite", text
+
+
 class _Tx:
     """The open transaction of one edit: ``put`` rows; the edit row is written on exit."""
 
-    def __init__(self, store: LabelStore, db: sqlite3.Connection, recording: str) -> None:
+    def __init__(self, store: LabelStore, db: Any, recording: str) -> None:
         self.store = store
         self.db = db
         self.recording = recording
@@ -338,7 +372,7 @@ def _strip(row: dict[str, Any] | None) -> dict[str, Any] | None:
     return None if row is None else {k: v for k, v in row.items() if k not in _STAMP_COLUMNS}
 
 
-def _get_row(db: sqlite3.Connection, table: str, key: dict[str, Any]) -> dict[str, Any] | None:
+def _get_row(db: Any, table: str, key: dict[str, Any]) -> dict[str, Any] | None:
     kcols, vcols = _TABLES[table]
     where = " AND ".join(f"{c} = ?" for c in kcols)
     row = db.execute(
@@ -347,16 +381,26 @@ def _get_row(db: sqlite3.Connection, table: str, key: dict[str, Any]) -> dict[st
     return None if row is None else dict(zip(vcols, row, strict=True))
 
 
-def _set_row(db: sqlite3.Connection, table: str, key: dict[str, Any], values: dict[str, Any] | None) -> None:
+def _set_row(db: Any, table: str, key: dict[str, Any], values: dict[str, Any] | None) -> None:
     kcols, vcols = _TABLES[table]
     if values is None:
         where = " AND ".join(f"{c} = ?" for c in kcols)
         db.execute(f"DELETE FROM {table} WHERE {where}", [key[c] for c in kcols])
         return
     cols = kcols + tuple(c for c in vcols if c in values)
+    params = [key[c] for c in kcols] + [values[c] for c in cols[len(kcols) :]]
+    if getattr(db, "dialect", "sqlite") == "postgresql":
+        # EXCLUDED holds the defaults of the columns not given: the whole row is replaced, as SQLite's
+        # INSERT OR REPLACE does
+        db.execute(
+            f"INSERT INTO {table} ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))}) "
+            f"ON CONFLICT ({', '.join(kcols)}) DO UPDATE SET "
+            + ", ".join(f"{c} = EXCLUDED.{c}" for c in vcols),
+            params,
+        )
+        return
     db.execute(
-        f"INSERT OR REPLACE INTO {table} ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})",
-        [key[c] for c in kcols] + [values[c] for c in cols[len(kcols) :]],
+        f"INSERT OR REPLACE INTO {table} ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})", params
     )
 
 
@@ -368,7 +412,23 @@ class LabelStore:
 
     ``read_only``: ``None`` (default) opens read-only when the database (or, for a new one, the
     folder) cannot be written, ``True`` always, ``False`` never. :attr:`read_only_reason` says why.
+
+    ``db``: where the labels live: ``None`` (default: ``$HANDOVER_STUDIO_LABELS_DB``, else the SQLite
+    file beside the recordings), ``sqlite:PATH`` (or a plain path) or ``postgresql://user@host:port/db``,
+    which makes a :class:`app.labels.store_pg.PgLabelStore` (same interface, same schema).
     """
+
+    engine = "sqlite"
+    engine_errors: tuple[type[BaseException], ...] = (sqlite3.Error,)
+
+    def __new__(cls, folder: str | Path, *args: Any, db: str | None = None, **kwargs: Any) -> LabelStore:
+        if cls is LabelStore and kwargs.get("db_path") is None:
+            kind, _where = parse_db(db)
+            if kind == "postgresql":
+                from app.labels.store_pg import PgLabelStore
+
+                return object.__new__(PgLabelStore)
+        return object.__new__(cls)
 
     def __init__(
         self,
@@ -379,17 +439,21 @@ class LabelStore:
         db_path: str | Path | None = None,
         read_only: bool | None = None,
         busy_timeout_s: float | None = None,
+        db: str | None = None,
     ) -> None:
         self.folder = Path(folder).resolve()
         if not self.folder.is_dir():
             raise LabelError(f"recordings folder {self.folder} does not exist")
+        if db_path is None:
+            kind, where = parse_db(db)
+            db_path = where if kind == "sqlite" else None
         self.db_path = Path(db_path) if db_path is not None else db_path_for(self.folder)
         self.author = author or default_author()
         self.session = session or uuid.uuid4().hex[:12]
         self.busy_timeout_s = BUSY_TIMEOUT_S if busy_timeout_s is None else float(busy_timeout_s)
         self._local = threading.local()
         self._lock = threading.Lock()
-        self._all_conns: list[sqlite3.Connection] = []
+        self._all_conns: list[Any] = []
         self._ro_uri: str | None = None  # how read-only connections open the file (decided once)
         self._snapshot_dir: str | None = None
         if read_only:
@@ -428,8 +492,23 @@ class LabelStore:
     def read_only(self) -> bool:
         return self.read_only_reason is not None
 
+    def storage_error(self, error: BaseException, doing: str) -> LabelStoreError:
+        """An error of the engine as one clear line naming the database (:func:`storage_error`)."""
+        return storage_error(self.db_path, error, doing, self.busy_timeout_s)
+
+    def _begin(self, db: Any, recording: str) -> None:
+        """Open an edit's write transaction (SQLite: one writer at a time, waiting up to the busy timeout)."""
+        db.execute("BEGIN IMMEDIATE")
+
+    def _after_load(self, db: Any) -> None:
+        """After :func:`load_tables` wrote rows with their ids (SQLite's AUTOINCREMENT follows by itself)."""
+
+    def _listen_key(self) -> str:
+        """Which listeners a commit of this store calls: those of the same database."""
+        return str(self.db_path.resolve())
+
     # --- connections and schema -------------------------------------------------------------------
-    def _conn(self) -> sqlite3.Connection:
+    def _conn(self) -> Any:
         db = getattr(self._local, "db", None)
         if db is None:
             db = self._connect_read_only() if self.read_only_reason is not None else self._connect()
@@ -637,9 +716,9 @@ class LabelStore:
         doing = f"saving the edit '{op}' of {recording}"
         try:
             db = self._conn()
-            db.execute("BEGIN IMMEDIATE")
-        except sqlite3.Error as e:
-            raise storage_error(self.db_path, e, doing, self.busy_timeout_s) from e
+            self._begin(db, recording)
+        except self.engine_errors as e:
+            raise self.storage_error(e, doing) from e
         tx = _Tx(self, db, recording)
         try:
             yield tx
@@ -659,13 +738,13 @@ class LabelStore:
             # SQLite may have rolled back already (it does on a full disk): a second ROLLBACK would
             # fail and hide the real error
             _rollback(db)
-            if isinstance(e, (sqlite3.Error, OverflowError)):
-                raise storage_error(self.db_path, e, doing, self.busy_timeout_s) from e
+            if isinstance(e, (OverflowError, *self.engine_errors)):
+                raise self.storage_error(e, doing) from e
             raise
         if tx.changes:
             self._notify(recording, rev)
 
-    def _bump(self, db: sqlite3.Connection, recording: str) -> int:
+    def _bump(self, db: Any, recording: str) -> int:
         db.execute(
             "INSERT INTO revisions (recording, rev) VALUES (?, 1) "
             "ON CONFLICT(recording) DO UPDATE SET rev = rev + 1",
@@ -685,7 +764,7 @@ class LabelStore:
 
         Other processes' edits show in :meth:`revision`, which callers poll.
         """
-        key = str(self.db_path.resolve())
+        key = self._listen_key()
         with _LISTENERS_LOCK:
             _LISTENERS.setdefault(key, []).append(callback)
 
@@ -697,7 +776,7 @@ class LabelStore:
 
     def _notify(self, recording: str, rev: int) -> None:
         with _LISTENERS_LOCK:
-            listeners = list(_LISTENERS.get(str(self.db_path.resolve()), []))
+            listeners = list(_LISTENERS.get(self._listen_key(), []))
         for cb in listeners:
             try:
                 cb(recording, rev)
@@ -707,17 +786,25 @@ class LabelStore:
                 logging.getLogger(__name__).exception("label listener failed")
 
     # --- undo / redo ------------------------------------------------------------------------------
-    def _apply(self, recording: str, *, undo: bool, session: str | None) -> Edit | None:
+    def _apply(
+        self, recording: str, *, undo: bool, session: str | None, author: str | None = None
+    ) -> Edit | None:
         sess = session or self.session
         self._refuse_if_read_only()
         doing = f"{'undoing' if undo else 'redoing'} an edit of {recording}"
         try:
             db = self._conn()
-            db.execute("BEGIN IMMEDIATE")
-        except sqlite3.Error as e:
-            raise storage_error(self.db_path, e, doing, self.busy_timeout_s) from e
+            self._begin(db, recording)
+        except self.engine_errors as e:
+            raise self.storage_error(e, doing) from e
         try:
-            if undo:
+            if undo and author is not None:
+                row = db.execute(
+                    "SELECT id, changes FROM edits WHERE recording = ? AND author = ? AND state = 0 "
+                    "ORDER BY id DESC LIMIT 1",
+                    (recording, author),
+                ).fetchone()
+            elif undo:
                 row = db.execute(
                     "SELECT id, changes FROM edits WHERE recording = ? AND session = ? AND state = 0 "
                     "ORDER BY id DESC LIMIT 1",
@@ -748,8 +835,8 @@ class LabelStore:
             db.execute("COMMIT")
         except BaseException as e:
             _rollback(db)
-            if isinstance(e, (sqlite3.Error, OverflowError)):
-                raise storage_error(self.db_path, e, doing, self.busy_timeout_s) from e
+            if isinstance(e, (OverflowError, *self.engine_errors)):
+                raise self.storage_error(e, doing) from e
             raise
         self._notify(recording, rev)
         return self._edit(edit_id)
@@ -757,6 +844,18 @@ class LabelStore:
     def undo(self, recording: str, *, session: str | None = None) -> Edit | None:
         """Undo the latest live edit of ``session`` (default: this store's) on ``recording``; None if none."""
         return self._apply(recording, undo=True, session=session)
+
+    def undo_author(self, recording: str, author: str, last: int = 1) -> list[Edit]:
+        """Undo the latest ``last`` live edits of ``author`` on ``recording`` (any tab or process), newest
+        first, each its own transaction; stops with :class:`LabelConflictError` at an edit whose rows
+        someone else changed since (the ones undone before it stay undone). Returns those undone."""
+        done: list[Edit] = []
+        for _ in range(last):
+            e = self._apply(recording, undo=True, session=None, author=author)
+            if e is None:
+                break
+            done.append(e)
+        return done
 
     def redo(self, recording: str, *, session: str | None = None) -> Edit | None:
         """Redo the most recently undone edit of ``session``; None if there is none to redo."""
@@ -805,7 +904,7 @@ class LabelStore:
         return tid
 
     @staticmethod
-    def _next_track_id(db: sqlite3.Connection, recording: str) -> int:
+    def _next_track_id(db: Any, recording: str) -> int:
         row = db.execute("SELECT MAX(track_id) FROM tracks WHERE recording = ?", (recording,)).fetchone()
         return 1 if row[0] is None else int(row[0]) + 1
 
@@ -822,7 +921,7 @@ class LabelStore:
 
     # --- box keys ---------------------------------------------------------------------------------
     @_guarded("reading box keys")
-    def keys(self, recording: str, track_id: int, *, db: sqlite3.Connection | None = None) -> list[BoxKey]:
+    def keys(self, recording: str, track_id: int, *, db: Any = None) -> list[BoxKey]:
         rows = (
             (db or self._conn())
             .execute(
@@ -972,6 +1071,60 @@ class LabelStore:
         return [dict(zip(cols, r, strict=True)) for r in rows]
 
 
+# Every table a database holds, with the columns and order a copy (labels migrate) moves them in.
+DUMP_TABLES: dict[str, tuple[str, ...]] = {
+    "tracks": ("recording", "track_id", "label"),
+    "box_keys": _TABLES["box_keys"][0] + _TABLES["box_keys"][1],
+    "edits": ("id", "recording", "author", "session", "t_ns", "op", "changes", "state"),
+    "revisions": ("recording", "rev"),
+    "scores": _TABLES["scores"][0] + _TABLES["scores"][1],
+}
+_DUMP_ORDER: dict[str, str] = {
+    "tracks": "recording, track_id",
+    "box_keys": "recording, track_id, frame",
+    "edits": "id",
+    "revisions": "recording",
+    "scores": "recording, span_start, span_end, rater",
+}
+
+
+def dump_tables(store: LabelStore) -> dict[str, list[tuple[Any, ...]]]:
+    """Every row of every table of ``store``, in key order (one read transaction per table)."""
+    try:
+        db = store._conn()
+        return {
+            t: [
+                tuple(r)
+                for r in db.execute(f"SELECT {', '.join(c)} FROM {t} ORDER BY {_DUMP_ORDER[t]}").fetchall()
+            ]
+            for t, c in DUMP_TABLES.items()
+        }
+    except store.engine_errors as e:
+        raise store.storage_error(e, "reading every table") from e
+
+
+def load_tables(store: LabelStore, rows: dict[str, list[tuple[Any, ...]]]) -> None:
+    """Write ``rows`` (:func:`dump_tables`) into the empty database of ``store``, in one transaction:
+    all of them or, on any error, none. A database that already holds labels is refused."""
+    store._refuse_if_read_only()
+    if any(dump_tables(store).values()):
+        raise LabelError(f"labels database {store.db_path} is not empty: a copy goes into an empty one")
+    db = store._conn()
+    try:
+        store._begin(db, "")
+        for t, cols in DUMP_TABLES.items():
+            sql = f"INSERT INTO {t} ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})"
+            for r in rows.get(t, []):
+                db.execute(sql, list(r))
+        store._after_load(db)
+        db.execute("COMMIT")
+    except BaseException as e:
+        _rollback(db)
+        if isinstance(e, (OverflowError, *store.engine_errors)):
+            raise store.storage_error(e, "copying the labels in") from e
+        raise
+
+
 def _key_id(recording: str, track_id: int, frame: int) -> dict[str, Any]:
     return {"recording": recording, "track_id": int(track_id), "frame": int(frame)}
 
@@ -995,12 +1148,26 @@ def open_store_for(recording_path: str | Path, **kwargs: Any) -> tuple[LabelStor
     if not p.exists():
         raise LabelError(f"recording {recording_path} not found")
     folder = p.parent
-    # The dashboard keeps one database at the top of the folder it serves: use it when there is one.
-    for parent in list(p.parents)[:4]:
-        if db_path_for(parent).is_file():
-            folder = parent
-            break
+    kind, where = parse_db(kwargs.get("db"))
+    if where is None and kwargs.get("db_path") is None:
+        # The dashboard keeps one database at the top of the folder it serves: use it when there is one.
+        for parent in list(p.parents)[:4]:
+            if db_path_for(parent).is_file():
+                folder = parent
+                break
+        store = LabelStore(folder, **kwargs)
+        return store, store.recording_key(p)
+    # A named database (PostgreSQL, or a SQLite file elsewhere) holds recordings by their path under the
+    # folder a dashboard served: the nearest parent under which this recording's key is in it.
     store = LabelStore(folder, **kwargs)
+    known = set(store.recordings())
+    for parent in list(p.parents)[:4]:
+        if p.relative_to(parent).as_posix() in known:
+            store.folder = parent
+            break
+    else:
+        if kind == "sqlite" and where is not None and p.is_relative_to(Path(where).resolve().parent):
+            store.folder = Path(where).resolve().parent
     return store, store.recording_key(p)
 
 
