@@ -139,3 +139,82 @@ def test_mediapipe_rejects_downloading_complexities() -> None:
 
     with pytest.raises(HandoverStudioError, match="download"):
         KEYPOINT_BACKENDS.create("mediapipe", model_complexity=2)
+
+
+def _video_frames(path: Path, indices: list[int]) -> dict[int, np.ndarray]:
+    cap = cv2.VideoCapture(str(path))
+    out: dict[int, np.ndarray] = {}
+    i = 0
+    while i <= max(indices):
+        ok, bgr = cap.read()
+        assert ok, f"{path}: frame {i}"
+        if i in indices:
+            out[i] = np.ascontiguousarray(bgr[..., ::-1])
+        i += 1
+    cap.release()
+    return out
+
+
+def test_crop_canvas_maps_back_to_the_frame() -> None:
+    from pipelines.common.keypoints.mediapipe_pose import crop_canvas
+
+    rgb = np.zeros((100, 200, 3), np.uint8)
+    rgb[30, 150] = (255, 0, 0)
+    canvas, (x0, y0, x1, y1), (ox, oy) = crop_canvas(rgb, np.array([120.0, 20.0, 40.0, 50.0]), 0.1, 0.3)
+    assert canvas.shape[0] == canvas.shape[1] == round((y1 - y0) * 1.3)
+    assert (x0, y0, x1, y1) == (116, 15, 164, 75)
+    v, u = np.argwhere(canvas[..., 0] == 255)[0]
+    assert (u - ox + x0, v - oy + y0) == (150, 30)  # the canvas pixel is the frame's pixel
+    assert oy == canvas.shape[0] - (y1 - y0)  # the crop sits at the bottom, head room above
+
+
+@pytest.mark.shared
+def test_mediapipe_keypoints_do_not_depend_on_earlier_frames(shared_dir: Path, models_dir: Path) -> None:
+    """Same frame after different histories -> same keypoints (in tracking mode, frames 95-102 of this
+    clip found no person when run in order and one when each ran alone; frame 100 needs the crop retry)."""
+    from pipelines.common.keypoints.mediapipe_pose import yolox_person_boxes
+
+    clip = shared_dir / "data" / "corsmal_benchmark" / "cup2_middle_cut.mp4"
+    frames = _video_frames(clip, [0, 60, 94, 98, 100])
+    # image mode is the default
+    backend = KEYPOINT_BACKENDS.create("mediapipe", person_boxes=yolox_person_boxes(models_dir=models_dir))
+    alone = backend(frames[100])
+    after_sequence = [backend(frames[i]) for i in (94, 98, 100)][-1]
+    after_jump = [backend(frames[i]) for i in (0, 60, 100)][-1]
+    assert alone is not None and after_sequence is not None and after_jump is not None
+    for other in (after_sequence, after_jump):
+        d = np.linalg.norm(alone.xy - other.xy, axis=1)
+        assert np.nanmax(d) < 1.0, d
+        assert np.allclose(alone.confidence, other.confidence, atol=1e-3)
+
+
+@pytest.mark.shared
+def test_mediapipe_crop_retry_finds_a_person_whose_head_is_cut_off(
+    shared_dir: Path, models_dir: Path
+) -> None:
+    """cup3_left_cut frame 72: the person leans forward with the head above the image; BlazePose's
+    detector finds nobody in the whole frame, the crop around YOLOX's person box does. Frame 5 (standing
+    upright, the shoulders at the top edge): the crops give a skeleton in the lower torso, refused."""
+    from pipelines.common.keypoints.mediapipe_pose import yolox_person_boxes
+
+    frames = _video_frames(shared_dir / "data" / "corsmal_benchmark" / "cup3_left_cut.mp4", [5, 72])
+    rgb = frames[72]
+    plain = KEYPOINT_BACKENDS.create("mediapipe")
+    assert plain(rgb) is None
+    backend = KEYPOINT_BACKENDS.create("mediapipe", person_boxes=yolox_person_boxes(models_dir=models_dir))
+    assert backend(frames[5]) is None
+    kp = backend(rgb)
+    assert kp is not None and str(getattr(backend, "last_retry", "")).startswith("crop")
+    box = yolox_person_boxes(models_dir=models_dir)(rgb)[0]
+    for name in ("left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist"):
+        p = kp.get(name, min_confidence=0.3)
+        assert p is not None, name
+        # in frame pixels, on the person (inside the person box grown by a tenth)
+        assert box[0] - 0.1 * box[2] <= p[0] <= box[0] + 1.1 * box[2], (name, p, box)
+        assert box[1] - 0.1 * box[3] <= p[1] <= box[1] + 1.1 * box[3], (name, p, box)
+    mask = backend.last_person_mask
+    assert mask is not None and mask.shape == rgb.shape[:2]
+    ls, rs = kp.get("left_shoulder"), kp.get("right_shoulder")
+    assert ls is not None and rs is not None
+    chest = ((ls + rs) / 2 + [0, 0.5 * np.linalg.norm(ls - rs)]).astype(int)
+    assert mask[chest[1], chest[0]] > 0.5

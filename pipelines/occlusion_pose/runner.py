@@ -47,6 +47,19 @@ from pipelines.occlusion_pose.mask_refinement import (
 from pipelines.occlusion_pose.model import PoseModel
 
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent / "weights" / "default.pt"
+#: ``../shared/models`` beside the repository: the models folder when none is given (as ``serve``'s).
+SHARED_MODELS = Path(__file__).resolve().parents[3] / "shared" / "models"
+
+
+def default_models_dir(given: Path | str | None = None) -> Path | None:
+    """``given``, else ``$HANDOVER_STUDIO_MODELS``, else ``../shared/models`` when it exists."""
+    from pipelines.common.detectors import models_dir_from
+
+    d = models_dir_from(given)
+    if d is not None:
+        return d
+    return SHARED_MODELS if SHARED_MODELS.is_dir() else None
+
 
 #: The keypoints the pipeline needs (a neck is the mid-shoulder point; BlazePose has none).
 REQUIRED_KEYPOINTS: tuple[str, ...] = (
@@ -91,7 +104,8 @@ class PoseConfig:
     defisheye: bool = True
     balance: float = 0.0  # de-fisheye balance (0: valid pixels only, 1: whole fisheye view)
     fov_scale: float = 0.6  # < 1 zooms in: the person, not the periphery, gets the pixels
-    static_image_mode: bool = False  # mediapipe: detect on every frame instead of tracking
+    static_image_mode: bool = True  # mediapipe: detect on every frame (off: track, results depend on history)
+    person_detector: str = "yolox_nano.onnx"  # mediapipe: person boxes for the crop retry ("" = none)
 
     @property
     def descriptor_dim(self) -> int:
@@ -203,13 +217,17 @@ class PosePipeline:
         load_model: bool = True,
         keypoint_backend: KeypointBackend | None = None,
         segmenter: Segmenter | None = None,
+        models_dir: Path | None = None,
     ) -> None:
         config.check()
         self.config = config
+        self.models_dir = default_models_dir(models_dir)
+        self.person_detector_missing = ""
         if keypoint_backend is None:
             kw: dict[str, Any] = {}
             if config.keypoints == "mediapipe":
                 kw["static_image_mode"] = config.static_image_mode
+                kw["person_boxes"] = self._person_boxes()
             elif config.keypoints in ("onnx-pose", "ultralytics"):
                 kw["weights"] = config.keypoint_weights
             keypoint_backend = KEYPOINT_BACKENDS.create(config.keypoints, **kw)
@@ -241,6 +259,20 @@ class PosePipeline:
         self._lock = threading.Lock()
         # topic keypoints are in the recorded (distorted) image; image backends run on the rectified one
         self._kp_in_frame_pixels = config.keypoints == "topic"
+
+    def _person_boxes(self) -> Any:
+        """YOLOX person boxes for mediapipe's crop retry, or ``None`` (weights not found: said in
+        ``person_detector_missing`` and in the reason of a frame where nobody is found)."""
+        if not self.config.person_detector:
+            return None
+        from pipelines.common.errors import MissingDependencyError
+        from pipelines.common.keypoints.mediapipe_pose import yolox_person_boxes
+
+        try:
+            return yolox_person_boxes(self.config.person_detector, self.models_dir)
+        except MissingDependencyError as e:
+            self.person_detector_missing = f"no crop retry: {e}"
+            return None
 
     def step(self, frame: Frame) -> PoseResult:
         with self._lock:
@@ -275,6 +307,7 @@ class PosePipeline:
         rect = self.defisheye.rectify(frame.color, frame.depth_m, cam)
         t = tick("defisheye", t)
         kp = self.keypoints(rect.rgb, frame)
+        retry = str(getattr(self.keypoints, "last_retry", ""))
         if kp is not None and self._kp_in_frame_pixels and rect.applied:
             ok = np.all(np.isfinite(kp.xy), axis=1)
             xy = np.full_like(np.asarray(kp.xy, float), np.nan)
@@ -287,6 +320,8 @@ class PosePipeline:
 
         if kp is None:
             reason = f"no person detected by {self.config.keypoints}"
+            if self.person_detector_missing:
+                reason += f" ({self.person_detector_missing})"
             if frame.keypoints is not None and self.config.keypoints != "topic":
                 reason += (
                     "; this recording carries a keypoint topic: choose the 'topic' keypoint backend to use it"
@@ -419,6 +454,7 @@ class PosePipeline:
             keypoints_found=found,
             features=features,
             defisheye_applied=rect.applied,
+            extras={"keypoint_retry": retry} if retry else {},
         )
         tick("map_back", t)
         lat["total"] = (time.perf_counter() - t_start) * 1000.0
