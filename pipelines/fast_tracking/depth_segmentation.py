@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from pipelines.common.boxes import centre, iou_pair, pixel_rect, union_box
-from pipelines.common.types import CameraModel
+from pipelines.common.types import CameraModel, Frame
 
 
 @dataclass(frozen=True)
@@ -472,3 +472,27 @@ class DepthSegmenter:
             self.distance_m = seg.distance_m
             self._have_distance = True
         return seg
+
+
+def camera_for(frame: Frame, width: int, height: int, hfov_deg: float) -> CameraModel:
+    """The frame's camera at ``width`` x ``height`` (scaled from another resolution; without one, a
+    pinhole of ``hfov_deg``)."""
+    cam = frame.camera
+    if cam is not None and (cam.width, cam.height) == (width, height):
+        return cam
+    if cam is not None:  # scale a camera of another resolution
+        K = cam.K.astype(float).copy()
+        K[0] *= width / cam.width
+        K[1] *= height / cam.height
+        return CameraModel(width, height, K, cam.D, cam.distortion_model, cam.frame_id)
+    f = (width / 2) / np.tan(np.radians(hfov_deg) / 2)
+    return CameraModel(width, height, np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]]))
+
+
+def depth_and_camera(
+    frame: Frame, depth_m: np.ndarray, height: int, width: int, hfov_deg: float
+) -> tuple[np.ndarray, CameraModel]:
+    """The frame's depth at the colour image's size (nearest neighbour) and the camera of that size."""
+    if depth_m.shape != (height, width):
+        depth_m = cv2.resize(depth_m, (width, height), interpolation=cv2.INTER_NEAREST)
+    return depth_m, camera_for(frame, width, height, hfov_deg)

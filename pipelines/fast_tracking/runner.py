@@ -28,6 +28,7 @@ from pipelines.fast_tracking.depth_segmentation import (
     DepthSegmenter,
     box_distance,
     box_point,
+    depth_and_camera,
     image_size,
     metric_size,
 )
@@ -79,28 +80,6 @@ class TrackResult:
     ee_distance_m: float | None = None
     """The end effector's distance to the object that drove ``approach_state`` (None: no object)."""
     extras: dict[str, Any] = field(default_factory=dict)
-
-
-def _camera_for(frame: Frame, width: int, height: int, hfov_deg: float) -> CameraModel:
-    cam = frame.camera
-    if cam is not None and (cam.width, cam.height) == (width, height):
-        return cam
-    if cam is not None:  # scale a camera of another resolution
-        K = cam.K.astype(float).copy()
-        K[0] *= width / cam.width
-        K[1] *= height / cam.height
-        return CameraModel(width, height, K, cam.D, cam.distortion_model, cam.frame_id)
-    f = (width / 2) / np.tan(np.radians(hfov_deg) / 2)
-    return CameraModel(width, height, np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]]))
-
-
-def _depth_and_camera(
-    frame: Frame, depth_m: np.ndarray, height: int, width: int, hfov_deg: float
-) -> tuple[np.ndarray, CameraModel]:
-    """The frame's depth at the colour image's size (nearest neighbour) and the camera of that size."""
-    if depth_m.shape != (height, width):
-        depth_m = cv2.resize(depth_m, (width, height), interpolation=cv2.INTER_NEAREST)
-    return depth_m, _camera_for(frame, width, height, hfov_deg)
 
 
 def _area_ratio(box: np.ndarray, prior: np.ndarray) -> float:
@@ -278,7 +257,7 @@ class FastTracker:
         ):
             # a given or detected box is the object's size: with its distance, the size in metres
             H, W = gray.shape[:2]
-            depth, cam = _depth_and_camera(frame, frame.depth_m, H, W, cfg.default_hfov_deg)
+            depth, cam = depth_and_camera(frame, frame.depth_m, H, W, cfg.default_hfov_deg)
             d = box_distance(depth, res.box_xywh)
             if d is not None:
                 self._size_m = metric_size(res.box_xywh[2:], d, float(cam.K[0, 0]), float(cam.K[1, 1]))
@@ -425,7 +404,7 @@ class FastTracker:
             return
         t0 = time.perf_counter()
         prior = f.prior
-        f.depth, f.cam = _depth_and_camera(f.frame, f.frame.depth_m, f.H, f.W, cfg.default_hfov_deg)
+        f.depth, f.cam = depth_and_camera(f.frame, f.frame.depth_m, f.H, f.W, cfg.default_hfov_deg)
         seg = raw_seg = self.depth.step(f.depth, f.cam, prior, f.dt)
         if seg is not None and not _plausible(
             seg.box_xywh,
