@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from app.commands._args import positive_int
+from app.commands._labels_db import add_to_all
 
 
 def register(sub: Any) -> None:
@@ -54,6 +55,7 @@ def register(sub: Any) -> None:
     s.add_argument("folder")
     s.add_argument("--out", default=None)
     s.set_defaults(func=run_scores)
+    add_to_all(esub)
 
 
 def _write(out: str | None, name: str, text: str) -> None:

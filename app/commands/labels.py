@@ -1,7 +1,8 @@
-"""``handover-studio labels export|import|show|propagate``: ground-truth boxes of a recording.
+"""``handover-studio labels export|import|show|propagate|history|undo|migrate``: ground-truth boxes.
 
-Labels live in the recordings folder's database (``handover_labels.sqlite``); recordings are never
-modified. Exports write every frame (interpolated ones included).
+Labels live in the recordings folder's database (``handover_labels.sqlite``), or the one ``--labels-db``
+names (SQLite or PostgreSQL); recordings are never modified. Exports write every frame (interpolated
+ones included).
 """
 
 from __future__ import annotations
@@ -10,8 +11,9 @@ import argparse
 import sys
 from typing import Any
 
-from app.commands._args import frame_number, track_id
+from app.commands._args import frame_number, positive_int, track_id
 from app.commands._image_limit import add_max_image_pixels
+from app.commands._labels_db import add_to_all
 
 FORMATS = ("got10k", "mot", "coco", "cvat", "mcap")
 
@@ -88,6 +90,41 @@ def register(sub: Any) -> None:
     g.add_argument("--author", default=None)
     add_max_image_pixels(g)
     g.set_defaults(func=run_propagate)
+
+    h = lsub.add_parser("history", help="list a recording's edits: when, who, what, how many rows")
+    h.add_argument("recording")
+    h.add_argument("--author", default=None, help="only this author's edits")
+    h.add_argument("--limit", type=positive_int, default=50, help="newest first, at most this many (50)")
+    h.set_defaults(func=run_history)
+
+    u = lsub.add_parser(
+        "undo", help="undo a person's last edits of a recording (refused where someone changed a box since)"
+    )
+    u.add_argument("recording")
+    u.add_argument("--author", required=True, help="whose edits (as `labels history` lists them)")
+    u.add_argument("--last", type=positive_int, default=1, help="how many of their latest edits (1)")
+    u.set_defaults(func=run_undo)
+    add_to_all(lsub)
+
+    m = lsub.add_parser(
+        "migrate",
+        help="copy a label database to another (SQLite <-> PostgreSQL): everything, checked by exports",
+        description="Copy every track, key, edit (history and undo state), revision and score into an "
+        "empty database, then check it: every table row for row, and every recording's export in every "
+        "format byte for byte.",
+    )
+    m.add_argument(
+        "--from", dest="source", required=True, metavar="URL", help="sqlite:PATH or postgresql://..."
+    )
+    m.add_argument(
+        "--to", dest="target", required=True, metavar="URL", help="sqlite:PATH or postgresql://..."
+    )
+    m.add_argument(
+        "--recordings",
+        default=None,
+        help="the recordings folder (default: the SQLite side's folder): the exports are checked there",
+    )
+    m.set_defaults(func=run_migrate)
 
 
 def _open(recording: str, author: str | None = None) -> tuple[Any, str, Any]:
@@ -188,4 +225,85 @@ def run_propagate(args: argparse.Namespace) -> int:
     print(
         f"{len(res.keys)} frames propagated ({res.reason}) to frame {res.reached} in {res.seconds:.2f} s ({res.fps:.1f} fps)"
     )
+    return 0
+
+
+def run_history(args: argparse.Namespace) -> int:
+    import datetime as dt
+
+    store, key, _info = _open(args.recording)
+    edits = [e for e in store.history(key, limit=100_000) if args.author is None or e.author == args.author]
+    print(
+        f"{key}: {len(edits)} edits in {store.db_path}"
+        + ("" if len(edits) <= args.limit else f", newest {args.limit}:")
+    )
+    for e in edits[: args.limit]:
+        when = dt.datetime.fromtimestamp(e.t_ns / 1e9, dt.UTC).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3]
+        print(f"  {e.id:6d} {when}Z  {e.author:<20} {e.op:<14} {e.n_rows:4d} rows  {e.state}")
+    return 0
+
+
+def run_undo(args: argparse.Namespace) -> int:
+    from app.labels.store import LabelConflictError
+
+    store, key, _info = _open(args.recording, args.author)
+    done: list[Any] = []
+    while len(done) < args.last:
+        try:
+            got = store.undo_author(key, args.author, 1)
+        except LabelConflictError as e:
+            raise LabelConflictError(f"{len(done)} undone, then refused: {e}" if done else str(e)) from None
+        if not got:
+            print(f"{args.author} has {'no more' if done else 'no'} live edits of {key}")
+            break
+        done.append(got[0])
+        print(f"undone: edit {got[0].id} ({got[0].op}, {got[0].n_rows} rows) by {got[0].author}")
+    return 0
+
+
+def _store_at(url: str, folder: Any) -> Any:
+    from pathlib import Path
+
+    from app.labels.store import LabelError, LabelStore, parse_db
+
+    kind, where = parse_db(url)
+    if where is None:
+        raise LabelError(f"{url!r}: name the database (sqlite:PATH or postgresql://...)")
+    if kind == "sqlite":
+        return LabelStore(folder or Path(where).resolve().parent, db_path=Path(where))
+    return LabelStore(folder or Path.cwd(), db=url)
+
+
+def run_migrate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from app.labels.store import LabelError, parse_db
+    from app.labels.store_migrate import migrate
+
+    folder = Path(args.recordings) if args.recordings else None
+    if folder is None:
+        for url in (args.source, args.target):
+            kind, where = parse_db(url)
+            if kind == "sqlite" and where is not None:
+                folder = Path(where).resolve().parent
+                break
+    if folder is None:
+        raise LabelError("--recordings: name the recordings folder (neither side is a SQLite file)")
+    if not folder.is_dir():
+        raise LabelError(f"--recordings {folder}: not a folder")
+    if parse_db(args.source)[0] == "sqlite" and not Path(parse_db(args.source)[1] or "").is_file():
+        raise LabelError(f"--from {args.source}: no such database file")
+    src = _store_at(args.source, folder)
+    dst = _store_at(args.target, folder)
+    report = migrate(src, dst, folder, say=print)
+    print(
+        f"copied into {dst.db_path}: "
+        + ", ".join(f"{n} {t}" for t, n in report.rows.items())
+        + f"; checked: every table row for row, {report.exports_checked} exports byte for byte"
+    )
+    if report.recordings_missing:
+        print(
+            f"not export-checked (no file under {folder}): {', '.join(report.recordings_missing[:5])}"
+            + (" ..." if len(report.recordings_missing) > 5 else "")
+        )
     return 0

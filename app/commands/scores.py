@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from app.commands._args import finite_float, frame_number
+from app.commands._labels_db import add_to_all
 
 
 def register(sub: Any) -> None:
@@ -43,6 +44,7 @@ def register(sub: Any) -> None:
             f"--{g}", default=None, help="trial attribute (default: from the recording's metadata)"
         )
     a.set_defaults(func=run_add)
+    add_to_all(ssub)
 
 
 def _store(folder: str) -> Any:

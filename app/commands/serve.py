@@ -9,6 +9,7 @@ from typing import Any
 
 from app.commands._args import int_in
 from app.commands._image_limit import add_max_image_pixels
+from app.commands._labels_db import add_labels_db
 from app.server.access import TOKEN_ENV
 
 log = logging.getLogger("handover_studio.serve")
@@ -73,6 +74,7 @@ def register(sub: Any) -> None:
     )
     add_max_image_pixels(p)
     p.set_defaults(func=run)
+    add_labels_db(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -91,6 +93,10 @@ def run(args: argparse.Namespace) -> int:
         models_dir = shared if shared.is_dir() else None
     if not folder.is_dir():
         raise DashboardError(f"{folder}: recordings folder not found")
+    from app.labels.store import LabelStore, parse_db
+
+    if parse_db(None)[1] is not None:  # a named database: a wrong URL or password is one line, now
+        LabelStore(folder).close()
     token, _ = token_from(args.token, os.environ)
     config = ServerConfig(
         recordings_dir=folder,

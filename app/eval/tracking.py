@@ -84,9 +84,10 @@ class Run:
 
 
 def gt_from_labels(rec_path: Path, n_frames: int, track_id: int | None = None) -> GroundTruth | None:
-    from app.labels.store import db_path_for, open_store_for
+    from app.labels.store import db_path_for, open_store_for, parse_db
 
-    if not any(db_path_for(p).is_file() for p in list(rec_path.resolve().parents)[:4]):
+    named = parse_db(None)[1] is not None  # --labels-db / $HANDOVER_STUDIO_LABELS_DB
+    if not named and not any(db_path_for(p).is_file() for p in list(rec_path.resolve().parents)[:4]):
         return None
     store, key = open_store_for(rec_path)
     tracks = store.tracks(key)

@@ -361,7 +361,11 @@ class PgLabelStore(LabelStore):
     # --- transactions -----------------------------------------------------------------------------
     def _begin(self, db: Any, recording: str) -> None:
         db.execute("BEGIN")
-        db.execute("SELECT pg_advisory_xact_lock(?)", (_lock_key(recording),))
+        try:
+            db.execute("SELECT pg_advisory_xact_lock(?)", (_lock_key(recording),))
+        except BaseException:
+            _rollback(db)  # a lock timeout leaves the transaction open, aborted
+            raise
 
     def _bump(self, db: Any, recording: str) -> int:
         rev = int(

@@ -1,0 +1,231 @@
+"""The label store on PostgreSQL, on a real throwaway cluster: the CLI's --labels-db, who did what
+(history, undo --author --last), migrate SQLite <-> PostgreSQL checked by exports, and its errors
+(wrong password or port, busy, read-only, a server restart) as one clear line each."""
+
+from __future__ import annotations
+
+import hashlib
+import re
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.labels.boxes import BoxKey
+from app.labels.scores import TrialScore, load_scores, save_score
+from app.labels.store import (
+    DB_ENV,
+    LabelStore,
+    LabelStoreBusyError,
+    LabelStoreError,
+    LabelStoreReadOnlyError,
+)
+from app.labels.store_pg_cluster import Cluster
+from app.labels.synthetic import write_scene
+
+pytest.importorskip("psycopg")
+
+N = 24
+REC = "scene.mcap"
+
+
+@pytest.fixture(autouse=True)
+def _no_env_db(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(DB_ENV, raising=False)
+
+
+@pytest.fixture()
+def rec(tmp_path: Path) -> tuple[Path, np.ndarray]:
+    path = tmp_path / "recs" / REC
+    truth = write_scene(path, N, 160, 120)
+    return path, truth
+
+
+def _one_line(capsys: pytest.CaptureFixture[str], command: str) -> str:
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"handover-studio {command}: error: "), err
+    return lines[0]
+
+
+@pytest.mark.parametrize("engine", ["sqlite", "postgresql"])
+def test_history_and_undo_by_author(
+    engine: str,
+    rec: tuple[Path, np.ndarray],
+    request: pytest.FixtureRequest,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    path, truth = rec
+    db = request.getfixturevalue("pg_url") if engine == "postgresql" else f"sqlite:{path.parent}/other.sqlite"
+    ana = LabelStore(path.parent, author="ana", db=db)
+    ben = LabelStore(path.parent, author="ben", db=db)
+    for f in (0, 4, 8):
+        ana.set_box(REC, 1, f, tuple(truth[f]))
+    ben.set_box(REC, 1, 12, tuple(truth[12]))
+    ana.set_box(REC, 1, 16, tuple(truth[16]))
+    args = ["--labels-db", db]
+    assert main(["labels", "history", str(path), *args]) == 0
+    out = capsys.readouterr().out
+    assert f"{REC}: 5 edits" in out
+    assert re.findall(r"\s(ana|ben)\s+draw box", out) == ["ana", "ben", "ana", "ana", "ana"]
+    # ana's last two edits (frames 16 and 8), from the CLI, in other sessions than hers
+    assert main(["labels", "undo", str(path), "--author", "ana", "--last", "2", *args]) == 0
+    assert [k.frame for k in ben.keys(REC, 1)] == [0, 4, 12]
+    assert sum("undone: edit" in ln for ln in capsys.readouterr().out.splitlines()) == 2
+    # ben overwrote ana's frame 4: her next undo is refused and nothing changes
+    ben.set_box(REC, 1, 4, (1, 2, 30, 30))
+    assert main(["labels", "undo", str(path), "--author", "ana", *args]) == 2
+    line = _one_line(capsys, "labels undo")
+    assert "changed since by someone else" in line
+    assert [k.frame for k in ana.keys(REC, 1)] == [0, 4, 12]
+    assert main(["labels", "history", str(path), "--author", "ana", *args]) == 0
+    out = capsys.readouterr().out
+    assert out.count("undone") == 2 and "ben" not in out.split("\n", 1)[1]
+
+
+def _export_all(path: Path, out: Path, db: str) -> dict[str, str]:
+    outs = {"got10k": out / "g", "mot": out / "m", "coco": out / "c.json", "cvat": out / "c.xml"}
+    outs["mcap"] = out / "scene.labels.mcap"
+    digests: dict[str, str] = {}
+    for fmt, o in outs.items():
+        assert main(["labels", "export", str(path), "--format", fmt, "--out", str(o), "--labels-db", db]) == 0
+    for p in sorted(out.rglob("*")):
+        if p.is_file():
+            digests[p.relative_to(out).as_posix()] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return digests
+
+
+def test_migrate_sqlite_to_postgresql_and_back(
+    rec: tuple[Path, np.ndarray], pg_url: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path, truth = rec
+    folder = path.parent
+    sub = folder / "day2"
+    sub.mkdir()
+    write_scene(sub / "b.mcap", 12, 160, 120)
+    s = LabelStore(folder, author="ana", session="tab-a")
+    s.set_box(REC, 1, 0, tuple(truth[0]))
+    s.set_box(REC, 1, 10, tuple(truth[10]))
+    s.set_keys(REC, 2, [BoxKey(i, (i + 0.25, 3, 20, 20), machine=True) for i in range(5)], op="propagate")
+    s.mark_absent(REC, 1, 20)
+    s.set_cover(REC, 1, 10, 3)
+    s.set_box("day2/b.mcap", 1, 3, (5.5, 6.25, 40, 30))
+    save_score(s, TrialScore(REC, "ana", 0, 1, 0.75, 1.0, 0.5, note="ok", attributes={"pose": "arm"}))
+    s.set_box(REC, 1, 5, (1, 1, 9, 9))
+    s.undo(REC)  # an undone edit (the box at 5): redo must still work after the move
+    sqlite_db = f"sqlite:{folder / 'handover_labels.sqlite'}"
+    before = _export_all(path, tmp_path / "before", sqlite_db)
+    before_b = _export_all(sub / "b.mcap", tmp_path / "before_b", sqlite_db)
+    assert main(["labels", "migrate", "--from", sqlite_db, "--to", pg_url]) == 0
+    out = capsys.readouterr().out
+    assert "5 tracks" not in out and "3 tracks" in out and "10 exports byte for byte" in out
+    assert _export_all(path, tmp_path / "after", pg_url) == before
+    assert _export_all(sub / "b.mcap", tmp_path / "after_b", pg_url) == before_b
+    pg = LabelStore(folder, db=pg_url, session="tab-a")
+    assert [e.author for e in pg.history(REC)] == [e.author for e in s.history(REC)]
+    assert load_scores(pg) == load_scores(s)
+    assert pg.revision(REC) == s.revision(REC)
+    assert pg.redo(REC) is not None and pg.keys(REC, 1)[1].frame == 5  # the undone edit came along
+    pg.undo(REC)
+    new_id = pg.history(REC)[0].id
+    pg.set_box(REC, 3, 0, (1, 2, 3, 4))
+    assert pg.history(REC)[0].id > new_id  # ids go on after the copied ones
+    pg.undo(REC)
+    # a second copy into a database that has labels is refused
+    assert main(["labels", "migrate", "--from", sqlite_db, "--to", pg_url]) == 2
+    assert "not empty" in _one_line(capsys, "labels migrate")
+    from app.labels.store import dump_tables
+
+    pg_rows = dump_tables(pg)
+    back = folder / "back.sqlite"
+    assert (
+        main(["labels", "migrate", "--from", pg_url, "--to", f"sqlite:{back}", "--recordings", str(folder)])
+        == 0
+    )
+    assert _export_all(path, tmp_path / "back", f"sqlite:{back}") == before
+    assert dump_tables(LabelStore(folder, db_path=back)) == pg_rows
+
+
+def test_wrong_url_or_password_is_one_line(
+    rec: tuple[Path, np.ndarray], pg_cluster: Cluster, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path, _ = rec
+    bad = pg_cluster.url.replace(":handover-test@", ":wrong@")
+    assert main(["labels", "show", str(path), "--labels-db", bad]) == 2
+    line = _one_line(capsys, "labels show")
+    assert "refused the password of user handover" in line and "wrong" not in line
+    port = pg_cluster.port + 1 if pg_cluster.port < 65535 else pg_cluster.port - 1
+    gone = pg_cluster.url.replace(f":{pg_cluster.port}/", f":{port}/")
+    assert main(["labels", "show", str(path), "--labels-db", gone]) == 2
+    line = _one_line(capsys, "labels show")
+    assert "cannot connect" in line and "is the server running" in line
+    assert main(["labels", "show", str(path), "--labels-db", pg_cluster.url.rsplit("/", 1)[0] + "/nodb"]) == 2
+    assert "does not exist" in _one_line(capsys, "labels show")
+    assert main(["labels", "show", str(path), "--labels-db", "mysql://x@y/z"]) == 2
+    assert "unknown kind 'mysql'" in _one_line(capsys, "labels show")
+    assert main(["serve", "--recordings", str(path.parent), "--port", "0", "--labels-db", bad]) == 2
+    assert "refused the password" in _one_line(capsys, "serve")
+
+
+def test_busy_read_only_and_server_restart(tmp_path: Path, pg_cluster: Cluster, pg_url: str) -> None:
+    import psycopg
+
+    s = LabelStore(tmp_path, author="ana", db=pg_url, busy_timeout_s=0.3)
+    s.set_box(REC, 1, 0, (1, 2, 3, 4))
+    # another program holds the recording's lock: the edit waits, then one clear line
+    holder = LabelStore(tmp_path, db=pg_url)
+    conn = holder._conn()
+    holder._begin(conn, REC)
+    with pytest.raises(LabelStoreBusyError, match="is busy"):
+        s.set_box(REC, 1, 1, (1, 2, 3, 4))
+    conn.execute("ROLLBACK")
+    s.set_box(REC, 1, 1, (1, 2, 3, 4))
+    ro = LabelStore(tmp_path, db=pg_url, read_only=True)
+    assert [k.frame for k in ro.keys(REC, 1)] == [0, 1]
+    with pytest.raises(LabelStoreReadOnlyError):
+        ro.set_box(REC, 1, 2, (1, 2, 3, 4))
+    # writers on different recordings do not wait for each other
+    conn = holder._conn()
+    holder._begin(conn, "other.mcap")
+    s.set_box(REC, 1, 2, (1, 2, 3, 4))
+    conn.execute("ROLLBACK")
+    # the server restarts: the next call fails in one line (or reconnects), nothing acknowledged is lost
+    pg_cluster.restart()
+    errors: list[str] = []
+    for f in (3, 4):
+        try:
+            s.set_box(REC, 1, f, (1, 2, 3, 4))
+        except LabelStoreError as e:
+            errors.append(str(e))
+    assert all("\n" not in e and "labels database postgresql://handover@" in e for e in errors), errors
+    assert "handover-test" not in " ".join(errors)  # the password is never printed
+    frames = [k.frame for k in s.keys(REC, 1)]
+    assert frames[:3] == [0, 1, 2] and set(frames) <= {0, 1, 2, 3, 4} and 4 in frames
+    with psycopg.connect(pg_url) as c:
+        row = c.execute("SELECT count(*) FROM edits").fetchone()
+        assert row is not None and row[0] == len(frames)
+
+
+def test_concurrent_writers_one_transaction_each(tmp_path: Path, pg_url: str) -> None:
+    stores = [LabelStore(tmp_path, author=f"w{i}", db=pg_url) for i in range(6)]
+    errors: list[BaseException] = []
+
+    def work(i: int) -> None:
+        try:
+            for f in range(25):
+                stores[i].set_box(REC, 1 + i % 2, f * 6 + i, (f, i, 10, 10))
+        except BaseException as e:  # noqa: BLE001
+            errors.append(e)
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    assert stores[0].revision(REC) == 150 and len(stores[0].history(REC, limit=1000)) == 150
+    assert len(stores[0].keys(REC, 1)) + len(stores[0].keys(REC, 2)) == 150
