@@ -1,6 +1,6 @@
 """The bounded fuzz test (tests/fuzz.py) and what it found.
 
-Every target of the fuzz runs a fixed number of seeded cases (about 60 s of CPU in all on an idle 2-core
+Every target of the fuzz runs a fixed number of seeded cases (about 60 s in all on an idle 2-core
 machine); each must succeed or be refused in one line. A longer campaign: ``python -m tests.fuzz --seed S
 --seconds N``. The regression tests below pin each failure the fuzz found, with the seed and case that
 found it, on a file built the same way.
@@ -40,6 +40,55 @@ def _recording(path: Path, n: int = 4, compression: str = "none") -> bytes:
                 TOPIC_COLOR, T0 + i * 1000, rng.integers(0, 255, (16, 16, 3), np.uint8), format="png"
             )
     return path.read_bytes()
+
+
+# --------------------------------------------------------------------------------------------------
+# The bounded fuzz: a fixed number of cases per target under one seed (reproducible case by case with
+# the command each failure prints): 6350 cases, about 40 s of CPU in this process, plus 12 through the
+# installed command; about 60 s in all on an idle 2-core machine. Counts follow each target's cost.
+
+SUITE_SEED = 0
+SUITE_CASES = {
+    "decoders": 1500,
+    "reader": 600,
+    "info": 500,
+    "track": 250,
+    "label-parsers": 1500,
+    "labels-import": 400,
+    "labels-show-export": 300,
+    "eval": 400,
+    "convert": 300,
+    "import-video": 600,
+}
+SUITE_SUBPROCESS_CASES = (20, 21)  # mutated cases (the first ones of a target are its inputs as they are)
+
+
+@pytest.fixture(scope="module")
+def fuzzer(tmp_path_factory: pytest.TempPathFactory) -> fuzz.Fuzzer:
+    return fuzz.Fuzzer(tmp_path_factory.mktemp("fuzz"), SUITE_SEED)
+
+
+def test_the_suite_fuzzes_every_target() -> None:
+    assert set(SUITE_CASES) == set(fuzz.TARGETS)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("target", list(SUITE_CASES))
+def test_seeded_cases_succeed_or_are_refused_in_one_line(fuzzer: fuzz.Fuzzer, target: str) -> None:
+    results = fuzzer.run([target], cases=SUITE_CASES[target])
+    assert len(results) == SUITE_CASES[target]
+    assert not fuzz.failures(results, SUITE_SEED), "\n" + fuzz.failures(results, SUITE_SEED)
+    # the mutations reach the code that refuses them, and some inputs still get through
+    kinds = {r.outcome.kind for r in results}
+    assert fuzz.OK in kinds and (fuzz.REFUSED in kinds or target == "info"), fuzz.table(results)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("target", fuzz.SUBPROCESS_TARGETS)
+def test_seeded_cases_through_the_installed_command(fuzzer: fuzz.Fuzzer, target: str) -> None:
+    """No signal, no traceback, no stray C-library line breaks the one-line promise outside Python either."""
+    results = [fuzzer.case(target, i, via_subprocess=True) for i in SUITE_SUBPROCESS_CASES]
+    assert not fuzz.failures(results, SUITE_SEED), "\n" + fuzz.failures(results, SUITE_SEED)
 
 
 def _one_line(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
@@ -179,3 +228,50 @@ def test_keypoints_whose_confidence_or_xyz_do_not_parse_are_one_decode_error(
         pytest.raises(RecordingError, match=r"\[topic /keypoints\].*handover_studio"),
     ):
         rec.message("/keypoints", 0)
+
+
+def test_a_colour_frame_of_another_size_is_skipped_by_track(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """seed 4, track #59: a JPEG whose SOF said 40x4096 in the middle of a 64x48 recording reached the
+    optical flow, whose pyramids must match in size: an OpenCV assertion, the CLI's internal error."""
+    p = tmp_path / "sizes.mcap"
+    rng = np.random.default_rng(5)
+    with RecordingWriter(p) as w:
+        for i, (h, wd) in enumerate(((48, 64), (48, 64), (24, 32), (48, 64))):
+            img = rng.integers(0, 255, (h, wd, 3), np.uint8)
+            w.write_compressed_image(TOPIC_COLOR, T0 + i * 33_333_333, img, format="png")
+    out = tmp_path / "o"
+    args = ["--init-box", "10,10,20,20", "--detector", "none", "--keypoints", "none", "--matcher", "ncc"]
+    with caplog.at_level("WARNING"):
+        assert main(["track", str(p), "--out", str(out), *args]) == 0
+    assert (out / "boxes.txt").read_text().splitlines()[2] == "0,0,0,0"
+    assert any("frame 2 is 32x24, the first colour frame 64x48" in r.getMessage() for r in caplog.records)
+
+
+def test_a_message_index_pointing_out_of_its_chunk_is_a_recording_error(tmp_path: Path) -> None:
+    """seed 0, eval #296: a message index entry whose offset was 2**39 reached struct.unpack_from (an
+    internal error of every command). The index comes from the file: its offset, and the length of the
+    record it points at, are held to the chunk."""
+    from app.recording import RecordingError
+
+    p = tmp_path / "r.mcap"
+    data = bytearray(_recording(p, n=2, compression="zstd"))
+    indexes = [pos for pos, op, _ in fuzz.mcap_records(bytes(data)) if op == 0x07]  # MessageIndex
+    assert indexes
+    # opcode, length, channel id, the entries' byte length, then (log time, offset) per message
+    struct.pack_into("<Q", data, indexes[0] + 9 + 2 + 4 + 8, 2**39)
+    p.write_bytes(bytes(data))
+    with Recording.open(p) as rec, pytest.raises(RecordingError, match="past the chunk's"):
+        rec.message(TOPIC_COLOR, 0)
+
+
+def test_a_calibration_integer_past_float_range_is_refused(tmp_path: Path) -> None:
+    """seed 0, import-video #215: a K entry of 10**23 written as a JSON integer raised OverflowError."""
+    from app.recording import RecordingError
+    from app.recording.import_video import load_calibration
+
+    p = tmp_path / "calib.json"
+    p.write_text('{"width": 64, "height": 48, "K": [[1' + "0" * 400 + ", 0, 32], [0, 500, 24], [0, 0, 1]]}")
+    with pytest.raises(RecordingError, match="calibration K holds a number too large for a float"):
+        load_calibration(p)

@@ -198,12 +198,32 @@ def track_source(
     max_frames: int | None = None,
 ) -> Iterator[Any]:
     """Reset ``tracker`` on ``init_box`` (None = detect) and yield ``(frame, result)`` for each frame;
-    ``result`` is None for a frame without a colour image (one that could not be decoded), which the
-    tracker skips."""
+    ``result`` is None for a frame without a colour image (one that could not be decoded) or whose
+    image is not the size of the first one (the tracker compares consecutive images), which the tracker
+    skips."""
     tracker.reset(init_box)
     n = len(source) if max_frames is None else min(len(source), max_frames)
+    size: tuple[int, ...] | None = None
+    warned = False
     for i in range(n):
         frame = source.frame(i)
+        if frame.color is not None:
+            size = size or tuple(frame.color.shape[:2])
+            if tuple(frame.color.shape[:2]) != size:
+                if not warned:
+                    h, w = frame.color.shape[:2]
+                    log.warning(
+                        "%s: frame %d is %dx%d, the first colour frame %dx%d; frames of another size are skipped",
+                        getattr(source, "path", "the recording"),
+                        frame.index,
+                        w,
+                        h,
+                        size[1],
+                        size[0],
+                    )
+                    warned = True
+                yield frame, None
+                continue
         yield frame, (None if frame.color is None else tracker.step(frame))
 
 
@@ -329,7 +349,7 @@ def run(args: argparse.Namespace) -> int:
                 )
             if used < len(boxes):
                 log.warning(
-                    "%s: %d of %d frames have no decodable colour image; their rows are empty and their boxes 0,0,0,0",
+                    "%s: %d of %d frames have no usable colour image (not decodable, or another size); their rows are empty and their boxes 0,0,0,0",
                     rec_path,
                     len(boxes) - used,
                     len(boxes),

@@ -136,6 +136,8 @@ def _float_array(path: Path, name: str, value: Any) -> np.ndarray:
         arr = np.asarray(value, np.float64)
     except (TypeError, ValueError):
         raise RecordingError(path, f"calibration {name} must be numbers, got {str(value)[:60]!r}") from None
+    except OverflowError:  # an integer past float range (JSON integers have no bound)
+        raise RecordingError(path, f"calibration {name} holds a number too large for a float") from None
     if not np.all(np.isfinite(arr)):
         raise RecordingError(path, f"calibration {name} holds NaN or infinity")
     return arr

@@ -453,14 +453,33 @@ class McapIndex:
         if chunk_id < 0 or self.chunks[chunk_id].compression == "":
             base = offset if chunk_id < 0 else self.chunks[chunk_id].data_offset + offset
             head = self._pread(_RECORD_HEADER + 22, base)
+            if len(head) < _RECORD_HEADER + 22:
+                raise RecordingError(self.path, f"message {i} is truncated", topic=ci.channel.topic)
             length = _U64.unpack_from(head, 1)[0]
+            if length < 22:
+                raise RecordingError(
+                    self.path, f"message {i} is corrupt (record of {length} bytes)", topic=ci.channel.topic
+                )
             _, _, log_time, _ = _MSG_HEADER.unpack_from(head, _RECORD_HEADER)
             payload = self._pread(length - 22, base + _RECORD_HEADER + 22)
             if len(payload) != length - 22:
                 raise RecordingError(self.path, "message is truncated", topic=ci.channel.topic)
             return int(log_time), payload
         data = self.chunk_data(chunk_id)
+        # the message index is read from the file too: its offset and the record's length stay in the chunk
+        if offset < 0 or offset + _RECORD_HEADER + 22 > len(data):
+            raise RecordingError(
+                self.path,
+                f"message {i}: its index points at offset {offset}, past the chunk's {len(data)} bytes",
+                topic=ci.channel.topic,
+            )
         length = _U64.unpack_from(data, offset + 1)[0]
+        if length < 22 or offset + _RECORD_HEADER + length > len(data):
+            raise RecordingError(
+                self.path,
+                f"message {i} at chunk offset {offset} is corrupt (record of {length} bytes, chunk of {len(data)})",
+                topic=ci.channel.topic,
+            )
         _, _, log_time, _ = _MSG_HEADER.unpack_from(data, offset + _RECORD_HEADER)
         start = offset + _RECORD_HEADER + 22
         return int(log_time), data[start : offset + _RECORD_HEADER + length]
