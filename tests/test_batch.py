@@ -45,7 +45,7 @@ def test_folders_expand_and_bad_inputs_are_refused(tmp_path: Path, recordings: P
     with pytest.raises(BatchError, match="no such recording or folder"):
         find_recordings([str(tmp_path / "nope")], "track")
     (tmp_path / "empty").mkdir()
-    with pytest.raises(BatchError, match="no recording"):
+    with pytest.raises(BatchError, match="folder holds no .mcap or .mp4"):
         find_recordings([str(tmp_path / "empty")], "track")
     (tmp_path / "other").mkdir()
     shutil.copy(recordings / "rec0.mcap", tmp_path / "other" / "rec0.mcap")

@@ -101,7 +101,7 @@ def find_recordings(inputs: list[str], kind: str) -> list[Path]:
                 if q.suffix.lower() in suffixes and q.is_file() and PARTIAL not in q.name
             )
             if not inside:
-                raise BatchError(f"{p}: no recording ({', '.join(suffixes)}) in this folder")
+                raise BatchError(f"{p}: folder holds no {' or '.join(suffixes)} recordings")
             found += inside
         elif p.is_file():
             found.append(p)

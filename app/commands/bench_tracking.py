@@ -18,8 +18,8 @@ the clips and the targets. ``--real`` given alone runs only the real benchmark; 
 
 Every method's box is scored by its part inside the image, as the truth is the object's visible extent
 (``pipelines.common.boxes.clip_to_image``; ours reports that part itself, ``TrackerConfig.box_in_image``);
-``--raw-boxes`` scores the boxes as the trackers give them, ours' whole box too, as every run saved
-before dc8e7f3 was. Each saved run says which (``"boxes"``: ``in_image`` or ``raw``; runs saved before
+``--raw-boxes`` scores the boxes as the trackers give them, ours' whole box too, as the earliest saved
+runs were. Each saved run says which (``"boxes"``: ``in_image`` or ``raw``; runs saved before
 have none, and count as ``raw``). The logic is in ``app/eval/tracking_bench/``.
 """
 
@@ -124,7 +124,7 @@ def register(sub: Any) -> None:
         "--raw-boxes",
         action="store_true",
         help="score every method's boxes as the tracker gives them, ours' whole box too (the part hanging off "
-        "the image included), as the runs saved before dc8e7f3; default: each box's part inside the image",
+        "the image included), as the earliest saved runs; default: each box's part inside the image",
     )
     p.add_argument("--methods", default="", help="only these methods (comma-separated substrings)")
     add_set_option(

@@ -37,20 +37,11 @@ def default_joint_names(robot: str = POSE_ROBOT) -> tuple[str, ...]:
 
 
 def expand_recordings(items: list[str]) -> list[Path]:
-    """Files as given, folders as their ``*.mcap`` (recursively, sorted); errors name what is missing."""
-    out: list[Path] = []
-    for it in items:
-        p = Path(it)
-        if p.is_dir():
-            found = sorted(p.rglob("*.mcap"))
-            if not found:
-                raise HandoverStudioError(f"{p}: folder holds no .mcap recordings")
-            out += found
-        elif p.is_file():
-            out.append(p)
-        else:
-            raise HandoverStudioError(f"{p}: no such recording or folder")
-    return out
+    """Files as given, folders as their ``*.mcap`` (recursively, sorted), each once; errors name what is
+    missing, and two recordings with one name (their feature caches would be one) are refused."""
+    from app.batch.jobs import find_recordings
+
+    return find_recordings(items, "eval")
 
 
 def gt_degrees(frame: Frame, joint_names: tuple[str, ...]) -> np.ndarray:

@@ -70,18 +70,9 @@ def sequence_specs(opts: BenchOptions) -> list[SequenceSpec]:
     for rec, _gt in opts.extras:
         if not Path(rec).exists():
             raise HandoverStudioError(f"--extra {rec}: no such file")
-    kind = "synthetic" if opts.synthetic or _generator() is None else "generated"
+    kind = "synthetic" if opts.synthetic else "generated"
     specs: list[SequenceSpec] = [(kind, sc, seed) for sc in opts.scenarios for seed in opts.seeds]
     return specs + [("extra", rec, gt_arg or None) for rec, gt_arg in opts.extras]
-
-
-def _generator() -> Any:
-    try:
-        from app.generate.scenes.approach import generate_approach
-    except ImportError as e:
-        log.warning("scenario generator unavailable (%s): using the built-in synthetic scenes", e)
-        return None
-    return generate_approach
 
 
 def load_spec(opts: BenchOptions, spec: SequenceSpec) -> Sequence_:
