@@ -97,8 +97,12 @@ def load_boxes(folder: Path) -> np.ndarray:
     return np.loadtxt(folder / "groundtruth.txt", delimiter=",", ndmin=2)
 
 
-def run_clip(name: str, every: int = 1, overrides: dict[str, Any] | None = None) -> ClipResult:
-    """Run a fresh pose pipeline over ``name``'s frames in order and score it."""
+def run_clip(
+    name: str, every: int = 1, overrides: dict[str, Any] | None = None, tracker: bool = False
+) -> ClipResult:
+    """Run a fresh pose pipeline over ``name``'s frames in order and score it. With ``tracker``, the
+    fast tracker runs beside it (started from the first labelled box, as ``bench-tracking`` starts it;
+    every frame is tracked, also with ``every`` > 1) and its box is the pose pipeline's object box."""
     from app.recording.sources import open_source
     from pipelines.occlusion_pose.runner import PoseConfig, PosePipeline
 
@@ -106,10 +110,23 @@ def run_clip(name: str, every: int = 1, overrides: dict[str, Any] | None = None)
     gt = load_boxes(LABELS / labels)
     lo, hi = IN_HAND[name]
     pipe = PosePipeline(PoseConfig(**(overrides or {})), load_model=True)
+    track = None
+    if tracker:
+        from pipelines.fast_tracking.runner import FastTracker
+
+        track = FastTracker(models_dir=pipe.models_dir)
+        x, y, w, h = (float(v) for v in gt[0])
+        track.reset((x, y, w, h))
     rows: list[dict[str, Any]] = []
     with open_source(SHARED_DATA / video) as rec:
-        for i in range(0, len(rec), every):
-            r = pipe.step(rec.frame(i))
+        for i in range(len(rec)):
+            frame = rec.frame(i)
+            object_box = None
+            if track is not None:
+                object_box = track.step(frame).box_xywh
+            if i % every:
+                continue
+            r = pipe.step(frame, object_box=object_box)
             iou = box_iou(r.mask_box_xywh, gt[i])
             box = r.mask_box_xywh
             rows.append(
@@ -181,6 +198,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="clips run in this many processes")
     ap.add_argument("--out", type=Path, default=None, help="folder for per-frame CSVs")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE")
+    ap.add_argument(
+        "--tracker", action="store_true", help="run the fast tracker beside it; its box is the object box"
+    )
     args = ap.parse_args(argv)
     names = [c for c in args.clips.split(",") if c]
     unknown = [c for c in names if c not in CLIPS]
@@ -194,9 +214,10 @@ def main(argv: list[str] | None = None) -> int:
     overrides = _parse_set(args.overrides)
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as ex:
-            results = list(ex.map(run_clip, names, [args.every] * len(names), [overrides] * len(names)))
+            k = len(names)
+            results = list(ex.map(run_clip, names, [args.every] * k, [overrides] * k, [args.tracker] * k))
     else:
-        results = [run_clip(n, args.every, overrides) for n in names]
+        results = [run_clip(n, args.every, overrides, args.tracker) for n in names]
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         for r in results:

@@ -253,3 +253,217 @@ def finalize_mask(mask: np.ndarray, *, border_px: int = 5, size: int = 48) -> Fi
         return None
     crop = cv2.resize(m[y : y + h, x : x + w].astype(np.float32), (size, size), interpolation=cv2.INTER_AREA)
     return FinalMask(crop.astype(np.float32), np.array([x, y, w, h], np.float64), m.astype(bool))
+
+
+# --------------------------------------------------------------------------------------------------
+# The object from what a real scene offers: the holding hand, the person's silhouette, the tracker's
+# box, depth. Each cue is optional; the hand or the box is needed to say where the object is.
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ObjectCues:
+    """What is known about the held object in one image (all pixels of that image).
+
+    ``hands``: ``(21, 2)`` landmark arrays of the hands found; ``person``: the silhouette (HxW float
+    0..1); ``box_xywh``: the tracker's box; ``depth_m``: HxW metres (0 / NaN: unknown).
+    """
+
+    hands: tuple[np.ndarray, ...] = ()
+    person: np.ndarray | None = None
+    box_xywh: np.ndarray | None = None
+    depth_m: np.ndarray | None = None
+
+
+def _hull(xy: np.ndarray, shape: tuple[int, int], offset: np.ndarray, scale: float) -> np.ndarray:
+    m = np.zeros(shape, np.uint8)
+    pts = np.round((np.asarray(xy, float) - offset) * scale).astype(np.int32).reshape(-1, 1, 2)
+    cv2.fillConvexPoly(m, cv2.convexHull(pts), (1,))
+    return m.astype(bool)
+
+
+def _disk(shape: tuple[int, int], centre: np.ndarray, radius: float) -> np.ndarray:
+    m = np.zeros(shape, np.uint8)
+    cv2.circle(m, (int(round(centre[0])), int(round(centre[1]))), max(1, int(round(radius))), (1,), -1)
+    return m.astype(bool)
+
+
+def _dilate(m: np.ndarray, px: int) -> np.ndarray:
+    if px <= 0:
+        return m
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * px + 1, 2 * px + 1))
+    return cv2.dilate(m.astype(np.uint8), k).astype(bool)
+
+
+def grasp_point(hand_xy: np.ndarray) -> tuple[np.ndarray, float]:
+    """Where a hand's object is, and the hand's length in pixels.
+
+    The point lies beyond the middle of the fingers (mean of the four finger knuckles and the thumb and
+    index tips), half a hand length from the wrist's side: a held cup sits in the curl of the fingers.
+    """
+    xy = np.asarray(hand_xy, float)
+    length = float(max(np.ptp(xy[:, 0]), np.ptp(xy[:, 1]), 1.0))
+    fingers = xy[[4, 5, 8, 9, 13, 17]].mean(axis=0)
+    d = fingers - xy[0]
+    n = float(np.linalg.norm(d))
+    u = d / n if n > 0 else np.array([0.0, 0.0])
+    return fingers + 0.25 * length * u, length
+
+
+def object_from_cues(
+    rgb: np.ndarray,
+    cues: ObjectCues,
+    *,
+    reach: float = 2.0,
+    work_px: int = 160,
+    depth_tolerance_m: float = 0.15,
+    iterations: int = 4,
+) -> np.ndarray | None:
+    """The held object's mask (HxW bool, pixels of ``rgb``), or ``None`` when the cues say nothing.
+
+    With the tracker's box, the object is sought in the box; else next to the hand nearest the box, or
+    next to each hand (the one whose object is largest is kept). Inside a window (the box grown by a
+    quarter, or the hand grown by ``reach`` hand lengths), GrabCut separates the object by colour from
+    seeds: the hand itself, the person's silhouette away from the hand and the window's border are
+    background; the grasp point (:func:`grasp_point`) and the box's inside are probable object. With
+    depth, pixels farther than ``depth_tolerance_m`` from the hand's (or the box's) depth are background.
+    The connected part of the result that touches the grasp point or fills most of the box is the object.
+    """
+    h, w = rgb.shape[:2]
+    best: tuple[float, np.ndarray] | None = None
+    box = None if cues.box_xywh is None else np.asarray(cues.box_xywh, float)
+    hands = list(cues.hands)
+    if box is not None and hands:
+        c = box[:2] + box[2:] / 2
+        hands = [min(hands, key=lambda hx: float(np.linalg.norm(grasp_point(hx)[0] - c)))]
+    tries: list[np.ndarray | None] = list(hands) if hands else ([None] if box is not None else [])
+    for hand in tries:
+        m = _object_near(rgb, hand, box, cues, reach, work_px, depth_tolerance_m, iterations)
+        if m is None:
+            continue
+        area = float(np.count_nonzero(m))
+        if best is None or area > best[0]:
+            best = (area, m)
+    if best is None:
+        return None
+    out = np.zeros((h, w), bool)
+    out |= best[1]
+    return out
+
+
+def _unlike_border(rgb: np.ndarray, min_distance: float, k: int = 6) -> np.ndarray:
+    """Pixels whose Lab colour is farther than ``min_distance`` from every one of ``k`` colours of the
+    image's border (k-means over the border pixels)."""
+    lab = rgb_to_lab(rgb)
+    ring = np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]).astype(np.float32)
+    k = int(min(k, len(ring)))
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 0.5)
+    _, _, centres = cv2.kmeans(ring, k, None, crit, 2, cv2.KMEANS_PP_CENTERS)  # type: ignore[call-overload]
+    d = np.linalg.norm(lab[:, :, None, :] - np.asarray(centres)[None, None], axis=-1).min(axis=-1)
+    return np.asarray(d > min_distance)
+
+
+def _object_near(
+    rgb: np.ndarray,
+    hand: np.ndarray | None,
+    box: np.ndarray | None,
+    cues: ObjectCues,
+    reach: float,
+    work_px: int,
+    depth_tol: float,
+    iterations: int,
+    min_box_share: float = 0.3,
+    min_color_distance: float = 18.0,
+) -> np.ndarray | None:
+    h, w = rgb.shape[:2]
+    if box is not None:
+        g = 0.25 * box[2:]
+        lo, hi = box[:2] - g, box[:2] + box[2:] + g
+        if hand is not None:
+            lo, hi = np.minimum(lo, hand.min(axis=0)), np.maximum(hi, hand.max(axis=0))
+    else:
+        assert hand is not None
+        gp, length = grasp_point(hand)
+        lo = np.minimum(hand.min(axis=0), gp) - reach * length
+        hi = np.maximum(hand.max(axis=0), gp) + reach * length
+    x0, y0 = int(max(0, np.floor(lo[0]))), int(max(0, np.floor(lo[1])))
+    x1, y1 = int(min(w, np.ceil(hi[0]))), int(min(h, np.ceil(hi[1])))
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        return None
+    scale = min(1.0, work_px / max(x1 - x0, y1 - y0))
+    sw, sh = max(8, int(round((x1 - x0) * scale))), max(8, int(round((y1 - y0) * scale)))
+    shape = (sh, sw)
+    off = np.array([x0, y0], float)
+    win = cv2.resize(np.ascontiguousarray(rgb[y0:y1, x0:x1]), (sw, sh), interpolation=cv2.INTER_AREA)
+    gc = np.full(shape, cv2.GC_PR_BGD, np.uint8)
+    person = None
+    if cues.person is not None and cues.person.shape == (h, w):
+        person = cv2.resize(cues.person[y0:y1, x0:x1], (sw, sh), interpolation=cv2.INTER_LINEAR) > 0.5
+    hand_m = None
+    seed = np.zeros(shape, bool)
+    if hand is not None:
+        gp, length = grasp_point(hand)
+        hand_m = _hull(hand, shape, off, scale)
+        near_hand = _dilate(hand_m, int(round(0.5 * length * scale)))
+        seed = near_hand & ~hand_m
+        if person is not None:
+            seed &= ~person
+            gc[person & ~near_hand] = cv2.GC_BGD
+    elif person is not None:
+        gc[person] = cv2.GC_BGD
+    if box is not None:
+        bx0, by0 = np.round((box[:2] - off) * scale).astype(int)
+        bx1, by1 = np.round((box[:2] + box[2:] - off) * scale).astype(int)
+        inside = np.zeros(shape, bool)
+        inside[max(0, by0) : max(0, by1), max(0, bx0) : max(0, bx1)] = True
+        gc[~inside] = cv2.GC_BGD
+        gc[inside & (gc != cv2.GC_BGD)] = cv2.GC_PR_FGD
+        if person is not None:  # the silhouette inside the box is the hand or the arm, probably
+            gc[inside & person] = cv2.GC_PR_BGD
+        seed = seed & inside
+    if box is None and seed.any():
+        # next to the hand, the object is what does not look like the window's border (wall, table)
+        seed &= _unlike_border(win, min_color_distance)
+    gc[seed] = cv2.GC_PR_FGD
+    if hand_m is not None:
+        gc[hand_m] = cv2.GC_BGD
+    gc[0, :] = gc[-1, :] = cv2.GC_BGD
+    gc[:, 0] = gc[:, -1] = cv2.GC_BGD
+    if cues.depth_m is not None and cues.depth_m.shape == (h, w):
+        d = cv2.resize(
+            cues.depth_m[y0:y1, x0:x1].astype(np.float32), (sw, sh), interpolation=cv2.INTER_NEAREST
+        )
+        valid = np.isfinite(d) & (d > 0)
+        ref_region = hand_m if hand_m is not None and (hand_m & valid).any() else (gc == cv2.GC_PR_FGD)
+        if (ref_region & valid).any():
+            ref = float(np.median(d[ref_region & valid]))
+            gc[valid & (np.abs(d - ref) > depth_tol)] = cv2.GC_BGD
+    fg_seeds = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
+    if not fg_seeds.any() or not ((gc == cv2.GC_BGD) | (gc == cv2.GC_PR_BGD)).any():
+        return None
+    # the box less the hand and the person: the object when colour cannot separate it (a clear cup)
+    in_box = fg_seeds.copy() if box is not None else None
+    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    try:
+        cv2.grabCut(win, gc, (0, 0, 0, 0), bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
+    except cv2.error:
+        gc[:] = cv2.GC_BGD
+    fg = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
+    if hand_m is not None:
+        fg &= ~hand_m
+    fg = cv2.morphologyEx(fg.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
+    part: np.ndarray | None = None
+    if n >= 2:
+        anchor = seed if seed.any() else fg_seeds
+        scores = [np.count_nonzero((lab == k) & _dilate(anchor, 2)) for k in range(1, n)]
+        k = 1 + int(np.argmax(scores))
+        if scores[k - 1] > 0:
+            part = (lab == k).astype(np.float32)
+    if in_box is not None and (part is None or part.sum() < min_box_share * np.count_nonzero(in_box)):
+        part = in_box.astype(np.float32)
+    if part is None:
+        return None
+    full = np.zeros((h, w), bool)
+    full[y0:y1, x0:x1] = cv2.resize(part, (x1 - x0, y1 - y0), interpolation=cv2.INTER_LINEAR) > 0.5
+    return full

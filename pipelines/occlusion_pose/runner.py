@@ -33,10 +33,12 @@ from pipelines.occlusion_pose.descriptors import (
     pose_vector,
 )
 from pipelines.occlusion_pose.mask_refinement import (
+    ObjectCues,
     finalize_mask,
     head_mask,
     limbs_mask,
     lower_chest_point,
+    object_from_cues,
     person_colors,
     polygon_mask,
     rgb_to_lab,
@@ -101,6 +103,10 @@ class PoseConfig:
     fd_coefficients: int = 8  # kept frequencies each side (descriptor = 4 x this, real-valued)
     roi_margin: float = 0.6  # segment only the upper-body box grown by this share of its size
     refine: bool = True  # the segmenter's refinement (GrabCut for default) of the chosen mask
+    object_cues: bool = (
+        True  # object mask from the hand, the silhouette, the tracker's box, depth (default segmenter)
+    )
+    hand_crop: float = 1.6  # hands are sought in a square of this x the forearm each side of the wrist
     defisheye: bool = True
     balance: float = 0.0  # de-fisheye balance (0: valid pixels only, 1: whole fisheye view)
     fov_scale: float = 0.6  # < 1 zooms in: the person, not the periphery, gets the pixels
@@ -256,6 +262,8 @@ class PosePipeline:
                     )
             else:
                 warn_or_raise(HandoverStudioError(f"no default pose model at {path}: predictions are off"))
+        self._hands: Any = None
+        self._silhouette: Any = None
         self._lock = threading.Lock()
         # topic keypoints are in the recorded (distorted) image; image backends run on the rectified one
         self._kp_in_frame_pixels = config.keypoints == "topic"
@@ -274,11 +282,64 @@ class PosePipeline:
             self.person_detector_missing = f"no crop retry: {e}"
             return None
 
-    def step(self, frame: Frame) -> PoseResult:
+    def step(self, frame: Frame, object_box: np.ndarray | None = None) -> PoseResult:
+        """One frame. ``object_box`` (``x, y, w, h`` frame pixels; else ``frame.extras["object_box"]``)
+        is the tracker's box of the held object, when the tracker runs: the mask is sought in it."""
+        if object_box is None and frame.extras:
+            object_box = frame.extras.get("object_box")
         with self._lock:
-            return self._step(frame)
+            return self._step(frame, None if object_box is None else np.asarray(object_box, float))
 
-    def _step(self, frame: Frame) -> PoseResult:
+    def _hands_near_wrists(self, rgb: np.ndarray, pts: dict[str, np.ndarray]) -> list[np.ndarray]:
+        """mediapipe's hand landmarks, sought in a square around each wrist (a whole 1280x720 frame
+        leaves a hand too few pixels for the palm detector); the same hand found from both wrists once."""
+        if self._hands is None:
+            from pipelines.common.keypoints.mediapipe_hands import MediaPipeHands
+
+            self._hands = MediaPipeHands()
+        h, w = rgb.shape[:2]
+        found: list[np.ndarray] = []
+        for side in ("left", "right"):
+            wr, el = pts[f"{side}_wrist"], pts[f"{side}_elbow"]
+            fore = max(float(np.linalg.norm(wr - el)), 20.0)
+            c, r = wr + 0.5 * (wr - el), self.config.hand_crop * fore
+            x0, y0 = int(max(0, c[0] - r)), int(max(0, c[1] - r))
+            x1, y1 = int(min(w, c[0] + r)), int(min(h, c[1] + r))
+            if x1 - x0 < 16 or y1 - y0 < 16:
+                continue
+            for hand in self._hands(np.ascontiguousarray(rgb[y0:y1, x0:x1])):
+                xy = hand.xy + np.array([x0, y0], float)
+                centre, size = xy.mean(axis=0), max(float(np.ptp(xy, axis=0).max()), 1.0)
+                if all(np.linalg.norm(centre - o.mean(axis=0)) > 0.3 * size for o in found):
+                    found.append(xy)
+        return found
+
+    def _object_cues_mask(
+        self, rect: Any, cam: Any, pts: dict[str, np.ndarray], roi: tuple[int, int, int, int],
+        object_box: np.ndarray | None,
+    ) -> np.ndarray | None:  # fmt: skip
+        """The held object's mask in the rectified image from the hand, the silhouette, the box, depth."""
+        h, w = rect.rgb.shape[:2]
+        x0, y0, x1, y1 = roi
+        hands = self._hands_near_wrists(rect.rgb, pts)
+        if self._silhouette is None:
+            from pipelines.common.segmenters.selfie import SelfieSilhouette
+
+            self._silhouette = SelfieSilhouette()
+        person = np.zeros((h, w), np.float32)
+        person[y0:y1, x0:x1] = self._silhouette(np.ascontiguousarray(rect.rgb[y0:y1, x0:x1]))
+        box = None
+        if object_box is not None and rect.applied:
+            bx, by, bw, bh = object_box
+            corners = np.array([[bx, by], [bx + bw, by], [bx, by + bh], [bx + bw, by + bh]], float)
+            rc = self.defisheye.to_rectified(cam, corners)
+            box = np.array([*rc.min(axis=0), *(rc.max(axis=0) - rc.min(axis=0))], float)
+        elif object_box is not None:
+            box = np.asarray(object_box, float)
+        cues = ObjectCues(hands=tuple(hands), person=person, box_xywh=box, depth_m=rect.depth_m)
+        return object_from_cues(rect.rgb, cues)
+
+    def _step(self, frame: Frame, object_box: np.ndarray | None = None) -> PoseResult:
         cfg = self.config
         lat: dict[str, float] = {}
         t_start = time.perf_counter()
@@ -356,7 +417,13 @@ class PosePipeline:
         chest = lower_chest_point(pts, cfg.chest_side)
         full_mask: np.ndarray | None = None
         final = None
-        if x1 - x0 >= 8 and y1 - y0 >= 8:
+        use_cues = cfg.object_cues and cfg.segmenter == "default"
+        if use_cues and x1 - x0 >= 8 and y1 - y0 >= 8:
+            full_mask = self._object_cues_mask(rect, cam, pts, (x0, y0, x1, y1), object_box)
+            lat["segmentation"] = 0.0
+            if full_mask is not None:
+                final = finalize_mask(full_mask, border_px=cfg.border_px, size=cfg.mask_size)
+        if full_mask is None and x1 - x0 >= 8 and y1 - y0 >= 8:
             off = np.array([x0, y0], float)
             roi_rgb = np.ascontiguousarray(rect.rgb[y0:y1, x0:x1])
             roi_depth = None if rect.depth_m is None else rect.depth_m[y0:y1, x0:x1]
