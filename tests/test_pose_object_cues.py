@@ -49,7 +49,7 @@ def _box(mask: np.ndarray) -> tuple[int, int, int, int]:
     return x, y, w, h
 
 
-def _iou(a: tuple[int, ...], b: tuple[int, ...]) -> float:
+def _iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
     ix = max(0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))
     iy = max(0, min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]))
     inter = ix * iy
@@ -91,7 +91,8 @@ def test_depth_removes_what_lies_behind_the_hand() -> None:
     rgb[y : y + h, x + w + 4 : x + w + 44] = (200, 30, 30)
     cues = ObjectCues(hands=(hand,), person=person, depth_m=depth)
     m = object_from_cues(rgb, cues)
-    assert m is not None and _iou(_box(m), CUP) > 0.6, _box(m)
+    assert m is not None
+    assert _iou(_box(m), CUP) > 0.6, _box(m)
 
 
 @pytest.mark.shared
