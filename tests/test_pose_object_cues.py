@@ -87,12 +87,13 @@ def test_depth_removes_what_lies_behind_the_hand() -> None:
     depth = np.full((H, W), 2.5, np.float32)  # the wall
     depth[y : y + h, x : x + w] = 0.9  # the cup, at the hand's depth
     depth[person > 0.5] = 0.9
-    # a red poster on the wall right beside the cup: same colour, 1.6 m behind it
-    rgb[y : y + h, x + w + 4 : x + w + 44] = (200, 30, 30)
-    cues = ObjectCues(hands=(hand,), person=person, depth_m=depth)
-    m = object_from_cues(rgb, cues)
+    # a red poster on the wall touching the cup in the image: same colour, 1.6 m behind it
+    rgb[y : y + h, x + w : x + w + 40] = (200, 30, 30)
+    without = object_from_cues(rgb, ObjectCues(hands=(hand,), person=person))
+    assert without is not None and _iou(_box(without), CUP) < 0.6  # colour alone takes the poster too
+    m = object_from_cues(rgb, ObjectCues(hands=(hand,), person=person, depth_m=depth))
     assert m is not None
-    assert _iou(_box(m), CUP) > 0.6, _box(m)
+    assert _iou(_box(m), CUP) > 0.85, _box(m)
 
 
 @pytest.mark.shared
