@@ -72,18 +72,26 @@ class Outputs:
     def __init__(self) -> None:
         self._pending: dict[Path, Path] = {}
 
-    def path(self, final: str | Path) -> Path:
+    def path(self, final: str | Path, *, beside: str | Path | None = None) -> Path:
+        """The temporary path of ``final``. With ``beside`` (a file whose folder exists) the temporary is
+        written next to it, so ``final``'s own folder is made by :meth:`commit` only."""
         p = Path(final)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self._pending.setdefault(p, temporary_path(p))
-        return tmp
+        if beside is None:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            tmp = temporary_path(p)
+        else:
+            tmp = temporary_path(Path(beside).with_name(f"{p.parent.name}.{p.name}"))
+        return self._pending.setdefault(p, tmp)
 
     def write_text(self, final: str | Path, text: str) -> None:
         self.path(final).write_text(text, encoding="utf-8")
 
-    def commit(self) -> list[Path]:
+    def commit(self, *, last: str | Path | None = None) -> list[Path]:
+        """Rename every temporary to its final name, in the order given, ``last`` after all the others."""
         done = []
-        for final, tmp in list(self._pending.items()):
+        last = None if last is None else Path(last)
+        for final, tmp in sorted(self._pending.items(), key=lambda item: item[0] == last):
+            final.parent.mkdir(parents=True, exist_ok=True)
             os.replace(tmp, final)
             del self._pending[final]
             done.append(final)

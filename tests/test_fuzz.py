@@ -269,7 +269,7 @@ def test_a_message_index_pointing_out_of_its_chunk_is_a_recording_error(tmp_path
 def test_a_calibration_integer_past_float_range_is_refused(tmp_path: Path) -> None:
     """seed 0, import-video #215: a K entry of 10**23 written as a JSON integer raised OverflowError."""
     from app.recording import RecordingError
-    from app.recording.import_video import load_calibration
+    from app.recording.calibration import load_calibration
 
     p = tmp_path / "calib.json"
     p.write_text('{"width": 64, "height": 48, "K": [[1' + "0" * 400 + ", 0, 32], [0, 500, 24], [0, 0, 1]]}")

@@ -25,13 +25,11 @@ from app.constants import (
     TOPIC_GT_BOX,
 )
 from app.recording import Recording
+from app.recording.calibration import META_CALIBRATION
 from app.recording.errors import RecordingError
-from app.recording.import_video import (
-    META_CALIBRATION,
-    META_SOURCE,
-    image_header_size,
-    import_sequence,
-)
+from app.recording.import_output import META_SOURCE
+from app.recording.import_sources import image_header_size
+from app.recording.import_video import import_sequence
 
 
 def _cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
@@ -551,10 +549,10 @@ def test_bad_rgbd_folders(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
 
 def test_command_defaults_match_the_importer() -> None:
     from app.commands import import_video as cmd
-    from app.recording import import_video as core
+    from app.recording import calibration, import_sources
 
     assert (cmd.DEFAULT_FPS, cmd.NOMINAL_HFOV_DEG, cmd.MAX_FRAME_PIXELS) == (
-        core.DEFAULT_FPS,
-        core.NOMINAL_HFOV_DEG,
-        core.MAX_FRAME_PIXELS,
+        import_sources.DEFAULT_FPS,
+        calibration.NOMINAL_HFOV_DEG,
+        import_sources.MAX_FRAME_PIXELS,
     )

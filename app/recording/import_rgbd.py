@@ -6,7 +6,7 @@ Layout (the FoundationPose / BundleSDF test-data one): ``FOLDER/rgb/NAME.jpg|png
 (16-bit, ``--depth-scale`` metres per unit, 0.001 = millimetres by default; 0 = no measurement) and
 ``FOLDER/cam_K.txt`` (the 3x3 K, 9 numbers). Colour and depth are paired by file name; every colour frame
 needs its depth, of the same size (aligned to colour). ``--color``, ``--depth``, ``--K`` or a calibration JSON
-(``--calib``, see :mod:`app.recording.import_video`) name other places.
+(``--calib``, see :mod:`app.recording.calibration`) name other places.
 
 Such folders have no timestamps: frame ``i`` is logged at ``i / fps`` (30 by default), and the recording's
 metadata says the rate was assumed. Outputs are written under temporary names and renamed once complete.
@@ -15,37 +15,32 @@ metadata says the rate was assumed. Outputs are written under temporary names an
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from app.atomic import temporary_path
+from app.atomic import Outputs
 from app.constants import TOPIC_COLOR, TOPIC_COLOR_INFO, TOPIC_DEPTH, TOPIC_DEPTH_INFO
-from app.recording.errors import RecordingError
-from app.recording.import_video import (
+from app.recording.calibration import (
     CAMERA_FRAME,
-    DEFAULT_FPS,
-    MAX_FRAME_PIXELS,
     META_CALIBRATION,
-    META_SOURCE,
     Calibration,
     calibration_metadata,
-    check_fps,
-    check_output,
-    commit_outputs,
-    load_calibration,
-    numbered_images,
-    output_size,
-    pending_outputs,
-    read_image_file,
-    scaled_camera,
+    read_k,
 )
+from app.recording.errors import RecordingError
+from app.recording.import_output import (
+    META_SOURCE,
+    check_fps,
+    check_max_pixels,
+    check_output,
+    encode_jpeg,
+    output_camera,
+)
+from app.recording.import_sources import DEFAULT_FPS, MAX_FRAME_PIXELS, numbered_images, read_image_file
 from app.recording.writer import RecordingWriter
-from pipelines.common.camera import make_camera
-from pipelines.common.errors import HandoverStudioError
 from pipelines.common.types import CameraModel
 
 COLOR_DIRS = ("rgb", "color", "colour", "image", "images")
@@ -119,35 +114,6 @@ def find_rgbd_folder(
     return RgbdFolder(color_dir, depth_dir, tuple((c, depths[c.stem]) for c in colors), k_source)
 
 
-def read_k(path: Path, width: int, height: int) -> Calibration:
-    """A 3x3 K from a text file (9 numbers, any separators) or a calibration JSON, for ``width`` x ``height``."""
-    if path.suffix.lower() == ".json":
-        return load_calibration(path)
-    try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except OSError as e:
-        raise RecordingError(path, f"cannot read: {e.strerror or e}") from None
-    except UnicodeDecodeError:
-        raise RecordingError(path, "K file is not UTF-8 text") from None
-    parts = [p for p in re.split(r"[,\s;\[\]]+", text) if p]
-    try:
-        vals = [float(p) for p in parts]
-    except ValueError:
-        raise RecordingError(
-            path, f"K file holds something that is not a number: {text.strip()[:60]!r}"
-        ) from None
-    if len(vals) != 9:
-        raise RecordingError(path, f"K file holds {len(vals)} numbers; expected the 9 of a 3x3 matrix")
-    K = np.asarray(vals, np.float64).reshape(3, 3)
-    if not np.allclose(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0.0:
-        raise RecordingError(path, f"K's rows are not [fx s cx; 0 fy cy; 0 0 1]: {vals}")
-    try:
-        camera = make_camera(width, height, K, (), "none", CAMERA_FRAME)
-    except HandoverStudioError as e:
-        raise RecordingError(path, str(e)) from None
-    return Calibration(camera, None, nominal=False, source=path.name)
-
-
 def import_rgbd(
     folder: str | Path,
     out: str | Path,
@@ -174,10 +140,7 @@ def import_rgbd(
         raise RecordingError(
             None, f"--depth-scale must be metres per depth unit in (0, 10], got {depth_scale}"
         )
-    if isinstance(max_pixels, bool) or not isinstance(max_pixels, int) or max_pixels <= 0:
-        raise RecordingError(
-            None, f"--max-image-pixels must be a positive number of pixels, got {max_pixels}"
-        )
+    check_max_pixels(max_pixels)
     rgbd = find_rgbd_folder(folder, color=color, depth=depth, k_file=k_file)
     fps_assumed = rate is None
     rate = DEFAULT_FPS if rate is None else rate
@@ -186,9 +149,8 @@ def import_rgbd(
     camera: CameraModel | None = None
     cal: Calibration | None = None
     size: tuple[int, int] | None = None
-    with pending_outputs() as pending:
-        pending[out] = temporary_path(out)
-        with RecordingWriter(pending[out]) as w:
+    with Outputs() as outs:
+        with RecordingWriter(outs.path(out)) as w:
             for cpath, dpath in rgbd.pairs:
                 bgr, data = read_image_file(cpath, max_pixels=max_pixels)
                 dimg, _ = read_image_file(dpath, flags=cv2.IMREAD_UNCHANGED, max_pixels=max_pixels)
@@ -196,11 +158,7 @@ def import_rgbd(
                 if size is None:
                     size = (w_px, h)
                     cal = read_k(rgbd.k_source, w_px, h)
-                    base = cal.camera
-                    if (base.width, base.height) != size:
-                        base = scaled_camera(base, w_px, h)
-                    ow, oh = output_size(w_px, h, resize_width, max_pixels)
-                    camera = scaled_camera(base, ow, oh) if (ow, oh) != size else base
+                    camera = output_camera(cal.camera, w_px, h, resize_width, max_pixels)
                 elif (w_px, h) != size:
                     raise RecordingError(
                         cpath, f"is {w_px}x{h} but the first colour frame is {size[0]}x{size[1]}"
@@ -222,10 +180,7 @@ def import_rgbd(
                     dimg = cv2.resize(dimg, (camera.width, camera.height), interpolation=cv2.INTER_NEAREST)
                     data = b""
                 if data[:2] != b"\xff\xd8":
-                    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, 95])
-                    if not ok:
-                        raise RecordingError(cpath, "could not be JPEG-encoded")
-                    data = buf.tobytes()
+                    data = encode_jpeg(bgr, 95, cpath)
                 t_ns = start_ns + round(n * 1e9 / rate)
                 w.write_compressed_image(TOPIC_COLOR, t_ns, data, frame_id=CAMERA_FRAME, format="jpeg")
                 w.write_camera_info(TOPIC_COLOR_INFO, t_ns, camera)
@@ -262,5 +217,5 @@ def import_rgbd(
                 },
             )
             w.add_metadata(META_CALIBRATION, calibration_metadata(cal, camera, 0.0))
-        commit_outputs(pending, out)
+        outs.commit(last=out)
     return RgbdResult(out, n, camera, rate, valid / max(total, 1), warnings)
