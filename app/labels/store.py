@@ -48,6 +48,9 @@ BUSY_TIMEOUT_S = 5.0  # how long a connection waits for another one's lock befor
 
 _LISTENERS: dict[str, list[Callable[[str, int], None]]] = {}
 _LISTENERS_LOCK = threading.Lock()
+# Revisions this process committed (database key -> recording -> revisions), which its listeners are
+# called for directly: the watcher of other processes' commits skips them.
+_OWN_REVS: dict[str, dict[str, set[int]]] = {}
 
 
 class LabelConflictError(LabelError):
@@ -738,6 +741,7 @@ class LabelStore:
             # SQLite may have rolled back already (it does on a full disk): a second ROLLBACK would
             # fail and hide the real error
             _rollback(db)
+            self._drop_pending()
             if isinstance(e, (OverflowError, *self.engine_errors)):
                 raise self.storage_error(e, doing) from e
             raise
@@ -750,7 +754,22 @@ class LabelStore:
             "ON CONFLICT(recording) DO UPDATE SET rev = rev + 1",
             (recording,),
         )
-        return int(db.execute("SELECT rev FROM revisions WHERE recording = ?", (recording,)).fetchone()[0])
+        rev = int(db.execute("SELECT rev FROM revisions WHERE recording = ?", (recording,)).fetchone()[0])
+        # marked before COMMIT: the watcher may see the commit before this thread calls the listeners
+        key = self._listen_key()
+        with _LISTENERS_LOCK:
+            _OWN_REVS.setdefault(key, {}).setdefault(recording, set()).add(rev)
+        self._local.pending = (key, recording, rev)
+        return rev
+
+    def _drop_pending(self) -> None:
+        """The transaction that took a revision rolled back: that number is another commit's to come."""
+        pending = getattr(self._local, "pending", None)
+        self._local.pending = None
+        if pending is not None:
+            key, recording, rev = pending
+            with _LISTENERS_LOCK:
+                _OWN_REVS.get(key, {}).get(recording, set()).discard(rev)
 
     @_guarded("reading a revision")
     def revision(self, recording: str) -> int:
@@ -759,14 +778,15 @@ class LabelStore:
         return int(row[0]) if row else 0
 
     def subscribe(self, callback: Callable[[str, int], None]) -> Callable[[], None]:
-        """Call ``callback(recording, revision)`` after each commit to this database file made by any
-        store object of this process (every tab of the dashboard); returns the unsubscribe function.
-
-        Other processes' edits show in :meth:`revision`, which callers poll.
+        """Call ``callback(recording, revision)`` after each commit to this database: at once for those
+        of any store object of this process (every tab of the dashboard), and within
+        :data:`WATCH_S` (a watcher thread polling ``PRAGMA data_version``) for other processes' (another
+        dashboard, the CLI). Returns the unsubscribe function.
         """
         key = self._listen_key()
         with _LISTENERS_LOCK:
             _LISTENERS.setdefault(key, []).append(callback)
+        self._watch()
 
         def unsubscribe() -> None:
             with _LISTENERS_LOCK, contextlib.suppress(ValueError):
@@ -774,7 +794,12 @@ class LabelStore:
 
         return unsubscribe
 
+    def _watch(self) -> None:
+        if self.engine == "sqlite" and self.db_path.is_file():
+            _SqliteWatcher.start(self.db_path, self._listen_key())
+
     def _notify(self, recording: str, rev: int) -> None:
+        self._local.pending = None
         with _LISTENERS_LOCK:
             listeners = list(_LISTENERS.get(self._listen_key(), []))
         for cb in listeners:
@@ -835,6 +860,7 @@ class LabelStore:
             db.execute("COMMIT")
         except BaseException as e:
             _rollback(db)
+            self._drop_pending()
             if isinstance(e, (OverflowError, *self.engine_errors)):
                 raise self.storage_error(e, doing) from e
             raise
@@ -1123,6 +1149,102 @@ def load_tables(store: LabelStore, rows: dict[str, list[tuple[Any, ...]]]) -> No
         if isinstance(e, (OverflowError, *store.engine_errors)):
             raise store.storage_error(e, "copying the labels in") from e
         raise
+
+
+WATCH_S = 0.05  # how often the watcher asks SQLite whether another process committed
+
+
+def _fire(key: str, recording: str, rev: int) -> None:
+    with _LISTENERS_LOCK:
+        listeners = list(_LISTENERS.get(key, []))
+    for cb in listeners:
+        try:
+            cb(recording, rev)
+        except Exception:  # noqa: BLE001 - a dead tab must not stop the others' updates
+            import logging
+
+            logging.getLogger(__name__).exception("label listener failed")
+
+
+class _SqliteWatcher:
+    """One thread per process and SQLite file: calls the listeners for other processes' commits.
+
+    ``PRAGMA data_version`` changes when another connection has committed; then the revisions table
+    says which recordings moved. Reads only (a WAL reader never blocks a writer)."""
+
+    _running: dict[str, _SqliteWatcher] = {}
+    _lock = threading.Lock()
+
+    def __init__(self, db_path: Path, key: str) -> None:
+        self.db_path = db_path
+        self.key = key
+        self.stopped = threading.Event()
+        self.revs: dict[str, int] = {}
+        self.db = sqlite3.connect(
+            f"file:{urllib.parse.quote(str(db_path.resolve()))}?mode=ro",
+            uri=True,
+            timeout=BUSY_TIMEOUT_S,
+            isolation_level=None,
+            check_same_thread=False,
+        )
+        self.db.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
+        self.version = -1
+        self._scan(announce=False)
+        self.thread = threading.Thread(target=self._run, name=f"labels-watch {db_path.name}", daemon=True)
+        self.thread.start()
+
+    @classmethod
+    def start(cls, db_path: Path, key: str) -> None:
+        with cls._lock:
+            if key in cls._running:
+                return
+            try:
+                cls._running[key] = cls(db_path, key)
+            except sqlite3.Error as e:  # e.g. a read-only folder whose WAL cannot be read in place
+                import logging
+
+                logging.getLogger(__name__).warning(
+                    "labels database %s: other processes' edits show on the next frame only (%s)", db_path, e
+                )
+
+    @classmethod
+    def stop_all(cls) -> None:
+        with cls._lock:
+            running = list(cls._running.values())
+            cls._running.clear()
+        for w in running:
+            w.stopped.set()
+            w.thread.join(2.0)
+
+    def _scan(self, *, announce: bool) -> None:
+        version = int(self.db.execute("PRAGMA data_version").fetchone()[0])
+        if version == self.version:
+            return
+        self.version = version
+        rows = self.db.execute("SELECT recording, rev FROM revisions").fetchall()
+        fire: list[tuple[str, int]] = []
+        with _LISTENERS_LOCK:
+            own = _OWN_REVS.get(self.key, {})
+            for rec, rev in rows:
+                rec, rev = str(rec), int(rev)
+                if rev <= self.revs.get(rec, 0):
+                    continue
+                self.revs[rec] = rev
+                mine = own.get(rec)
+                if announce and not (mine and rev in mine):
+                    fire.append((rec, rev))
+                if mine:
+                    mine.difference_update({r for r in mine if r < rev})
+        for rec, rev in fire:
+            _fire(self.key, rec, rev)
+
+    def _run(self) -> None:
+        while not self.stopped.wait(WATCH_S):
+            try:
+                self._scan(announce=True)
+            except sqlite3.Error:
+                continue  # busy or gone for a moment: the next poll asks again
+        self.db.close()
 
 
 def _key_id(recording: str, track_id: int, frame: int) -> dict[str, Any]:

@@ -61,6 +61,16 @@ def build_labels_panel(client: viser.ClientHandle, app: AppState, cs: ClientStat
             color="yellow",
             seconds=None,
         )
+    subscribe_status = getattr(tab.store, "subscribe_status", None)  # a shared (PostgreSQL) database
+    if subscribe_status is not None:
+
+        def on_status(ok: bool, line: str) -> None:
+            if cs.closed:
+                unsubscribe()
+                return
+            cs.notify("Labels", line, color="green" if ok else "red", seconds=6.0 if ok else None)
+
+        unsubscribe = subscribe_status(on_status)
     gui = client.gui
     guard = L.guard_of(cs)
     tab.gui["status"] = gui.add_markdown("_Open a recording to label it._")
