@@ -7,6 +7,7 @@ import sys
 from typing import Any
 
 from app.commands._args import float_in, positive_int
+from app.commands.import_video import DEFAULT_FPS, MAX_FRAME_PIXELS
 
 
 def register(sub: Any) -> None:
@@ -33,7 +34,7 @@ def register(sub: Any) -> None:
         "--fps",
         type=float_in(0.0, 10_000.0, lo_open=True),
         default=None,
-        help="frame rate to assume (default 30)",
+        help=f"frame rate to assume (default {DEFAULT_FPS:g})",
     )
     p.add_argument(
         "--depth-scale",
@@ -53,9 +54,9 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--max-image-pixels",
         type=positive_int,
-        default=40_000_000,
+        default=MAX_FRAME_PIXELS,
         metavar="N",
-        help="refuse images over N pixels (default 40000000)",
+        help=f"refuse images over N pixels (default {MAX_FRAME_PIXELS})",
     )
     p.set_defaults(func=run)
 

@@ -403,25 +403,30 @@ class Recording:
                 return t
         raise RecordingError(self.path, "no such topic in the recording", topic=name)
 
-    def log_times(self, topic: str) -> np.ndarray:
-        """Log times (int64 ns, ascending) of every message of ``topic``."""
+    def _channel(self, topic: str) -> int:
         if topic not in self._channel_of:
             raise RecordingError(self.path, "no such topic in the recording", topic=topic)
-        return self._index.index[self._channel_of[topic]].log_time_ns
+        return self._channel_of[topic]
+
+    def _slot(self, topic: str, i: int) -> tuple[int, int, int]:
+        """``(channel id, index, log_time_ns)`` of message ``i`` of ``topic`` (negative ``i`` from the end)."""
+        cid = self._channel(topic)
+        n = len(self._index.index[cid])
+        if not -n <= i < n:
+            raise IndexError(f"{self.path} [topic {topic}]: message {i} out of range (0..{n - 1})")
+        i %= n
+        return cid, i, int(self._index.index[cid].log_time_ns[i])
+
+    def log_times(self, topic: str) -> np.ndarray:
+        """Log times (int64 ns, ascending) of every message of ``topic``."""
+        return self._index.index[self._channel(topic)].log_time_ns
 
     def message(self, topic: str, i: int, *, role: str | None = None) -> tuple[int, Any]:
         """``(log_time_ns, decoded)`` of message ``i`` of ``topic``; raises RecordingError if it cannot be decoded.
 
         With ``role`` the value is shaped for that role (colour -> RGB uint8, depth -> float32 metres).
         """
-        if topic not in self._channel_of:
-            raise RecordingError(self.path, "no such topic in the recording", topic=topic)
-        cid = self._channel_of[topic]
-        n = len(self._index.index[cid])
-        if not -n <= i < n:
-            raise IndexError(f"{self.path} [topic {topic}]: message {i} out of range (0..{n - 1})")
-        i %= n
-        t_ns = int(self._index.index[cid].log_time_ns[i])
+        cid, i, t_ns = self._slot(topic, i)
         value = self._decoded(topic, cid, i, role)
         if isinstance(value, _Failure):
             raise value.error
@@ -433,17 +438,11 @@ class Recording:
 
         Raises RecordingError when the message itself cannot be parsed.
         """
-        if topic not in self._channel_of:
-            raise RecordingError(self.path, "no such topic in the recording", topic=topic)
+        self._channel(topic)  # an unknown topic is an error, a non-image one is None
         dec = self._decoders.get(topic)
         if dec is None or dec.encoded is None:
             return None
-        cid = self._channel_of[topic]
-        n = len(self._index.index[cid])
-        if not -n <= i < n:
-            raise IndexError(f"{self.path} [topic {topic}]: message {i} out of range (0..{n - 1})")
-        i %= n
-        t_ns = int(self._index.index[cid].log_time_ns[i])
+        cid, i, t_ns = self._slot(topic, i)
         try:
             _, data = self._index.message_data(cid, i)
             fmt, image = dec.encoded(data)

@@ -306,17 +306,9 @@ class RecordingWriter:
             self.write_image(topic, t_ns, mm, encoding="16UC1", frame_id=frame_id)
             return
         payload = encode_compressed_depth(mm)
-        fmt = "16UC1; compressedDepth png"
-        if self.profile == "ros2":
-            msg = {"header": _header(t_ns, frame_id), "format": fmt, "data": payload}
-            self.write_ros2(topic, t_ns, "sensor_msgs/msg/CompressedImage", msg)
-        else:
-            self._write_foxglove(
-                topic,
-                t_ns,
-                "foxglove.CompressedImage",
-                {"frame_id": frame_id, "format": fmt, "data": payload},
-            )
+        self.write_compressed_image(
+            topic, t_ns, payload, frame_id=frame_id, format="16UC1; compressedDepth png"
+        )
 
     def write_camera_info(self, topic: str, t_ns: int, camera: CameraModel) -> None:
         """A ``CameraInfo`` (or Foxglove ``CameraCalibration``); a calibration holding NaN or infinity,

@@ -11,6 +11,7 @@ from collections.abc import Callable
 import viser
 
 from app.server import limits as L
+from app.server.playback import Playback
 from app.server.state import AppState
 from app.server.tabs import ClientState
 
@@ -19,39 +20,36 @@ STEP_OPTIONS_PLAYING = ("−10", "−1", "Pause", "+1", "+10")
 _DELTAS = {"−10": -10, "−1": -1, "+1": 1, "+10": 10}
 
 
-def toggle_play(cs: ClientState) -> None:
+def _on_clock(cs: ClientState, act: Callable[[Playback], object]) -> bool | None:
+    """``act`` on the tab's clock under its lock; whether it plays afterwards, ``None`` without a recording."""
     with cs.lock:
         if cs.playback is None:
-            return
-        cs.playback.toggle()
-        playing = cs.playback.playing
-    _sync_play_button(cs, playing)
-    cs.request_render()
+            return None
+        act(cs.playback)
+        return cs.playback.playing
+
+
+def toggle_play(cs: ClientState) -> None:
+    playing = _on_clock(cs, lambda pb: pb.toggle())
+    if playing is not None:
+        _sync_play_button(cs, playing)
+        cs.request_render()
 
 
 def step(cs: ClientState, delta: int) -> None:
-    with cs.lock:
-        if cs.playback is None:
-            return
-        cs.playback.step(delta)
-    _sync_play_button(cs, False)
-    cs.request_render()
+    if _on_clock(cs, lambda pb: pb.step(delta)) is not None:
+        _sync_play_button(cs, False)
+        cs.request_render()
 
 
 def seek(cs: ClientState, index: int) -> None:
-    with cs.lock:
-        if cs.playback is None:
-            return
-        cs.playback.seek(index)
-    cs.request_render()
+    if _on_clock(cs, lambda pb: pb.seek(index)) is not None:
+        cs.request_render()
 
 
 def seek_time(cs: ClientState, t_s: float) -> None:
-    with cs.lock:
-        if cs.playback is None:
-            return
-        cs.playback.seek_time(t_s)
-    cs.request_render()
+    if _on_clock(cs, lambda pb: pb.seek_time(t_s)) is not None:
+        cs.request_render()
 
 
 def _sync_play_button(cs: ClientState, playing: bool) -> None:
