@@ -126,9 +126,7 @@ def build_playback_panel(client: viser.ClientHandle, app: AppState, cs: ClientSt
             value = L.checked(cs, speed)
             if value is None:
                 return
-            with cs.lock:
-                if cs.playback is not None:
-                    cs.playback.set_speed(value)
+            _on_clock(cs, lambda pb: pb.set_speed(value))
             cs.request_render()
 
         jump = guard.watch(L.JUMP_TIME.add(gui), L.JUMP_TIME, hi=lambda: _duration(cs))
