@@ -229,3 +229,39 @@ def test_concurrent_writers_one_transaction_each(tmp_path: Path, pg_url: str) ->
     assert not errors
     assert stores[0].revision(REC) == 150 and len(stores[0].history(REC, limit=1000)) == 150
     assert len(stores[0].keys(REC, 1)) + len(stores[0].keys(REC, 2)) == 150
+
+
+def test_dashboard_edits_carry_the_rater_field(
+    tmp_path: Path, pg_url: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A tab's label edits are written with the name its operator typed in the Rater field (sent over
+    the websocket), on the PostgreSQL store the dashboard was given."""
+    pytest.importorskip("websockets")
+    from app.server.main import Dashboard
+    from app.server.state import ServerConfig
+    from tests.server_support import ViserTestClient
+
+    monkeypatch.setenv(DB_ENV, pg_url)
+    write_scene(tmp_path / REC, N, 160, 120)
+    d = Dashboard(ServerConfig(recordings_dir=tmp_path, port=0, initial_recording=REC)).start()
+    client = ViserTestClient(d.port)
+    try:
+
+        def ready() -> object:
+            for cs in d.app.client_states():
+                tab = cs.extras.get("labels")
+                if tab is not None and tab.rec and "scores" in cs.extras:
+                    return tab
+            return None
+
+        tab = client.wait_for(ready, 60, "the labels tab")
+        assert tab.store.engine == "postgresql"
+        client.set_value("Rater", "ana")
+        client.wait_for(lambda: tab.cs.extras["scores"].gui["rater"].value == "ana", 10, "the rater field")
+        tab.set_box((10.0, 12.0, 30.0, 20.0))
+        tab.keyframe()
+        hist = LabelStore(tmp_path, db=pg_url).history(REC)
+        assert [e.author for e in hist] == ["ana"] and hist[0].op == "draw box"
+    finally:
+        client.close()
+        d.stop()

@@ -258,11 +258,20 @@ class LabelTab:
                 log.warning("label refresh failed: %s", e)
 
     # --- edits -------------------------------------------------------------------------------------
+    def _stamp_author(self) -> None:
+        """Edits are written with the name in the Scores panel's Rater field, when it has one."""
+        scores = self.cs.extras.get("scores")
+        field = getattr(scores, "gui", {}).get("rater") if scores is not None else None
+        name = str(getattr(field, "value", "") or "").strip()
+        if name:
+            self.store.author = name
+
     def _edit(self, what: str, fn: Any) -> Any:
         rec = self.rec
         if rec is None:
             self.cs.notify("Labels", "open a recording first", color="yellow")
             return None
+        self._stamp_author()
         try:
             out = fn(rec)
         except LabelError as e:
@@ -363,6 +372,7 @@ class LabelTab:
         if not self.busy.acquire(blocking=False):
             self.cs.notify("Labels", "a propagation is already running in this tab", color="yellow")
             return
+        self._stamp_author()
         span = L.checked(self.cs, self.gui["span"])
         direction = L.checked(self.cs, self.gui["direction"])
         backend = L.checked(self.cs, self.gui["backend"])
