@@ -19,7 +19,7 @@ def register(sub: Any) -> None:
         "beside plain mcap iter_decoded_messages. Targets: open <= 5 s, median <= 15 ms, RSS <= 300 MB.",
     )
     p.add_argument(
-        "--size-gb", type=float_in(0.01, 1024.0), default=1.0, help="recording size in GiB (default 1.0)"
+        "--size-gb", type=float_in(0.001, 1024.0), default=1.0, help="recording size in GiB (default 1.0)"
     )
     p.add_argument(
         "--dir", type=Path, default=None, help="scratch folder (default /tmp/handover-studio-bench)"
