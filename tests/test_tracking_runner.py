@@ -288,7 +288,9 @@ def test_a_confident_disagreeing_siamese_result_reanchors_the_filter(models_dir:
     ious = {}
     for after in (0, 1):
         # the flow's own box follows the background: only a re-anchoring gets the filter off it
-        cfg = _cfg(matcher="nanotrack-thor", ablation="siamese_flow", reanchor_after=after, flow_measure="box")
+        cfg = _cfg(
+            matcher="nanotrack-thor", ablation="siamese_flow", reanchor_after=after, flow_measure="box"
+        )
         tr = FastTracker(cfg, models_dir=models_dir)
         tr.reset(tuple(gt[0]))
         res = [tr.step(f) for f in frames]
@@ -341,7 +343,7 @@ def test_the_reported_box_is_the_part_in_the_image_when_the_object_leaves_it() -
 
 
 def test_depth_segments_of_another_shape_are_not_plausible() -> None:
-    from pipelines.fast_tracking.runner import _plausible
+    from pipelines.fast_tracking.depth_segmentation import plausible_segment as _plausible
 
     prior = np.array([100.0, 100, 40, 40])
     tall = np.array([100.0, 90, 34, 60])  # the object merged with the forearm above it
@@ -397,3 +399,44 @@ def test_unknown_ablation_or_flow_measure_is_refused_by_name() -> None:
         _cfg(flow_min_good=3).check()
     with pytest.raises(HandoverStudioError, match="flow_check_rate 1.5 is not between 0 and 1"):
         _cfg(flow_check_rate=1.5).check()
+
+
+@pytest.mark.slow
+def test_a_start_from_the_wrist_gives_way_to_the_detector(shared_dir: Path, models_dir: Path) -> None:
+    # the real CORSMAL cup hidden (painted over) in the first 12 frames: the tracker starts from the
+    # wrist, on the hand; with redetect_every the detector runs again while the box is the wrist's, and
+    # its cup box replaces it once the cup shows. Without it the box stays the wrist's.
+    from app.eval.tracking_bench.data import load_recording
+    from app.eval.tracking_bench.real_registry import LABELS_ROOT
+
+    seq = load_recording(
+        shared_dir / "data/corsmal/handover_c2.mp4", None, 30, str(LABELS_ROOT / "corsmal/handover_c2")
+    )
+    frames = []
+    for i, fr in enumerate(seq.frames):
+        x, y, w, h = (int(v) for v in seq.gt[i])
+        xy = np.full((len(BLAZEPOSE_33), 2), np.nan)
+        conf = np.zeros(len(BLAZEPOSE_33))
+        for name, p in (("right_wrist", (x + w * 0.3, y + h * 0.6)), ("right_elbow", (x - 1.5 * w, y + h))):
+            xy[BLAZEPOSE_33.index(name)] = p
+            conf[BLAZEPOSE_33.index(name)] = 0.9
+        color = fr.color.copy()
+        if i < 12:
+            color[y - 10 : y + h + 10, x - 10 : x + w + 10] = color[y + h + 20, x - 40]  # the table's colour
+        frames.append(dataclasses.replace(fr, color=color, keypoints=Keypoints(BLAZEPOSE_33, xy, conf)))
+    runs = {}
+    for every in (0, 5):
+        tr = FastTracker(
+            _cfg(matcher="nanotrack-thor", detector="yolox", redetect_every=every), models_dir=models_dir
+        )
+        tr.reset(None)
+        runs[every] = [tr.step(f) for f in frames]
+        tr.close()
+    for every, res in runs.items():
+        assert res[0].init_source == "skeleton", (every, res[0].init_source)
+    assert not any(r.init_source == "detector" for r in runs[0])
+    switched = [i for i, r in enumerate(runs[5]) if r.init_source == "detector"]
+    assert switched and 12 <= switched[0] <= 17, switched
+    last = [float(iou(_box(r), g)) for r, g in zip(runs[5][-5:], seq.gt[-5:], strict=True)]
+    stayed = [float(iou(_box(r), g)) for r, g in zip(runs[0][-5:], seq.gt[-5:], strict=True)]
+    assert min(last) > 0.8 and max(stayed) < 0.7, (last, stayed)

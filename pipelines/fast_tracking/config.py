@@ -84,6 +84,8 @@ class TrackerConfig:
     """A depth segment overlapping the predicted box by less than this IoU is not used."""
     reinit_after_failures: int = 4
     """Consecutive failed Siamese results before the detector is re-triggered."""
+    redetect_every: int = 10
+    """Started from the wrist, the detector runs every this many frames until it finds the object (0: never)."""
     flow_features: int = 40
     """Features the flow seeds in the box."""
     flow_min_good: int = 8

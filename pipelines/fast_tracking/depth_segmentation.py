@@ -496,3 +496,29 @@ def depth_and_camera(
     if depth_m.shape != (height, width):
         depth_m = cv2.resize(depth_m, (width, height), interpolation=cv2.INTER_NEAREST)
     return depth_m, camera_for(frame, width, height, hfov_deg)
+
+
+def area_ratio(box: np.ndarray, prior: np.ndarray) -> float:
+    """Area of ``box`` over the area of ``prior`` (both xywh)."""
+    return float(box[2] * box[3]) / max(float(prior[2] * prior[3]), 1.0)
+
+
+def plausible_segment(
+    box: np.ndarray,
+    prior: np.ndarray,
+    *,
+    max_area_ratio: float = 2.0,
+    min_iou: float = 0.2,
+    max_aspect_ratio: float = float("inf"),
+) -> bool:
+    """A measured box is the object only if its area is within ``max_area_ratio`` of the filter's
+    prediction, its aspect (w/h) within ``max_aspect_ratio`` of the prediction's, and it overlaps it."""
+    ratio = area_ratio(box, prior)
+    aspect = (float(box[2]) / max(float(box[3]), 1e-6)) / max(
+        float(prior[2]) / max(float(prior[3]), 1e-6), 1e-6
+    )
+    return (
+        1 / max_area_ratio <= ratio <= max_area_ratio
+        and 1 / max_aspect_ratio <= aspect <= max_aspect_ratio
+        and iou_pair(box, prior) >= min_iou
+    )

@@ -195,6 +195,7 @@ class AdaptiveBoxKalman:
         self.Q_adapt = np.zeros((6, 6))
         self.R: dict[str, np.ndarray] = {}
         self.k = step0  # the step of the initial box; late measurements name steps on this count
+        self.k0 = step0
         self._last_late_fused_step = -1
         self._hist: deque[_History] = deque(maxlen=history)
         self._hist.append(_History(step0, self.x.copy(), self.P.copy(), np.eye(6)))

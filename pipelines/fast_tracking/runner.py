@@ -26,11 +26,13 @@ from pipelines.fast_tracking.config import TrackerConfig
 from pipelines.fast_tracking.depth_segmentation import (
     DepthSegment,
     DepthSegmenter,
+    area_ratio,
     box_distance,
     box_point,
     depth_and_camera,
     image_size,
     metric_size,
+    plausible_segment,
 )
 from pipelines.fast_tracking.flow import FlowTracker
 from pipelines.fast_tracking.grasp import Cuboid, CuboidParticleFilter, Grasp, fit_cuboid, grasp_from_cuboid
@@ -80,32 +82,6 @@ class TrackResult:
     ee_distance_m: float | None = None
     """The end effector's distance to the object that drove ``approach_state`` (None: no object)."""
     extras: dict[str, Any] = field(default_factory=dict)
-
-
-def _area_ratio(box: np.ndarray, prior: np.ndarray) -> float:
-    """Area of ``box`` over the area of ``prior`` (both xywh)."""
-    return float(box[2] * box[3]) / max(float(prior[2] * prior[3]), 1.0)
-
-
-def _plausible(
-    box: np.ndarray,
-    prior: np.ndarray,
-    *,
-    max_area_ratio: float = 2.0,
-    min_iou: float = 0.2,
-    max_aspect_ratio: float = float("inf"),
-) -> bool:
-    """A measured box is the object only if its area is within ``max_area_ratio`` of the filter's
-    prediction, its aspect (w/h) within ``max_aspect_ratio`` of the prediction's, and it overlaps it."""
-    ratio = _area_ratio(box, prior)
-    aspect = (float(box[2]) / max(float(box[3]), 1e-6)) / max(
-        float(prior[2]) / max(float(prior[3]), 1e-6), 1e-6
-    )
-    return (
-        1 / max_area_ratio <= ratio <= max_area_ratio
-        and 1 / max_aspect_ratio <= aspect <= max_aspect_ratio
-        and iou_pair(box, prior) >= min_iou
-    )
 
 
 @dataclass
@@ -208,6 +184,7 @@ class FastTracker:
         self._size_m: np.ndarray | None = None  # the object's width and height in metres (depth size)
         self._last_t_ns: int | None = None
         self._step = 0
+        self._from_wrist = False  # the filter's box came from the wrist, not the object (redetect_every)
 
     def reset(self, init_box_xywh: tuple[float, float, float, float] | None = None) -> None:
         """Start over: from ``init_box_xywh`` on the next frame, or by detection when None."""
@@ -230,6 +207,7 @@ class FastTracker:
             res = self.initialiser(frame)
         if res.box_xywh is None:
             return res
+        self._from_wrist = res.source == "skeleton"
         cfg = self.config
         compensate, adapt = cfg.kalman_flags()
         self.kf = AdaptiveBoxKalman(
@@ -292,6 +270,7 @@ class FastTracker:
         dist, state = self._approach(f, cuboid)
         self._submit(f)
         self._reinit_if_lost(f, kf)
+        self._redetect_from_wrist(f, kf)
         if self.config.box_in_image:
             f.box = clip_to_image(f.box, f.W, f.H)
         f.lat["fused"] = (time.perf_counter() - f.t_start) * 1e3 - f.worker_ms
@@ -406,7 +385,7 @@ class FastTracker:
         prior = f.prior
         f.depth, f.cam = depth_and_camera(f.frame, f.frame.depth_m, f.H, f.W, cfg.default_hfov_deg)
         seg = raw_seg = self.depth.step(f.depth, f.cam, prior, f.dt)
-        if seg is not None and not _plausible(
+        if seg is not None and not plausible_segment(
             seg.box_xywh,
             prior,
             max_area_ratio=cfg.depth_max_area_change,
@@ -424,7 +403,7 @@ class FastTracker:
                 self.flow_check.add_segment(f.k, seg.box_xywh)
             R = box_R(seg.box_xywh, *cfg.depth_std)
             if f.adapt(cfg):
-                ratio = _area_ratio(seg.box_xywh, prior)
+                ratio = area_ratio(seg.box_xywh, prior)
                 R = R * depth_noise_scale(seg.distance_m, ratio, area_power=cfg.depth_area_power)
             f.measurements.append(Measurement("depth", xywh_to_cxcywh(seg.box_xywh), R, gate=True))
         if cfg.depth_size_std > 0:
@@ -565,6 +544,27 @@ class FastTracker:
         self.worker.submit(f.k, f.rgb, f.box)
         f.worker_ms += (time.perf_counter() - t0) * 1e3 if self.config.siamese_mode == "lockstep" else 0.0
 
+    def _redetect_from_wrist(self, f: _FrameWork, kf: AdaptiveBoxKalman) -> None:
+        """Started from the wrist, the box is the hand's: every ``redetect_every`` frames the
+        initialiser runs again, and the first detection (the handover-class object nearest the wrist)
+        replaces the box, as the detector's box would have at the start."""
+        cfg = self.config
+        if not self._from_wrist or cfg.redetect_every <= 0 or not cfg.detector or f.init_source:
+            return
+        if (f.k - kf.k0) % cfg.redetect_every:
+            return
+        t0 = time.perf_counter()
+        res = self.initialiser(f.frame)
+        f.lat["init"] = (time.perf_counter() - t0) * 1e3
+        if res.source == "detector" and res.box_xywh is not None:
+            self._from_wrist = False
+            self._failures = 0
+            f.sources["detector"] = res.box_xywh
+            f.init_source = "detector"
+            self._reanchor(kf, f.gray, res.box_xywh, f.k)
+            self.worker.reset(f.rgb, res.box_xywh, f.k)
+            f.box = res.box_xywh.copy()
+
     def _reinit_if_lost(self, f: _FrameWork, kf: AdaptiveBoxKalman) -> None:
         """Lost (``reinit_after_failures`` Siamese failures): re-trigger the detector; its box is this
         frame's and the next frame starts from it."""
@@ -576,6 +576,7 @@ class FastTracker:
         f.lat["init"] = (time.perf_counter() - t0) * 1e3
         if res.box_xywh is not None:
             self._failures = 0
+            self._from_wrist = res.source == "skeleton"
             f.sources[res.source] = res.box_xywh
             f.init_source = res.source
             self._reanchor(kf, f.gray, res.box_xywh, f.k)
