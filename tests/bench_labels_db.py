@@ -9,7 +9,9 @@ engines), then each on its own recording. Latency: a real dashboard (``handover-
 --labels-db ...``, a child process) with a websocket tab open on the recording, paused; this process
 commits ``--edits`` edits one at a time, and each is timed from the moment its commit returned to the
 moment the tab's websocket received the Labels status line naming the new box. Without ``--pg`` a
-throwaway PostgreSQL cluster is started (``app.labels.store_pg_cluster``) and removed after.
+throwaway PostgreSQL cluster is started (``app.labels.store_pg_cluster``) and removed after. A third
+row runs PostgreSQL with ``synchronous_commit=off`` (not the default: a server crash can then lose
+acknowledged edits), which shows how much of its time is the WAL flush at each commit.
 """
 
 from __future__ import annotations
@@ -128,7 +130,11 @@ def main(argv: list[str] | None = None) -> int:
         pg = cluster.url
     rows = []
     try:
-        for engine, db in (("sqlite", None), ("postgresql", pg)):
+        # the third row: PostgreSQL without waiting for the WAL flush at each commit (libpq's options in
+        # the URL), to show what of its time is the fsync SQLite's WAL mode (synchronous=NORMAL) skips
+        sep = "&" if "?" in pg else "?"
+        no_sync = f"{pg}{sep}options=-csynchronous_commit%3Doff"
+        for engine, db in (("sqlite", None), ("postgresql", pg), ("pg no-sync", no_sync)):
             with tempfile.TemporaryDirectory(prefix="bench-labels-db-") as tmp:
                 folder = Path(tmp)
                 _write_tiny_recording(folder / REC)
@@ -154,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{WRITERS} writer processes, {args.seconds:g} s each; {os.cpu_count()} cores, load average {load:.1f}"
     )
     print(f"{'engine':<11} {'1 recording':>14} {'8 recordings':>14}   commit -> other server's tab")
+    # pg no-sync: synchronous_commit=off, an acknowledged edit can be lost if the server crashes
     for engine, one, many, med, p95, mx, n in rows:
         print(
             f"{engine:<11} {one:>9.0f} ed/s {many:>9.0f} ed/s   median {med:.0f} ms, p95 {p95:.0f} ms, "
