@@ -221,7 +221,7 @@ LABEL_CASES: list[LabelCase] = [
     LabelCase("coco-track-id-huge", "coco", {"c.json": _coco(annotations=_ann(track_id=10**30))}, "c.json", "track id"),
     LabelCase("coco-track-id-bool", "coco", {"c.json": _coco(annotations=_ann(track_id=True))}, "c.json", "track id must be an integer"),
     LabelCase("coco-image-id-unknown", "coco", {"c.json": _coco(annotations=_ann(image_id=999))}, "c.json", "image_id 999 is not in 'images'"),
-    LabelCase("coco-frame-past-end", "coco", {"c.json": _coco(images=[{"id": 1, "frame_index": 99}])}, "c.json", "frame 99 is outside"),
+    LabelCase("coco-frame-past-end", "coco", {"c.json": _coco(images=[{"id": 1, "frame_index": 99}])}, "c.json", "match no frame of scene.mcap (0..7) by their frame_index: id 1 -> frame 99"),
     LabelCase("coco-attributes-list", "coco", {"c.json": _coco(annotations=_ann(attributes=[1, 2]))}, "c.json", "'attributes' must be an object"),
     LabelCase("coco-cover-many", "coco", {"c.json": _coco(annotations=_ann(attributes={"cover": "many"}))}, "c.json", "cover (visible eighths) must be an integer, got 'many'"),
     LabelCase("coco-cover-9", "coco", {"c.json": _coco(annotations=_ann(attributes={"cover": 9}))}, "c.json", "cover (visible eighths) 9 is out of range"),
