@@ -35,6 +35,7 @@ from pipelines.occlusion_pose.descriptors import (
 from pipelines.occlusion_pose.mask_refinement import (
     ObjectCues,
     finalize_mask,
+    grasp_point,
     head_mask,
     limbs_mask,
     lower_chest_point,
@@ -107,6 +108,9 @@ class PoseConfig:
         True  # object mask from the hand, the silhouette, the tracker's box, depth (default segmenter)
     )
     hand_crop: float = 1.6  # hands are sought in a square of this x the forearm each side of the wrist
+    object_detector: bool = True  # without a tracker box: YOLOX's box of a cup, bottle... by the hand
+    object_min_score: float = 0.15  # ... of at least this score
+    object_reach: float = 1.5  # ... centred within this many hand lengths of the grasp point
     defisheye: bool = True
     balance: float = 0.0  # de-fisheye balance (0: valid pixels only, 1: whole fisheye view)
     fov_scale: float = 0.6  # < 1 zooms in: the person, not the periphery, gets the pixels
@@ -227,6 +231,8 @@ class PosePipeline:
     ) -> None:
         config.check()
         self.config = config
+        self._detector: Any = None
+        self._det_cache: tuple[np.ndarray, list[Any]] | None = None
         self.models_dir = default_models_dir(models_dir)
         self.person_detector_missing = ""
         if keypoint_backend is None:
@@ -273,14 +279,46 @@ class PosePipeline:
         ``person_detector_missing`` and in the reason of a frame where nobody is found)."""
         if not self.config.person_detector:
             return None
+        from pipelines.common.detectors import YoloxDetector
         from pipelines.common.errors import MissingDependencyError
-        from pipelines.common.keypoints.mediapipe_pose import yolox_person_boxes
 
         try:
-            return yolox_person_boxes(self.config.person_detector, self.models_dir)
+            self._detector = YoloxDetector(self.config.person_detector, models_dir=self.models_dir)
         except MissingDependencyError as e:
             self.person_detector_missing = f"no crop retry: {e}"
             return None
+
+        def person_boxes(rgb: np.ndarray) -> list[np.ndarray]:
+            found = [d for d in self._detect(rgb) if d.label == "person" and d.score >= 0.3]
+            return [np.asarray(d.box_xywh, np.float64) for d in sorted(found, key=lambda d: -d.score)]
+
+        return person_boxes
+
+    def _detect(self, rgb: np.ndarray) -> list[Any]:
+        """YOLOX's detections of ``rgb``, run once per image (the crop retry and the object share them)."""
+        if self._detector is None:
+            return []
+        if self._det_cache is None or self._det_cache[0] is not rgb:
+            self._det_cache = (rgb, self._detector(rgb))
+        return list(self._det_cache[1])
+
+    def _detected_object(self, rgb: np.ndarray, hands: list[np.ndarray]) -> np.ndarray | None:
+        """The detector's box of a thing people hand over (COCO cup, bottle, ...) whose centre lies
+        within ``object_reach`` hand lengths of a hand's grasp point; the nearest one."""
+        from pipelines.common.detectors import HANDOVER_CLASSES
+
+        best: tuple[float, np.ndarray] | None = None
+        for d in self._detect(rgb):
+            if d.label not in HANDOVER_CLASSES or d.score < self.config.object_min_score:
+                continue
+            b = np.asarray(d.box_xywh, float)
+            c = b[:2] + b[2:] / 2
+            for hand in hands:
+                gp, length = grasp_point(hand)
+                dist = float(np.linalg.norm(c - gp)) / length
+                if dist <= self.config.object_reach and (best is None or dist < best[0]):
+                    best = (dist, b)
+        return None if best is None else best[1]
 
     def step(self, frame: Frame, object_box: np.ndarray | None = None) -> PoseResult:
         """One frame. ``object_box`` (``x, y, w, h`` frame pixels; else ``frame.extras["object_box"]``)
@@ -336,6 +374,8 @@ class PosePipeline:
             box = np.array([*rc.min(axis=0), *(rc.max(axis=0) - rc.min(axis=0))], float)
         elif object_box is not None:
             box = np.asarray(object_box, float)
+        if box is None and self.config.object_detector and hands:
+            box = self._detected_object(rect.rgb, hands)
         cues = ObjectCues(hands=tuple(hands), person=person, box_xywh=box, depth_m=rect.depth_m)
         return object_from_cues(rect.rgb, cues)
 
