@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEVSTAMP := $(VENV)/.installed-dev
-SAMPLE := recordings/sample_approach.mcap
+SAMPLE := recordings/sample_handover.mcap
 HOST ?= 127.0.0.1
 PORT ?= 8080
 
@@ -50,8 +50,10 @@ pg-up: postgres $(DEVSTAMP)
 pg-down:
 	$(BIN)/python -m app.labels.store_pg_cluster stop $(PGDIR)
 
+# a generated participant handing four objects to the humanoid (head fisheye, depth): both pipelines
+# find the person, the mask, the Kalman box and the predicted robot with their default backends
 $(SAMPLE): $(STAMP)
-	$(BIN)/handover-studio generate approach --scenario simple --seconds 6 --seed 0 --out $(SAMPLE)
+	$(BIN)/python -m app.generate.sample --out $(SAMPLE)
 
 sample: $(SAMPLE)
 

@@ -9,6 +9,7 @@ BlazePose landmarks in 3D (all on or inside the body's surface, so a visible one
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -91,7 +92,7 @@ def sample_participant(rng: np.random.Generator, index: int) -> Participant:
 
 
 EYES = [(0.25, 0.15, 0.08), (0.12, 0.08, 0.05), (0.3, 0.42, 0.55), (0.35, 0.4, 0.25)]
-LIPS = (0.78, 0.42, 0.4)
+LIPS = (0.8, 0.36, 0.36)
 
 
 @dataclass(frozen=True)
@@ -433,9 +434,13 @@ def face_texture(p: Participant) -> tuple[np.ndarray, float]:
     t = ring / np.sqrt((np.cos(th_g) / sx) ** 2 + (np.sin(th_g) / sy) ** 2)
     P = np.stack([t * np.cos(th_g), t * np.sin(th_g), lz_c], axis=-1)  # texel centres on the head (m)
 
-    def surf(x: float, y: float, z: float) -> np.ndarray:  # a landmark pushed onto the surface
+    def surf(x: float, y: float, z: float) -> np.ndarray:
+        """The surface point the texture maps to the landmark's own (angle, height): the one painted."""
         q = _on_head(hr, x, y, z)
-        return q / np.linalg.norm(q / hr)
+        a = math.atan2(q[1], q[0])
+        ring_q = math.sqrt(max(0.0, 1.0 - (q[2] / sz) ** 2))
+        rq = ring_q / math.sqrt((math.cos(a) / sx) ** 2 + (math.sin(a) / sy) ** 2)
+        return np.array([rq * math.cos(a), rq * math.sin(a), q[2]])
 
     rng = np.random.default_rng([p.index, int(round(p.height_m * 1e6)), 18])
     skin = np.asarray(p.skin, np.float64)
@@ -478,7 +483,7 @@ def face_texture(p: Participant) -> tuple[np.ndarray, float]:
     mw = 0.5 * float(np.linalg.norm(ml - mr))
     d = P - mc
     lips = np.hypot(d[..., 1] / mw, d[..., 2] / (0.3 * mw))
-    lip_col = skin * 0.55 + np.asarray(LIPS) * 0.35
+    lip_col = skin * 0.5 + np.asarray(LIPS) * 0.42
     blend(soft(lips, 1.0, 0.1), lip_col)
     blend(((np.abs(d[..., 2]) < 0.0012) & (np.abs(d[..., 1]) < mw)).astype(float), lip_col * 0.45)
     # nostrils and the shade under the nose, the chin's shade
