@@ -43,10 +43,11 @@ def pg_url(pg_cluster: Cluster) -> Iterator[str]:
     with psycopg.connect(pg_cluster.url, autocommit=True) as c:
         c.execute(f"CREATE SCHEMA {schema}")
     yield schema_url(pg_cluster, schema)
-    from app.labels.store_pg import stop_listeners
+    from app.labels.store_pg import close_connections, stop_listeners
 
     stop_listeners()
-    gc.collect()  # the test's stores: their connections close with them
+    close_connections()
+    gc.collect()
     try:
         with psycopg.connect(pg_cluster.url, autocommit=True) as c:
             c.execute(f"DROP SCHEMA IF EXISTS {schema} CASCADE")

@@ -24,10 +24,12 @@ import hashlib
 import json
 import logging
 import re
+import select
 import threading
 import time
 import urllib.parse
 import uuid
+import weakref
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -172,11 +174,42 @@ class _PgConn:
 
     @property
     def usable(self) -> bool:
-        return not self.raw.closed and not self.raw.broken
+        """Open, and (when idle) not sent anything unasked: a server that shut down or restarted sends
+        its FATAL message and closes, which psycopg only notices at the next query."""
+        if self.raw.closed or self.raw.broken:
+            return False
+        if self.in_transaction:
+            return True
+        try:
+            readable, _, _ = select.select([self.raw.fileno()], [], [], 0)
+        except (OSError, ValueError, psycopg.Error):
+            return False
+        return not readable
 
     def close(self) -> None:
         with contextlib.suppress(Exception):
             self.raw.close()
+
+    def __del__(self) -> None:  # a thread's connection goes with the thread
+        self.close()
+
+
+# One connection per thread and (database, read-only, busy timeout), shared by every store of the
+# process: a dashboard's tabs each have a store and viser runs callbacks on a pool of threads, so
+# connections per store would multiply (PostgreSQL allows 100 by default). Calls on one thread never
+# interleave two stores' transactions.
+_SHARED = threading.local()
+_OPEN: weakref.WeakSet[_PgConn] = weakref.WeakSet()
+_OPEN_LOCK = threading.Lock()
+
+
+def close_connections() -> None:
+    """Close every connection of this process (each thread opens a new one on its next call)."""
+    with _OPEN_LOCK:
+        conns = list(_OPEN)
+        _OPEN.clear()
+    for c in conns:
+        c.close()
 
 
 _C = 'COLLATE "C"'
@@ -276,17 +309,19 @@ class PgLabelStore(LabelStore):
 
     # --- connections and schema -------------------------------------------------------------------
     def _conn(self) -> _PgConn:
-        db: _PgConn | None = getattr(self._local, "db", None)
+        conns: dict[tuple[str, bool, int], _PgConn] | None = getattr(_SHARED, "conns", None)
+        if conns is None:
+            conns = _SHARED.conns = {}
+        key = (self.url, self.read_only_reason is not None, int(self.busy_timeout_s * 1000))
+        db = conns.get(key)
         if db is not None and not db.usable:  # the server restarted, or the connection broke
-            with self._lock, contextlib.suppress(ValueError):
-                self._all_conns.remove(db)
             db.close()
             db = None
         if db is None:
             db = self._connect()
-            self._local.db = db
-            with self._lock:
-                self._all_conns.append(db)
+            conns[key] = db
+            with _OPEN_LOCK:
+                _OPEN.add(db)
         return db
 
     def _connect(self) -> _PgConn:  # type: ignore[override]
@@ -352,11 +387,7 @@ class PgLabelStore(LabelStore):
             raise self.storage_error(e, "reading its schema version") from e
 
     def close(self) -> None:
-        with self._lock:
-            for db in self._all_conns:
-                db.close()
-            self._all_conns.clear()
-        self._local = threading.local()
+        """Nothing to free: connections are the thread's, shared (:func:`close_connections`)."""
 
     # --- transactions -----------------------------------------------------------------------------
     def _begin(self, db: Any, recording: str) -> None:
