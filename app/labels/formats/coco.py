@@ -111,7 +111,7 @@ def import_coco(path: Path, info: RecordingInfo) -> list[TrackLabels]:
         raise LabelError(f"{path}: not a COCO JSON file: {e}") from None
     if not isinstance(doc, dict) or "annotations" not in doc or "images" not in doc:
         raise LabelError(f"{path}: a COCO file needs 'images' and 'annotations'")
-    frame_of = image_frames(path, as_list(doc["images"], f"{path}", "'images'"), info)
+    frame_of, rule = image_frames(path, as_list(doc["images"], f"{path}", "'images'"), info)
     cats: dict[int, str] = {}
     for i, raw in enumerate(as_list(doc.get("categories", []), f"{path}", "'categories'")):
         where = f"{path}: categories[{i}]"
@@ -148,6 +148,9 @@ def import_coco(path: Path, info: RecordingInfo) -> list[TrackLabels]:
         label_of_track.setdefault(tid, cats.get(category, "object"))
     if not per_track:
         raise LabelError(f"{path}: no boxes in it ('annotations' is empty)")
+    # said once the whole file has read: a file refused is one line
+    log.info("%s: the frames of %d images from their %s (rules in turn: %s)", path, len(frame_of), rule,
+             ", ".join(FRAME_RULES))  # fmt: skip
     bounds.report()
     out = []
     for tid in sorted(per_track):
@@ -165,9 +168,9 @@ def import_coco(path: Path, info: RecordingInfo) -> list[TrackLabels]:
     return out
 
 
-def image_frames(path: Path, images: list[Any], info: RecordingInfo) -> dict[int, int]:
+def image_frames(path: Path, images: list[Any], info: RecordingInfo) -> tuple[dict[int, int], str]:
     """``{image id: frame}`` of a COCO file's images by the first rule of :data:`FRAME_RULES` that every
-    image satisfies (see the module docstring); logs the rule. Images on no frame of the recording,
+    image satisfies (see the module docstring), and that rule. Images on no frame of the recording,
     repeated ids and two images on one frame are a :class:`LabelError` naming them."""
     ids: list[int] = []
     indexed: list[int | None] = []
@@ -216,14 +219,7 @@ def image_frames(path: Path, images: list[Any], info: RecordingInfo) -> dict[int
                 f"{path}: images id {seen[f]} and id {image_id} are both frame {f} by their {rule}"
             )
         seen[f] = image_id
-    log.info(
-        "%s: the frames of %d images from their %s (rules in turn: %s)",
-        path,
-        len(ids),
-        rule,
-        ", ".join(FRAME_RULES),
-    )
-    return dict(zip(ids, frames, strict=True))
+    return dict(zip(ids, frames, strict=True)), rule
 
 
 def _short(value: object) -> str:
