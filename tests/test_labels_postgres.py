@@ -265,3 +265,47 @@ def test_dashboard_edits_carry_the_rater_field(
     finally:
         client.close()
         d.stop()
+
+
+@pytest.mark.parametrize("engine", ["sqlite", "postgresql"])
+def test_another_process_commit_reaches_subscribers(
+    engine: str, tmp_path: Path, request: pytest.FixtureRequest
+) -> None:
+    """A commit by another process (here a plain script) calls this process's subscribers within
+    300 ms; this process's own commits call them exactly once."""
+    import subprocess
+    import sys
+    import time
+
+    db = request.getfixturevalue("pg_url") if engine == "postgresql" else f"sqlite:{tmp_path}/labels.sqlite"
+    s = LabelStore(tmp_path, author="here", db=db)
+    s.ensure_track(REC)
+    seen: list[tuple[str, int, float]] = []
+    s.subscribe(lambda rec, rev: seen.append((rec, rev, time.monotonic())))
+    s.set_box(REC, 1, 0, (1, 2, 3, 4))
+    time.sleep(0.3)
+    assert [(r, v) for r, v, _ in seen] == [(REC, 2)]  # once, though the watcher also saw it
+    script = (
+        "import sys, time\n"
+        "from app.labels.store import LabelStore\n"
+        "s = LabelStore(sys.argv[1], author='there', db=sys.argv[2])\n"
+        "for f in range(3):\n"
+        "    s.set_box('scene.mcap', 1, 10 + f, (5, 6, 7, 8))\n"
+        "    print(time.monotonic(), flush=True)\n"
+        "    time.sleep(0.4)\n"
+    )
+    repo = Path(__file__).resolve().parents[1]
+    out = subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path), db],
+        capture_output=True,
+        text=True,
+        cwd=repo,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    commits = [float(t) for t in out.stdout.split()]
+    time.sleep(0.3)
+    theirs = seen[1:]
+    assert [(r, v) for r, v, _ in theirs] == [(REC, 3), (REC, 4), (REC, 5)]
+    lat_ms = [(t_seen - t_commit) * 1000 for (_r, _v, t_seen), t_commit in zip(theirs, commits, strict=True)]
+    assert max(lat_ms) < 300, lat_ms

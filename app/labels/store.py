@@ -1239,11 +1239,22 @@ class _SqliteWatcher:
             _fire(self.key, rec, rev)
 
     def _run(self) -> None:
+        idle_since: float | None = None
         while not self.stopped.wait(WATCH_S):
+            with _LISTENERS_LOCK:
+                listening = bool(_LISTENERS.get(self.key))
+            now = time.monotonic()
+            idle_since = None if listening else (idle_since or now)
+            # nobody listening for a while (every tab unsubscribed), or the file went away: stop
+            if (idle_since is not None and now - idle_since > 5.0) or not self.db_path.exists():
+                break
             try:
                 self._scan(announce=True)
             except sqlite3.Error:
                 continue  # busy or gone for a moment: the next poll asks again
+        with self._lock:
+            if self._running.get(self.key) is self:
+                del self._running[self.key]
         self.db.close()
 
 
