@@ -527,3 +527,49 @@ def test_the_tracker_parameters_offer_their_backends_by_name() -> None:
     assert params["matcher"].kind == "choice" and "nanotrack-thor" in params["matcher"].choices
     assert params["ablation"].choices[0] == "full" and "simple" in params["ablation"].choices
     assert params["siamese_mode"].choices == ("thread", "lockstep")
+
+
+@pytest.mark.slow
+def test_eight_tabs_playing_and_seeking_lose_no_seek(served) -> None:
+    """Eight tabs at once for 20 s: four play (and keep advancing), four seek to random frames, and
+    every seek is answered with that frame while the others play."""
+    import contextlib
+    import random
+    import threading
+
+    dash, connect, _ = served
+    tabs = [connect() for _ in range(8)]
+    players, seekers = tabs[:4], tabs[4:]
+    for p in players:
+        p.click("Transport", "Play")
+    errors: list[str] = []
+    seeks = [0] * len(seekers)
+    stop = time.monotonic() + 20.0
+
+    def seek_loop(k: int, c: ViserTestClient) -> None:
+        rng = random.Random(k)
+        try:
+            while time.monotonic() < stop:
+                target = rng.randrange(40)
+                c.set_value("Jump to frame", target)
+                c.wait_for(
+                    lambda t=target: _frame_of(c) == t, timeout=15.0, what=f"tab {k} at frame {target}"
+                )
+                seeks[k] += 1
+        except Exception as e:  # noqa: BLE001 - reported below, with the tab
+            errors.append(f"tab {k}: {e}")
+
+    seen: list[set[int]] = [set() for _ in players]
+    threads = [threading.Thread(target=seek_loop, args=(k, c)) for k, c in enumerate(seekers)]
+    for t in threads:
+        t.start()
+    while time.monotonic() < stop:
+        for i, p in enumerate(players):
+            with contextlib.suppress(IndexError, ValueError):  # a status line between two updates
+                seen[i].add(_frame_of(p))
+        time.sleep(0.2)
+    for t in threads:
+        t.join(30)
+    assert not errors, errors
+    assert min(seeks) >= 5, seeks  # each seeking tab was answered, again and again
+    assert all(len(s) >= 5 for s in seen), [sorted(s) for s in seen]  # each playing tab kept playing
