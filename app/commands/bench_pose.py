@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from app.cache_dir import mark_cache_dir
-from app.commands._args import add_engine_args, engine_from_args
+from app.commands._args import add_engine_args, engine_from_args, nonnegative_int, positive_int
 from app.commands.train_pose import add_pipeline_args, add_train_args, pipeline_config, train_config
 
 if TYPE_CHECKING:
@@ -61,15 +61,20 @@ def register(sub: Any) -> None:
         "--grid", default="recordings/grid", metavar="DIR", help="the grid recordings (generated if empty)"
     )
     p.add_argument(
-        "--participants", type=int, default=15, help="participants to generate when the grid is empty"
+        "--participants",
+        type=positive_int,
+        default=15,
+        help="participants to generate when the grid is empty",
     )
-    p.add_argument("--train-participants", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--epochs", type=int, default=100)
+    p.add_argument("--train-participants", type=positive_int, default=10)
+    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--epochs", type=positive_int, default=100)
     p.add_argument("--out", default="bench/pose", metavar="DIR", help="tables, PNG and JSON go here")
     p.add_argument("--cache", default=None, metavar="DIR", help="feature cache folder")
     add_engine_args(p)
-    p.add_argument("--rt-frames", type=int, default=40, help="test frames timed with mediapipe keypoints")
+    p.add_argument(
+        "--rt-frames", type=nonnegative_int, default=40, help="test frames timed with mediapipe keypoints"
+    )
     p.add_argument("--corsmal", default="../shared/data/corsmal/handover_c1.mp4", metavar="MP4")
     p.add_argument("--save-default", default=None, metavar="MODEL.pt", help="also save the full model here")
     p.add_argument(

@@ -12,6 +12,7 @@ from app.commands._args import (
     engine_from_args,
     float_in,
     nonnegative_float,
+    nonnegative_int,
     positive_float,
     positive_int,
 )
@@ -141,7 +142,7 @@ def register(sub: Any) -> None:
     p.add_argument("--epochs", type=positive_int, default=100)
     p.add_argument("--lr", type=positive_float, default=1e-3)
     p.add_argument("--batch-size", type=positive_int, default=16)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=nonnegative_int, default=0)
     p.add_argument(
         "--cache", default=None, metavar="DIR", help="feature cache folder (default ~/.cache/handover-studio)"
     )
