@@ -1,4 +1,6 @@
-"""The label store: one SQLite database per recordings folder, beside the recordings (never inside them).
+"""The label store: one SQLite database per recordings folder, beside the recordings (never inside them),
+or a PostgreSQL database a team shares (``db="postgresql://..."``: :mod:`app.labels.store_pg`, the same
+interface, schema and SQL).
 
 - WAL mode, so several tabs (threads) and processes read while one writes; ``busy_timeout``
   (:data:`BUSY_TIMEOUT_S`, set first on every connection) makes a writer wait for another instead of
@@ -14,7 +16,9 @@
   both refuse (:class:`LabelConflictError`) when someone else changed the rows since.
 - ``PRAGMA user_version`` is the schema version; :data:`MIGRATIONS` bring an older file up to date.
 - A per-recording revision counter, bumped by every transaction, lets other tabs and processes see
-  that something changed (``revision()``); listeners in the same process are called after commit.
+  that something changed (``revision()``); listeners (``subscribe``) are called after each commit: at
+  once for this process's, and through a watcher thread polling ``PRAGMA data_version`` for other
+  processes' (another dashboard, the CLI).
 
 Recordings are addressed by their path relative to the folder (``"sub/run1.mcap"``).
 """
