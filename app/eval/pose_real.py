@@ -137,6 +137,7 @@ def run_clip(
                     "in_hand": int(lo <= i <= hi),
                     "mask": "" if box is None else " ".join(str(int(v)) for v in box),
                     "label": " ".join(str(int(v)) for v in gt[i]),
+                    "object_box": "" if object_box is None else " ".join(str(int(v)) for v in object_box),
                     "iou": round(iou, 3),
                     "reason": r.reason,
                 }

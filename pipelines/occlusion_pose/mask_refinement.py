@@ -358,6 +358,7 @@ def _unlike_border(rgb: np.ndarray, min_distance: float, k: int = 6) -> np.ndarr
     ring = np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]).astype(np.float32)
     k = int(min(k, len(ring)))
     crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 0.5)
+    cv2.setRNGSeed(0)  # k-means draws from OpenCV's per-thread generator: seed it, the result is the image's
     _, _, centres = cv2.kmeans(ring, k, None, crit, 2, cv2.KMEANS_PP_CENTERS)  # type: ignore[call-overload]
     d = np.linalg.norm(lab[:, :, None, :] - np.asarray(centres)[None, None], axis=-1).min(axis=-1)
     return np.asarray(d > min_distance)
@@ -417,8 +418,10 @@ def _object_near(
         inside = np.zeros(shape, bool)
         inside[max(0, by0) : max(0, by1), max(0, bx0) : max(0, bx1)] = True
         gc[~inside] = cv2.GC_BGD
-        gc[inside & (gc != cv2.GC_BGD)] = cv2.GC_PR_FGD
-        if person is not None:  # the silhouette inside the box is the hand or the arm, probably
+        gc[inside] = cv2.GC_PR_FGD
+        # the silhouette inside the box is the hand or the arm, probably -- unless it covers most of the
+        # box: an object held in front of the body is inside the person's silhouette
+        if person is not None and np.count_nonzero(inside & person) < 0.5 * np.count_nonzero(inside):
             gc[inside & person] = cv2.GC_PR_BGD
         seed = seed & inside
     if box is None and seed.any():
@@ -445,6 +448,7 @@ def _object_near(
     in_box = fg_seeds.copy() if box is not None else None
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     try:
+        cv2.setRNGSeed(0)  # GrabCut's colour models start from k-means: the same image, the same mask
         cv2.grabCut(win, gc, (0, 0, 0, 0), bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
     except cv2.error:
         gc[:] = cv2.GC_BGD
