@@ -391,24 +391,22 @@ class PgLabelStore(LabelStore):
 
     # --- transactions -----------------------------------------------------------------------------
     def _begin(self, db: Any, recording: str) -> None:
-        db.execute("BEGIN")
         try:
-            db.execute("SELECT pg_advisory_xact_lock(?)", (_lock_key(recording),))
+            # one round trip (no parameters: the simple protocol takes both statements)
+            db.raw.execute(f"BEGIN; SELECT pg_advisory_xact_lock({int(_lock_key(recording))})")
         except BaseException:
             _rollback(db)  # a lock timeout leaves the transaction open, aborted
             raise
 
     def _bump(self, db: Any, recording: str) -> int:
-        rev = int(
-            db.execute(
-                "INSERT INTO revisions (recording, rev) VALUES (?, 1) "
-                "ON CONFLICT (recording) DO UPDATE SET rev = revisions.rev + 1 RETURNING rev",
-                (recording,),
-            ).fetchone()[0]
-        )
-        # delivered to the listeners at COMMIT, not at all on a rollback
-        db.execute("SELECT pg_notify(?, ?)", (CHANNEL, json.dumps([ORIGIN, recording, rev])))
-        return rev
+        # the notification is delivered to the listeners at COMMIT, not at all on a rollback
+        row = db.execute(
+            "WITH r AS (INSERT INTO revisions (recording, rev) VALUES (?, 1) "
+            "ON CONFLICT (recording) DO UPDATE SET rev = revisions.rev + 1 RETURNING rev) "
+            "SELECT rev, pg_notify(?, json_build_array(?::text, ?::text, rev)::text) FROM r",
+            (recording, CHANNEL, ORIGIN, recording),
+        ).fetchone()
+        return int(row[0])
 
     def _after_load(self, db: Any) -> None:
         db.execute(
