@@ -309,3 +309,24 @@ def test_another_process_commit_reaches_subscribers(
     assert [(r, v) for r, v, _ in theirs] == [(REC, 3), (REC, 4), (REC, 5)]
     lat_ms = [(t_seen - t_commit) * 1000 for (_r, _v, t_seen), t_commit in zip(theirs, commits, strict=True)]
     assert max(lat_ms) < 300, lat_ms
+
+
+def test_scores_and_eval_commands_on_postgresql(
+    rec: tuple[Path, np.ndarray], pg_url: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path, _ = rec
+    db = ["--labels-db", pg_url]
+    for rater, h in (("ana", "1"), ("ben", "0.5")):
+        args = ["scores", "add", str(path), "--rater", rater, "--height", h, "--depth", "1", *db]
+        assert main([*args, "--object", "1", "--pose", "0.75"]) == 0
+    assert main(["scores", "export", str(path.parent), "--out", str(tmp_path / "s.csv"), *db]) == 0
+    import csv
+
+    rows = list(csv.DictReader((tmp_path / "s.csv").open()))
+    assert [(r["rater"], r["height"]) for r in rows] == [("ana", "1.0"), ("ben", "0.5")]
+    assert main(["eval", "scores", str(path.parent), "--out", str(tmp_path / "ev"), *db]) == 0
+    assert (tmp_path / "ev" / "scores_summary.csv").is_file()
+    assert [s.rater for s in load_scores(LabelStore(path.parent, db=pg_url))] == ["ana", "ben"]
+    # nothing went to a SQLite file beside the recordings
+    assert not (path.parent / "handover_labels.sqlite").exists()
+    capsys.readouterr()
