@@ -10,6 +10,8 @@ from typing import Any
 
 from app.commands._args import float_in, int_in, nonnegative_int
 
+DEFAULT_RECORDING = Path("/tmp/handover-studio-bench/bench_1gb.mcap")
+
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -22,14 +24,14 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--recording",
         type=Path,
-        default=Path("/tmp/handover-studio-bench/bench_1gb.mcap"),
+        default=DEFAULT_RECORDING,
         help="recording to serve (default: the recordings benchmark's 1 GB file, generated if missing)",
     )
     p.add_argument(
         "--play-s",
         type=float_in(0.0, 3600.0, lo_open=True),
         default=10.0,
-        help="seconds of playback measured (default 10)",
+        help="seconds of playback measured (default 10; 20 with --pipelines)",
     )
     p.add_argument("--seeks", type=int_in(1, 100_000), default=20, help="random seeks measured (default 20)")
     p.add_argument("--seed", type=nonnegative_int, default=0)
@@ -38,12 +40,27 @@ def register(sub: Any) -> None:
         "--overlays", action="store_true", help="measure with overlays on (frames decoded, drawn, re-encoded)"
     )
     p.add_argument("--no-peer", action="store_true", help="skip the peer (a plain viser replay loop)")
+    p.add_argument(
+        "--pipelines",
+        action="store_true",
+        help="instead: both pipelines on, on make run's sample made longer (or --recording when given): fresh "
+        "results a second the page receives against the same pipelines run offline in the same run (target "
+        ">= 0.8x), and the time to both first results after ticking the Run boxes",
+    )
+    p.add_argument("--models-dir", type=Path, default=None, help="model weights (default ../shared/models)")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from app.server import bench
+
+    if args.pipelines:
+        given = args.recording if args.recording != DEFAULT_RECORDING else None
+        play = args.play_s if args.play_s != 10.0 else 20.0
+        rp = bench.run_pipelines(given, play_s=play, port=args.port, models_dir=args.models_dir)
+        print(json.dumps(rp, indent=2) if args.json else bench.report_pipelines(rp))
+        return 0
 
     r = bench.run(
         args.recording,

@@ -61,6 +61,8 @@ class FrameLog:
         self._lock = threading.Lock()
         self._last_index = -1
         self.sent: list[tuple[float, float]] = []
+        # pipeline status lines ("✓ frame N · ..."): (receive time, the markdown's id, N)
+        self.results: list[tuple[float, str, int]] = []
 
     def on_frame(self, payload: Any) -> None:
         now = time.perf_counter()
@@ -85,6 +87,11 @@ class FrameLog:
                 if isinstance(content, str) and content.startswith("**Frame "):
                     with contextlib.suppress(ValueError):
                         index = int(content.split("**Frame ", 1)[1].split(" ", 1)[0])
+                if isinstance(content, str) and content.startswith("✓ frame "):
+                    with contextlib.suppress(ValueError):
+                        n = int(content.split("✓ frame ", 1)[1].split(" ", 1)[0])
+                        with self._lock:
+                            self.results.append((now, str(m.get("uuid", "")), n))
         with self._lock:
             self.bytes += len(payload)
             if index is not None:
@@ -115,7 +122,7 @@ class FrameLog:
 
 
 def _start_server(
-    folder: Path, name: str, port: int, overlays: bool = False
+    folder: Path, name: str, port: int, overlays: bool = False, models_dir: Path | None = None
 ) -> tuple[subprocess.Popen[str], str]:
     cmd = [
         sys.executable,
@@ -130,6 +137,7 @@ def _start_server(
         name,
         "--overlays",
         "on" if overlays else "off",
+        *(["--models-dir", str(models_dir)] if models_dir is not None else []),
     ]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
@@ -373,6 +381,159 @@ def _report_lines(r: dict[str, Any]) -> list[str]:
         f"p95 {r.get('seek_request_to_frame_ms_p95', float('nan')):.0f} ms   target <= 100",
         f"server peak RSS: {r['server_peak_rss_mb']:.0f} MB (idle after load {r['server_rss_mb_idle']:.0f} MB)   target <= 1024",
     ]
+
+
+# ---------------------------------------------------------------------------------- pipelines on
+PIPELINES_RECORDING = Path("/tmp/handover-studio-bench/sample_handover_75.mcap")
+SHARED_MODELS = Path(__file__).resolve().parents[2].parent / "shared" / "models"
+
+
+def offline_pipelines(recording: Path, models_dir: Path | None, seconds: float) -> dict[str, Any]:
+    """Both pipelines with their default parameters, built as the dashboard's workers build them, each in
+    its own thread on the recording's frames in order (as the dashboard runs one worker per pipeline) for
+    ``seconds`` after its first result; results a second, per pipeline and for both (the slower one)."""
+    from app.recording import Recording
+    from app.server.workers import PIPELINES
+
+    out: dict[str, Any] = {}
+    stop = threading.Event()
+    errors: list[BaseException] = []
+
+    def run(name: str) -> None:
+        try:
+            t_make = time.perf_counter()
+            runner = PIPELINES[name].create({}, models_dir)
+            with Recording.open(recording) as rec:
+                times = []
+                for i in range(len(rec)):
+                    if stop.is_set():
+                        break
+                    runner.step(rec.frame(i))
+                    times.append(time.perf_counter())
+                    if times[-1] - times[0] >= seconds:
+                        break
+            n = len(times) - 1  # results after the first (which carries the model loading)
+            out[name] = {
+                "first_result_s": times[0] - t_make if times else float("nan"),
+                "results": n,
+                "results_per_s": n / (times[-1] - times[0]) if n > 0 else float("nan"),
+            }
+        except BaseException as e:  # reported by the caller
+            errors.append(e)
+            stop.set()
+
+    threads = [threading.Thread(target=run, args=(name,), daemon=True) for name in ("pose", "tracker")]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    if errors:
+        raise errors[0]
+    out["both_per_s"] = min(out["pose"]["results_per_s"], out["tracker"]["results_per_s"])
+    return out
+
+
+def measure_pipelines(proc: subprocess.Popen[str], url: str, *, play_s: float) -> dict[str, Any]:
+    """Tick both pipelines' "Run" boxes in Chromium, wait for both first results, play at 1x for
+    ``play_s`` seconds and count the fresh frames the page receives (while pipelines run, a tab shows
+    the newest frame whose results are all ready) and each pipeline's fresh status lines."""
+    out: dict[str, Any] = {}
+    try:
+        log = FrameLog()
+        with chromium_page(1280, 800) as (_browser, page):
+            page.on("websocket", lambda ws: ws.on("framereceived", log.on_frame))
+            page.goto(url + "/")
+            page.get_by_text("Frame 0 /").first.wait_for(timeout=60_000)
+            page.get_by_role("tab", name="Pipelines").click()
+            runs = page.get_by_label("Run", exact=True)
+            runs.nth(1).wait_for(timeout=120_000)
+            deadline = time.monotonic() + 180
+            while not (runs.nth(0).is_enabled() and runs.nth(1).is_enabled()):
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the pipelines' Run boxes stayed disabled (runners not importable?)")
+                page.wait_for_timeout(200)
+            t_tick = time.perf_counter()
+            runs.nth(0).check()
+            runs.nth(1).check()
+            page.wait_for_function(
+                "() => (document.body.innerText.match(/✓ frame 0\\b/g) || []).length >= 2", timeout=180_000
+            )
+            out["both_first_results_s"] = time.perf_counter() - t_tick
+            page.wait_for_timeout(500)
+            seen_before = {i for _, i in log.snapshot()}
+            page.get_by_role("button", name="Play").click()
+            page.wait_for_timeout(1500)  # the first frames after the start carry the workers' warm-up
+            t0 = time.perf_counter()
+            page.wait_for_timeout(int(play_s * 1000))
+            t1 = time.perf_counter()
+            page.get_by_role("button", name="Pause").click()
+            window = [(t, i) for t, i in log.snapshot() if t0 <= t <= t1]
+            fresh = {i for _, i in window} - seen_before
+            out["page_fresh_frames"] = len(fresh)
+            out["page_fresh_per_s"] = len(fresh) / (t1 - t0)
+            with log._lock:
+                res = [(t, u, n) for t, u, n in log.results if t0 <= t <= t1]
+            per: dict[str, set[int]] = {}
+            for _, u, n in res:
+                per.setdefault(u, set()).add(n)
+            out["page_status_fresh_per_s"] = sorted(len(v - seen_before) / (t1 - t0) for v in per.values())
+            out["play_s"] = t1 - t0
+            shot = Path("/tmp/handover-studio-bench/bench_dashboard_pipelines.png")
+            shot.write_bytes(page.screenshot())
+            out["screenshot"] = str(shot)
+        out["server_peak_rss_mb"] = _peak_rss_mb(proc.pid)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    return out
+
+
+def run_pipelines(
+    recording: Path | None = None, *, play_s: float = 20.0, port: int = 8765, models_dir: Path | None = None
+) -> dict[str, Any]:
+    """The live loop with both pipelines on against the same pipelines offline, in the same run: first
+    offline (no server running), then the dashboard in Chromium. The recording defaults to ``make run``'s
+    sample made longer (75 frames a variation, 30 s at 10 Hz, so playback never wraps onto cached results)."""
+    models = models_dir or (SHARED_MODELS if SHARED_MODELS.is_dir() else None)
+    if recording is None:
+        recording = PIPELINES_RECORDING
+        if not recording.is_file():
+            from app.generate.sample import generate_sample
+
+            print(f"generating {recording} ...", flush=True)
+            generate_sample(recording, frames_per_variation=75)
+    recording = Path(recording)
+    out: dict[str, Any] = {"recording": str(recording), "models_dir": str(models) if models else None}
+    out["offline"] = offline_pipelines(recording, models, play_s)
+    proc, url = _start_server(recording.parent, recording.name, port, models_dir=models)
+    out.update(measure_pipelines(proc, url, play_s=play_s))
+    out["ratio"] = out["page_fresh_per_s"] / max(out["offline"]["both_per_s"], 1e-9)
+    out["pass_ratio_0_8"] = out["ratio"] >= 0.8
+    out["pass_first_results_10s"] = out["both_first_results_s"] <= 10.0
+    return out
+
+
+def report_pipelines(r: dict[str, Any]) -> str:
+    off = r["offline"]
+    return "\n".join(
+        [
+            f"recording: {r['recording']}; models: {r['models_dir']}",
+            f"offline, both pipelines in their own threads (default parameters): pose "
+            f"{off['pose']['results_per_s']:.2f} results/s, tracker {off['tracker']['results_per_s']:.2f} "
+            f"results/s; both: {off['both_per_s']:.2f} frames/s",
+            f"dashboard: both first results {r['both_first_results_s']:.1f} s after ticking the two Run boxes "
+            "(target <= 10)",
+            f"dashboard, playing at 1x with both pipelines on: {r['page_fresh_per_s']:.2f} fresh frames/s in "
+            f"the browser ({r['page_fresh_frames']} in {r['play_s']:.1f} s); status lines "
+            + ", ".join(f"{v:.2f}" for v in r["page_status_fresh_per_s"])
+            + " fresh results/s",
+            f"ratio page / offline: {r['ratio']:.2f}x   target >= 0.8",
+            json.dumps({k: v for k, v in r.items() if k.startswith("pass_")}),
+        ]
+    )
 
 
 if __name__ == "__main__":

@@ -142,9 +142,28 @@ class Player:
         workers = pipelines_panel.active_workers(cs)
         if not workers:
             return target
-        _, missing = results_for(cs, target)
-        if missing:
-            request_results(cs, target)
+        if playing and len(workers) > 1:
+            # All pipelines on one frame: asked for the clock's frame on every tick, each worker took
+            # whatever was newest when it freed up, so they finished different frames and few frames ever
+            # had every result (0.3 complete frames/s against 3 offline). The frame asked for stays the
+            # same until all its results are in (or the clock went back, or far past it).
+            pending = cs.extras.get("pipelines_pending")
+            if (
+                pending is None
+                or target < pending
+                or target - pending > 30
+                or not results_for(cs, pending)[1]
+            ):
+                pending = target
+            cs.extras["pipelines_pending"] = pending
+            if results_for(cs, pending)[1]:
+                request_results(cs, pending)
+            _, missing = results_for(cs, target)
+        else:
+            cs.extras.pop("pipelines_pending", None)
+            _, missing = results_for(cs, target)
+            if missing:
+                request_results(cs, target)
         if playing and missing:
             # Show the newest frame that is complete (set by the result listener), not a bare one.
             ready = cs.extras.pop("ready_index", None)
