@@ -71,8 +71,8 @@ def test_two_pipelines_finish_the_same_frames_while_playing(tmp_path: Path) -> N
         d.app.frame_listeners.append(lambda _cs, frame: shown.append(frame.index))
         c.trigger("Play / pause")
         time.sleep(4.0)
+        played = sorted(set(shown) - {0})  # before pausing: paused, a frame shows before its results
         c.trigger("Play / pause")
-        played = sorted(set(shown) - {0})
         assert all(all(w.cached(i) is not None for w in ws.values()) for i in played)
         # the slower pipeline alone would give 4 s / 0.2 s = 20 frames; at least half of that here (without
         # the lockstep, 2)
