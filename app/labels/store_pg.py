@@ -135,9 +135,9 @@ def pg_error(where: str, error: BaseException, doing: str, busy_timeout_s: float
         "connection refused" in low or "could not" in low or "timeout" in low or "failed" in low
     ):
         if doing == "opening it":
+            reason = re.split(r"\s+Is the server running", msg.split("failed:")[-1].strip())[0]
             return LabelStoreError(
-                f"{head}: cannot connect ({msg.split('failed:')[-1].strip()}): is the server running "
-                "and the URL right?"
+                f"{head}: cannot connect ({reason}): is the server running and the URL right?"
             )
         return LabelStoreError(
             f"{head}: lost the connection to the server while {doing}: not saved (earlier edits are "
