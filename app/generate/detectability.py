@@ -1,8 +1,8 @@
 """Does the default keypoint backend find the generated people? ``python -m app.generate.detectability``.
 
 For each scenario and seed it renders frames (JPEG-coded at the recordings' quality, as the pipelines
-read them), runs them through what the pose pipeline runs before its keypoint backend (the de-fisheye
-of ``PoseConfig``'s defaults) and the backend itself, in frame order, and counts the frames whose upper
+read them), runs them through what the pose pipeline runs before its keypoints (its de-fisheye) and its
+keypoint backend as ``PosePipeline(PoseConfig())`` builds them, in frame order, and counts the frames whose upper
 body is in the detector's view (nose, eyes, both shoulders and both hips project inside the image it
 sees, hidden or not) and among them those where the backend finds a person; frames whose torso is in
 view but whose head is cut off are counted apart (BlazePose's detector keys on the face: there only
@@ -82,14 +82,11 @@ def measure(
 ) -> Tally:
     import cv2
 
-    from pipelines.common.keypoints import KEYPOINT_BACKENDS
-    from pipelines.occlusion_pose.defisheye import DeFisheye
-    from pipelines.occlusion_pose.runner import PoseConfig
+    from pipelines.occlusion_pose.runner import PoseConfig, PosePipeline
 
-    cfg = PoseConfig()
-    kw: dict[str, Any] = {"static_image_mode": cfg.static_image_mode} if cfg.keypoints == "mediapipe" else {}
-    backend = KEYPOINT_BACKENDS.create(cfg.keypoints, **kw)
-    rect = DeFisheye(balance=cfg.balance, fov_scale=cfg.fov_scale, enabled=cfg.defisheye)
+    # the pipeline's own keypoint backend and de-fisheye, built from its defaults (no model: not needed)
+    pipe = PosePipeline(PoseConfig(), load_model=False)
+    backend, rect = pipe.keypoints, pipe.defisheye
     name = f"{family} {scenario} seed {seed}" if family == "approach" else f"grid participant {seed}"
     t = Tally(name)
     t0 = time.perf_counter()
