@@ -18,6 +18,7 @@ from app.commands.track import (
 )
 from app.constants import SCHEMA_GT_BOX, TOPIC_COLOR, TOPIC_COLOR_INFO, TOPIC_DEPTH, TOPIC_GT_BOX
 from app.eval.tracking_bench.real_registry import LABELS_ROOT
+from app.generate.tracking_sequences import make_sequence
 from pipelines.fast_tracking.config import (
     ABLATIONS,
     DEPTH_SEGMENTS,
@@ -25,7 +26,6 @@ from pipelines.fast_tracking.config import (
     SIZE_DISTANCES,
     TrackerConfig,
 )
-from pipelines.fast_tracking.synthetic import make_sequence
 
 REAL_LABELS = LABELS_ROOT / "corsmal"
 

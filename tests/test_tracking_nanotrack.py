@@ -9,11 +9,11 @@ import cv2
 import numpy as np
 import pytest
 
+from app.generate.tracking_sequences import make_sequence
 from pipelines.common.errors import MissingDependencyError
 from pipelines.common.types import Frame
 from pipelines.fast_tracking import nanotrack as nt
 from pipelines.fast_tracking.siamese import MATCHERS
-from pipelines.fast_tracking.synthetic import make_sequence
 from pipelines.fast_tracking.thor import ThorMemory
 from pipelines.metrics import iou
 

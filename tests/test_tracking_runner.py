@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
+from app.generate.tracking_sequences import make_sequence
 from pipelines.common.boxes import clip_to_image
 from pipelines.common.detectors import Detection
 from pipelines.common.errors import HandoverStudioError
@@ -17,7 +18,6 @@ from pipelines.common.types import BLAZEPOSE_33, Frame, Keypoints
 from pipelines.fast_tracking.config import ABLATIONS, TrackerConfig
 from pipelines.fast_tracking.initialisation import Initialiser, InitResult, pick_detection, wrist_box
 from pipelines.fast_tracking.runner import FastTracker, TrackResult
-from pipelines.fast_tracking.synthetic import make_sequence
 from pipelines.metrics import iou, tracking_metrics
 
 

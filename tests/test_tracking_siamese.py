@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.generate.tracking_sequences import make_sequence
 from pipelines.common.errors import MissingDependencyError
 from pipelines.fast_tracking.siamese import MATCHERS, NCCMatcher, SiameseWorker
-from pipelines.fast_tracking.synthetic import make_sequence
 from pipelines.fast_tracking.thor import ThorMemory, appearance_vector, gram_diversity
 from pipelines.metrics import iou
 

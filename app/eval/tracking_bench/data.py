@@ -82,7 +82,7 @@ def load_spec(opts: BenchOptions, spec: SequenceSpec) -> Sequence_:
         return load_recording(Path(spec[1]), None, opts.max_frames, spec[2])
     sc, seed = spec[1], spec[2]
     if kind == "synthetic":
-        from pipelines.fast_tracking.synthetic import make_sequence
+        from app.generate.tracking_sequences import make_sequence
 
         n = int(round(opts.seconds * 30))
         s = make_sequence(sc, seed=seed, n_frames=n if opts.max_frames is None else min(n, opts.max_frames))

@@ -3,8 +3,8 @@
 A textured object held by a skin-coloured hand approaches a pinhole camera over a textured wall, in
 the paper's four scenarios: ``simple``, ``fast`` (twice the speed, motion blur), ``occlusion`` (a
 second hand sweeps over the object) and ``adversarial`` (the object changes direction when close).
-Used by the tests and as the fall-back data of ``bench-tracking`` when the scenario generator
-(``app.generate``) is not available. Boxes are GOT-10k ``x, y, w, h``.
+Built in memory in a fraction of a second, without the scene generator's renderer: the tracker's unit
+tests use them, and ``bench-tracking --synthetic`` runs on them. Boxes are GOT-10k ``x, y, w, h``.
 """
 
 from __future__ import annotations
