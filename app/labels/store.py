@@ -21,6 +21,12 @@ interface, schema and SQL).
   processes' (another dashboard, the CLI).
 
 Recordings are addressed by their path relative to the folder (``"sub/run1.mcap"``).
+
+Why this file is long: :class:`LabelStore` is one transaction discipline (each edit, its history row and
+the revision bump in one transaction; undo and redo against the stored before/after images) over one
+schema, and :class:`app.labels.store_pg.PgLabelStore` subclasses it to run the same SQL on PostgreSQL.
+Cutting the class apart would scatter the SQL both engines share; what stands beside it (the
+migrations to a database, the throwaway cluster, the PostgreSQL connection) has its own module.
 """
 
 from __future__ import annotations
