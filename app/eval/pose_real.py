@@ -78,6 +78,8 @@ class ClipResult:
     mask_ok: int
     mean_iou: float
     rows: list[dict[str, Any]]
+    tracker_ok: int = 0  # in-hand frames whose tracker box has IoU >= 0.5 (0 without the tracker)
+    mask_ok_tracker_ok: int = 0  # ... and the mask too
 
 
 def box_iou(a: np.ndarray | None, b: np.ndarray) -> float:
@@ -112,9 +114,11 @@ def run_clip(
     pipe = PosePipeline(PoseConfig(**(overrides or {})), load_model=True)
     track = None
     if tracker:
+        from pipelines.fast_tracking.config import TrackerConfig
         from pipelines.fast_tracking.runner import FastTracker
 
-        track = FastTracker(models_dir=pipe.models_dir)
+        # lockstep: the Siamese matcher in step with the frames, so the boxes do not hang on the load
+        track = FastTracker(TrackerConfig(siamese_mode="lockstep"), models_dir=pipe.models_dir)
         x, y, w, h = (float(v) for v in gt[0])
         track.reset((x, y, w, h))
     rows: list[dict[str, Any]] = []
@@ -128,6 +132,7 @@ def run_clip(
                 continue
             r = pipe.step(frame, object_box=object_box)
             iou = box_iou(r.mask_box_xywh, gt[i])
+            tracker_iou = box_iou(object_box, gt[i]) if object_box is not None else float("nan")
             box = r.mask_box_xywh
             rows.append(
                 {
@@ -139,6 +144,7 @@ def run_clip(
                     "label": " ".join(str(int(v)) for v in gt[i]),
                     "object_box": "" if object_box is None else " ".join(str(int(v)) for v in object_box),
                     "iou": round(iou, 3),
+                    "tracker_iou": round(tracker_iou, 3),
                     "reason": r.reason,
                 }
             )
@@ -153,6 +159,10 @@ def run_clip(
         mask_ok=sum(1 for x in held if x["iou"] >= IOU_THRESHOLD),
         mean_iou=float(np.mean([x["iou"] for x in held])) if held else float("nan"),
         rows=rows,
+        tracker_ok=sum(1 for x in held if x["tracker_iou"] >= IOU_THRESHOLD),
+        mask_ok_tracker_ok=sum(
+            1 for x in held if x["tracker_iou"] >= IOU_THRESHOLD and x["iou"] >= IOU_THRESHOLD
+        ),
     )
 
 
@@ -182,6 +192,19 @@ def tables(results: list[ClipResult]) -> str:
     h, m, k = (sum(getattr(r, x) for r in results) for x in ("in_hand", "mask_found", "mask_ok"))
     mean = float(np.mean([x["iou"] for r in results for x in r.rows if x["in_hand"]])) if h else float("nan")
     out.append(f"| **all** | {h} | {m} | {k} | **{pct(k, h)}** | {mean:.3f} |")
+    if any(r.tracker_ok for r in results):
+        out += [
+            "",
+            "| clip | in-hand frames | tracker box IoU >= 0.5 | mask IoU >= 0.5 there | % of those |",
+            "|---|---|---|---|---|",
+        ]
+        for r in results:
+            out.append(
+                f"| {r.name} | {r.in_hand} | {r.tracker_ok} | {r.mask_ok_tracker_ok} | "
+                f"{pct(r.mask_ok_tracker_ok, r.tracker_ok)} |"
+            )
+        t, b = sum(r.tracker_ok for r in results), sum(r.mask_ok_tracker_ok for r in results)
+        out.append(f"| **all** | {h} | {t} | {b} | **{pct(b, t)}** |")
     return "\n".join(out)
 
 
