@@ -214,6 +214,12 @@ def on_result(app: AppState, worker: Any, index: int) -> None:
             continue
         if pb.playing:
             cs.extras["ready_index"] = index
+            if len(workers) > 1 and cs.extras.get("pipelines_pending") == index:
+                # ask for the clock's frame now: the pipelines compute it while this one is drawn
+                nxt = int(pb.index)
+                if nxt > index and results_for(cs, nxt)[1]:
+                    cs.extras["pipelines_pending"] = nxt
+                    request_results(cs, nxt)
             cs.request_render()
         elif index == pb.index:
             cs.request_render()
