@@ -302,19 +302,26 @@ class PosePipeline:
             self._det_cache = (rgb, self._detector(rgb))
         return list(self._det_cache[1])
 
-    def _detected_object(self, rgb: np.ndarray, hands: list[np.ndarray]) -> np.ndarray | None:
+    def _detected_object(
+        self, rgb: np.ndarray, hands: list[np.ndarray], pts: dict[str, np.ndarray]
+    ) -> np.ndarray | None:
         """The detector's box of a thing people hand over (COCO cup, bottle, ...) whose centre lies
-        within ``object_reach`` hand lengths of a hand's grasp point; the nearest one."""
+        within ``object_reach`` hand lengths of a hand's grasp point (no hand found: of a wrist, a hand
+        length taken as 0.6 forearms); the nearest one."""
         from pipelines.common.detectors import HANDOVER_CLASSES
 
+        anchors = [grasp_point(hand) for hand in hands]
+        if not anchors:
+            for side in ("left", "right"):
+                wr, el = pts[f"{side}_wrist"], pts[f"{side}_elbow"]
+                anchors.append((wr, max(0.6 * float(np.linalg.norm(wr - el)), 10.0)))
         best: tuple[float, np.ndarray] | None = None
         for d in self._detect(rgb):
             if d.label not in HANDOVER_CLASSES or d.score < self.config.object_min_score:
                 continue
             b = np.asarray(d.box_xywh, float)
             c = b[:2] + b[2:] / 2
-            for hand in hands:
-                gp, length = grasp_point(hand)
+            for gp, length in anchors:
                 dist = float(np.linalg.norm(c - gp)) / length
                 if dist <= self.config.object_reach and (best is None or dist < best[0]):
                     best = (dist, b)
@@ -374,8 +381,8 @@ class PosePipeline:
             box = np.array([*rc.min(axis=0), *(rc.max(axis=0) - rc.min(axis=0))], float)
         elif object_box is not None:
             box = np.asarray(object_box, float)
-        if box is None and self.config.object_detector and hands:
-            box = self._detected_object(rect.rgb, hands)
+        if box is None and self.config.object_detector:
+            box = self._detected_object(rect.rgb, hands, pts)
         cues = ObjectCues(hands=tuple(hands), person=person, box_xywh=box, depth_m=rect.depth_m)
         return object_from_cues(rect.rgb, cues)
 
