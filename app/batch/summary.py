@@ -152,6 +152,7 @@ def whole_set_tables(
 
 def _track_runs(jobs: Sequence[Job]) -> list[Any]:
     from app.eval import tracking as ev
+    from app.labels.io import recording_info
     from app.recording.reader import Recording
 
     runs = []
@@ -164,7 +165,9 @@ def _track_runs(jobs: Sequence[Job]) -> list[Any]:
             except Exception:  # noqa: BLE001 - a recording without ground truth is left out of the table
                 continue
             pred = ev.predictions_from_file(j.out / "boxes.txt", len(rec))
-            runs.append(ev.evaluate_run(j.recording.name, ev.scenario_of(rec), "ours", pred, gt))
+            info = recording_info(j.recording, rec)
+            size = (info.width, info.height)  # GOT-10k's clip bound, as eval tracking's
+            runs.append(ev.evaluate_run(j.recording.name, ev.scenario_of(rec), "ours", pred, gt, size))
     return runs
 
 
