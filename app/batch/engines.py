@@ -54,9 +54,7 @@ class LocalEngine:
 
     def _run_pool(self, jobs: list[Job], on_done: OnDone) -> list[Job]:
         """Run ``jobs`` in one pool; the jobs still to run when a worker died (none otherwise)."""
-        pool = ProcessPoolExecutor(
-            max_workers=min(self.workers, len(jobs)), mp_context=multiprocessing.get_context("spawn")
-        )
+        pool = _pool(min(self.workers, len(jobs)))
         futures: dict[Future[JobResult], Job] = {pool.submit(run_job, j): j for j in jobs}
         reported: set[Future[JobResult]] = set()
         try:
@@ -121,9 +119,7 @@ class LocalEngine:
                     on_each(i)
             return out
         results: list[Any] = [None] * len(items)
-        pool = ProcessPoolExecutor(
-            max_workers=min(self.workers, len(items)), mp_context=multiprocessing.get_context("spawn")
-        )
+        pool = _pool(min(self.workers, len(items)))
         try:
             futures = {pool.submit(fn, x): i for i, x in enumerate(items)}
             for f in as_completed(futures):
@@ -136,6 +132,28 @@ class LocalEngine:
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
         return results
+
+
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+
+
+def one_thread_each() -> None:
+    """A worker's initializer when several share the cores: the numeric libraries (OpenCV, OpenMP, BLAS,
+    numba, torch) run one thread each, as Ray's one-CPU tasks do, rather than each spreading over every
+    core. Results do not change (the suite compares them with serial runs); contention does."""
+    for name in THREAD_VARIABLES:
+        os.environ[name] = "1"
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=one_thread_each if workers > 1 else None,
+    )
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
