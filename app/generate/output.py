@@ -31,6 +31,7 @@ from app.constants import (
     TOPIC_TF,
 )
 from app.generate.noise import depth_to_mm
+from pipelines.common.rotations import quat_xyzw
 from pipelines.common.types import CameraModel, JointState, Transform
 
 T0_NS = 1_700_000_000_000_000_000  # a fixed epoch: recordings never carry the wall clock
@@ -52,14 +53,6 @@ def gt_box_from_mask(visible: np.ndarray, silhouette: np.ndarray) -> dict[str, A
         "cover": cover,
         "visible_fraction": round(frac, 4),
     }
-
-
-def quat_xyzw(R: np.ndarray) -> np.ndarray:
-    """Rotation matrix -> unit quaternion ``(x, y, z, w)`` with ``w >= 0``."""
-    from scipy.spatial.transform import Rotation
-
-    q = Rotation.from_matrix(np.asarray(R, float)).as_quat()
-    return q if q[3] >= 0 else -q
 
 
 def transform(parent: str, child: str, T: np.ndarray) -> Transform:

@@ -61,6 +61,7 @@ from app.recording.import_output import (
 )
 from app.recording.import_sources import MAX_FRAME_PIXELS, ImportSource, open_import_source
 from app.recording.writer import RecordingWriter
+from pipelines.common.rotations import quat_xyzw
 from pipelines.common.types import CameraModel, Transform
 
 
@@ -191,7 +192,7 @@ def _write(
                     w.write_tf(
                         TOPIC_TF,
                         t_ns,
-                        [Transform("world", CAMERA_FRAME, T[:3, 3].copy(), _quat_xyzw(T[:3, :3]))],
+                        [Transform("world", CAMERA_FRAME, T[:3, 3].copy(), quat_xyzw(T[:3, :3]))],
                     )
                 if gt is not None:  # every frame: the reader holds a message until the next one
                     w.write_json(
@@ -224,12 +225,6 @@ def _write(
                 outs.path(gt_dir / fname, beside=out).write_text(text)
         outs.commit(last=out)
     return ImportResult(out, n, camera, cal.nominal, src.fps, gt_dir if gt is not None else None, warnings)
-
-
-def _quat_xyzw(R: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return np.asarray(Rotation.from_matrix(R).as_quat(), np.float64)
 
 
 def import_video(

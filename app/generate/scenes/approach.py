@@ -27,7 +27,7 @@ from app.generate.camera_rays import pinhole_camera, project_points
 from app.generate.keypoints import noisy_keypoints, true_keypoints
 from app.generate.noise import Sensor, SensorParams, blur_entity, blur_frame
 from app.generate.objects import APPROACH_OBJECTS, PLAIN_OBJECTS, make_object
-from app.generate.output import T0_NS, SequenceOutput, gt_box_from_mask, quat_xyzw, transform
+from app.generate.output import T0_NS, SequenceOutput, gt_box_from_mask, transform
 from app.generate.people import (
     BodyPose,
     blazepose_points,
@@ -48,6 +48,7 @@ from app.generate.renderer import (
 from app.generate.scenes.room import make_room
 from pipelines.common.boxes import centre
 from pipelines.common.errors import HandoverStudioError
+from pipelines.common.rotations import quat_xyzw
 from pipelines.common.types import CameraModel, JointState, Transform
 
 log = logging.getLogger(__name__)

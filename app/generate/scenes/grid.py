@@ -33,7 +33,7 @@ from app.generate.camera_rays import fisheye_camera
 from app.generate.keypoints import noisy_keypoints, true_keypoints
 from app.generate.noise import Sensor, SensorParams, blur_entity
 from app.generate.objects import GRID_OBJECTS, SIZES_M, make_object
-from app.generate.output import T0_NS, SequenceOutput, gt_box_from_mask, quat_xyzw, transform
+from app.generate.output import T0_NS, SequenceOutput, gt_box_from_mask, transform
 from app.generate.people import (
     SIDES,
     BodyPose,
@@ -49,6 +49,7 @@ from app.generate.renderer import ENTITY_OBJECT, ENTITY_PERSON, Renderer, inv_ri
 from app.generate.scenes.approach import RenderedFrame, _image_motion, box_centre
 from app.generate.scenes.room import make_room
 from pipelines.common.errors import HandoverStudioError
+from pipelines.common.rotations import quat_xyzw
 from pipelines.common.types import JointState
 
 log = logging.getLogger(__name__)

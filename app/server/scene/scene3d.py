@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from app.server.scene.robots import RobotPair, profile_for
+from pipelines.common.rotations import matrix_from_quat_xyzw
 from pipelines.common.types import Frame, Transform
 
 if TYPE_CHECKING:
@@ -30,24 +31,9 @@ log = logging.getLogger("handover_studio.server.scene3d")
 FRUSTUM_IMAGE_WIDTH = 320  # the frustum's image is small: it is seen from afar
 
 
-def _quat_to_R(q_xyzw: np.ndarray) -> np.ndarray:
-    x, y, z, w = (float(v) for v in q_xyzw)
-    n = x * x + y * y + z * z + w * w
-    if n < 1e-12:
-        return np.eye(3)
-    s = 2.0 / n
-    return np.array(
-        [
-            [1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w)],
-            [s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w)],
-            [s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)],
-        ]
-    )
-
-
 def _T(t: Transform) -> np.ndarray:
     T = np.eye(4)
-    T[:3, :3] = _quat_to_R(t.rotation_xyzw)
+    T[:3, :3] = matrix_from_quat_xyzw(t.rotation_xyzw)
     T[:3, 3] = np.asarray(t.translation, dtype=np.float64)
     return T
 
@@ -328,7 +314,9 @@ class Scene3D:
         gt = frame.extras.get("gt_object") if frame.extras else None
         if isinstance(gt, dict) and gt.get("size_m") is not None and show_obj:
             T_obj = np.eye(4)
-            T_obj[:3, :3] = _quat_to_R(np.asarray(gt.get("rotation_xyzw", (0, 0, 0, 1)), dtype=np.float64))
+            T_obj[:3, :3] = matrix_from_quat_xyzw(
+                np.asarray(gt.get("rotation_xyzw", (0, 0, 0, 1)), dtype=np.float64)
+            )
             T_obj[:3, 3] = np.asarray(gt.get("position_m", (0, 0, 0)), dtype=np.float64)
             fid = str(gt.get("frame_id", ""))
             T_parent = T_root_frame(frame.transforms, fid) if fid else None
