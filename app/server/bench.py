@@ -139,6 +139,11 @@ def _start_server(
         "on" if overlays else "off",
         *(["--models-dir", str(models_dir)] if models_dir is not None else []),
     ]
+    return _start(cmd, "the dashboard")
+
+
+def _start(cmd: list[str], what: str) -> tuple[subprocess.Popen[str], str]:
+    """Start a server (ours or the peer) and wait for the URL it prints; its output is drained after."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
         cmd,
@@ -155,14 +160,14 @@ def _start_server(
         line = proc.stdout.readline()
         if not line:
             if proc.poll() is not None:
-                raise RuntimeError(f"the dashboard exited with {proc.returncode}")
+                raise RuntimeError(f"{what} exited with {proc.returncode}")
             continue
         if line.startswith("Handover Studio dashboard: "):
             url = line.split(": ", 1)[1].split()[0]
             break
     if not url:
         proc.kill()
-        raise RuntimeError("the dashboard did not print its URL within 120 s")
+        raise RuntimeError(f"{what} did not print its URL within 120 s")
     threading.Thread(target=lambda: [None for _ in proc.stdout], daemon=True).start()  # type: ignore[union-attr]
     return proc, url
 
@@ -254,22 +259,9 @@ def measure(proc: subprocess.Popen[str], url: str, *, play_s: float, seeks: int,
 
 
 def _start_peer(recording: Path, port: int) -> tuple[subprocess.Popen[str], str]:
-    cmd = [sys.executable, "-m", "app.server.bench", "--peer", str(recording), str(port)]
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(
-        cmd,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env=env,
-        cwd=Path(__file__).parents[2],
+    return _start(
+        [sys.executable, "-m", "app.server.bench", "--peer", str(recording), str(port)], "the peer server"
     )
-    assert proc.stdout is not None
-    for line in proc.stdout:
-        if line.startswith("Handover Studio dashboard: "):
-            threading.Thread(target=lambda: [None for _ in proc.stdout], daemon=True).start()  # type: ignore[union-attr]
-            return proc, line.split(": ", 1)[1].split()[0]
-    raise RuntimeError(f"the peer server exited with {proc.wait()}")
 
 
 def serve_peer(recording: Path, port: int) -> None:
