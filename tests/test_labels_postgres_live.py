@@ -159,7 +159,7 @@ def test_two_dashboards_label_at_once(engine: str, tmp_path: Path, request: pyte
     db = request.getfixturevalue("pg_url") if engine == "postgresql" else None
     if db is not None:
         LabelStore(folder, db=db).close()  # the schema, before two processes race to make it
-    kids = [Child(folder, track, 5.0, db) for track in (1, 2)]
+    kids = [Child(folder, track, 30.0, db) for track in (1, 2)]
     for k in kids:
         k.wait_ready()
     finals = [k.finish() for k in kids]
