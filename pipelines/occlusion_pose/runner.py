@@ -212,6 +212,19 @@ def _with_points(kp: Keypoints, pts: dict[str, np.ndarray], map_xy: Any) -> Keyp
     return Keypoints(names=kp.names, xy=xy, confidence=kp.confidence, xyz_m=kp.xyz_m, xyz_frame=kp.xyz_frame)
 
 
+class _Clock:
+    """A step's stage latencies: ``tick(name)`` records the milliseconds since the last tick."""
+
+    def __init__(self, lat: dict[str, float]) -> None:
+        self.lat = lat
+        self.t = time.perf_counter()
+
+    def tick(self, name: str) -> None:
+        t1 = time.perf_counter()
+        self.lat[name] = (t1 - self.t) * 1000.0
+        self.t = t1
+
+
 class PosePipeline:
     """The occlusion-robust handover pose predictor; ``step(frame) -> PoseResult``.
 
@@ -391,11 +404,6 @@ class PosePipeline:
         lat: dict[str, float] = {}
         t_start = time.perf_counter()
 
-        def tick(name: str, t0: float) -> float:
-            t1 = time.perf_counter()
-            lat[name] = (t1 - t0) * 1000.0
-            return t1
-
         def done(reason: str, **kw: Any) -> PoseResult:
             lat["total"] = (time.perf_counter() - t_start) * 1000.0
             base: dict[str, Any] = dict(
@@ -411,30 +419,17 @@ class PosePipeline:
         cam = frame.camera
         if cam is not None and (cam.width, cam.height) != (frame.color.shape[1], frame.color.shape[0]):
             cam = None  # a camera_info that does not describe this image: skip the de-fisheye
-        t = time.perf_counter()
+        clock = _Clock(lat)
         rect = self.defisheye.rectify(frame.color, frame.depth_m, cam)
-        t = tick("defisheye", t)
-        kp = self.keypoints(rect.rgb, frame)
-        retry = str(getattr(self.keypoints, "last_retry", ""))
-        if kp is not None and self._kp_in_frame_pixels and rect.applied:
-            ok = np.all(np.isfinite(kp.xy), axis=1)
-            xy = np.full_like(np.asarray(kp.xy, float), np.nan)
-            xy[ok] = self.defisheye.to_rectified(cam, kp.xy[ok])
-            kp = Keypoints(kp.names, xy, kp.confidence, kp.xyz_m, kp.xyz_frame)
-        t = tick("keypoints", t)
+        clock.tick("defisheye")
+        kp, retry = self._keypoints_rectified(rect, cam, frame)
+        clock.tick("keypoints")
 
         def to_frame(xy: np.ndarray) -> np.ndarray:
             return self.defisheye.to_frame(cam, xy)
 
         if kp is None:
-            reason = f"no person detected by {self.config.keypoints}"
-            if self.person_detector_missing:
-                reason += f" ({self.person_detector_missing})"
-            if frame.keypoints is not None and self.config.keypoints != "topic":
-                reason += (
-                    "; this recording carries a keypoint topic: choose the 'topic' keypoint backend to use it"
-                )
-            return done(reason, defisheye_applied=rect.applied)
+            return done(self._no_person_reason(frame), defisheye_applied=rect.applied)
         pts, found, imputed = _points_from(kp, cfg.min_confidence)
         kp_raw_frame = _with_points(kp, {}, to_frame)
         if "left_shoulder" not in pts or "right_shoulder" not in pts or found < cfg.min_found:
@@ -442,114 +437,16 @@ class PosePipeline:
                 f"keypoints failed: {found}/{len(REQUIRED_KEYPOINTS)} found",
                 keypoints_raw=kp_raw_frame, keypoints_found=found, defisheye_applied=rect.applied,
             )  # fmt: skip
-
-        # branch 1: arm correction (eqs. 1-4) and the four angles (eqs. 5-10)
-        tol = cfg.tolerance * rect.rgb.shape[1]
-        applied: dict[str, bool] = {}
-        for side in ("left", "right"):
-            c = correct_arm(pts[f"{side}_shoulder"], pts[f"{side}_elbow"], pts[f"{side}_wrist"], tol)
-            pts[f"{side}_elbow"] = c.elbow_xy
-            applied[side] = c.applied
-        angles = arm_angles(pts)
-        t = tick("angles", t)
-
-        # branch 2: object mask (III-B) on an ROI around the upper body
-        h, w = rect.rgb.shape[:2]
-        body = np.array([pts[n] for n in REQUIRED_KEYPOINTS])
-        lo, hi = body.min(axis=0), body.max(axis=0)
-        grow = cfg.roi_margin * (hi - lo)
-        x0, y0 = (int(max(0, np.floor(v))) for v in lo - grow)
-        x1, y1 = int(min(w, np.ceil(hi[0] + grow[0]))), int(min(h, np.ceil(hi[1] + grow[1])))
+        applied, angles = self._arm_branch(pts, rect.rgb.shape[1])
+        clock.tick("angles")
         polygon = upper_body_polygon(pts)
         chest = lower_chest_point(pts, cfg.chest_side)
-        full_mask: np.ndarray | None = None
-        final = None
-        use_cues = cfg.object_cues and cfg.segmenter == "default"
-        if use_cues and x1 - x0 >= 8 and y1 - y0 >= 8:
-            full_mask = self._object_cues_mask(rect, cam, pts, (x0, y0, x1, y1), object_box)
-            lat["segmentation"] = 0.0
-            if full_mask is not None:
-                final = finalize_mask(full_mask, border_px=cfg.border_px, size=cfg.mask_size)
-        if full_mask is None and x1 - x0 >= 8 and y1 - y0 >= 8:
-            off = np.array([x0, y0], float)
-            roi_rgb = np.ascontiguousarray(rect.rgb[y0:y1, x0:x1])
-            roi_depth = None if rect.depth_m is None else rect.depth_m[y0:y1, x0:x1]
-            person = getattr(self.keypoints, "last_person_mask", None)
-            person_roi = None
-            if person is not None and person.shape == (h, w):
-                person_roi = person[y0:y1, x0:x1] > 0.5
-            borders = (y0 == 0, y1 == h, x0 == 0, x1 == w)
-            segs = self.segmenter(roi_rgb, depth_m=roi_depth, person_mask=person_roi, image_borders=borders)
-            t = tick("segmentation", t)
-            shape = segs.shape
-            roi_pts = {k: v - off for k, v in pts.items()}
-            torso = polygon_mask(polygon - off, shape, segs.scale)
-            limbs = limbs_mask(roi_pts, shape, segs.scale)
-            pm = None
-            if person_roi is not None:
-                pm = (
-                    cv2.resize(
-                        person_roi.astype(np.uint8), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST
-                    )
-                    > 0
-                )
-            small = (
-                roi_rgb
-                if shape == roi_rgb.shape[:2]
-                else cv2.resize(roi_rgb, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
-            )
-            lab = rgb_to_lab(small)
-            nose = kp.get("nose", cfg.min_confidence)
-            shoulder_width = float(np.linalg.norm(pts["left_shoulder"] - pts["right_shoulder"]))
-            color_pts = dict(roi_pts, **({"nose": nose - off} if nose is not None else {}))
-            sel = select_object_segment(
-                segs, chest_xy=chest - off, torso_mask=torso, limb_mask=limbs, person_mask=pm,
-                image_lab=lab, person_lab=person_colors(lab, color_pts, segs.scale),
-                max_iou=cfg.max_person_iou, max_person_share=cfg.max_person_share,
-                max_color_distance=cfg.max_color_distance,
-                head_mask=head_mask(color_pts, shape, segs.scale),
-                min_area_px=cfg.min_object_area * shoulder_width**2,
-                wrists_xy=np.array([roi_pts["left_wrist"], roi_pts["right_wrist"]]),
-                max_wrist_distance_px=cfg.max_wrist_distance * shoulder_width,
-            )  # fmt: skip
-            if sel.index is not None:
-                roi_mask = upsample_mask(segs.masks[sel.index], (y1 - y0, x1 - x0))
-                if cfg.refine:
-                    roi_mask = self.segmenter.refine(roi_rgb, roi_mask)
-                full_mask = np.zeros((h, w), bool)
-                full_mask[y0:y1, x0:x1] = roi_mask
-                final = finalize_mask(full_mask, border_px=cfg.border_px, size=cfg.mask_size)
-            t = tick("mask", t)
-        else:
-            lat["segmentation"] = 0.0
-            t = tick("mask", t)
-
-        # branch 3: Fourier descriptor (eq. 12) of the final mask + pose vector (eq. 13)
-        crop = final.crop if final is not None else np.zeros((cfg.mask_size, cfg.mask_size), np.float32)
-        fd = fourier_descriptor(
-            mask_contour(crop > 0.5) if final is not None else None,
-            n_points=cfg.contour_points, n_coefficients=cfg.fd_coefficients,
-        )  # fmt: skip
-        pv = pose_vector(np.array([pts[n] for n in POSE_VECTOR_KEYPOINTS]))
-        descriptor = combined_descriptor(fd, pv)
-        features = PoseFeatures(
-            angles=np.array([angles[n] for n in ANGLE_NAMES], np.float32), mask=crop, descriptor=descriptor,
-            mask_found=final is not None,
-        )  # fmt: skip
-        t = tick("descriptor", t)
-
-        joints: dict[str, float] | None = None
-        if self.model is not None:
-            y = self.model.predict(features.angles[None], features.mask[None], features.descriptor[None])[0]
-            joints = {n: float(v) for n, v in zip(self.model.joint_names, y, strict=True)}
-        t = tick("dnn", t)
-
-        mask_frame = None
-        box = None
-        if full_mask is not None:
-            mask_frame = self.defisheye.mask_to_frame(cam, full_mask)
-            bx, by, bw, bh = cv2.boundingRect(mask_frame.astype(np.uint8))
-            box = np.array([bx, by, bw, bh], np.float64) if bw > 0 and bh > 0 else None
+        full_mask, final = self._mask_branch(rect, cam, kp, pts, polygon, chest, object_box, clock)
+        features = self._features(final, pts, angles)
+        clock.tick("descriptor")
+        joints = self._predict(features)
+        clock.tick("dnn")
+        mask_frame, box = self._mask_in_frame(cam, full_mask)
         result = PoseResult(
             index=frame.index,
             t_ns=frame.t_ns,
@@ -570,6 +467,153 @@ class PosePipeline:
             defisheye_applied=rect.applied,
             extras={"keypoint_retry": retry} if retry else {},
         )
-        tick("map_back", t)
+        clock.tick("map_back")
         lat["total"] = (time.perf_counter() - t_start) * 1000.0
         return result
+
+    def _keypoints_rectified(self, rect: Any, cam: Any, frame: Frame) -> tuple[Keypoints | None, str]:
+        """The backend's keypoints in the rectified image, and the crop retry it used ('' when none)."""
+        kp = self.keypoints(rect.rgb, frame)
+        retry = str(getattr(self.keypoints, "last_retry", ""))
+        if kp is not None and self._kp_in_frame_pixels and rect.applied:
+            ok = np.all(np.isfinite(kp.xy), axis=1)
+            xy = np.full_like(np.asarray(kp.xy, float), np.nan)
+            xy[ok] = self.defisheye.to_rectified(cam, kp.xy[ok])
+            kp = Keypoints(kp.names, xy, kp.confidence, kp.xyz_m, kp.xyz_frame)
+        return kp, retry
+
+    def _no_person_reason(self, frame: Frame) -> str:
+        reason = f"no person detected by {self.config.keypoints}"
+        if self.person_detector_missing:
+            reason += f" ({self.person_detector_missing})"
+        if frame.keypoints is not None and self.config.keypoints != "topic":
+            reason += (
+                "; this recording carries a keypoint topic: choose the 'topic' keypoint backend to use it"
+            )
+        return reason
+
+    def _arm_branch(self, pts: dict[str, np.ndarray], width: int) -> tuple[dict[str, bool], dict[str, float]]:
+        """Branch 1: arm correction (eqs. 1-4, ``pts``' elbows corrected in place) and the four angles
+        (eqs. 5-10)."""
+        tol = self.config.tolerance * width
+        applied: dict[str, bool] = {}
+        for side in ("left", "right"):
+            c = correct_arm(pts[f"{side}_shoulder"], pts[f"{side}_elbow"], pts[f"{side}_wrist"], tol)
+            pts[f"{side}_elbow"] = c.elbow_xy
+            applied[side] = c.applied
+        return applied, arm_angles(pts)
+
+    def _mask_branch(
+        self, rect: Any, cam: Any, kp: Keypoints, pts: dict[str, np.ndarray], polygon: np.ndarray,
+        chest: np.ndarray, object_box: np.ndarray | None, clock: _Clock,
+    ) -> tuple[np.ndarray | None, Any]:  # fmt: skip
+        """Branch 2: the object mask (III-B) on an ROI around the upper body: from the scene's cues, else
+        from the segmenter's segments; ``(full mask, finalized crop)``, both None when there is none."""
+        cfg = self.config
+        h, w = rect.rgb.shape[:2]
+        body = np.array([pts[n] for n in REQUIRED_KEYPOINTS])
+        lo, hi = body.min(axis=0), body.max(axis=0)
+        grow = cfg.roi_margin * (hi - lo)
+        x0, y0 = (int(max(0, np.floor(v))) for v in lo - grow)
+        x1, y1 = int(min(w, np.ceil(hi[0] + grow[0]))), int(min(h, np.ceil(hi[1] + grow[1])))
+        roi_ok = x1 - x0 >= 8 and y1 - y0 >= 8
+        full_mask: np.ndarray | None = None
+        final = None
+        if cfg.object_cues and cfg.segmenter == "default" and roi_ok:
+            full_mask = self._object_cues_mask(rect, cam, pts, (x0, y0, x1, y1), object_box)
+            clock.lat["segmentation"] = 0.0
+            if full_mask is not None:
+                final = finalize_mask(full_mask, border_px=cfg.border_px, size=cfg.mask_size)
+        if full_mask is None and roi_ok:
+            full_mask, final = self._segmented_mask(rect, kp, pts, polygon, chest, (x0, y0, x1, y1), clock)
+        else:
+            clock.lat["segmentation"] = 0.0
+        clock.tick("mask")
+        return full_mask, final
+
+    def _segmented_mask(
+        self, rect: Any, kp: Keypoints, pts: dict[str, np.ndarray], polygon: np.ndarray, chest: np.ndarray,
+        roi: tuple[int, int, int, int], clock: _Clock,
+    ) -> tuple[np.ndarray | None, Any]:  # fmt: skip
+        """The segmenter's segments of the ROI, the object's chosen among them (``select_object_segment``)."""
+        cfg = self.config
+        h, w = rect.rgb.shape[:2]
+        x0, y0, x1, y1 = roi
+        off = np.array([x0, y0], float)
+        roi_rgb = np.ascontiguousarray(rect.rgb[y0:y1, x0:x1])
+        roi_depth = None if rect.depth_m is None else rect.depth_m[y0:y1, x0:x1]
+        person = getattr(self.keypoints, "last_person_mask", None)
+        person_roi = None
+        if person is not None and person.shape == (h, w):
+            person_roi = person[y0:y1, x0:x1] > 0.5
+        borders = (y0 == 0, y1 == h, x0 == 0, x1 == w)
+        segs = self.segmenter(roi_rgb, depth_m=roi_depth, person_mask=person_roi, image_borders=borders)
+        clock.tick("segmentation")
+        shape = segs.shape
+        roi_pts = {k: v - off for k, v in pts.items()}
+        torso = polygon_mask(polygon - off, shape, segs.scale)
+        limbs = limbs_mask(roi_pts, shape, segs.scale)
+        pm = None
+        if person_roi is not None:
+            pm = (
+                cv2.resize(person_roi.astype(np.uint8), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
+                > 0
+            )
+        small = (
+            roi_rgb
+            if shape == roi_rgb.shape[:2]
+            else cv2.resize(roi_rgb, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
+        )
+        lab = rgb_to_lab(small)
+        nose = kp.get("nose", cfg.min_confidence)
+        shoulder_width = float(np.linalg.norm(pts["left_shoulder"] - pts["right_shoulder"]))
+        color_pts = dict(roi_pts, **({"nose": nose - off} if nose is not None else {}))
+        sel = select_object_segment(
+            segs, chest_xy=chest - off, torso_mask=torso, limb_mask=limbs, person_mask=pm,
+            image_lab=lab, person_lab=person_colors(lab, color_pts, segs.scale),
+            max_iou=cfg.max_person_iou, max_person_share=cfg.max_person_share,
+            max_color_distance=cfg.max_color_distance,
+            head_mask=head_mask(color_pts, shape, segs.scale),
+            min_area_px=cfg.min_object_area * shoulder_width**2,
+            wrists_xy=np.array([roi_pts["left_wrist"], roi_pts["right_wrist"]]),
+            max_wrist_distance_px=cfg.max_wrist_distance * shoulder_width,
+        )  # fmt: skip
+        if sel.index is None:
+            return None, None
+        roi_mask = upsample_mask(segs.masks[sel.index], (y1 - y0, x1 - x0))
+        if cfg.refine:
+            roi_mask = self.segmenter.refine(roi_rgb, roi_mask)
+        full_mask = np.zeros((h, w), bool)
+        full_mask[y0:y1, x0:x1] = roi_mask
+        return full_mask, finalize_mask(full_mask, border_px=cfg.border_px, size=cfg.mask_size)
+
+    def _features(self, final: Any, pts: dict[str, np.ndarray], angles: dict[str, float]) -> PoseFeatures:
+        """Branch 3: the Fourier descriptor (eq. 12) of the final mask and the pose vector (eq. 13)."""
+        cfg = self.config
+        crop = final.crop if final is not None else np.zeros((cfg.mask_size, cfg.mask_size), np.float32)
+        fd = fourier_descriptor(
+            mask_contour(crop > 0.5) if final is not None else None,
+            n_points=cfg.contour_points, n_coefficients=cfg.fd_coefficients,
+        )  # fmt: skip
+        pv = pose_vector(np.array([pts[n] for n in POSE_VECTOR_KEYPOINTS]))
+        return PoseFeatures(
+            angles=np.array([angles[n] for n in ANGLE_NAMES], np.float32), mask=crop,
+            descriptor=combined_descriptor(fd, pv), mask_found=final is not None,
+        )  # fmt: skip
+
+    def _predict(self, features: PoseFeatures) -> dict[str, float] | None:
+        """The DNN's 14 joint angles (None without a model)."""
+        if self.model is None:
+            return None
+        y = self.model.predict(features.angles[None], features.mask[None], features.descriptor[None])[0]
+        return {n: float(v) for n, v in zip(self.model.joint_names, y, strict=True)}
+
+    def _mask_in_frame(
+        self, cam: Any, full_mask: np.ndarray | None
+    ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The rectified mask back in the frame's pixels, and its bounding box."""
+        if full_mask is None:
+            return None, None
+        mask_frame = self.defisheye.mask_to_frame(cam, full_mask)
+        bx, by, bw, bh = cv2.boundingRect(mask_frame.astype(np.uint8))
+        return mask_frame, (np.array([bx, by, bw, bh], np.float64) if bw > 0 and bh > 0 else None)
