@@ -364,19 +364,12 @@ def _unlike_border(rgb: np.ndarray, min_distance: float, k: int = 6) -> np.ndarr
     return np.asarray(d > min_distance)
 
 
-def _object_near(
-    rgb: np.ndarray,
-    hand: np.ndarray | None,
-    box: np.ndarray | None,
-    cues: ObjectCues,
-    reach: float,
-    work_px: int,
-    depth_tol: float,
-    iterations: int,
-    min_box_share: float = 0.3,
-    min_color_distance: float = 18.0,
-) -> np.ndarray | None:
-    h, w = rgb.shape[:2]
+def _window_around(
+    hand: np.ndarray | None, box: np.ndarray | None, reach: float, size: tuple[int, int]
+) -> tuple[int, int, int, int] | None:
+    """The window ``(x0, y0, x1, y1)`` the object is sought in: the box grown by a quarter (and the hand),
+    else the hand and its grasp point grown by ``reach`` hand lengths; None when under 8 px."""
+    h, w = size
     if box is not None:
         g = 0.25 * box[2:]
         lo, hi = box[:2] - g, box[:2] + box[2:] + g
@@ -391,6 +384,49 @@ def _object_near(
     x1, y1 = int(min(w, np.ceil(hi[0]))), int(min(h, np.ceil(hi[1])))
     if x1 - x0 < 8 or y1 - y0 < 8:
         return None
+    return x0, y0, x1, y1
+
+
+def _part_at(fg: np.ndarray, anchor: np.ndarray) -> np.ndarray | None:
+    """The connected part of the (opened) foreground that touches ``anchor`` most; None when none does."""
+    fg = cv2.morphologyEx(fg.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
+    n, lab, _stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
+    if n < 2:
+        return None
+    scores = [np.count_nonzero((lab == k) & _dilate(anchor, 2)) for k in range(1, n)]
+    k = 1 + int(np.argmax(scores))
+    return (lab == k).astype(np.float32) if scores[k - 1] > 0 else None
+
+
+def _depth_gate(gc: np.ndarray, depth_m: np.ndarray, hand_m: np.ndarray | None, depth_tol: float) -> None:
+    """Pixels whose depth is more than ``depth_tol`` from the hand's (else the probable object's) median
+    depth are background in the GrabCut labels ``gc`` (``depth_m``: the window's depth, resized here)."""
+    sh, sw = gc.shape
+    d = cv2.resize(depth_m.astype(np.float32), (sw, sh), interpolation=cv2.INTER_NEAREST)
+    valid = np.isfinite(d) & (d > 0)
+    ref_region = hand_m if hand_m is not None and (hand_m & valid).any() else (gc == cv2.GC_PR_FGD)
+    if (ref_region & valid).any():
+        ref = float(np.median(d[ref_region & valid]))
+        gc[valid & (np.abs(d - ref) > depth_tol)] = cv2.GC_BGD
+
+
+def _object_near(
+    rgb: np.ndarray,
+    hand: np.ndarray | None,
+    box: np.ndarray | None,
+    cues: ObjectCues,
+    reach: float,
+    work_px: int,
+    depth_tol: float,
+    iterations: int,
+    min_box_share: float = 0.3,
+    min_color_distance: float = 18.0,
+) -> np.ndarray | None:
+    h, w = rgb.shape[:2]
+    window = _window_around(hand, box, reach, (h, w))
+    if window is None:
+        return None
+    x0, y0, x1, y1 = window
     scale = min(1.0, work_px / max(x1 - x0, y1 - y0))
     sw, sh = max(8, int(round((x1 - x0) * scale))), max(8, int(round((y1 - y0) * scale)))
     shape = (sh, sw)
@@ -433,14 +469,7 @@ def _object_near(
     gc[0, :] = gc[-1, :] = cv2.GC_BGD
     gc[:, 0] = gc[:, -1] = cv2.GC_BGD
     if cues.depth_m is not None and cues.depth_m.shape == (h, w):
-        d = cv2.resize(
-            cues.depth_m[y0:y1, x0:x1].astype(np.float32), (sw, sh), interpolation=cv2.INTER_NEAREST
-        )
-        valid = np.isfinite(d) & (d > 0)
-        ref_region = hand_m if hand_m is not None and (hand_m & valid).any() else (gc == cv2.GC_PR_FGD)
-        if (ref_region & valid).any():
-            ref = float(np.median(d[ref_region & valid]))
-            gc[valid & (np.abs(d - ref) > depth_tol)] = cv2.GC_BGD
+        _depth_gate(gc, cues.depth_m[y0:y1, x0:x1], hand_m, depth_tol)
     fg_seeds = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
     if not fg_seeds.any() or not ((gc == cv2.GC_BGD) | (gc == cv2.GC_PR_BGD)).any():
         return None
@@ -455,15 +484,7 @@ def _object_near(
     fg = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
     if hand_m is not None:
         fg &= ~hand_m
-    fg = cv2.morphologyEx(fg.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(fg.astype(np.uint8), connectivity=8)
-    part: np.ndarray | None = None
-    if n >= 2:
-        anchor = seed if seed.any() else fg_seeds
-        scores = [np.count_nonzero((lab == k) & _dilate(anchor, 2)) for k in range(1, n)]
-        k = 1 + int(np.argmax(scores))
-        if scores[k - 1] > 0:
-            part = (lab == k).astype(np.float32)
+    part = _part_at(fg, seed if seed.any() else fg_seeds)
     if in_box is not None and (part is None or part.sum() < min_box_share * np.count_nonzero(in_box)):
         part = in_box.astype(np.float32)
     if part is None:
