@@ -218,6 +218,10 @@ def _frame_of(c: ViserTestClient) -> int:
     return int(s.split("**Frame ", 1)[1].split(" ", 1)[0])
 
 
+def _at_frame(c: ViserTestClient, frame: int) -> bool:
+    return _frame_of(c) == frame
+
+
 def test_step_seek_and_hotkeys_send_new_frames(served) -> None:
     dash, connect, _ = served
     c = connect()
@@ -534,6 +538,7 @@ def test_eight_tabs_playing_and_seeking_lose_no_seek(served) -> None:
     """Eight tabs at once for 20 s: four play (and keep advancing), four seek to random frames, and
     every seek is answered with that frame while the others play."""
     import contextlib
+    import functools
     import random
     import threading
 
@@ -552,9 +557,7 @@ def test_eight_tabs_playing_and_seeking_lose_no_seek(served) -> None:
             while time.monotonic() < stop:
                 target = rng.randrange(40)
                 c.set_value("Jump to frame", target)
-                c.wait_for(
-                    lambda t=target: _frame_of(c) == t, timeout=15.0, what=f"tab {k} at frame {target}"
-                )
+                c.wait_for(functools.partial(_at_frame, c, target), timeout=15.0, what=f"tab {k} at {target}")
                 seeks[k] += 1
         except Exception as e:  # noqa: BLE001 - reported below, with the tab
             errors.append(f"tab {k}: {e}")
