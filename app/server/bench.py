@@ -142,6 +142,15 @@ def _start_server(
     return _start(cmd, "the dashboard")
 
 
+def _stop_server(proc: subprocess.Popen[str]) -> None:
+    """Ctrl-C to a server started by :func:`_start`; killed when it has not ended within 10 s."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
 def _start(cmd: list[str], what: str) -> tuple[subprocess.Popen[str], str]:
     """Start a server (ours or the peer) and wait for the URL it prints; its output is drained after."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -250,11 +259,7 @@ def measure(proc: subprocess.Popen[str], url: str, *, play_s: float, seeks: int,
             out["screenshot"] = str(shot)
         out["server_peak_rss_mb"] = _peak_rss_mb(proc.pid)
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        _stop_server(proc)
     return out
 
 
@@ -475,11 +480,7 @@ def measure_pipelines(proc: subprocess.Popen[str], url: str, *, play_s: float) -
             out["screenshot"] = str(shot)
         out["server_peak_rss_mb"] = _peak_rss_mb(proc.pid)
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        _stop_server(proc)
     return out
 
 
