@@ -59,32 +59,27 @@ def _last_line(text: str) -> str:
 
 
 def run_cli(args: list[str], *, cwd: Path, timeout: float = 600.0) -> tuple[int, str, str, float, float]:
-    """``(exit code, stdout, stderr, peak RSS MB, seconds)`` of ``python -m app.cli ARGS`` in its own process."""
-    out, err = cwd / "stdout.txt", cwd / "stderr.txt"
+    """``(exit code, stdout, stderr, peak RSS MB, seconds)`` of ``python -m app.cli ARGS`` in its own process,
+    started by :mod:`tests.rss_launch` so that its peak RSS is its own, not this process's."""
+    out, err, result = cwd / "stdout.txt", cwd / "stderr.txt", cwd / "rss.txt"
+    result.unlink(missing_ok=True)
     t0 = time.monotonic()
     with open(out, "wb") as fo, open(err, "wb") as fe:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", *args], cwd=_repo, stdout=fo, stderr=fe, env=_env()
-        )
-        deadline = t0 + timeout
-        while True:
-            pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
-            if pid:
-                break
-            if time.monotonic() > deadline:
-                proc.kill()
-                pid, status, usage = os.wait4(proc.pid, 0)
-                break
-            time.sleep(0.05)
-    proc.returncode = os.waitstatus_to_exitcode(status)  # reaped here: tell Popen
+        launcher = subprocess.Popen(
+            [sys.executable, "-m", "tests.rss_launch", str(result), sys.executable, "-m", "app.cli", *args],
+            cwd=_repo, stdout=fo, stderr=fe, env=_env(), start_new_session=True,
+        )  # fmt: skip
+        try:
+            launcher.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(launcher.pid, signal.SIGKILL)
+            launcher.wait()
     seconds = time.monotonic() - t0
-    return (
-        proc.returncode,
-        out.read_text(errors="replace"),
-        err.read_text(errors="replace"),
-        usage.ru_maxrss / 1024.0,
-        seconds,
-    )
+    try:
+        kb, code = (int(v) for v in result.read_text().split())
+    except (OSError, ValueError):
+        kb, code = 0, -int(signal.SIGKILL)  # killed at the timeout
+    return code, out.read_text(errors="replace"), err.read_text(errors="replace"), kb / 1024.0, seconds
 
 
 def cli_args(command: str, recording: Path, work: Path, limit: str | None) -> list[str]:
@@ -178,11 +173,24 @@ def measure_serve(case: str, recording: Path, work: Path, limit: str | None = No
     finally:
         for c in clients:
             c.close()
+        # the server's own high-water mark (wait4's would start from this process's memory: see
+        # tests/rss_launch.py); it is still running here
+        peak_mb = _vm_hwm_mb(proc.pid)
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)
-        _, status, usage = os.wait4(proc.pid, 0)
-        proc.returncode = os.waitstatus_to_exitcode(status)
-    return Run(case, "serve", code, message, usage.ru_maxrss / 1024.0, time.monotonic() - t0, note)
+        proc.wait()
+    return Run(case, "serve", code, message, peak_mb, time.monotonic() - t0, note)
+
+
+def _vm_hwm_mb(pid: int) -> float:
+    """A running process's peak resident memory (``VmHWM``) in MB; 0 when it has ended."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return 0.0
 
 
 def measure(cases: list[str], commands: list[str], folder: Path, limit: str | None = None) -> list[Run]:

@@ -206,11 +206,14 @@ def test_sigkill_of_one_dashboard_mid_edit(tmp_path: Path, pg_url: str) -> None:
 def test_database_restart_with_a_tab_open(tmp_path: Path, pg_cluster: Any, pg_url: str) -> None:
     folder = _folder(tmp_path)
     LabelStore(folder, db=pg_url).close()
-    a = Child(folder, 1, 10.0, pg_url)
+    a = Child(folder, 1, 20.0, pg_url)
     a.wait_ready()
     a.wait_acks(5)
     pg_cluster.stop("fast")
-    time.sleep(1.5)  # the tab keeps drawing meanwhile: those edits fail, one line each
+    # the tab keeps going meanwhile: an edit tried now fails with one line (when the frame it waits for
+    # shows at all: showing a frame reads the database too)
+    time.sleep(2.0)
+    acked_before = len(a.acks)
     pg_cluster.start()
     fin = a.finish()
     rows = dump_tables(LabelStore(folder, db=pg_url))
@@ -219,8 +222,7 @@ def test_database_restart_with_a_tab_open(tmp_path: Path, pg_cluster: Any, pg_ur
     done = [by_box[b] for b in got]
     assert set(a.acks) <= set(done) <= set(a.acks) | set(a.fails)  # nothing acknowledged lost
     assert len(done) == len(set(done))  # nothing twice
-    assert a.fails, "no edit was tried while the server was down"
-    assert max(a.acks) > max(a.fails), "no edit was acknowledged after the restart"
+    assert len(a.acks) > acked_before, "no edit was acknowledged after the restart"
     bodies = [body for _title, body in fin["notes"]]
     lost = [i for i, b in enumerate(bodies) if "lost the connection to the server" in b]
     back = [i for i, b in enumerate(bodies) if "reconnected; live updates resume" in b]
