@@ -107,6 +107,7 @@ def measure_cli(case: str, command: str, recording: Path, work: Path, limit: str
 def measure_serve(case: str, recording: Path, work: Path, limit: str | None = None) -> Run:
     """The dashboard on a folder holding ``recording`` and a good one: tab A opens ``recording`` twice (the
     good one between), tab B steps through the good one meanwhile. Peak RSS of the server process."""
+    from app.server.bench import peak_rss_mb
     from tests.server_support import ViserTestClient, write_recording
 
     root = work / "recordings"
@@ -175,22 +176,11 @@ def measure_serve(case: str, recording: Path, work: Path, limit: str | None = No
             c.close()
         # the server's own high-water mark (wait4's would start from this process's memory: see
         # tests/rss_launch.py); it is still running here
-        peak_mb = _vm_hwm_mb(proc.pid)
+        peak_mb = peak_rss_mb(proc.pid)
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)
         proc.wait()
     return Run(case, "serve", code, message, peak_mb, time.monotonic() - t0, note)
-
-
-def _vm_hwm_mb(pid: int) -> float:
-    """A running process's peak resident memory (``VmHWM``) in MB; 0 when it has ended."""
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return 0.0
 
 
 def measure(cases: list[str], commands: list[str], folder: Path, limit: str | None = None) -> list[Run]:

@@ -32,7 +32,8 @@ from app.server.browser import chromium_page, decode_window
 DEFAULT_RECORDING = Path("/tmp/handover-studio-bench/bench_1gb.mcap")
 
 
-def _peak_rss_mb(pid: int) -> float:
+def peak_rss_mb(pid: int) -> float:
+    """A running process's peak resident memory (``VmHWM``) in MB; NaN when it has ended."""
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
             if line.startswith("VmHWM:"):
@@ -257,7 +258,7 @@ def measure(proc: subprocess.Popen[str], url: str, *, play_s: float, seeks: int,
             shot = Path("/tmp/handover-studio-bench/bench_dashboard.png")
             shot.write_bytes(png)
             out["screenshot"] = str(shot)
-        out["server_peak_rss_mb"] = _peak_rss_mb(proc.pid)
+        out["server_peak_rss_mb"] = peak_rss_mb(proc.pid)
     finally:
         _stop_server(proc)
     return out
@@ -478,7 +479,7 @@ def measure_pipelines(proc: subprocess.Popen[str], url: str, *, play_s: float) -
             shot = Path("/tmp/handover-studio-bench/bench_dashboard_pipelines.png")
             shot.write_bytes(page.screenshot())
             out["screenshot"] = str(shot)
-        out["server_peak_rss_mb"] = _peak_rss_mb(proc.pid)
+        out["server_peak_rss_mb"] = peak_rss_mb(proc.pid)
     finally:
         _stop_server(proc)
     return out
