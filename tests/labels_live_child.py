@@ -48,21 +48,12 @@ def main(folder: str, track: int, seconds: float) -> int:
     from app.server.main import Dashboard
     from app.server.panels.playback import seek
     from app.server.state import ServerConfig
-    from tests.server_support import ViserTestClient
+    from tests.server_support import ViserTestClient, labels_tab_ready
 
     dash = Dashboard(ServerConfig(recordings_dir=Path(folder), port=0, initial_recording=REC)).start()
     client = ViserTestClient(dash.port)
 
-    def ready() -> Any:
-        for cs in dash.app.client_states():
-            tab = cs.extras.get("labels")
-            if tab is None or tab.view2d is None or tab.view2d.plane is None or not tab.rec:
-                continue
-            if len(tab.handles) == 5 and cs.shown_index >= 0:
-                return cs, tab
-        return None
-
-    cs, tab = wait(ready, "the tab's labels panel, image plane and box handles")
+    cs, tab = wait(lambda: labels_tab_ready(dash), "the tab's labels panel, image plane and box handles")
     plane = tab.view2d.plane
     assert not cs.playback.playing
     (draw,) = [e.callback for e in plane._impl.drag_cb if e.modifier == "shift"]

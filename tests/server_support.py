@@ -254,3 +254,16 @@ class ViserTestClient:
             asyncio.run_coroutine_threadsafe(self._ws.close(), self._loop).result(5)
         self._loop.call_soon_threadsafe(self._loop.stop)
         self._thread.join(5)
+
+
+def labels_tab_ready(dash: Any) -> Any:
+    """``(client state, labels tab)`` of a dashboard's first tab whose Labels panel is ready to draw on
+    (image plane, recording, its five box handles), else None. The panel creates the handles on the first
+    frame sent, one by one and without a lock (a refresh meanwhile can see some missing)."""
+    for cs in dash.app.client_states():
+        tab = cs.extras.get("labels")
+        if tab is None or tab.view2d is None or tab.view2d.plane is None or not tab.rec:
+            continue
+        if len(tab.handles) == 5 and cs.shown_index >= 0:
+            return cs, tab
+    return None

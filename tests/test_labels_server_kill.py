@@ -47,35 +47,15 @@ CHILD = textwrap.dedent(
     from app.server.main import Dashboard
     from app.server.panels.playback import seek
     from app.server.state import ServerConfig
-    from tests.server_support import ViserTestClient
+    from tests.labels_live_child import wait
+    from tests.server_support import ViserTestClient, labels_tab_ready
 
     FRAMES = int(sys.argv[2])
-
-    def wait(pred, what, timeout=60.0):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            out = pred()
-            if out:
-                return out
-            time.sleep(0.005)
-        print("@@ TIMEOUT", what, flush=True)
-        sys.exit(3)
 
     dash = Dashboard(ServerConfig(recordings_dir=sys.argv[1], port=0, initial_recording="tiny.mcap")).start()
     client = ViserTestClient(dash.port)
 
-    def ready():
-        for cs in dash.app.client_states():
-            tab = cs.extras.get("labels")
-            if tab is None or tab.view2d is None or tab.view2d.plane is None or not tab.rec:
-                continue
-            # the panel creates its five box handles on the first frame sent, one by one and without
-            # a lock (another thread refreshing meanwhile can see some missing): start once all exist
-            if len(tab.handles) == 5 and cs.shown_index >= 0:
-                return cs, tab
-        return None
-
-    cs, tab = wait(ready, "the tab's labels panel, image plane and box handles")
+    cs, tab = wait(lambda: labels_tab_ready(dash), "the tab's labels panel, image plane and box handles")
     plane = tab.view2d.plane
     # the panel's shift-drag callback, as viser dispatches a shift + left drag on the image
     assert not cs.playback.playing  # paused: each edit lands on the frame it seeked to
