@@ -1,4 +1,4 @@
-"""``handover-studio labels export|import|show|propagate|history|undo|migrate``: ground-truth boxes.
+"""``handover-studio labels export|import|show|set|accept|propagate|history|undo|migrate``: ground-truth boxes.
 
 Labels live in the recordings folder's database (``handover_labels.sqlite``), or the one ``--labels-db``
 names (SQLite or PostgreSQL); recordings are never modified. Exports write every frame (interpolated
@@ -11,7 +11,7 @@ import argparse
 import sys
 from typing import Any
 
-from app.commands._args import frame_number, positive_int, track_id
+from app.commands._args import frame_number, int_in, positive_int, track_id
 from app.commands._image_limit import add_max_image_pixels
 from app.commands._labels_db import add_to_all
 
@@ -71,6 +71,35 @@ def register(sub: Any) -> None:
     s.add_argument("recording")
     add_max_image_pixels(s)
     s.set_defaults(func=run_show)
+
+    k = lsub.add_parser(
+        "set",
+        help="key one frame: a box (x,y,w,h pixels), or absent; the operator's key, not machine-made",
+    )
+    k.add_argument("recording")
+    k.add_argument("--frame", type=frame_number, required=True)
+    what = k.add_mutually_exclusive_group(required=True)
+    what.add_argument("--box", default=None, metavar="X,Y,W,H", help="the box's top-left corner and size")
+    what.add_argument("--absent", action="store_true", help="the object is out of view on this frame")
+    k.add_argument(
+        "--cover",
+        type=int_in(0, 8, "visible eighths 0..8"),
+        default=None,
+        help="visible eighths of the object (8 = not occluded; default: the frame's current value, else 8)",
+    )
+    k.add_argument("--track", type=track_id, default=1, help="the track (created if new; default 1)")
+    k.add_argument("--author", default=None)
+    add_max_image_pixels(k)
+    k.set_defaults(func=run_set)
+
+    a = lsub.add_parser(
+        "accept", help="mark machine-made keys as reviewed (a person's): all, or those of --frames A-B"
+    )
+    a.add_argument("recording")
+    a.add_argument("--track", type=track_id, default=1)
+    a.add_argument("--frames", default=None, metavar="A-B", help="only keys on frames A..B (inclusive)")
+    a.add_argument("--author", default=None)
+    a.set_defaults(func=run_accept)
 
     g = lsub.add_parser("propagate", help="track a labelled box over a span of frames (machine-made keys)")
     g.add_argument("recording")
@@ -192,6 +221,58 @@ def run_show(args: argparse.Namespace) -> int:
         for k in t.keys:
             box = "absent" if k.absent else ",".join(f"{v:g}" for v in k.box_xywh or ())
             print(f"  {k.frame:6d} {box} cover {k.cover}/8{' machine' if k.machine else ''}")
+    return 0
+
+
+def _frame_in(frame: int, n_frames: int, recording: str) -> None:
+    from app.labels.store import LabelError
+
+    if not 0 <= frame < n_frames:
+        raise LabelError(f"--frame {frame}: {recording} has frames 0..{n_frames - 1}")
+
+
+def run_set(args: argparse.Namespace) -> int:
+    from app.commands.track import check_box_on_image, parse_box
+    from app.labels.store import LabelError
+
+    store, key, info = _open(args.recording, args.author)
+    _frame_in(args.frame, info.n_frames, args.recording)
+    store.ensure_track(key, args.track)
+    if args.absent:
+        if args.cover is not None:
+            raise LabelError("--cover: an absent frame has no box to cover")
+        store.mark_absent(key, args.track, args.frame)
+        print(f"track {args.track} frame {args.frame}: absent (a key by {store.author})")
+        return 0
+    box = parse_box(args.box, "--box")
+    check_box_on_image(box, info.width, info.height, "--box")
+    k = store.set_box(key, args.track, args.frame, box, cover=args.cover, op="set box")
+    shown = ",".join(f"{v:g}" for v in k.box_xywh or ())
+    print(f"track {args.track} frame {args.frame}: {shown} cover {k.cover}/8 (a key by {store.author})")
+    return 0
+
+
+def _frame_span(text: str) -> range:
+    from app.labels.store import LabelError
+
+    a, sep, b = text.partition("-")
+    try:
+        lo, hi = int(a), int(b if sep else a)
+    except ValueError:
+        raise LabelError(f"--frames must be A-B frame numbers, got {text!r}") from None
+    if not 0 <= lo <= hi < 2**31:
+        raise LabelError(f"--frames must be A-B with 0 <= A <= B, got {text!r}")
+    return range(lo, hi + 1)
+
+
+def run_accept(args: argparse.Namespace) -> int:
+    store, key, _info = _open(args.recording, args.author)
+    span = None if args.frames is None else _frame_span(args.frames)
+    keys = store.keys(key, args.track)
+    frames = None if span is None else [k.frame for k in keys if k.frame in span]
+    n = store.accept(key, args.track, frames) if frames is None or frames else 0
+    where = "" if span is None else f" on frames {span.start}-{span.stop - 1}"
+    print(f"track {args.track}: {n} machine-made keys{where} accepted by {store.author}")
     return 0
 
 

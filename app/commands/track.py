@@ -114,15 +114,15 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
-def parse_box(text: str) -> tuple[float, float, float, float]:
+def parse_box(text: str, flag: str = "--init-box") -> tuple[float, float, float, float]:
     from pipelines.common.errors import HandoverStudioError
 
     try:
         vals = [float(v) for v in text.replace(" ", "").split(",")]
     except ValueError:
-        raise HandoverStudioError(f"--init-box must be x,y,w,h numbers, got {text!r}") from None
+        raise HandoverStudioError(f"{flag} must be x,y,w,h numbers, got {text!r}") from None
     if len(vals) != 4 or not all(abs(v) < 1e9 for v in vals) or vals[2] <= 0 or vals[3] <= 0:
-        raise HandoverStudioError(f"--init-box must be x,y,w,h finite numbers with w, h > 0, got {text!r}")
+        raise HandoverStudioError(f"{flag} must be x,y,w,h finite numbers with w, h > 0, got {text!r}")
     return (vals[0], vals[1], vals[2], vals[3])
 
 

@@ -1044,13 +1044,15 @@ class LabelStore:
         self.set_key(recording, track_id, BoxKey(frame, src.box_xywh, False, 8, False), op="mark present")
 
     def set_cover(self, recording: str, track_id: int, frame: int, cover: int) -> None:
-        """Key ``frame`` with its current box and ``cover`` visible eighths (8 = not occluded)."""
+        """Key ``frame`` with its current box and ``cover`` visible eighths (8 = not occluded).
+
+        The key is a person's from then on (not machine-made), as a drawn box is: whoever judged the
+        occlusion looked at the box, and a later propagation must not replace the judgement.
+        """
         cur = self.label_at(recording, track_id, frame)
         if cur is None or cur.absent:
             raise LabelError(f"frame {frame} of {recording} has no box to mark occluded")
-        self.set_key(
-            recording, track_id, BoxKey(frame, cur.box_xywh, False, cover, cur.machine), op="set cover"
-        )
+        self.set_key(recording, track_id, BoxKey(frame, cur.box_xywh, False, cover, False), op="set cover")
 
     def make_keyframe(self, recording: str, track_id: int, frame: int) -> None:
         """Turn an interpolated frame into a key with its current (interpolated) box."""
