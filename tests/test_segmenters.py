@@ -71,6 +71,24 @@ def test_depth_channel_splits_same_colour_regions() -> None:
     assert _best_iou(seg(rgb, depth_m=depth).masks, target) > 0.9
 
 
+def test_a_depth_ramp_is_no_region_of_its_own() -> None:
+    """A depth edge spread over several pixels (a rectified or resampled depth image) marks a seam wider
+    than one ring of pixels; the seam joins its neighbours instead of becoming a thin "segment" that
+    traces every depth edge (it was picked as the held object on ``make run``'s sample)."""
+    rgb = np.full((240, 320, 3), 128, np.uint8)
+    depth = np.full((240, 320), 3.0, np.float32)
+    depth[80:160, 100:200] = 1.0
+    ramp = np.linspace(1.0, 3.0, 8, dtype=np.float32)  # 8 px of ramp on each side of the near block
+    depth[80:160, 92:100] = ramp[::-1]
+    depth[80:160, 200:208] = ramp
+    ramps = np.zeros((240, 320), bool)
+    ramps[80:160, 92:100] = ramps[80:160, 200:208] = True
+    s = SEGMENTERS.create("default", work_width=320)(rgb, depth_m=depth)
+    on_ramps = [int(m.sum()) for m in s.masks if (m & ramps).sum() > 0.5 * m.sum()]
+    assert not on_ramps, on_ramps
+    assert _best_iou(s.masks, depth < 1.05) > 0.85
+
+
 def test_grabcut_refine_grows_a_partial_seed() -> None:
     rgb, _ = _scene()
     seg = SEGMENTERS.create("default")

@@ -70,12 +70,15 @@ class GraphSegmenter:
         edge[:, 1:] |= dx | (labels[:, 1:] != labels[:, :-1])
         edge[1:, :] |= dy | (labels[1:, :] != labels[:-1, :])
         n, comp = cv2.connectedComponents((~edge).astype(np.uint8), connectivity=4)
-        # edge pixels (one-pixel seams) join the region on their left / top neighbour
+        # edge pixels join a neighbouring region, one ring at a time: a depth ramp over several pixels
+        # (a resampled or rectified depth edge) leaves a seam wider than one ring, and a seam left as
+        # label 0 would be a "region" tracing every depth edge of the image
         comp = comp.astype(np.int32)
         seam = comp == 0
-        if seam.any():
+        while seam.any() and not seam.all():
             filled = cv2.dilate(comp.astype(np.float32), np.ones((3, 3), np.uint8)).astype(np.int32)
             comp[seam] = filled[seam]
+            seam = comp == 0
         return comp
 
     def _candidates(self, labels: np.ndarray, image_borders: tuple[bool, bool, bool, bool]) -> np.ndarray:
