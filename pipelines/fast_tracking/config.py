@@ -66,6 +66,13 @@ class TrackerConfig:
     clips, docs/experiments/real-clips.md); 0.95 is THOR's updating."""
     siamese_min_score: float = 0.3
     """A Siamese result below this score is a failure (not fused, counted for ``reinit_after_failures``)."""
+    siamese_verify: float = 0.0
+    """Verify each Siamese box against the long-term templates (``ThorMemory.verify``): its centre's and
+    its size's R grow or shrink by ``exp(-margin / siamese_verify)`` (``kalman.verification_noise_scale``,
+    after eq. 7's fading: it is this result's own evidence), and the flow's motion leaves the size to the
+    Siamese while its size margin is at least ``siamese_verify_size``; 0: off (NanoTrack's score alone)."""
+    siamese_verify_size: float = 0.02
+    """``siamese_verify``: the size margin from which the Siamese's size, not the flow's, is measured."""
     detector: str | None = "yolox"
     """Object detector that starts the tracker and restarts it when lost (None: none)."""
     keypoints: str | None = "mediapipe"

@@ -45,10 +45,18 @@ H_BOX = np.eye(6)[[0, 1, 4, 5]]
 """A box: ``[cx, cy, w, h]`` of the state ``[cx, cy, vx, vy, w, h]``."""
 H_MOTION = np.eye(6)[[2, 3, 4, 5]]
 """A box's motion: ``[vx, vy, w, h]`` (see :func:`motion_measurement`)."""
+H_VELOCITY = np.eye(6)[[2, 3]]
+"""A box's velocity alone: ``[vx, vy]`` (:func:`motion_measurement` without its size)."""
 H_SIZE = np.eye(6)[[4, 5]]
 """A box's size alone: ``[w, h]`` (see :func:`size_measurement`)."""
 CHI2_4DOF_999 = 18.47  # 99.9 % gate on a 4-dof innovation
 CHI2_GATE_999 = {1: 10.83, 2: 13.82, 3: 16.27, 4: CHI2_4DOF_999}  # 99.9 % gates by dimension
+
+
+def scale_variances(R: np.ndarray, factor: np.ndarray) -> np.ndarray:
+    """``R`` with row i's variance multiplied by ``factor[i]`` (``D R D``, ``D = diag(sqrt(factor))``)."""
+    d = np.sqrt(np.asarray(factor, dtype=np.float64))
+    return np.asarray(R, dtype=np.float64) * np.outer(d, d)
 
 
 def solve_spd(S: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -125,6 +133,9 @@ class Measurement:
     gate: bool = False
     H: np.ndarray | None = None
     """Observation matrix (rows x 6); None = ``H_BOX`` (a box). Late measurements must be boxes."""
+    factor: np.ndarray | None = None
+    """Per-row factors on the variances of ``R`` after eq. 7's fading (this measurement's own evidence,
+    the Siamese box's verification, not the source's noise level that the fading tracks); None = 1."""
 
     def observation(self) -> np.ndarray:
         return H_BOX if self.H is None else self.H
@@ -226,14 +237,18 @@ class AdaptiveBoxKalman:
         return H_BOX @ self.P @ H_BOX.T
 
     def _faded_R(self, m: Measurement) -> np.ndarray:
-        """eq. 7 for one source; without adaptation, the source's R* as given."""
+        """eq. 7 for one source (a source that measures fewer rows at times, the flow's velocity without
+        its size, fades those apart); without adaptation, the source's R* as given."""
         R_star = np.asarray(m.R, dtype=np.float64)
         if not self.adapt_measurement_noise:
-            return R_star
-        prev = self.R.get(m.source)
+            return R_star if m.factor is None else scale_variances(R_star, m.factor)
+        key = m.source
+        if key in self.R and self.R[key].shape != R_star.shape:  # the source measured fewer rows
+            key = f"{m.source}/{len(R_star)}"
+        prev = self.R.get(key)
         R = R_star if prev is None else self.alpha * prev + (1 - self.alpha) * R_star
-        self.R[m.source] = R
-        return R
+        self.R[key] = R
+        return R if m.factor is None else scale_variances(R, m.factor)
 
     def _gated(self, m: Measurement, R: np.ndarray, x: np.ndarray, P: np.ndarray) -> bool:
         H = m.observation()
@@ -373,16 +388,22 @@ def motion_measurement(
     dt_s: float,
     shift_var_px2_s2: float,
     size_R: np.ndarray,
+    *,
+    with_size: bool = True,
 ) -> Measurement:
     """A box's motion over one frame as a measurement of ``[vx, vy, w, h]`` (``H_MOTION``), gated.
 
     The velocity is the displacement of the box's centre over ``dt_s`` (variance ``shift_var``); the
     size is the predicted box's scaled by the box's own size change (``size_R``, 2x2). A tracker whose
     box drifts (its error a random walk, not white noise) is fused without pulling the filter onto
-    its drift: the position comes from the absolute sources.
+    its drift: the position comes from the absolute sources. ``with_size`` False: the velocity alone
+    (``H_VELOCITY``), leaving the size to the other sources.
     """
     z0, z1, zp = xywh_to_cxcywh(before_xywh), xywh_to_cxcywh(after_xywh), xywh_to_cxcywh(prior_xywh)
-    z = np.concatenate([(z1[:2] - z0[:2]) / dt_s, zp[2:] * z1[2:] / np.maximum(z0[2:], 1e-6)])
+    v = (z1[:2] - z0[:2]) / dt_s
+    if not with_size:
+        return Measurement(source, v, np.eye(2) * shift_var_px2_s2, gate=True, H=H_VELOCITY)
+    z = np.concatenate([v, zp[2:] * z1[2:] / np.maximum(z0[2:], 1e-6)])
     R = np.zeros((4, 4))
     R[0, 0] = R[1, 1] = shift_var_px2_s2
     R[2:, 2:] = size_R
@@ -413,6 +434,16 @@ def siamese_noise_scale(
     and with a low matching score."""
     v = speed_px_s / max(side_px, 1.0) / ref_speed_sides_s
     return (1.0 + v * v) / max(score, 0.05)
+
+
+def verification_noise_scale(margin: float, scale: float, *, low: float = 0.25, high: float = 4.0) -> float:
+    """The factor on the Siamese's R (its centre's or its size's) from its verification margin
+    (``thor.verification_margins``: how much more the Siamese's centre, or size, looks like the object's
+    templates than the filter's): ``exp(-margin / scale)``, within ``[low, high]``. A box that looks
+    more like the object than the filter's own pulls harder, one that looks less pulls less."""
+    if scale <= 0:
+        return 1.0
+    return float(np.clip(np.exp(-margin / scale), low, high))
 
 
 def depth_noise_scale(

@@ -33,6 +33,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from pipelines.common.boxes import crop as crop_box
 from pipelines.common.boxes import cxcywh_to_xywh
 from pipelines.common.detectors import find_model
 from pipelines.common.errors import HandoverStudioError, MissingDependencyError
@@ -250,6 +251,15 @@ class SharedSearchNanoTrack:
         w, h = max(w, 2.0), max(h, 2.0)
         crop = subwindow(rgb, (x + w / 2, y + h / 2), int(context_side(w, h)), EXEMPLAR_SIZE)
         return NanoTemplate(self.nets.template_features(crop), np.array([x, y, w, h]))
+
+    def verify_feature(self, rgb: np.ndarray, box_xywh: np.ndarray) -> np.ndarray:
+        """The backbone's features of the box's own pixels (no context), resized to the exemplar's 127
+        px: what THOR's verification compares (``thor.verification_vector``)."""
+        x, y, w, h = (float(v) for v in box_xywh)
+        w, h = max(w, 2.0), max(h, 2.0)
+        patch = np.ascontiguousarray(crop_box(rgb, np.array([x, y, w, h])))
+        patch = cv2.resize(patch, (EXEMPLAR_SIZE, EXEMPLAR_SIZE), interpolation=cv2.INTER_AREA)
+        return self.nets.template_features(patch).ravel()
 
     def _search_features(self, rgb: np.ndarray, hint: np.ndarray) -> tuple[np.ndarray, float]:
         key = tuple(float(v) for v in hint)

@@ -50,6 +50,7 @@ from pipelines.fast_tracking.kalman import (
     motion_measurement,
     siamese_noise_scale,
     size_measurement,
+    verification_noise_scale,
 )
 from pipelines.fast_tracking.siamese import MATCHERS, SiameseResult, SiameseWorker
 from pipelines.fast_tracking.thor import ThorMemory
@@ -144,6 +145,7 @@ class FastTracker:
             iou_threshold=config.thor_iou_threshold,
             min_score=config.siamese_min_score,
             update_score=config.thor_update_score,
+            verify=config.siamese_verify > 0,
         )
         self.worker = SiameseWorker(memory, mode=config.siamese_mode, period=config.siamese_period)
         self.initialiser = Initialiser(
@@ -181,6 +183,7 @@ class FastTracker:
             self.config.flow_check_rate, min_score=self.config.flow_check_score
         )
         self._flow_interior = 0.3  # running mean of FlowResult.interior (auto flow measure)
+        self._siamese_sizes = False  # the last Siamese size was verified: the flow measures no size
         self._size_m: np.ndarray | None = None  # the object's width and height in metres (depth size)
         self._last_t_ns: int | None = None
         self._step = 0
@@ -370,8 +373,18 @@ class FastTracker:
             R = box_R(sres.box_xywh, *cfg.siamese_std)
             if f.adapt(cfg):
                 R = R * siamese_noise_scale(kf.speed_px_s(), f.side, sres.score)
+            factor = None
+            if cfg.siamese_verify > 0 and sres.verify is not None:
+                # which box looks more like the object, the Siamese's or the filter's it searched from
+                d_pos, d_size = sres.verify
+                g_pos = verification_noise_scale(d_pos, cfg.siamese_verify)
+                g_size = verification_noise_scale(d_size, cfg.siamese_verify)
+                factor = np.array([g_pos, g_pos, g_size, g_size])
+                self._siamese_sizes = d_size >= cfg.siamese_verify_size
             # not gated: when flow and depth drift (occlusion), the Siamese box is what pulls back
-            f.measurements.append(Measurement("siamese", xywh_to_cxcywh(sres.box_xywh), R, step=sres.step))
+            f.measurements.append(
+                Measurement("siamese", xywh_to_cxcywh(sres.box_xywh), R, step=sres.step, factor=factor)
+            )
         else:
             self._failures += 1
 
@@ -478,7 +491,16 @@ class FastTracker:
                     self.flow_motion_check.add_shift(f.k, flow_before, fr.box_xywh)
                     shift_var = max(shift_var, self.flow_motion_check.var_px2 / f.dt**2)
                 f.measurements.append(
-                    motion_measurement("flow", flow_before, fr.box_xywh, prior, f.dt, shift_var, R[2:, 2:])
+                    motion_measurement(
+                        "flow",
+                        flow_before,
+                        fr.box_xywh,
+                        prior,
+                        f.dt,
+                        shift_var,
+                        R[2:, 2:],
+                        with_size=not self._siamese_sizes,
+                    )
                 )
             else:  # the box (also on the first flow frame, when there is no motion yet)
                 f.flow_measure = "box"

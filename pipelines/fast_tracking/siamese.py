@@ -158,6 +158,7 @@ class SiameseResult:
     memory: str
     compute_ms: float
     hint_xywh: np.ndarray | None = None  # the caller's box for frame ``step`` (the search centre)
+    verify: tuple[float, float] | None = None  # ThorMemory.verify: (position, size) margins over the hint
 
 
 WORKER_MODES: tuple[str, ...] = ("thread", "lockstep")
@@ -190,6 +191,7 @@ class SiameseWorker:
     def _run(self, step: int, rgb: np.ndarray, hint: np.ndarray | None) -> SiameseResult:
         t0 = time.perf_counter()
         box, score, which = self.memory.track(rgb, hint, step)
+        margins = None if box is None or hint is None else self.memory.verify(rgb, box, np.asarray(hint))
         return SiameseResult(
             step,
             box,
@@ -197,6 +199,7 @@ class SiameseWorker:
             which,
             (time.perf_counter() - t0) * 1e3,
             None if hint is None else np.asarray(hint),
+            margins,
         )
 
     def busy(self) -> bool:

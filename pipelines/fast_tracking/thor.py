@@ -7,7 +7,9 @@
 - a new template enters the LTM only when the STM is consistent (its diversity gamma,
   :func:`gram_diversity`, is low) and it is similar enough to the first template;
 - the STM's and the LTM's best candidates are compared by IoU: above the threshold the STM box is used,
-  otherwise the LTM box, and the STM is re-initialised.
+  otherwise the LTM box, and the STM is re-initialised;
+- ours: each result is verified against the LTM (:meth:`ThorMemory.verify`, :func:`verification_margins`):
+  does the Siamese box look more like the object's templates than the box it was searched from?
 
 The matchers (``MATCHERS``) and the worker that runs the memory late are in
 :mod:`pipelines.fast_tracking.siamese`.
@@ -41,14 +43,40 @@ def appearance_vector(rgb: np.ndarray, box_xywh: np.ndarray) -> np.ndarray:
     return v / n if n > 1e-6 else v
 
 
+def verification_vector(rgb: np.ndarray, box_xywh: np.ndarray, matcher: Any = None) -> np.ndarray:
+    """Unit vector of the box's own pixels, for telling which of two boxes is the object: the matcher's
+    ``verify_feature`` (NanoTrack's backbone features of the tight crop) when it has one, else the
+    box's :func:`appearance_vector`."""
+    fn = getattr(matcher, "verify_feature", None)
+    v = appearance_vector(rgb, box_xywh) if fn is None else np.asarray(fn(rgb, box_xywh), np.float64).ravel()
+    n = float(np.linalg.norm(v))
+    return v / n if n > 1e-9 else v
+
+
+def centred_like(box_xywh: np.ndarray, size_of_xywh: np.ndarray) -> np.ndarray:
+    """``box_xywh``'s centre with ``size_of_xywh``'s width and height."""
+    b, s = np.asarray(box_xywh, np.float64), np.asarray(size_of_xywh, np.float64)
+    return np.array([b[0] + b[2] / 2 - s[2] / 2, b[1] + b[3] / 2 - s[3] / 2, s[2], s[3]])
+
+
+def verification_margins(v_box: float, v_moved: float, v_hint: float) -> tuple[float, float]:
+    """``(position margin, size margin)`` of a Siamese box from three similarities to the object's
+    templates: of the box, of the hint's size moved to the box's centre (``centred_like``), and of the
+    hint (the box it was searched from, the filter's). Positive: the Siamese's centre (size) looks more
+    like the object than the hint's; the two sum to the whole box's margin."""
+    return v_moved - v_hint, v_box - v_moved
+
+
 @dataclass(eq=False)
 class Template:
-    """One memory slot: the matcher's handle, the box it was cut from and its appearance vector."""
+    """One memory slot: the matcher's handle, the box it was cut from, its appearance vector and (when
+    the memory verifies) its verification vector."""
 
     handle: Any
     box_xywh: np.ndarray
     feature: np.ndarray
     step: int
+    verify: np.ndarray | None = None
 
 
 class Matcher(Protocol):
@@ -99,8 +127,10 @@ class ThorMemory:
         ltm_lower_bound: float = 0.3,
         min_score: float = 0.3,
         update_score: float = 0.85,
+        verify: bool = False,
     ) -> None:
         self.matcher = matcher
+        self.verifies = verify
         self.update_score = update_score
         self.stm_size = stm_size
         self.ltm_size = ltm_size
@@ -116,8 +146,30 @@ class ThorMemory:
 
     def _template(self, rgb: np.ndarray, box: np.ndarray, step: int) -> Template:
         return Template(
-            self.matcher.init(rgb, box), np.asarray(box, float).copy(), appearance_vector(rgb, box), step
+            self.matcher.init(rgb, box),
+            np.asarray(box, float).copy(),
+            appearance_vector(rgb, box),
+            step,
+            verification_vector(rgb, box, self.matcher) if self.verifies else None,
         )
+
+    def verify(
+        self, rgb: np.ndarray, box_xywh: np.ndarray, hint_xywh: np.ndarray
+    ) -> tuple[float, float] | None:
+        """:func:`verification_margins` of ``box_xywh`` against ``hint_xywh`` in ``rgb``, each box's
+        similarity being its best cosine with the LTM's templates (the first one and the long-term
+        store). NanoTrack's own score is about 1.0 wherever its box lands on real clips; this asks which
+        box looks more like the object. None when the memory does not verify."""
+        refs = [t.verify for t in self.ltm if t.verify is not None]
+        if not self.verifies or not refs:
+            return None
+        R = np.stack(refs)
+
+        def sim(b: np.ndarray) -> float:
+            return float(np.max(R @ verification_vector(rgb, b, self.matcher)))
+
+        box, hint = np.asarray(box_xywh, np.float64), np.asarray(hint_xywh, np.float64)
+        return verification_margins(sim(box), sim(centred_like(box, hint)), sim(hint))
 
     def reset(self, rgb: np.ndarray, box_xywh: np.ndarray, step: int = 0) -> None:
         base = self._template(rgb, box_xywh, step)
