@@ -194,18 +194,30 @@ def test_mediapipe_crop_retry_finds_a_person_whose_head_is_cut_off(
 ) -> None:
     """cup3_left_cut frame 72: the person leans forward with the head above the image; BlazePose's
     detector finds nobody in the whole frame, the crop around YOLOX's person box does. Frame 5 (standing
-    upright, the shoulders at the top edge): the crops give a skeleton in the lower torso, refused."""
+    upright, the shoulders at the top edge): the crops give a skeleton in the lower torso, refused; the
+    landmark model alone, on a region placed from the box and refined once, finds the person."""
     from pipelines.common.keypoints.mediapipe_pose import yolox_person_boxes
 
     frames = _video_frames(shared_dir / "data" / "corsmal_benchmark" / "cup3_left_cut.mp4", [5, 72])
     rgb = frames[72]
     plain = KEYPOINT_BACKENDS.create("mediapipe")
-    assert plain(rgb) is None
-    backend = KEYPOINT_BACKENDS.create("mediapipe", person_boxes=yolox_person_boxes(models_dir=models_dir))
-    assert backend(frames[5]) is None
+    assert plain(rgb) is None and plain(frames[5]) is None
+    boxes = yolox_person_boxes(models_dir=models_dir)
+    backend = KEYPOINT_BACKENDS.create("mediapipe", person_boxes=boxes)
+    standing_box = boxes(frames[5])[0]
+    assert backend._crop_retries(frames[5], [standing_box]) is None  # type: ignore[attr-defined]
+    standing = backend(frames[5])
+    assert standing is not None and str(getattr(backend, "last_retry", "")).startswith("roi")
+    x, y, w, h = standing_box
+    ls, rs = standing.xy[standing.index("left_shoulder")], standing.xy[standing.index("right_shoulder")]
+    lh, rh = standing.xy[standing.index("left_hip")], standing.xy[standing.index("right_hip")]
+    assert max(ls[1], rs[1]) < y + 0.2 * h  # the shoulders at the top edge, not in the lower torso
+    assert min(lh[1], rh[1]) > y + 0.4 * h
+    for p in (ls, rs, lh, rh):
+        assert x - 0.1 * w <= p[0] <= x + 1.1 * w, (p, standing_box)
     kp = backend(rgb)
     assert kp is not None and str(getattr(backend, "last_retry", "")).startswith("crop")
-    box = yolox_person_boxes(models_dir=models_dir)(rgb)[0]
+    box = boxes(rgb)[0]
     for name in ("left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist"):
         p = kp.get(name, min_confidence=0.3)
         assert p is not None, name
@@ -218,3 +230,53 @@ def test_mediapipe_crop_retry_finds_a_person_whose_head_is_cut_off(
     assert ls is not None and rs is not None
     chest = ((ls + rs) / 2 + [0, 0.5 * np.linalg.norm(ls - rs)]).astype(int)
     assert mask[chest[1], chest[0]] > 0.5
+
+
+def _skeleton(nose: tuple[float, float], shoulders: tuple[float, float, float], hips: float) -> Keypoints:
+    """BlazePose-33 with only nose, shoulders ``(x_left, x_right, y)`` and hips (same x, at ``hips``)."""
+    from pipelines.common.types import BLAZEPOSE_33
+
+    xy = np.full((33, 2), np.nan)
+    xl, xr, ys = shoulders
+    for name, p in (
+        ("nose", nose), ("left_shoulder", (xl, ys)), ("right_shoulder", (xr, ys)),
+        ("left_hip", (xl, hips)), ("right_hip", (xr, hips)),
+    ):  # fmt: skip
+        xy[BLAZEPOSE_33.index(name)] = p
+    return Keypoints(names=BLAZEPOSE_33, xy=xy, confidence=np.ones(33))
+
+
+def test_a_retry_skeleton_must_fit_its_person_box() -> None:
+    from pipelines.common.keypoints.mediapipe_pose import plausible_in_box
+
+    cut = np.array([100.0, 0.0, 200.0, 400.0])  # starts at the top of the image: the head is cut off
+    # upright, shoulders at the top edge, nose above the image: a person
+    assert plausible_in_box(_skeleton((200, -60), (130, 270, 20), 250), cut)
+    # seen from the side: no shoulder width, still a person
+    assert plausible_in_box(_skeleton((215, -30), (195, 205, 30), 240), cut)
+    # a small skeleton fitted into the lower torso: shoulders half-way down the box
+    assert not plausible_in_box(_skeleton((200, 150), (150, 250, 190), 330), cut)
+    # a sliver: hips a tenth of the box below the shoulders
+    assert not plausible_in_box(_skeleton((200, -60), (130, 270, 20), 60), cut)
+    framed = np.array([200.0, 160.0, 180.0, 200.0])  # head in the box
+    assert plausible_in_box(_skeleton((290, 220), (240, 340, 270), 350), framed)
+    # shoulders half-way down a box that starts below the top of the image: fine (the head is above them)
+    assert plausible_in_box(_skeleton((290, 220), (240, 340, 260), 340), framed)
+    assert not plausible_in_box(_skeleton((290, 220), (240, 340, 260), 340), framed - [0, 159, 0, 0])
+    # fitted into the head: nose level with the "shoulders", or the shoulders low in the box
+    assert not plausible_in_box(_skeleton((290, 280), (250, 330, 280), 350), framed)
+    assert not plausible_in_box(_skeleton((290, 260), (250, 330, 300), 360), framed)
+    nan_nose = _skeleton((np.nan, np.nan), (240, 340, 270), 350)
+    assert not plausible_in_box(nan_nose, framed)
+
+
+def test_roi_from_alignment_is_mediapipes_region() -> None:
+    """Hips at (100, 200), scale point straight above: an upright square 2 x 1.25 x 80 wide on the hips;
+    the scale point to the right: the region turned a quarter (the body lies along x)."""
+    from pipelines.common.keypoints.mediapipe_pose import roi_from_alignment, roi_from_box
+
+    cx, cy, side, rot = roi_from_alignment(np.array([100.0, 200.0]), np.array([100.0, 120.0]))
+    assert (cx, cy, side) == (100.0, 200.0, 200.0) and abs(rot) < 1e-9
+    *_, rot = roi_from_alignment(np.array([100.0, 200.0]), np.array([180.0, 200.0]))
+    assert abs(rot - np.pi / 2) < 1e-9
+    assert roi_from_box(np.array([10.0, 20.0, 40.0, 100.0]), 1.0, 2.0) == (30.0, 120.0, 200.0, 0.0)

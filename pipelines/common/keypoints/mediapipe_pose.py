@@ -15,7 +15,13 @@ person seen by a low camera) it often finds nobody. With a ``person_boxes`` func
 detector, e.g. YOLOX-Nano), a miss on the whole frame is retried on crops around each person box, the
 person placed at the bottom of a square canvas so that the body fills it
 (:data:`CROP_RETRIES`); the first crop that gives a person wins and its keypoints and mask are mapped
-back to the frame. ``last_retry`` says which try found the person (``""``: the whole frame).
+back to the frame. Where no crop does either (the face is out of the image or too small for the
+detector), BlazePose's landmark model runs without its detector, on regions of interest placed from the
+person box (:data:`ROI_RETRIES`), each refined once from the landmarks' own alignment points, as
+mediapipe's tracking does from one frame to the next, but here within one frame: the region may reach
+beyond the image (the landmark model sees the missing head as padding). ``last_retry`` says which try
+found the person (``""``: the whole frame). Every retry's skeleton must fit its box
+(:func:`plausible_in_box`).
 """
 
 from __future__ import annotations
@@ -37,6 +43,42 @@ CROP_RETRIES: tuple[tuple[str, float, float], ...] = (
     ("crop_headroom", 0.1, 0.3),
     ("crop_wide_headroom", 0.3, 0.6),  # shoulders at the top edge
 )
+
+#: ``(centre, side)`` of each landmark-model region of interest, in order: an upright square centred
+#: horizontally on the person box, ``centre`` x the box height below its top (the hips, where the
+#: landmark model wants the centre, lie near the bottom of an upper-body box), ``side`` x the box height
+#: wide (mediapipe's own regions, on the frames where its detector finds the person, are 1.8-2.2 box
+#: heights wide, centred 0.6-1.0 box heights down).
+ROI_RETRIES: tuple[tuple[float, float], ...] = ((1.0, 2.2), (0.7, 1.8), (1.0, 1.6), (0.7, 2.4))
+
+#: The graph of the landmark model on a given region (mediapipe's own ``PoseLandmarkByRoiCpu``
+#: subgraph, the one its ``Pose`` runs after the detector; the same weights and pre-processing).
+_BY_ROI_GRAPH = """
+input_stream: "image"
+input_stream: "roi"
+output_stream: "landmarks"
+output_stream: "aux_landmarks"
+output_stream: "world_landmarks"
+output_stream: "segmentation_mask"
+input_side_packet: "model_complexity"
+input_side_packet: "enable_segmentation"
+node {
+  calculator: "PoseLandmarkByRoiCpu"
+  input_stream: "IMAGE:image"
+  input_stream: "ROI:roi"
+  output_stream: "LANDMARKS:landmarks"
+  output_stream: "AUXILIARY_LANDMARKS:aux_landmarks"
+  output_stream: "WORLD_LANDMARKS:world_landmarks"
+  output_stream: "SEGMENTATION_MASK:segmentation_mask_image"
+  input_side_packet: "MODEL_COMPLEXITY:model_complexity"
+  input_side_packet: "ENABLE_SEGMENTATION:enable_segmentation"
+}
+node {
+  calculator: "FromImageCalculator"
+  input_stream: "IMAGE:segmentation_mask_image"
+  output_stream: "IMAGE_CPU:segmentation_mask"
+}
+"""
 
 PersonBoxes = Callable[[np.ndarray], list[np.ndarray]]
 """``rgb -> person boxes (x, y, w, h)`` in pixels, best first."""
@@ -96,6 +138,16 @@ class MediaPipePose:
             min_tracking_confidence=min_tracking_confidence,
         )
         self.static_image_mode = static_image_mode
+        self._by_roi: Any = None
+        if person_boxes is not None:
+            from mediapipe.python.solution_base import PacketDataType, SolutionBase  # type: ignore[import-untyped]
+
+            self._by_roi = SolutionBase(
+                graph_config=_BY_ROI_GRAPH,
+                side_inputs={"model_complexity": 1, "enable_segmentation": enable_segmentation},
+                outputs=["landmarks", "aux_landmarks", "world_landmarks", "segmentation_mask"],
+                stream_type_hints={"roi": PacketDataType.PROTO},
+            )
         self.person_boxes = person_boxes
         self.max_person_boxes = max_person_boxes
         self._lock = threading.Lock()
@@ -120,55 +172,134 @@ class MediaPipePose:
                 return _keypoints(result, (w, h), (0.0, 0.0))
             if self.person_boxes is None:
                 return None
-            for box in self.person_boxes(rgb)[: self.max_person_boxes]:
-                for name, grow, head in CROP_RETRIES:
-                    canvas, (x0, y0, x1, y1), (ox, oy) = crop_canvas(rgb, box, grow, head)
-                    if canvas.shape[0] < 16:
-                        continue
-                    result, cmask = self._process(canvas)
-                    if result.pose_landmarks is None:
-                        continue
-                    side = canvas.shape[0]
-                    kp = _keypoints(result, (side, side), (x0 - ox, y0 - oy))
-                    if not plausible_in_box(kp, box):
-                        continue
-                    if cmask is not None:
-                        full = np.zeros((h, w), np.float32)
-                        full[y0:y1, x0:x1] = cmask[oy : oy + y1 - y0, ox : ox + x1 - x0]
-                        self.last_person_mask = full
-                    self.last_retry = name
-                    return kp
+            boxes = self.person_boxes(rgb)[: self.max_person_boxes]
+            return self._crop_retries(rgb, boxes) or self._roi_retries(rgb, boxes)
+
+    def _crop_retries(self, rgb: np.ndarray, boxes: list[np.ndarray]) -> Keypoints | None:
+        """The whole graph (detector and landmarks) on crops around the person boxes."""
+        h, w = rgb.shape[:2]
+        for box in boxes:
+            for name, grow, head in CROP_RETRIES:
+                canvas, (x0, y0, x1, y1), (ox, oy) = crop_canvas(rgb, box, grow, head)
+                if canvas.shape[0] < 16:
+                    continue
+                result, cmask = self._process(canvas)
+                if result.pose_landmarks is None:
+                    continue
+                side = canvas.shape[0]
+                kp = _keypoints(result, (side, side), (x0 - ox, y0 - oy))
+                if not plausible_in_box(kp, box):
+                    continue
+                if cmask is not None:
+                    full = np.zeros((h, w), np.float32)
+                    full[y0:y1, x0:x1] = cmask[oy : oy + y1 - y0, ox : ox + x1 - x0]
+                    self.last_person_mask = full
+                self.last_retry = name
+                return kp
+        return None
+
+    def _roi_retries(self, rgb: np.ndarray, boxes: list[np.ndarray]) -> Keypoints | None:
+        """The landmark model alone on regions placed from the person boxes (:data:`ROI_RETRIES`), each
+        refined once from its own alignment points; the first whose skeleton fits its box wins."""
+        if self._by_roi is None:
             return None
+        h, w = rgb.shape[:2]
+        image = np.ascontiguousarray(rgb)
+        for box in boxes:
+            for k, (centre, side) in enumerate(ROI_RETRIES):
+                result = self._landmarks_in(image, roi_from_box(box, centre, side))
+                if result is None:
+                    continue
+                aux = [(p.x * w, p.y * h) for p in result.aux_landmarks.landmark[:2]]
+                result = self._landmarks_in(image, roi_from_alignment(np.asarray(aux[0]), np.asarray(aux[1])))
+                if result is None:
+                    continue
+                kp = _keypoints(result, (w, h), (0.0, 0.0), landmarks="landmarks", world="world_landmarks")
+                if not plausible_in_box(kp, box):
+                    continue
+                mask = getattr(result, "segmentation_mask", None)
+                if mask is not None:
+                    self.last_person_mask = np.asarray(mask, dtype=np.float32)
+                self.last_retry = f"roi{k}"
+                return kp
+        return None
+
+    def _landmarks_in(self, image: np.ndarray, roi: tuple[float, float, float, float]) -> Any:
+        """The landmark model's result on the square region ``(cx, cy, side, rotation)`` (pixels,
+        radians) of ``image``, or ``None`` where it sees no person there (its presence score)."""
+        from mediapipe.framework.formats import rect_pb2  # type: ignore[import-untyped]
+
+        h, w = image.shape[:2]
+        cx, cy, side, rotation = roi
+        rect = rect_pb2.NormalizedRect(
+            x_center=cx / w, y_center=cy / h, width=side / w, height=side / h, rotation=rotation
+        )
+        result = self._by_roi.process({"image": image, "roi": rect})
+        return None if result.landmarks is None else result
 
     def close(self) -> None:
         with self._lock:
             self._pose.close()
+            if self._by_roi is not None:
+                self._by_roi.close()
+
+
+def roi_from_box(box_xywh: np.ndarray, centre: float, side: float) -> tuple[float, float, float, float]:
+    """An upright square region ``(cx, cy, side, rotation)`` from a person box: centred horizontally on
+    it, ``centre`` x its height below its top, ``side`` x its height wide."""
+    x, y, w, h = (float(v) for v in box_xywh)
+    return x + w / 2.0, y + centre * h, side * h, 0.0
+
+
+def roi_from_alignment(hip_centre: np.ndarray, body_point: np.ndarray) -> tuple[float, float, float, float]:
+    """mediapipe's region from BlazePose's two alignment points (pixels), as its ``PoseLandmarksToRoi``
+    makes it: centred on the hips, 2 x 1.25 x their distance to the body's scale point wide, rotated so
+    that the hips-to-scale-point direction points up."""
+    d = np.asarray(body_point, float) - np.asarray(hip_centre, float)
+    rotation = np.pi / 2.0 - np.arctan2(-d[1], d[0])
+    rotation = float((rotation + np.pi) % (2.0 * np.pi) - np.pi)
+    return float(hip_centre[0]), float(hip_centre[1]), 2.5 * float(np.hypot(d[0], d[1])), rotation
 
 
 def plausible_in_box(kp: Keypoints, box_xywh: np.ndarray) -> bool:
-    """A crop retry's skeleton fits its person box: the shoulders lie in the top 35% of the box (a
-    person box of an upper body whose head is cut off starts at the shoulders), the hips below them, and
-    the shoulders span at least a quarter of the box's width. On crops where the shoulders themselves are
-    cut off, BlazePose fits a small skeleton into the lower torso; this rejects it."""
+    """A retry's skeleton fits its person box. Its shoulders lie in the upper part of the box (the top
+    third where the box starts at the top of the image: the head is cut off there and the box starts at
+    the shoulders; the top 60 % where the head is in the box), its nose above them by at least a
+    twentieth of the box height (even when the nose is outside the image, where the landmark model places
+    it; a person bowed over the table holds the head little above the shoulders), and its hips below them by at least a third of the box height (a torso, not a sliver).
+
+    Refused: on crops where the shoulders themselves are cut off, BlazePose fits a small skeleton into
+    the lower torso (shoulders half-way down the box); on a face it can fit a skeleton into the head
+    (hips at the chin, nose level with the shoulders). Not required: a shoulder width, which a person
+    seen from the side does not have."""
     x, y, w, h = (float(v) for v in box_xywh)
     ls, rs = kp.xy[kp.index("left_shoulder")], kp.xy[kp.index("right_shoulder")]
     lh, rh = kp.xy[kp.index("left_hip")], kp.xy[kp.index("right_hip")]
-    if not np.all(np.isfinite([ls, rs, lh, rh])):
+    nose = kp.xy[kp.index("nose")]
+    if not np.all(np.isfinite([ls, rs, lh, rh, nose])) or h <= 0:
         return False
     sh_y, hip_y = (ls[1] + rs[1]) / 2.0, (lh[1] + rh[1]) / 2.0
-    width = float(np.linalg.norm(ls - rs))
-    return bool(sh_y - y <= 0.35 * h and hip_y - sh_y >= 0.5 * width and width >= 0.25 * w)
+    top = 0.35 if y <= 2.0 else 0.6
+    return bool(sh_y - y <= top * h and sh_y - nose[1] >= h / 20.0 and hip_y - sh_y >= h / 3.0)
 
 
-def _keypoints(result: Any, scale: tuple[float, float], offset: tuple[float, float]) -> Keypoints:
+def _keypoints(
+    result: Any,
+    scale: tuple[float, float],
+    offset: tuple[float, float],
+    *,
+    landmarks: str = "pose_landmarks",
+    world: str = "pose_world_landmarks",
+) -> Keypoints:
     """Normalised landmarks -> pixels: ``x * scale[0] + offset[0]``, ``y * scale[1] + offset[1]``."""
-    lm = result.pose_landmarks.landmark
+    lm = getattr(result, landmarks).landmark[:33]  # the landmark model alone also gives 6 auxiliary ones
     arr = np.array(
         [[p.x * scale[0] + offset[0], p.y * scale[1] + offset[1], p.visibility] for p in lm], dtype=np.float64
     )
     xyz = None
-    if result.pose_world_landmarks is not None:
-        xyz = np.array([[p.x, p.y, p.z] for p in result.pose_world_landmarks.landmark], dtype=np.float64)
+    world_lm = getattr(result, world, None)
+    if world_lm is not None:
+        xyz = np.array([[p.x, p.y, p.z] for p in world_lm.landmark[:33]], dtype=np.float64)
     return Keypoints(
         names=BLAZEPOSE_33,
         xy=arr[:, :2],
