@@ -108,3 +108,28 @@ def test_pose_on_the_real_clip_as_a_video_file(
     )
     assert main(["pose", str(tmp_path / "missing.mp4"), "--out", str(out)]) == 2
     assert "missing.mp4: no such recording" in capsys.readouterr().err
+
+
+def test_pose_tracker_starts_from_the_recordings_box_and_refuses_stray_options(
+    models_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``pose --tracker``: the tracker starts as the dashboard starts it (frame 0's ground-truth box) and
+    its box of each frame is the object box, written to stages.csv; its options need ``--tracker``."""
+    from tests.server_support import gt_box
+    from tests.server_support import write_recording as write_boxed
+
+    rec = write_boxed(tmp_path / "r.mcap", frames=6, width=320, height=240, with_depth=False)
+    out = tmp_path / "out"
+    assert main(["pose", str(rec), "--out", str(out), "--keypoints", "topic", "--tracker",
+                 "--models-dir", str(models_dir), "--every", "2"]) == 0  # fmt: skip
+    with (out / "stages.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["frame"]) for r in rows] == [0, 2, 4]
+    boxes = [[float(r[f"object_box_{k}"]) for k in "xywh"] for r in rows]
+    assert np.allclose(boxes[0], gt_box(0, 320, 240), atol=2.0), boxes
+    assert not np.allclose(boxes[2], boxes[0], atol=1.0)  # it tracked the moving box, every frame
+    capsys.readouterr()
+    assert main(["pose", str(rec), "--out", str(out), "--init-box", "1,2,3,4"]) == 2
+    assert "--init-box and --tracker-set need --tracker" in capsys.readouterr().err
+    assert main(["pose", str(rec), "--out", str(out), "--tracker", "--tracker-set", "nope=1"]) == 2
+    assert "--set nope: TrackerConfig has no such field" in capsys.readouterr().err

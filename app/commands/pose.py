@@ -37,6 +37,31 @@ def register(sub: Any) -> None:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--model", default=None, metavar="MODEL.pt", help="default: the project's trained model")
     p.add_argument("--every", type=positive_int, default=1, help="process every N-th frame")
+    p.add_argument(
+        "--tracker",
+        action="store_true",
+        help="run the fast tracker beside it (every frame); its box is the object box the mask is sought "
+        "in, as in the dashboard with both pipelines on",
+    )
+    p.add_argument(
+        "--init-box",
+        default=None,
+        metavar="X,Y,W,H",
+        help="with --tracker: its first box in pixels; default: the recording's ground-truth box of frame 0 "
+        "when it has one (as the dashboard starts it), else the tracker's detector",
+    )
+    p.add_argument(
+        "--tracker-set",
+        action="append",
+        default=[],
+        dest="tracker_overrides",
+        metavar="NAME=VALUE",
+        help="with --tracker: any TrackerConfig field (repeatable); siamese_mode is lockstep unless set "
+        "here (deterministic, as `track`)",
+    )
+    p.add_argument(
+        "--models-dir", default=None, help="model weights folder (default: $HANDOVER_STUDIO_MODELS)"
+    )
     add_pipeline_args(p)
     add_max_image_pixels(p)
     p.set_defaults(func=run)
@@ -84,12 +109,15 @@ def _write(
         w = csv.writer(f)
         w.writerow(["frame", "log_time_ns", "keypoints_found", "filtered", "reason", "correction_left",
                     "correction_right", "mask_found", "mask_x", "mask_y", "mask_w", "mask_h",
+                    "object_box_x", "object_box_y", "object_box_w", "object_box_h",
                     *[f"{s}_ms" for s in STAGES]])  # fmt: skip
         for r in results:
             box = ["", "", "", ""] if r.mask_box_xywh is None else [int(v) for v in r.mask_box_xywh]
+            given = r.extras.get("object_box")  # the tracker's, with --tracker
+            obox = ["", "", "", ""] if given is None else [f"{v:.2f}" for v in given]
             w.writerow([r.index, r.t_ns, r.keypoints_found, int(r.filtered), r.reason,
                         int(r.correction_applied.get("left", False)), int(r.correction_applied.get("right", False)),
-                        int(r.mask is not None), *box,
+                        int(r.mask is not None), *box, *obox,
                         *[f"{r.latency_ms.get(s, 0.0):.3f}" for s in STAGES]])  # fmt: skip
     metrics: dict[str, Any] = {
         "frames": len(results),
@@ -110,33 +138,64 @@ def _write(
     return metrics
 
 
+def tracker_config(items: list[str]) -> Any:
+    """The tracker ``pose --tracker`` runs: TrackerConfig with ``--tracker-set`` applied, lockstep unless
+    set (a wrong field or value fails before anything loads)."""
+    from app.commands._overrides import apply_overrides, parse_overrides
+    from pipelines.fast_tracking.config import TrackerConfig
+
+    overrides = {"siamese_mode": "lockstep", **parse_overrides(TrackerConfig, items)}
+    cfg = apply_overrides(TrackerConfig(), overrides)
+    cfg.check()
+    return cfg
+
+
+def first_box(rec: Any, given: str | None) -> tuple[float, float, float, float] | None:
+    """The tracker's first box: ``--init-box``, else frame 0's ground-truth box (the dashboard's start),
+    else None (its detector starts it)."""
+    from app.commands.track import check_box_on_image, parse_box
+    from app.server.workers import gt_box_of
+
+    frame = rec.frame(0)
+    box = parse_box(given) if given else gt_box_of(frame)
+    if box is not None and given and frame.color is not None:
+        check_box_on_image(box, frame.color.shape[1], frame.color.shape[0], "--init-box")
+    return box
+
+
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from app.eval.pose_features import run_recording
     from app.recording.sources import open_source
+    from pipelines.common.errors import HandoverStudioError
     from pipelines.occlusion_pose.runner import PosePipeline
 
     config = pipeline_config(args)
+    if (args.init_box or args.tracker_overrides) and not args.tracker:
+        raise HandoverStudioError("--init-box and --tracker-set need --tracker")
+    tcfg = tracker_config(args.tracker_overrides) if args.tracker else None
     if not Path(args.recording).exists():  # before the model and its backends load
-        from pipelines.common.errors import HandoverStudioError
-
         raise HandoverStudioError(f"{args.recording}: no such recording")
-    pipe = PosePipeline(config, model_path=Path(args.model) if args.model else None)
+    models_dir = Path(args.models_dir) if args.models_dir else None
+    pipe = PosePipeline(config, model_path=Path(args.model) if args.model else None, models_dir=models_dir)
     if pipe.model is None:
-        from pipelines.common.errors import HandoverStudioError
-
         raise HandoverStudioError("no pose model: pass --model MODEL.pt (train one with train-pose)")
     with open_source(Path(args.recording)) as rec:
         n = len(rec)
+        init_box = first_box(rec, args.init_box) if n and tcfg is not None else None
+    tracker = None
+    if tcfg is not None:
+        from pipelines.fast_tracking.runner import FastTracker
+
+        tracker = FastTracker(tcfg, models_dir=pipe.models_dir)
     # progress on a terminal only: a script's stderr keeps just the one line an error prints
     with tqdm(total=(n + args.every - 1) // args.every, desc="pose", unit="frame", disable=None) as bar:
         results, gts, _ = run_recording(
-            Path(args.recording), pipe, every=args.every, on_result=lambda _r: bar.update(1)
-        )
+            Path(args.recording), pipe, every=args.every, on_result=lambda _r: bar.update(1),
+            tracker=tracker, init_box=init_box,
+        )  # fmt: skip
     if results and all(r.reason == NO_COLOUR for r in results):
-        from pipelines.common.errors import HandoverStudioError
-
         raise HandoverStudioError(
             f"{args.recording}: no frame could be used: none of its {len(results)} frames has a decodable "
             "colour image; nothing written"

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -110,10 +111,47 @@ def features_of(results: list[PoseResult], gts: list[np.ndarray], attrs: list[di
     )  # fmt: skip
 
 
+ObjectBox = tuple[float, float, float, float]
+
+
+def pose_steps(
+    rec: Any,
+    pipeline: PosePipeline,
+    *,
+    every: int = 1,
+    tracker: Any = None,
+    init_box: ObjectBox | None = None,
+) -> Iterator[tuple[Frame, np.ndarray | None, PoseResult]]:
+    """``(frame, object box, result)`` for every ``every``-th frame of the open source ``rec``, in order.
+
+    With ``tracker`` (a :class:`~pipelines.fast_tracking.runner.FastTracker`), it is reset on
+    ``init_box`` (None: its own detector starts it) and steps every frame, also those the pose pipeline
+    skips; its box is the pose pipeline's object box, as the dashboard gives it when both pipelines run.
+    A frame without a colour image is not tracked (the tracker compares consecutive images)."""
+    if tracker is not None:
+        tracker.reset(init_box)
+    for i in range(len(rec)):
+        if tracker is None and i % every:
+            continue
+        frame = rec.frame(i)
+        box = None
+        if tracker is not None and frame.color is not None:
+            box = tracker.step(frame).box_xywh
+        if i % every == 0:
+            yield frame, box, pipeline.step(frame, object_box=box)
+
+
 def run_recording(
-    path: Path, pipeline: PosePipeline, *, every: int = 1, on_result: Any = None
+    path: Path,
+    pipeline: PosePipeline,
+    *,
+    every: int = 1,
+    on_result: Any = None,
+    tracker: Any = None,
+    init_box: ObjectBox | None = None,
 ) -> tuple[list[PoseResult], list[np.ndarray], list[dict[str, str]]]:
-    """Step ``pipeline`` through every ``every``-th frame of ``path`` (an MCAP recording or a video file)."""
+    """Step ``pipeline`` through every ``every``-th frame of ``path`` (an MCAP recording or a video file),
+    with ``tracker``'s boxes as the object box when given (:func:`pose_steps`)."""
     from app.recording.sources import open_source
 
     joint_names = pipeline.model.joint_names if pipeline.model is not None else default_joint_names()
@@ -123,9 +161,8 @@ def run_recording(
     with open_source(path) as rec:
         if len(rec) == 0:
             raise HandoverStudioError(f"{path}: recording has no colour frames")
-        for i in range(0, len(rec), every):
-            frame = rec.frame(i)
-            r = pipeline.step(frame)
+        for frame, _box, r in pose_steps(rec, pipeline, every=every, tracker=tracker, init_box=init_box):
+            i = frame.index
             results.append(r)
             gts.append(gt_degrees(frame, joint_names))
             attrs.append(scenario_attrs(rec.metadata, i))

@@ -105,6 +105,7 @@ def run_clip(
     """Run a fresh pose pipeline over ``name``'s frames in order and score it. With ``tracker``, the
     fast tracker runs beside it (started from the first labelled box, as ``bench-tracking`` starts it;
     every frame is tracked, also with ``every`` > 1) and its box is the pose pipeline's object box."""
+    from app.eval.pose_features import pose_steps
     from app.recording.sources import open_source
     from pipelines.occlusion_pose.runner import PoseConfig, PosePipeline
 
@@ -119,18 +120,11 @@ def run_clip(
 
         # lockstep: the Siamese matcher in step with the frames, so the boxes do not hang on the load
         track = FastTracker(TrackerConfig(siamese_mode="lockstep"), models_dir=pipe.models_dir)
-        x, y, w, h = (float(v) for v in gt[0])
-        track.reset((x, y, w, h))
+    x, y, w, h = (float(v) for v in gt[0])
     rows: list[dict[str, Any]] = []
     with open_source(SHARED_DATA / video) as rec:
-        for i in range(len(rec)):
-            frame = rec.frame(i)
-            object_box = None
-            if track is not None:
-                object_box = track.step(frame).box_xywh
-            if i % every:
-                continue
-            r = pipe.step(frame, object_box=object_box)
+        for frame, object_box, r in pose_steps(rec, pipe, every=every, tracker=track, init_box=(x, y, w, h)):
+            i = frame.index
             iou = box_iou(r.mask_box_xywh, gt[i])
             tracker_iou = box_iou(object_box, gt[i]) if object_box is not None else float("nan")
             box = r.mask_box_xywh

@@ -67,6 +67,9 @@ class PipelineSpec:
     choice_sources: dict[str, str] = field(default_factory=dict)
     stateful: bool = True  # results depend on the previous frames (trackers, temporal filters)
     description: str = ""
+    # When the pipeline of this name also runs in the tab, its result's ``box_xywh`` at the same frame is
+    # this pipeline's ``step(frame, object_box=...)`` (the pose pipeline seeks the mask in the tracker's box)
+    object_box_from: str = ""
 
     def _load(self, ref: str) -> Any:
         module_name, _, attr = ref.partition(":")
@@ -160,6 +163,7 @@ PIPELINES: dict[str, PipelineSpec] = {
         },
         stateful=False,  # each frame on its own: a +10 step must not run the 9 frames in between first
         description="Keypoints, arm correction, upper-body polygon, object mask, 14-joint robot pose.",
+        object_box_from="tracker",  # both on: the two pipelines share the object
     ),
     "tracker": PipelineSpec(
         name="tracker",
@@ -197,16 +201,33 @@ def gt_box_of(frame: Frame) -> tuple[float, float, float, float] | None:
     return (x, y, w, h)
 
 
-def step_runner(spec: PipelineSpec, runner: Any, frame: Frame, *, continues: bool) -> Any:
+ObjectBox = tuple[float, float, float, float] | None
+
+
+def step_runner(
+    spec: PipelineSpec, runner: Any, frame: Frame, *, continues: bool, object_box: ObjectBox = None
+) -> Any:
     """One pipeline step. A tracker is re-initialised (from the ground-truth box when the recording
     has one, as GOT-10k gives the first frame's box; else by its own detector) whenever the frame does
-    not continue the previous one (a seek backwards or more than :data:`MAX_GAP_FRAMES` ahead)."""
+    not continue the previous one (a seek backwards or more than :data:`MAX_GAP_FRAMES` ahead).
+    ``object_box`` goes to a pipeline that takes one (:attr:`PipelineSpec.object_box_from`)."""
     if spec.name == "tracker" and not continues and hasattr(runner, "reset"):
         runner.reset(gt_box_of(frame))
     elif not continues and hasattr(runner, "reset") and spec.name != "tracker":
         with contextlib.suppress(TypeError):
             runner.reset()
+    if spec.object_box_from:
+        return runner.step(frame, object_box=object_box)
     return runner.step(frame)
+
+
+def box_of(result: Any) -> ObjectBox:
+    """A result's ``box_xywh`` as plain floats (a cache key), ``None`` when it has none."""
+    box = getattr(result, "box_xywh", None)
+    if box is None:
+        return None
+    x, y, w, h = (float(v) for v in box)
+    return (x, y, w, h)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -223,19 +244,30 @@ def params_key(params: dict[str, Any]) -> tuple[tuple[str, Any], ...]:
 
 @dataclass(frozen=True)
 class WorkerKey:
+    """One worker: its recording, pipeline and parameters, and the worker whose box it takes (if any)."""
+
     recording: RecordingKey
     pipeline: str
     params: tuple[tuple[str, Any], ...]
+    box_source: WorkerKey | None = None
 
-    def result_key(self, index: int) -> tuple[Any, ...]:
-        return (self.recording, self.pipeline, self.params, int(index))
+    def result_key(self, index: int, object_box: ObjectBox = None) -> tuple[Any, ...]:
+        """The result cache's key of frame ``index``, with the object box the pipeline was given (None:
+        none). A pose result depends on the box, so one computed without the tracker (or with another
+        box) never stands for the one with it; with the same box (or none) two workers share it."""
+        return (self.recording, self.pipeline, self.params, int(index), object_box)
 
 
 ResultListener = Callable[["PipelineWorker", int, Any], None]
 
 
 class PipelineWorker:
-    """A thread that steps one pipeline over the frames its tabs ask for."""
+    """A thread that steps one pipeline over the frames its tabs ask for.
+
+    With ``box_source`` (the tracker's worker, for the pose pipeline: ``PipelineSpec.object_box_from``),
+    a frame is stepped once the source has its result there, with the source's box as the object box;
+    the result is cached under that box (:meth:`WorkerKey.result_key`).
+    """
 
     def __init__(
         self,
@@ -248,8 +280,13 @@ class PipelineWorker:
         models_dir: Path | None = None,
         on_result: ResultListener | None = None,
         on_error: Callable[[PipelineWorker, BaseException], None] | None = None,
+        box_source: PipelineWorker | None = None,
     ) -> None:
         self.key = key
+        self.box_source = box_source
+        self.dependents: set[PipelineWorker] = set()  # workers waiting for this one's boxes
+        if box_source is not None:
+            box_source.dependents.add(self)
         self.spec = spec
         self.params = dict(params)
         self.recording = recording
@@ -277,12 +314,32 @@ class PipelineWorker:
         self._thread.start()
 
     # ---- requests ----------------------------------------------------------------------------
+    def object_box(self, index: int) -> tuple[bool, ObjectBox]:
+        """Whether the object box of frame ``index`` is known yet, and the box: the box source's result
+        there (None when it has no box, or failed on that frame); no source: known, None."""
+        src = self.box_source
+        if src is None:
+            return True, None
+        r = src.cached(index)
+        if r is not None:
+            return True, box_of(r)
+        return src.done(index), None
+
+    def _result_key(self, index: int) -> tuple[Any, ...] | None:
+        """The cache key of ``index``'s result, None while its object box is not known."""
+        known, box = self.object_box(index)
+        return self.key.result_key(index, box) if known else None
+
     def cached(self, index: int) -> Any | None:
-        return self.cache.get(self.key.result_key(index))
+        rkey = self._result_key(index)
+        return None if rkey is None else self.cache.get(rkey)
 
     def done(self, index: int) -> bool:
         """A result, or a failure that will not be retried, exists for ``index``."""
-        return self.fatal is not None or index in self.failed or self.key.result_key(index) in self.cache
+        if self.fatal is not None or index in self.failed:
+            return True
+        rkey = self._result_key(index)
+        return rkey is not None and rkey in self.cache
 
     def request(self, client_id: int, index: int) -> None:
         """Ask for frame ``index`` for a tab; replaces that tab's previous, not yet started request."""
@@ -299,7 +356,9 @@ class PipelineWorker:
 
     def rerun(self, client_id: int, index: int) -> None:
         """Forget the cached result of ``index`` and compute it again."""
-        self.cache.discard(self.key.result_key(index))
+        rkey = self._result_key(index)
+        if rkey is not None:
+            self.cache.discard(rkey)
         self.failed.pop(index, None)
         if self.fatal is not None:
             self.fatal = None
@@ -311,9 +370,20 @@ class PipelineWorker:
             return bool(self._pending) or self.status == "running"
 
     def stop(self) -> None:
+        if self.box_source is not None:
+            self.box_source.dependents.discard(self)
         with self._cond:
             self._stop = True
             self._cond.notify_all()
+
+    def wake(self) -> None:
+        """A box this worker may be waiting for has arrived."""
+        with self._cond:
+            self._cond.notify_all()
+
+    def _wake_dependents(self) -> None:
+        for d in list(self.dependents):
+            d.wake()
 
     def join(self, timeout: float | None = None) -> None:
         self._thread.join(timeout)
@@ -333,10 +403,32 @@ class PipelineWorker:
             del self._pending[cid]
             return cid, idx
 
+    def _await_box(self, client_id: int, index: int) -> bool:
+        """Wait until the box source is done with ``index``. False when this worker stops, the tab asked
+        for another frame meanwhile (this request is dropped), or another tab's request waits (this one
+        goes back in line behind it)."""
+        src = self.box_source
+        if src is None:
+            return True
+        while not src.done(index):
+            with self._cond:
+                if self._stop:
+                    return False
+                if client_id in self._pending:
+                    self.dropped += 1
+                    return False
+                if self._pending:
+                    self._pending[client_id] = index
+                    self._order.append(client_id)
+                    self._cond.wait(0.02)
+                    return False
+                self._cond.wait(0.05)
+        return True
+
     def _catch_up(self, index: int) -> None:
         """Step the frames between the last one and ``index`` (caching their results) until a newer
         request arrives; an error there ends the catch-up and the frame itself is tried as usual."""
-        assert self._last_index is not None
+        assert self._last_index is not None and self.box_source is None  # only the tracker catches up
         for j in range(self._last_index + 1, index):
             with self._cond:
                 if self._pending or self._stop:
@@ -350,14 +442,18 @@ class PipelineWorker:
             self._last_index = j
             self.cache.put(rkey, result)
             self.processed += 1
+            self._wake_dependents()
 
     def _run(self) -> None:
         while True:
             item = self._next()
             if item is None:
                 break
-            _, index = item
-            rkey = self.key.result_key(index)
+            client_id, index = item
+            if not self._await_box(client_id, index):
+                continue
+            _, object_box = self.object_box(index)
+            rkey = self.key.result_key(index, object_box)
             if rkey in self.cache:
                 continue
             self.status = "running"
@@ -372,14 +468,17 @@ class PipelineWorker:
                 # newer waits (paused, stepping +10), the skipped frames are stepped first, so the result
                 # is the one a sequential run (`track`) gives.
                 continues = self._last_index is not None and 0 < index - self._last_index <= MAX_GAP_FRAMES
-                if continues and self.spec.stateful:
+                if continues and self.spec.stateful and self.box_source is None:
                     self._catch_up(index)
                 t0 = time.perf_counter()
-                result = step_runner(self.spec, self._runner, frame, continues=continues)
+                result = step_runner(
+                    self.spec, self._runner, frame, continues=continues, object_box=object_box
+                )
                 total_ms = (time.perf_counter() - t0) * 1e3
                 self._last_index = index
                 self.cache.put(rkey, result)
                 self.processed += 1
+                self._wake_dependents()
                 stages = getattr(result, "latency_ms", None) or {}
                 self.latency.append((index, {k: float(v) for k, v in dict(stages).items()}, total_ms))
                 self.status = "idle"
@@ -394,6 +493,7 @@ class PipelineWorker:
                 self.failed[index] = str(e)
                 if len(self.failed) > 10_000:
                     self.failed.pop(next(iter(self.failed)))
+                self._wake_dependents()
                 log.debug("%s\n%s", detail, traceback.format_exc())
                 if isinstance(e, MissingDependencyError) or (
                     isinstance(e, HandoverStudioError) and "not available" in str(e)
@@ -507,9 +607,18 @@ class WorkerPool:
         callback(reason)
 
     def subscribe(
-        self, client_id: int, recording: SharedRecording, pipeline: str, params: dict[str, Any]
+        self,
+        client_id: int,
+        recording: SharedRecording,
+        pipeline: str,
+        params: dict[str, Any],
+        box_source: PipelineWorker | None = None,
     ) -> PipelineWorker:
-        key = WorkerKey(recording.key, pipeline, params_key(params))
+        """The worker of ``pipeline`` with ``params`` on ``recording`` (taking its object box from
+        ``box_source``'s results when given), shared with the tabs that ask for the same."""
+        key = WorkerKey(
+            recording.key, pipeline, params_key(params), None if box_source is None else box_source.key
+        )
         with self._lock:
             w = self._workers.get(key)
             if w is None:
@@ -522,6 +631,7 @@ class WorkerPool:
                     models_dir=self.models_dir,
                     on_result=self.on_result,
                     on_error=self.on_error,
+                    box_source=box_source,
                 )
                 self._workers[key] = w
             w.subscribers.add(client_id)

@@ -465,7 +465,10 @@ class PosePipeline:
             keypoints_found=found,
             features=features,
             defisheye_applied=rect.applied,
-            extras={"keypoint_retry": retry} if retry else {},
+            extras={
+                **({"keypoint_retry": retry} if retry else {}),
+                **({} if object_box is None else {"object_box": tuple(float(v) for v in object_box)}),
+            },
         )
         clock.tick("map_back")
         lat["total"] = (time.perf_counter() - t_start) * 1000.0

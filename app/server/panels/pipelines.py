@@ -38,16 +38,23 @@ def subscribe_pipelines(app: AppState, cs: ClientState) -> None:
     """(Re)attach this tab to the workers of its recording and its pipeline settings."""
     pool: WorkerPool = app.workers
     current: dict[str, PipelineWorker] = cs.extras.setdefault("workers", {})
-    for name in pool.specs:
+    # the box sources (the tracker) first: the pose worker takes the tracker's box when both run
+    for name in sorted(pool.specs, key=lambda n: bool(pool.specs[n].object_box_from)):
         want = cs.recording is not None and cs.pipelines_on.get(name, False)
         old = current.get(name)
         if want:
             assert cs.recording is not None
             params = cs.pipeline_params.get(name, {})
-            if old is not None and old.recording is cs.recording and old.params == params:
+            source = current.get(pool.specs[name].object_box_from)
+            if (
+                old is not None
+                and old.recording is cs.recording
+                and old.params == params
+                and old.box_source is source
+            ):
                 continue
             pool.unsubscribe(cs.client_id, old)
-            current[name] = pool.subscribe(cs.client_id, cs.recording, name, params)
+            current[name] = pool.subscribe(cs.client_id, cs.recording, name, params, box_source=source)
         elif old is not None:
             pool.unsubscribe(cs.client_id, old)
             del current[name]
