@@ -10,6 +10,7 @@ from filterpy.kalman import KalmanFilter
 from pipelines.fast_tracking.kalman import (
     H_BOX,
     H_MOTION,
+    H_VELOCITY,
     AdaptiveBoxKalman,
     FlowCheck,
     FlowMotionCheck,
@@ -24,6 +25,7 @@ from pipelines.fast_tracking.kalman import (
     siamese_noise_scale,
     size_measurement,
     transition,
+    verification_noise_scale,
 )
 
 DT = 1 / 30
@@ -357,3 +359,35 @@ def test_restart_forgets_the_motion_and_its_certainty() -> None:
     f.step([], DT)
     info = f.step([late], DT)
     assert info.fused == ("siamese",) and abs(f.x[0] - 316.0) < 1.5
+
+
+def test_verification_scales_the_siamese_noise_within_bounds() -> None:
+    assert verification_noise_scale(0.0, 0.05) == pytest.approx(1.0)
+    assert verification_noise_scale(0.05, 0.05) == pytest.approx(np.exp(-1.0))
+    assert verification_noise_scale(-0.05, 0.05) == pytest.approx(np.exp(1.0))
+    assert verification_noise_scale(1.0, 0.05) == pytest.approx(0.25)  # the Siamese's at most halves its std
+    assert verification_noise_scale(-1.0, 0.05) == pytest.approx(4.0)
+    assert verification_noise_scale(-1.0, 0.05, high=1.0) == pytest.approx(1.0)
+    assert verification_noise_scale(-1.0, 0.0) == 1.0  # off
+
+
+def test_a_measurements_factor_applies_after_the_fading_and_is_not_kept() -> None:
+    f = AdaptiveBoxKalman(np.array([0.0, 0.0, 10.0, 10.0]), alpha=0.5, adapt_process_noise=False)
+    z = np.array([5.0, 5.0, 10.0, 10.0])
+    f.step([Measurement("siamese", z, np.eye(4))])
+    R_used = f._faded_R(Measurement("siamese", z, 9 * np.eye(4), factor=np.array([0.25, 0.25, 4.0, 4.0])))
+    np.testing.assert_allclose(np.diag(R_used), [1.25, 1.25, 20.0, 20.0])  # (0.5 * 1 + 0.5 * 9) x factor
+    np.testing.assert_allclose(f.R["siamese"], 5 * np.eye(4))  # the source's faded level, unscaled
+
+
+def test_motion_without_size_measures_the_velocity_alone() -> None:
+    before, after = np.array([10.0, 10, 20, 20]), np.array([13.0, 14, 22, 22])
+    m = motion_measurement("flow", before, after, before, 0.1, 4.0, np.eye(2), with_size=False)
+    np.testing.assert_allclose(m.z, [40.0, 50.0])  # the centre moved (4, 5) px in 0.1 s
+    np.testing.assert_allclose(m.observation(), H_VELOCITY)
+    np.testing.assert_allclose(m.R, 4.0 * np.eye(2))
+    # a source that measures fewer rows at times fades each kind apart
+    f = AdaptiveBoxKalman(before, adapt_process_noise=False)
+    f.step([motion_measurement("flow", before, after, before, DT, 4.0, np.eye(2))])
+    f.step([m])
+    assert f.R["flow"].shape == (4, 4) and f.R["flow/2"].shape == (2, 2)

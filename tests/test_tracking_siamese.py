@@ -11,7 +11,13 @@ import pytest
 from app.generate.tracking_sequences import make_sequence
 from pipelines.common.errors import MissingDependencyError
 from pipelines.fast_tracking.siamese import MATCHERS, NCCMatcher, SiameseWorker
-from pipelines.fast_tracking.thor import ThorMemory, appearance_vector, gram_diversity
+from pipelines.fast_tracking.thor import (
+    ThorMemory,
+    appearance_vector,
+    centred_like,
+    gram_diversity,
+    verification_margins,
+)
 from pipelines.metrics import iou
 
 
@@ -124,3 +130,41 @@ def test_nanotrack_tracks_with_thor(models_dir: Path) -> None:
         box, score, _ = mem.track(s.frames[i].color, None, i)
         ious.append(float(iou(box, s.gt_xywh[i])) if box is not None else 0.0)
     assert np.mean(ious) > 0.5, ious
+
+
+def _object_scene(shift: int = 0) -> np.ndarray:
+    """A plain grey image with a textured 30x40 object at (40 + shift, 30)."""
+    rng = np.random.default_rng(5)
+    img = np.full((120, 160, 3), 90, np.uint8)
+    img[30:70, 40 + shift : 70 + shift] = (rng.random((40, 30, 3)) * 255).astype(np.uint8)
+    return img
+
+
+def test_verification_tells_which_box_is_on_the_object() -> None:
+    mem = ThorMemory(NCCMatcher(), verify=True)
+    on = np.array([40.0, 30, 30, 40])
+    mem.reset(_object_scene(), on, 0)
+    img = _object_scene(shift=12)  # the object moved 12 px to the right
+    moved = on + [12, 0, 0, 0]
+    margins = mem.verify(img, moved, on)  # the Siamese box followed it, the filter's stayed
+    assert margins is not None
+    d_pos, d_size = margins
+    assert d_pos > 0.3 and abs(d_size) < 0.05
+    d_pos, _ = mem.verify(img, on, moved) or (0.0, 0.0)  # the other way round
+    assert d_pos < -0.3
+    # on the object, the object's size looks more like it than a box half again as large
+    big = np.array([moved[0] - 7.5, moved[1] - 10, 45, 60])
+    _, d_size = mem.verify(img, moved, big) or (0.0, 0.0)
+    assert d_size > 0.1
+    _, d_size = mem.verify(img, big, moved) or (0.0, 0.0)
+    assert d_size < -0.1
+    assert ThorMemory(NCCMatcher()).verify(img, moved, on) is None  # not verifying: no margins
+
+
+def test_verification_margins_split_the_whole_box_margin() -> None:
+    d_pos, d_size = verification_margins(0.9, 0.7, 0.5)
+    assert d_pos == pytest.approx(0.2) and d_size == pytest.approx(0.2)
+    assert d_pos + d_size == pytest.approx(0.9 - 0.5)
+    np.testing.assert_allclose(
+        centred_like(np.array([10.0, 20, 4, 6]), np.array([0.0, 0, 8, 2])), [8, 22, 8, 2]
+    )

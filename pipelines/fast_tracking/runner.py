@@ -249,6 +249,7 @@ class FastTracker:
         at rest with its initial covariance, so the flow's next motion is not gated against a velocity
         it is sure is zero."""
         kf.restart(box_xywh)
+        self._siamese_sizes = False
         self.flow.reset(gray, box_xywh)
         self.depth.reset(box_xywh)
 
@@ -347,6 +348,7 @@ class FastTracker:
         f.siamese_score = sres.score
         f.siamese_delay = f.k - sres.step
         f.lat["siamese_worker"] = sres.compute_ms
+        self._siamese_sizes = False  # until this result is fused with its size verified
         if (
             cfg.reanchor_after > 0
             and sres.box_xywh is not None
@@ -377,8 +379,8 @@ class FastTracker:
             if cfg.siamese_verify > 0 and sres.verify is not None:
                 # which box looks more like the object, the Siamese's or the filter's it searched from
                 d_pos, d_size = sres.verify
-                g_pos = verification_noise_scale(d_pos, cfg.siamese_verify)
-                g_size = verification_noise_scale(d_size, cfg.siamese_verify)
+                g_pos = verification_noise_scale(d_pos, cfg.siamese_verify, high=cfg.siamese_verify_high)
+                g_size = verification_noise_scale(d_size, cfg.siamese_verify, high=cfg.siamese_verify_high)
                 factor = np.array([g_pos, g_pos, g_size, g_size])
                 self._siamese_sizes = d_size >= cfg.siamese_verify_size
             # not gated: when flow and depth drift (occlusion), the Siamese box is what pulls back
