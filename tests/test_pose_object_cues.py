@@ -118,3 +118,22 @@ def test_real_frames_mask_on_the_cup(shared_dir: Path, models_dir: Path) -> None
     with_box = pipe.step(frame, object_box=tracked)
     assert with_box.mask_box_xywh is not None
     assert _iou(tuple(with_box.mask_box_xywh), label) >= 0.5, (with_box.mask_box_xywh, label)
+
+
+def test_the_trackers_box_gives_a_mask_when_the_person_is_not_found() -> None:
+    """No keypoints (the person's head above the image, say): the frame is filtered, but with the tracker's
+    box the object mask is still sought there; without a box there is none."""
+    pytest.importorskip("mediapipe")
+    from pipelines.common.types import Frame
+    from pipelines.occlusion_pose.runner import PoseConfig, PosePipeline
+
+    rgb, _person, _hand = _scene()
+    pipe = PosePipeline(PoseConfig(keypoints="topic"), load_model=False)
+    frame = Frame(index=0, t_ns=0, color=rgb)  # no keypoint topic: "no person detected by topic"
+    bare = pipe.step(frame)
+    assert bare.filtered and bare.reason.startswith("no person detected") and bare.mask is None
+    x, y, w, h = CUP
+    r = pipe.step(frame, object_box=np.array([x - 4, y + 3, w + 6, h - 2], float))
+    assert r.filtered and r.joints_deg is None and r.mask is not None
+    assert r.mask_box_xywh is not None and _iou(tuple(r.mask_box_xywh), CUP) > 0.7, r.mask_box_xywh
+    assert r.extras["object_box"] == (x - 4.0, y + 3.0, w + 6.0, h - 2.0)

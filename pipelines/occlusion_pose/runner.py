@@ -351,18 +351,26 @@ class PosePipeline:
     def _hands_near_wrists(self, rgb: np.ndarray, pts: dict[str, np.ndarray]) -> list[np.ndarray]:
         """mediapipe's hand landmarks, sought in a square around each wrist (a whole 1280x720 frame
         leaves a hand too few pixels for the palm detector); the same hand found from both wrists once."""
-        if self._hands is None:
-            from pipelines.common.keypoints.mediapipe_hands import MediaPipeHands
-
-            self._hands = MediaPipeHands()
         h, w = rgb.shape[:2]
-        found: list[np.ndarray] = []
+        windows = []
         for side in ("left", "right"):
             wr, el = pts[f"{side}_wrist"], pts[f"{side}_elbow"]
             fore = max(float(np.linalg.norm(wr - el)), 20.0)
             c, r = wr + 0.5 * (wr - el), self.config.hand_crop * fore
             x0, y0 = int(max(0, c[0] - r)), int(max(0, c[1] - r))
             x1, y1 = int(min(w, c[0] + r)), int(min(h, c[1] + r))
+            windows.append((x0, y0, x1, y1))
+        return self._hands_in(rgb, windows)
+
+    def _hands_in(self, rgb: np.ndarray, windows: list[tuple[int, int, int, int]]) -> list[np.ndarray]:
+        """mediapipe's hand landmarks (image pixels) found in each window ``(x0, y0, x1, y1)``; a hand
+        found in two windows once."""
+        if self._hands is None:
+            from pipelines.common.keypoints.mediapipe_hands import MediaPipeHands
+
+            self._hands = MediaPipeHands()
+        found: list[np.ndarray] = []
+        for x0, y0, x1, y1 in windows:
             if x1 - x0 < 16 or y1 - y0 < 16:
                 continue
             for hand in self._hands(np.ascontiguousarray(rgb[y0:y1, x0:x1])):
@@ -372,29 +380,33 @@ class PosePipeline:
                     found.append(xy)
         return found
 
+    def _rectified_box(self, rect: Any, cam: Any, object_box: np.ndarray | None) -> np.ndarray | None:
+        """``object_box`` (frame pixels) as the box around its corners in the rectified image."""
+        if object_box is None or not rect.applied:
+            return None if object_box is None else np.asarray(object_box, float)
+        bx, by, bw, bh = object_box
+        corners = np.array([[bx, by], [bx + bw, by], [bx, by + bh], [bx + bw, by + bh]], float)
+        rc = self.defisheye.to_rectified(cam, corners)
+        return np.array([*rc.min(axis=0), *(rc.max(axis=0) - rc.min(axis=0))], float)
+
     def _object_cues_mask(
-        self, rect: Any, cam: Any, pts: dict[str, np.ndarray], roi: tuple[int, int, int, int],
+        self, rect: Any, cam: Any, pts: dict[str, np.ndarray] | None, roi: tuple[int, int, int, int],
         object_box: np.ndarray | None,
     ) -> np.ndarray | None:  # fmt: skip
-        """The held object's mask in the rectified image from the hand, the silhouette, the box, depth."""
+        """The held object's mask in the rectified image from the hand, the silhouette, the box, depth.
+        Without the person's keypoints (``pts`` None), the hands and the silhouette are sought in
+        ``roi`` (around the tracker's box) and there is no detector's box."""
         h, w = rect.rgb.shape[:2]
         x0, y0, x1, y1 = roi
-        hands = self._hands_near_wrists(rect.rgb, pts)
+        hands = self._hands_near_wrists(rect.rgb, pts) if pts is not None else self._hands_in(rect.rgb, [roi])
         if self._silhouette is None:
             from pipelines.common.segmenters.selfie import SelfieSilhouette
 
             self._silhouette = SelfieSilhouette()
         person = np.zeros((h, w), np.float32)
         person[y0:y1, x0:x1] = self._silhouette(np.ascontiguousarray(rect.rgb[y0:y1, x0:x1]))
-        box = None
-        if object_box is not None and rect.applied:
-            bx, by, bw, bh = object_box
-            corners = np.array([[bx, by], [bx + bw, by], [bx, by + bh], [bx + bw, by + bh]], float)
-            rc = self.defisheye.to_rectified(cam, corners)
-            box = np.array([*rc.min(axis=0), *(rc.max(axis=0) - rc.min(axis=0))], float)
-        elif object_box is not None:
-            box = np.asarray(object_box, float)
-        if box is None and self.config.object_detector:
+        box = self._rectified_box(rect, cam, object_box)
+        if box is None and self.config.object_detector and pts is not None:
             box = self._detected_object(rect.rgb, hands, pts)
         cues = ObjectCues(hands=tuple(hands), person=person, box_xywh=box, depth_m=rect.depth_m)
         return object_from_cues(rect.rgb, cues)
@@ -410,6 +422,7 @@ class PosePipeline:
                 index=frame.index, t_ns=frame.t_ns, keypoints_raw=None, keypoints_corrected=None,
                 correction_applied={}, angles_deg={}, upper_body_polygon=None, chest_point_xy=None,
                 mask=None, mask_box_xywh=None, joints_deg=None, filtered=True, reason=reason, latency_ms=lat,
+                extras={} if object_box is None else {"object_box": tuple(float(v) for v in object_box)},
             )  # fmt: skip
             base.update(kw)
             return PoseResult(**base)
@@ -429,13 +442,17 @@ class PosePipeline:
             return self.defisheye.to_frame(cam, xy)
 
         if kp is None:
-            return done(self._no_person_reason(frame), defisheye_applied=rect.applied)
+            return done(
+                self._no_person_reason(frame), defisheye_applied=rect.applied,
+                **self._mask_without_person(rect, cam, object_box, clock),
+            )  # fmt: skip
         pts, found, imputed = _points_from(kp, cfg.min_confidence)
         kp_raw_frame = _with_points(kp, {}, to_frame)
         if "left_shoulder" not in pts or "right_shoulder" not in pts or found < cfg.min_found:
             return done(
                 f"keypoints failed: {found}/{len(REQUIRED_KEYPOINTS)} found",
                 keypoints_raw=kp_raw_frame, keypoints_found=found, defisheye_applied=rect.applied,
+                **self._mask_without_person(rect, cam, object_box, clock),
             )  # fmt: skip
         applied, angles = self._arm_branch(pts, rect.rgb.shape[1])
         clock.tick("angles")
@@ -505,6 +522,28 @@ class PosePipeline:
             pts[f"{side}_elbow"] = c.elbow_xy
             applied[side] = c.applied
         return applied, arm_angles(pts)
+
+    def _mask_without_person(
+        self, rect: Any, cam: Any, object_box: np.ndarray | None, clock: _Clock
+    ) -> dict[str, Any]:
+        """A filtered frame's object mask from the tracker's box alone (``mask``, ``mask_box_xywh``;
+        empty without a box or the object cues): the object is where the tracker says even when the
+        person is not found (their head above the image), and the dashboard still shows it. The hands
+        and the silhouette are sought around the box (grown by its size each side)."""
+        cfg = self.config
+        box = self._rectified_box(rect, cam, object_box)
+        if box is None or not cfg.object_cues or cfg.segmenter != "default":
+            return {}
+        h, w = rect.rgb.shape[:2]
+        lo, hi = box[:2] - box[2:], box[:2] + 2 * box[2:]
+        x0, y0 = int(max(0, np.floor(lo[0]))), int(max(0, np.floor(lo[1])))
+        x1, y1 = int(min(w, np.ceil(hi[0]))), int(min(h, np.ceil(hi[1])))
+        if x1 - x0 < 8 or y1 - y0 < 8:
+            return {}
+        full = self._object_cues_mask(rect, cam, None, (x0, y0, x1, y1), object_box)
+        clock.tick("mask")
+        mask, mask_box = self._mask_in_frame(cam, full)
+        return {} if mask is None else {"mask": mask, "mask_box_xywh": mask_box}
 
     def _mask_branch(
         self, rect: Any, cam: Any, kp: Keypoints, pts: dict[str, np.ndarray], polygon: np.ndarray,
