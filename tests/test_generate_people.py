@@ -109,3 +109,20 @@ def test_mediapipe_finds_the_sample_person() -> None:
     getattr(backend, "close", lambda: None)()
     assert found >= 7, found
     assert on_shoulders >= 6, on_shoulders
+
+
+def test_a_large_box_held_before_the_chest_hides_the_upper_body_from_the_detectability_count() -> None:
+    """Grid participant 3: behind the large box (``box2``, variation 32) only the head shows above it, so
+    the frame's upper body is not seen; behind the small box (``box1``, variation 8) the shoulders and
+    chest are."""
+    from app.generate.detectability import upper_body_seen
+    from app.generate.scenes.grid import GridConfig, GridScene
+
+    gs = GridScene(3, 0, GridConfig(frames_per_variation=1))
+    seen = {}
+    for k in (8, 32):
+        v = gs.variations[k]
+        seen[v.object] = upper_body_seen(
+            gs.camera, gs.render(v, 0), blazepose_points(gs.person, gs.pose(v, 0)), gs.Tcw
+        )
+    assert seen == {"box1": True, "box2": False}

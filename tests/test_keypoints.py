@@ -246,28 +246,29 @@ def _skeleton(nose: tuple[float, float], shoulders: tuple[float, float, float], 
     return Keypoints(names=BLAZEPOSE_33, xy=xy, confidence=np.ones(33))
 
 
-def test_a_retry_skeleton_must_fit_its_person_box() -> None:
-    from pipelines.common.keypoints.mediapipe_pose import plausible_in_box
+def test_a_landmark_retry_skeleton_must_be_the_upper_body_in_its_box() -> None:
+    from pipelines.common.keypoints.mediapipe_pose import plausible_in_box, upper_body_in_box
 
     cut = np.array([100.0, 0.0, 200.0, 400.0])  # starts at the top of the image: the head is cut off
     # upright, shoulders at the top edge, nose above the image: a person
-    assert plausible_in_box(_skeleton((200, -60), (130, 270, 20), 250), cut)
-    # seen from the side: no shoulder width, still a person
-    assert plausible_in_box(_skeleton((215, -30), (195, 205, 30), 240), cut)
+    assert upper_body_in_box(_skeleton((200, -60), (130, 270, 20), 250), cut)
+    # seen from the side: no shoulder width, still a person (the crops' check wants a shoulder width)
+    side_view = _skeleton((215, -30), (195, 205, 30), 240)
+    assert upper_body_in_box(side_view, cut) and not plausible_in_box(side_view, cut)
     # a small skeleton fitted into the lower torso: shoulders half-way down the box
-    assert not plausible_in_box(_skeleton((200, 150), (150, 250, 190), 330), cut)
+    assert not upper_body_in_box(_skeleton((200, 150), (150, 250, 190), 330), cut)
     # a sliver: hips a tenth of the box below the shoulders
-    assert not plausible_in_box(_skeleton((200, -60), (130, 270, 20), 60), cut)
+    assert not upper_body_in_box(_skeleton((200, -60), (130, 270, 20), 60), cut)
     framed = np.array([200.0, 160.0, 180.0, 200.0])  # head in the box
-    assert plausible_in_box(_skeleton((290, 220), (240, 340, 270), 350), framed)
+    assert upper_body_in_box(_skeleton((290, 220), (240, 340, 270), 350), framed)
     # shoulders half-way down a box that starts below the top of the image: fine (the head is above them)
-    assert plausible_in_box(_skeleton((290, 220), (240, 340, 260), 340), framed)
-    assert not plausible_in_box(_skeleton((290, 220), (240, 340, 260), 340), framed - [0, 159, 0, 0])
+    assert upper_body_in_box(_skeleton((290, 220), (240, 340, 260), 340), framed)
+    assert not upper_body_in_box(_skeleton((290, 220), (240, 340, 260), 340), framed - [0, 159, 0, 0])
     # fitted into the head: nose level with the "shoulders", or the shoulders low in the box
-    assert not plausible_in_box(_skeleton((290, 280), (250, 330, 280), 350), framed)
-    assert not plausible_in_box(_skeleton((290, 260), (250, 330, 300), 360), framed)
+    assert not upper_body_in_box(_skeleton((290, 280), (250, 330, 280), 350), framed)
+    assert not upper_body_in_box(_skeleton((290, 260), (250, 330, 300), 360), framed)
     nan_nose = _skeleton((np.nan, np.nan), (240, 340, 270), 350)
-    assert not plausible_in_box(nan_nose, framed)
+    assert not upper_body_in_box(nan_nose, framed)
 
 
 def test_roi_from_alignment_is_mediapipes_region() -> None:

@@ -8,6 +8,11 @@ sees, hidden or not) and among them those where the backend finds a person; fram
 view but whose head is cut off are counted apart (BlazePose's detector keys on the face: there only
 its tracking from earlier frames can find the person). ``correct`` counts the found ones whose shoulders
 and hips lie within half a shoulder width of the truth (a detection on the person, not elsewhere).
+``seen`` narrows the upper body in view to the frames whose upper body is not hidden either: both
+shoulders and the upper chest (a fifth of the way from the shoulders' midpoint to the hips') visible in
+the rendered image, by the renderer's entity and depth buffers, as the recordings' keypoint topic decides
+visibility. A participant holding the large box (``box2``) or the suitcase high in front of the chest
+shows the head and the tops of the shoulders above it and nothing of the torso and arms.
 ``--png DIR`` writes every frame looked at (the detector's input, with the truth and the found
 skeleton drawn) for looking at.
 """
@@ -35,13 +40,17 @@ _HEAD = [BLAZEPOSE_33.index(n) for n in HEAD]
 @dataclass
 class Tally:
     """Per scenario and seed: frames looked at; with the upper body (head and torso) in view, those found
-    and found on the person; with the torso in view but the head cut off, those found."""
+    and found on the person, and the same among those whose shoulders and upper chest are not hidden (``seen``);
+    with the torso in view but the head cut off, those found."""
 
     name: str
     frames: int = 0
     in_view: int = 0
     found: int = 0
     correct: int = 0
+    seen: int = 0
+    found_seen: int = 0
+    correct_seen: int = 0
     headless: int = 0
     found_headless: int = 0
     found_out_of_view: int = 0
@@ -51,12 +60,17 @@ class Tally:
     def rate(self) -> float:
         return self.found / self.in_view if self.in_view else float("nan")
 
+    @property
+    def rate_seen(self) -> float:
+        return self.found_seen / self.seen if self.seen else float("nan")
+
     def as_dict(self) -> dict[str, Any]:
-        return {**self.__dict__, "rate": self.rate}
+        return {**self.__dict__, "rate": self.rate, "rate_seen": self.rate_seen}
 
 
 def _frames(family: str, scenario: str, seed: int, args: argparse.Namespace) -> Any:
-    """Yield ``(rendered frame, camera, true landmark pixels (33, 2))`` for the frames to look at."""
+    """Yield ``(rendered frame, camera, true landmark pixels (33, 2), upper body seen)`` for the frames to
+    look at (:func:`upper_body_seen`)."""
     from app.generate.people import blazepose_points
     from app.generate.renderer import inv_rigid
 
@@ -66,7 +80,13 @@ def _frames(family: str, scenario: str, seed: int, args: argparse.Namespace) -> 
         scene = ApproachScene(scenario, seed, ApproachConfig(seconds=args.seconds))
         for k in range(0, scene.n, args.every):
             pts = blazepose_points(scene.participant, scene._pose(k))
-            yield scene.render(k), scene.camera, _project(scene.camera, pts, inv_rigid(scene.T_world_cam[k]))
+            fr, Tcw = scene.render(k), inv_rigid(scene.T_world_cam[k])
+            yield (
+                fr,
+                scene.camera,
+                _project(scene.camera, pts, Tcw),
+                upper_body_seen(scene.camera, fr, pts, Tcw),
+            )
     else:
         from app.generate.scenes.grid import GridConfig, GridScene
 
@@ -74,7 +94,13 @@ def _frames(family: str, scenario: str, seed: int, args: argparse.Namespace) -> 
         for v in gs.variations[:: args.every_variation]:
             for f in range(args.grid_frames):
                 pts = blazepose_points(gs.person, gs.pose(v, f))
-                yield gs.render(v, f), gs.camera, _project(gs.camera, pts, gs.Tcw)
+                fr = gs.render(v, f)
+                yield (
+                    fr,
+                    gs.camera,
+                    _project(gs.camera, pts, gs.Tcw),
+                    upper_body_seen(gs.camera, fr, pts, gs.Tcw),
+                )
 
 
 def measure(
@@ -90,7 +116,7 @@ def measure(
     name = f"{family} {scenario} seed {seed}" if family == "approach" else f"grid participant {seed}"
     t = Tally(name)
     t0 = time.perf_counter()
-    for i, (fr, cam, truth) in enumerate(_frames(family, scenario, seed, args)):
+    for i, (fr, cam, truth, seen) in enumerate(_frames(family, scenario, seed, args)):
         ok, jpg = cv2.imencode(
             ".jpg", cv2.cvtColor(fr.rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 88]
         )
@@ -113,10 +139,16 @@ def measure(
         elif in_view:
             t.in_view += 1
             t.found += int(found)
+            on_person = False
             if kp is not None:
                 sw = float(np.linalg.norm(upper[0] - upper[1]))
                 err = np.linalg.norm(np.asarray(kp.xy)[_IDX] - upper, axis=1)
-                t.correct += int(bool(np.all(err < 0.5 * max(sw, 1.0))))
+                on_person = bool(np.all(err < 0.5 * max(sw, 1.0)))
+            t.correct += int(on_person)
+            if seen:
+                t.seen += 1
+                t.found_seen += int(found)
+                t.correct_seen += int(on_person)
         elif found and not torso_in:
             t.found_out_of_view += 1
         if png_dir is not None:
@@ -126,6 +158,17 @@ def measure(
     if close is not None:
         close()
     return t
+
+
+def upper_body_seen(camera: Any, frame: Any, points_world: np.ndarray, T_cam_world: np.ndarray) -> bool:
+    """Both shoulders and the upper chest (a fifth of the way from the shoulders' midpoint to the hips')
+    are on the person in the rendered image (``frame.layer``), not hidden by the object."""
+    from app.generate.keypoints import true_keypoints
+
+    sh = points_world[_IDX[:2]].mean(axis=0)
+    hips = points_world[_IDX[2:]].mean(axis=0)
+    pts = np.vstack([points_world[_IDX[:2]], sh + 0.2 * (hips - sh)])
+    return bool(np.all(true_keypoints(camera, frame.layer, pts, T_cam_world).visible))
 
 
 def _project(camera: Any, points_world: np.ndarray, T_cam_world: np.ndarray) -> np.ndarray:
@@ -176,20 +219,25 @@ def main(argv: list[str] | None = None) -> int:
     total = Tally("all")
     for family, sc, s in jobs:
         t = measure(family, sc, s, args, args.png)
-        for k in ("frames", "in_view", "found", "correct", "headless", "found_headless", "found_out_of_view"):
+        for k in (
+            "frames", "in_view", "found", "correct", "seen", "found_seen", "correct_seen", "headless",
+            "found_headless", "found_out_of_view",
+        ):  # fmt: skip
             setattr(total, k, getattr(total, k) + getattr(t, k))
         if args.json:
             print(json.dumps(t.as_dict()))
         else:
             print(
                 f"{t.name:<28} found {t.found:4d}/{t.in_view:<4d} with the upper body in view "
-                f"({100 * t.rate:5.1f} %), on the person {t.correct:4d}; head cut off: {t.found_headless:3d}/"
+                f"({100 * t.rate:5.1f} %), on the person {t.correct:4d}; upper body seen {t.found_seen:4d}/{t.seen:<4d} "
+                f"({100 * t.rate_seen:5.1f} %); head cut off: {t.found_headless:3d}/"
                 f"{t.headless:<3d}; {t.frames} frames, {t.found_out_of_view} found otherwise; {t.seconds:.0f} s",
                 flush=True,
             )
     print(
         f"{'all':<28} found {total.found}/{total.in_view} ({100 * total.rate:.1f} %), on the person "
-        f"{total.correct}; head cut off: {total.found_headless}/{total.headless}"
+        f"{total.correct}; upper body seen {total.found_seen}/{total.seen} ({100 * total.rate_seen:.1f} %), on the "
+        f"person {total.correct_seen}; head cut off: {total.found_headless}/{total.headless}"
     )
     return 0
 

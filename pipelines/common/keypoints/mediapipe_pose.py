@@ -21,7 +21,7 @@ person box (:data:`ROI_RETRIES`), each refined once from the landmarks' own alig
 mediapipe's tracking does from one frame to the next, but here within one frame: the region may reach
 beyond the image (the landmark model sees the missing head as padding). ``last_retry`` says which try
 found the person (``""``: the whole frame). Every retry's skeleton must fit its box
-(:func:`plausible_in_box`).
+(:func:`plausible_in_box`, :func:`upper_body_in_box`).
 """
 
 from __future__ import annotations
@@ -215,7 +215,7 @@ class MediaPipePose:
                 if result is None:
                     continue
                 kp = _keypoints(result, (w, h), (0.0, 0.0), landmarks="landmarks", world="world_landmarks")
-                if not plausible_in_box(kp, box):
+                if not upper_body_in_box(kp, box):
                     continue
                 mask = getattr(result, "segmentation_mask", None)
                 if mask is not None:
@@ -262,16 +262,33 @@ def roi_from_alignment(hip_centre: np.ndarray, body_point: np.ndarray) -> tuple[
 
 
 def plausible_in_box(kp: Keypoints, box_xywh: np.ndarray) -> bool:
-    """A retry's skeleton fits its person box. Its shoulders lie in the upper part of the box (the top
-    third where the box starts at the top of the image: the head is cut off there and the box starts at
-    the shoulders; the top 60 % where the head is in the box), its nose above them by at least a
-    twentieth of the box height (even when the nose is outside the image, where the landmark model places
-    it; a person bowed over the table holds the head little above the shoulders), and its hips below them by at least a third of the box height (a torso, not a sliver).
+    """A crop retry's skeleton fits its person box: the shoulders lie in the top 35% of the box (a
+    person box of an upper body whose head is cut off starts at the shoulders), the hips below them, and
+    the shoulders span at least a quarter of the box's width. On crops where the shoulders themselves are
+    cut off, BlazePose fits a small skeleton into the lower torso; this rejects it."""
+    x, y, w, h = (float(v) for v in box_xywh)
+    ls, rs = kp.xy[kp.index("left_shoulder")], kp.xy[kp.index("right_shoulder")]
+    lh, rh = kp.xy[kp.index("left_hip")], kp.xy[kp.index("right_hip")]
+    if not np.all(np.isfinite([ls, rs, lh, rh])):
+        return False
+    sh_y, hip_y = (ls[1] + rs[1]) / 2.0, (lh[1] + rh[1]) / 2.0
+    width = float(np.linalg.norm(ls - rs))
+    return bool(sh_y - y <= 0.35 * h and hip_y - sh_y >= 0.5 * width and width >= 0.25 * w)
 
-    Refused: on crops where the shoulders themselves are cut off, BlazePose fits a small skeleton into
-    the lower torso (shoulders half-way down the box); on a face it can fit a skeleton into the head
-    (hips at the chin, nose level with the shoulders). Not required: a shoulder width, which a person
-    seen from the side does not have."""
+
+def upper_body_in_box(kp: Keypoints, box_xywh: np.ndarray) -> bool:
+    """A landmark-model retry's skeleton is the upper body its person box holds. Its shoulders lie in the
+    upper part of the box (the top 35 % where the box starts at the top of the image: the head is cut
+    off there and the box starts at the shoulders; the top 60 % where the head is in the box), its nose
+    above them by at least a twentieth of the box height (even when the nose is outside the image,
+    where the landmark model places it; a person bowed over the table holds the head little above the
+    shoulders), and its hips below them by at least a third of the box height (a torso, not a sliver).
+
+    Refused: where the shoulders are cut off, a small skeleton in the lower torso (shoulders half-way
+    down the box); on a face, a skeleton fitted into the head (hips at the chin, nose level with the
+    shoulders). Not required, unlike :func:`plausible_in_box`: a shoulder width, which a person seen from
+    the side does not have. The regions are placed for an upper-body box (a person behind a table);
+    a whole standing person's box is left to the crops."""
     x, y, w, h = (float(v) for v in box_xywh)
     ls, rs = kp.xy[kp.index("left_shoulder")], kp.xy[kp.index("right_shoulder")]
     lh, rh = kp.xy[kp.index("left_hip")], kp.xy[kp.index("right_hip")]
