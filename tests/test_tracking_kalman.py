@@ -21,6 +21,7 @@ from pipelines.fast_tracking.kalman import (
     flow_noise_scale,
     laplacian_variance,
     motion_measurement,
+    plausible_size_margin,
     process_noise,
     siamese_noise_scale,
     size_measurement,
@@ -391,3 +392,13 @@ def test_motion_without_size_measures_the_velocity_alone() -> None:
     f.step([motion_measurement("flow", before, after, before, DT, 4.0, np.eye(2))])
     f.step([m])
     assert f.R["flow"].shape == (4, 4) and f.R["flow/2"].shape == (2, 2)
+
+
+def test_a_size_that_turns_from_tall_to_flat_gets_no_trust() -> None:
+    hint = np.array([0.0, 0.0, 46.0, 69.0])  # a cup, tall
+    flat = np.array([0.0, 0.0, 72.0, 47.0])  # the hand under it, flat
+    grown = np.array([0.0, 0.0, 52.0, 75.0])  # the cup, closer
+    assert plausible_size_margin(0.066, flat, hint, 1.3) == 0.0
+    assert plausible_size_margin(-0.02, flat, hint, 1.3) == -0.02  # a distrust stays
+    assert plausible_size_margin(0.066, grown, hint, 1.3) == 0.066
+    assert plausible_size_margin(0.066, flat, hint, float("inf")) == 0.066  # no bound

@@ -73,6 +73,9 @@ class TrackerConfig:
     Siamese while its size margin is at least ``siamese_verify_size``; 0: off (NanoTrack's score alone)."""
     siamese_verify_size: float = 0.02
     """``siamese_verify``: the size margin from which the Siamese's size, not the flow's, is measured."""
+    siamese_verify_max_aspect: float = float("inf")
+    """``siamese_verify``: a Siamese box whose aspect differs from the filter's by more than this factor
+    gets no trust for its size (``kalman.plausible_size_margin``)."""
     siamese_verify_high: float = 4.0
     """``siamese_verify``: the largest factor on the Siamese's R (1: a box that looks less like the object
     than the filter's is not discounted beyond NanoTrack's own score; the smallest is 1/4)."""

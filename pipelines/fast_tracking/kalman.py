@@ -446,6 +446,18 @@ def verification_noise_scale(margin: float, scale: float, *, low: float = 0.25, 
     return float(np.clip(np.exp(-margin / scale), low, high))
 
 
+def plausible_size_margin(
+    d_size: float, box_xywh: np.ndarray, hint_xywh: np.ndarray, max_aspect_change: float
+) -> float:
+    """The Siamese's size margin, or at most 0 when its box's aspect (w/h) differs from the hint's by
+    more than ``max_aspect_change`` either way: a held object does not turn from tall to flat between two
+    Siamese frames, and a box that did has the hand in it, however much it looks like the templates."""
+    a = float(box_xywh[2]) / max(float(box_xywh[3]), 1e-6)
+    b = float(hint_xywh[2]) / max(float(hint_xywh[3]), 1e-6)
+    change = max(a / max(b, 1e-6), b / max(a, 1e-6))
+    return d_size if change <= max_aspect_change else min(d_size, 0.0)
+
+
 def depth_noise_scale(
     distance_m: float, area_ratio: float = 1.0, *, ref_distance_m: float = 0.8, area_power: float = 4.0
 ) -> float:

@@ -48,6 +48,7 @@ from pipelines.fast_tracking.kalman import (
     flow_noise_scale,
     laplacian_variance,
     motion_measurement,
+    plausible_size_margin,
     siamese_noise_scale,
     size_measurement,
     verification_noise_scale,
@@ -379,6 +380,10 @@ class FastTracker:
             if cfg.siamese_verify > 0 and sres.verify is not None:
                 # which box looks more like the object, the Siamese's or the filter's it searched from
                 d_pos, d_size = sres.verify
+                if sres.hint_xywh is not None:
+                    d_size = plausible_size_margin(
+                        d_size, sres.box_xywh, sres.hint_xywh, cfg.siamese_verify_max_aspect
+                    )
                 g_pos = verification_noise_scale(d_pos, cfg.siamese_verify, high=cfg.siamese_verify_high)
                 g_size = verification_noise_scale(d_size, cfg.siamese_verify, high=cfg.siamese_verify_high)
                 factor = np.array([g_pos, g_pos, g_size, g_size])
