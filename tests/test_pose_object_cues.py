@@ -137,3 +137,25 @@ def test_the_trackers_box_gives_a_mask_when_the_person_is_not_found() -> None:
     assert r.filtered and r.joints_deg is None and r.mask is not None
     assert r.mask_box_xywh is not None and _iou(tuple(r.mask_box_xywh), CUP) > 0.7, r.mask_box_xywh
     assert r.extras["object_box"] == (x - 4.0, y + 3.0, w + 6.0, h - 2.0)
+
+
+@pytest.mark.shared
+def test_a_translucent_cup_whose_rim_alone_stands_out_is_the_box_less_the_hand(
+    shared_dir: Path, models_dir: Path
+) -> None:
+    """cup1_left_cut frames 75 and 144 (the white translucent cup in the hand, its labelled box as the
+    tracker's box): its rim stands out above the fingers, its body takes the cabinet's colour, and GrabCut
+    keeps the rim alone, under half of the box (a mask box IoU of 0.35-0.41 with the label). Colour did not
+    separate the object: the box less the hand and the person is the mask."""
+    from app.recording.sources import open_source
+    from pipelines.occlusion_pose.runner import PoseConfig, PosePipeline
+
+    repo = Path(__file__).resolve().parents[1]
+    gt = np.loadtxt(repo / "recordings/labels/corsmal_benchmark/cup1_left_cut/groundtruth.txt", delimiter=",")
+    pipe = PosePipeline(PoseConfig(), models_dir=models_dir)
+    with open_source(shared_dir / "data" / "corsmal_benchmark" / "cup1_left_cut.mp4") as rec:
+        for i in (75, 144):
+            label = tuple(float(v) for v in gt[i])
+            r = pipe.step(rec.frame(i), object_box=np.array(label))
+            assert r.mask_box_xywh is not None, (i, r.reason)
+            assert _iou(tuple(r.mask_box_xywh), label) >= 0.8, (i, r.mask_box_xywh, label)

@@ -318,6 +318,7 @@ def object_from_cues(
     work_px: int = 160,
     depth_tolerance_m: float = 0.15,
     iterations: int = 4,
+    min_box_share: float = 0.5,
 ) -> np.ndarray | None:
     """The held object's mask (HxW bool, pixels of ``rgb``), or ``None`` when the cues say nothing.
 
@@ -327,7 +328,9 @@ def object_from_cues(
     seeds: the hand itself, the person's silhouette away from the hand and the window's border are
     background; the grasp point (:func:`grasp_point`) and the box's inside are probable object. With
     depth, pixels farther than ``depth_tolerance_m`` from the hand's (or the box's) depth are background.
-    The connected part of the result that touches the grasp point or fills most of the box is the object.
+    The connected part of the result that touches the grasp point or fills most of the box is the object;
+    with a box, when that part is under half of the box (less the hand and the person), colour did not
+    separate the object (a clear or translucent cup) and the box less the hand and the person is the mask.
     """
     h, w = rgb.shape[:2]
     best: tuple[float, np.ndarray] | None = None
@@ -338,7 +341,7 @@ def object_from_cues(
         hands = [min(hands, key=lambda hx: float(np.linalg.norm(grasp_point(hx)[0] - c)))]
     tries: list[np.ndarray | None] = list(hands) if hands else ([None] if box is not None else [])
     for hand in tries:
-        m = _object_near(rgb, hand, box, cues, reach, work_px, depth_tolerance_m, iterations)
+        m = _object_near(rgb, hand, box, cues, reach, work_px, depth_tolerance_m, iterations, min_box_share)
         if m is None:
             continue
         area = float(np.count_nonzero(m))
@@ -419,7 +422,7 @@ def _object_near(
     work_px: int,
     depth_tol: float,
     iterations: int,
-    min_box_share: float = 0.3,
+    min_box_share: float = 0.5,
     min_color_distance: float = 18.0,
 ) -> np.ndarray | None:
     h, w = rgb.shape[:2]
@@ -473,7 +476,9 @@ def _object_near(
     fg_seeds = (gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD)
     if not fg_seeds.any() or not ((gc == cv2.GC_BGD) | (gc == cv2.GC_PR_BGD)).any():
         return None
-    # the box less the hand and the person: the object when colour cannot separate it (a clear cup)
+    # the box less the hand and the person: the object when colour cannot separate it, i.e. when GrabCut
+    # keeps less than half of it (a clear cup; a translucent one, whose rim stands out above the fingers
+    # while its body takes the colour of the wall behind it)
     in_box = fg_seeds.copy() if box is not None else None
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     try:
