@@ -17,6 +17,7 @@ import contextlib
 import dataclasses
 import importlib
 import logging
+import math
 import os
 import threading
 import time
@@ -130,7 +131,8 @@ class PipelineSpec:
             elif typ is int or (isinstance(default, int) and not isinstance(default, bool)):
                 out.append(ParamSpec(f.name, "int", int(default), help=help_text))
             elif typ is float or isinstance(default, float):
-                out.append(ParamSpec(f.name, "float", float(default), help=help_text))
+                if math.isfinite(float(default)):  # an infinite default (a bound that is off) stays as it is
+                    out.append(ParamSpec(f.name, "float", float(default), help=help_text))
             elif isinstance(default, str):
                 out.append(ParamSpec(f.name, "text", default, help=help_text))
             # tuples, nested configs etc. stay at their defaults (not editable from the GUI)
