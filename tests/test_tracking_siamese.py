@@ -161,6 +161,52 @@ def test_verification_tells_which_box_is_on_the_object() -> None:
     assert ThorMemory(NCCMatcher()).verify(img, moved, on) is None  # not verifying: no margins
 
 
+def _changing_scene(a: float, distractor: bool) -> np.ndarray:
+    """The object's texture at (40, 30) moved from T0 towards another by ``a``; a distractor at (110, 60)
+    that looks more like T0 than the object does at ``a`` = 0.6 (a hand under a clear cup taken)."""
+    rng = np.random.default_rng(7)
+    t0, t1, other = (rng.random((3, 40, 30, 3)) - 0.5) * 200
+    img = np.full((120, 160, 3), 90.0)
+    img[30:70, 40:70] = 128 + (1 - a) * t0 + a * t1
+    if distractor:
+        img[60:100, 110:140] = 128 + 0.55 * t0 + 0.45 * other
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def test_recent_appearances_follow_an_object_whose_look_changes() -> None:
+    on, off = np.array([40.0, 30, 30, 40]), np.array([110.0, 60, 30, 40])
+    margins = {}
+    for recent in (0, 2):
+        mem = ThorMemory(NCCMatcher(), verify=True, verify_recent=recent, verify_agree_iou=0.5)
+        mem.reset(_changing_scene(0.0, False), on, 0)
+        for a in (0.2, 0.4, 0.5):  # the Siamese box and the filter's agree on the object
+            mem.verify(_changing_scene(a, False), on, on)
+        assert len(mem.recent) == recent  # a FIFO of ``verify_recent``
+        # the Siamese box jumped to the distractor, the filter's box stayed on the object
+        margins[recent] = mem.verify(_changing_scene(0.6, True), off, on)
+        assert len(mem.recent) == recent  # a box away from the filter's is not kept
+    assert margins[0] is not None and margins[2] is not None
+    assert margins[0][0] > 0.05  # against the first template alone the distractor looks more like it
+    assert margins[2][0] < -0.1  # against its recent look the object wins
+    mem.reset(_changing_scene(0.0, False), on, 0)
+    assert not mem.recent  # a reset forgets them
+
+
+def test_the_tracker_passes_the_recent_appearances_to_its_memory() -> None:
+    from pipelines.fast_tracking.config import TrackerConfig
+    from pipelines.fast_tracking.runner import FastTracker
+
+    cfg = TrackerConfig(
+        matcher="ncc", siamese_verify=0.05, siamese_verify_recent=2, detector=None, keypoints=None
+    )
+    tracker = FastTracker(cfg)
+    try:
+        mem = tracker.worker.memory
+        assert mem.recent.maxlen == 2 and mem.verify_agree_iou == cfg.thor_iou_threshold
+    finally:
+        tracker.close()
+
+
 def test_verification_margins_split_the_whole_box_margin() -> None:
     d_pos, d_size = verification_margins(0.9, 0.7, 0.5)
     assert d_pos == pytest.approx(0.2) and d_size == pytest.approx(0.2)

@@ -147,6 +147,8 @@ class FastTracker:
             min_score=config.siamese_min_score,
             update_score=config.thor_update_score,
             verify=config.siamese_verify > 0,
+            verify_recent=config.siamese_verify_recent,
+            verify_agree_iou=config.thor_iou_threshold,
         )
         self.worker = SiameseWorker(memory, mode=config.siamese_mode, period=config.siamese_period)
         self.initialiser = Initialiser(

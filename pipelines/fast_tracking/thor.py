@@ -128,9 +128,14 @@ class ThorMemory:
         min_score: float = 0.3,
         update_score: float = 0.85,
         verify: bool = False,
+        verify_recent: int = 0,
+        verify_agree_iou: float = 0.5,
     ) -> None:
         self.matcher = matcher
         self.verifies = verify
+        self.verify_agree_iou = verify_agree_iou
+        # the object's later appearance: verification vectors of the last results the filter agreed with
+        self.recent: deque[np.ndarray] = deque(maxlen=max(0, int(verify_recent)))
         self.update_score = update_score
         self.stm_size = stm_size
         self.ltm_size = ltm_size
@@ -158,22 +163,37 @@ class ThorMemory:
     ) -> tuple[float, float] | None:
         """:func:`verification_margins` of ``box_xywh`` against ``hint_xywh`` in ``rgb``, each box's
         similarity being its best cosine with the LTM's templates (the first one and the long-term
-        store). NanoTrack's own score is about 1.0 wherever its box lands on real clips; this asks which
-        box looks more like the object. None when the memory does not verify."""
+        store) and the recent appearances (``verify_recent``). NanoTrack's own score is about 1.0
+        wherever its box lands on real clips; this asks which box looks more like the object. None when
+        the memory does not verify.
+
+        The recent appearances: a box that overlaps its hint by more than ``verify_agree_iou`` (the
+        Siamese search and the filter, flow-driven between Siamese results, agree on the object) is kept
+        as a reference (FIFO, ``verify_recent`` of them), so the verification follows an object whose
+        look changes (a clear cup lifted off the table) instead of the first frame's alone."""
         refs = [t.verify for t in self.ltm if t.verify is not None]
         if not self.verifies or not refs:
             return None
-        R = np.stack(refs)
+        R = np.stack(refs + list(self.recent))
 
-        def sim(b: np.ndarray) -> float:
-            return float(np.max(R @ verification_vector(rgb, b, self.matcher)))
+        def sim(v: np.ndarray) -> float:
+            return float(np.max(R @ v))
 
         box, hint = np.asarray(box_xywh, np.float64), np.asarray(hint_xywh, np.float64)
-        return verification_margins(sim(box), sim(centred_like(box, hint)), sim(hint))
+        v_box = verification_vector(rgb, box, self.matcher)
+        margins = verification_margins(
+            sim(v_box),
+            sim(verification_vector(rgb, centred_like(box, hint), self.matcher)),
+            sim(verification_vector(rgb, hint, self.matcher)),
+        )
+        if self.recent.maxlen and float(iou(box, hint)) > self.verify_agree_iou:
+            self.recent.append(v_box)
+        return margins
 
     def reset(self, rgb: np.ndarray, box_xywh: np.ndarray, step: int = 0) -> None:
         base = self._template(rgb, box_xywh, step)
         self.ltm = [base]
+        self.recent.clear()
         self.stm.clear()
         self.stm.append(self._template(rgb, box_xywh, step) if self.matcher.stateful else base)
         self.calls = 0
