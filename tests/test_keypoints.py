@@ -281,3 +281,38 @@ def test_roi_from_alignment_is_mediapipes_region() -> None:
     *_, rot = roi_from_alignment(np.array([100.0, 200.0]), np.array([180.0, 200.0]))
     assert abs(rot - np.pi / 2) < 1e-9
     assert roi_from_box(np.array([10.0, 20.0, 40.0, 100.0]), 1.0, 2.0) == (30.0, 120.0, 200.0, 0.0)
+
+
+def test_person_box_from_face() -> None:
+    from pipelines.common.keypoints.mediapipe_pose import person_box_from_face
+
+    box = person_box_from_face(np.array([100.0, 50.0, 20.0, 30.0]))
+    assert np.allclose(box, [70.0, 41.0, 80.0, 150.0])  # centred on the face, 4 wide, 5 tall, head room
+
+
+@pytest.mark.shared
+def test_mediapipe_face_retry_finds_a_generated_person_the_detectors_miss(models_dir: Path) -> None:
+    """Grid participant 1, first frame: neither BlazePose's detector nor YOLOX finds the person (white
+    striped shirt behind the suitcase); the face detector finds the face, and the landmark model on the
+    regions of the box built on it finds the person, shoulders on the rendered shoulders."""
+    from app.generate.scenes.grid import GridConfig, GridScene
+    from pipelines.common.keypoints.mediapipe_pose import yolox_person_boxes
+    from pipelines.occlusion_pose.defisheye import DeFisheye
+    from pipelines.occlusion_pose.runner import PoseConfig
+
+    gs = GridScene(1, 0, GridConfig(frames_per_variation=2))
+    fr = gs.render(gs.variations[0], 0)
+    pc = PoseConfig()
+    rect = DeFisheye(balance=pc.balance, fov_scale=pc.fov_scale, enabled=pc.defisheye)
+    rgb = np.ascontiguousarray(rect.rectify(fr.rgb, None, gs.camera).rgb)
+    boxes = yolox_person_boxes(models_dir=models_dir)
+    assert boxes(rgb) == []
+    without = KEYPOINT_BACKENDS.create("mediapipe", person_boxes=boxes, face_retry=False)
+    assert without(rgb) is None
+    backend = KEYPOINT_BACKENDS.create("mediapipe", person_boxes=boxes)
+    kp = backend(rgb)
+    assert kp is not None and str(getattr(backend, "last_retry", "")).startswith("face_roi")
+    sh = [BLAZEPOSE_33.index("left_shoulder"), BLAZEPOSE_33.index("right_shoulder")]
+    truth = rect.to_rectified(gs.camera, np.array([[fr.keypoints["x"][i], fr.keypoints["y"][i]] for i in sh]))
+    err = np.linalg.norm(np.asarray(kp.xy)[sh] - truth, axis=1)
+    assert np.all(err < 0.5 * np.linalg.norm(truth[0] - truth[1])), err

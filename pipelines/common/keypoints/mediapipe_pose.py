@@ -19,8 +19,12 @@ back to the frame. Where no crop does either (the face is out of the image or to
 detector), BlazePose's landmark model runs without its detector, on regions of interest placed from the
 person box (:data:`ROI_RETRIES`), each refined once from the landmarks' own alignment points, as
 mediapipe's tracking does from one frame to the next, but here within one frame: the region may reach
-beyond the image (the landmark model sees the missing head as padding). ``last_retry`` says which try
-found the person (``""``: the whole frame). Every retry's skeleton must fit its box
+beyond the image (the landmark model sees the missing head as padding). Last, where no person box
+gives a skeleton (or the person detector finds nobody), the same regions are placed from a box built on
+each face that mediapipe's bundled full-range face detector finds (:func:`person_box_from_face`; the
+pose detector can miss a person whose face the face detector finds, e.g. a small face over an object
+that hides the body). ``last_retry`` says which try found the person (``""``: the whole frame;
+``"face_roi<k>"``: a face's box). Every retry's skeleton must fit its box
 (:func:`plausible_in_box`, :func:`upper_body_in_box`).
 """
 
@@ -115,6 +119,7 @@ class MediaPipePose:
         min_tracking_confidence: float = 0.5,
         person_boxes: PersonBoxes | None = None,
         max_person_boxes: int = 2,
+        face_retry: bool = True,
     ) -> None:
         if model_complexity != 1:
             raise HandoverStudioError(
@@ -139,7 +144,12 @@ class MediaPipePose:
         )
         self.static_image_mode = static_image_mode
         self._by_roi: Any = None
-        if person_boxes is not None:
+        self._faces: Any = None
+        if face_retry:
+            self._faces = solutions.face_detection.FaceDetection(
+                model_selection=1, min_detection_confidence=0.5
+            )
+        if person_boxes is not None or face_retry:
             from mediapipe.python.solution_base import PacketDataType, SolutionBase  # type: ignore[import-untyped]
 
             self._by_roi = SolutionBase(
@@ -170,10 +180,25 @@ class MediaPipePose:
             self.last_person_mask, self.last_retry = mask, ""
             if result.pose_landmarks is not None:
                 return _keypoints(result, (w, h), (0.0, 0.0))
-            if self.person_boxes is None:
+            if self.person_boxes is not None:
+                boxes = self.person_boxes(rgb)[: self.max_person_boxes]
+                kp = self._crop_retries(rgb, boxes) or self._roi_retries(rgb, boxes)
+                if kp is not None:
+                    return kp
+            if self._faces is None:
                 return None
-            boxes = self.person_boxes(rgb)[: self.max_person_boxes]
-            return self._crop_retries(rgb, boxes) or self._roi_retries(rgb, boxes)
+            return self._roi_retries(rgb, self._face_person_boxes(rgb), prefix="face_", head_cut=False)
+
+    def _face_person_boxes(self, rgb: np.ndarray) -> list[np.ndarray]:
+        """Person boxes built on the faces the face detector finds, best first."""
+        h, w = rgb.shape[:2]
+        found = self._faces.process(np.ascontiguousarray(rgb)).detections or []
+        found = sorted(found, key=lambda d: -float(d.score[0]))[: self.max_person_boxes]
+        boxes = []
+        for d in found:
+            b = d.location_data.relative_bounding_box
+            boxes.append(person_box_from_face(np.array([b.xmin * w, b.ymin * h, b.width * w, b.height * h])))
+        return boxes
 
     def _crop_retries(self, rgb: np.ndarray, boxes: list[np.ndarray]) -> Keypoints | None:
         """The whole graph (detector and landmarks) on crops around the person boxes."""
@@ -198,7 +223,9 @@ class MediaPipePose:
                 return kp
         return None
 
-    def _roi_retries(self, rgb: np.ndarray, boxes: list[np.ndarray]) -> Keypoints | None:
+    def _roi_retries(
+        self, rgb: np.ndarray, boxes: list[np.ndarray], *, prefix: str = "", head_cut: bool | None = None
+    ) -> Keypoints | None:
         """The landmark model alone on regions placed from the person boxes (:data:`ROI_RETRIES`), each
         refined once from its own alignment points; the first whose skeleton fits its box wins."""
         if self._by_roi is None:
@@ -215,12 +242,12 @@ class MediaPipePose:
                 if result is None:
                     continue
                 kp = _keypoints(result, (w, h), (0.0, 0.0), landmarks="landmarks", world="world_landmarks")
-                if not upper_body_in_box(kp, box):
+                if not upper_body_in_box(kp, box, head_cut=head_cut):
                     continue
                 mask = getattr(result, "segmentation_mask", None)
                 if mask is not None:
                     self.last_person_mask = np.asarray(mask, dtype=np.float32)
-                self.last_retry = f"roi{k}"
+                self.last_retry = f"{prefix}roi{k}"
                 return kp
         return None
 
@@ -242,6 +269,16 @@ class MediaPipePose:
             self._pose.close()
             if self._by_roi is not None:
                 self._by_roi.close()
+            if self._faces is not None:
+                self._faces.close()
+
+
+def person_box_from_face(face_xywh: np.ndarray) -> np.ndarray:
+    """The upper-body box ``(x, y, w, h)`` of the person whose face box is ``face_xywh``: 4 face widths
+    wide, centred on the face, from 0.3 face heights above the face to 5 face heights down (the head
+    and the torso to the hips)."""
+    fx, fy, fw, fh = (float(v) for v in face_xywh)
+    return np.array([fx + fw / 2.0 - 2.0 * fw, fy - 0.3 * fh, 4.0 * fw, 5.0 * fh])
 
 
 def roi_from_box(box_xywh: np.ndarray, centre: float, side: float) -> tuple[float, float, float, float]:
@@ -276,7 +313,7 @@ def plausible_in_box(kp: Keypoints, box_xywh: np.ndarray) -> bool:
     return bool(sh_y - y <= 0.35 * h and hip_y - sh_y >= 0.5 * width and width >= 0.25 * w)
 
 
-def upper_body_in_box(kp: Keypoints, box_xywh: np.ndarray) -> bool:
+def upper_body_in_box(kp: Keypoints, box_xywh: np.ndarray, *, head_cut: bool | None = None) -> bool:
     """A landmark-model retry's skeleton is the upper body its person box holds. Its shoulders lie in the
     upper part of the box (the top 35 % where the box starts at the top of the image: the head is cut
     off there and the box starts at the shoulders; the top 60 % where the head is in the box), its nose
@@ -288,7 +325,8 @@ def upper_body_in_box(kp: Keypoints, box_xywh: np.ndarray) -> bool:
     down the box); on a face, a skeleton fitted into the head (hips at the chin, nose level with the
     shoulders). Not required, unlike :func:`plausible_in_box`: a shoulder width, which a person seen from
     the side does not have. The regions are placed for an upper-body box (a person behind a table);
-    a whole standing person's box is left to the crops."""
+    a whole standing person's box is left to the crops. ``head_cut``: whether the box starts at the
+    shoulders (default: where it starts at the top of the image)."""
     x, y, w, h = (float(v) for v in box_xywh)
     ls, rs = kp.xy[kp.index("left_shoulder")], kp.xy[kp.index("right_shoulder")]
     lh, rh = kp.xy[kp.index("left_hip")], kp.xy[kp.index("right_hip")]
@@ -296,7 +334,7 @@ def upper_body_in_box(kp: Keypoints, box_xywh: np.ndarray) -> bool:
     if not np.all(np.isfinite([ls, rs, lh, rh, nose])) or h <= 0:
         return False
     sh_y, hip_y = (ls[1] + rs[1]) / 2.0, (lh[1] + rh[1]) / 2.0
-    top = 0.35 if y <= 2.0 else 0.6
+    top = 0.35 if (y <= 2.0 if head_cut is None else head_cut) else 0.6
     return bool(sh_y - y <= top * h and sh_y - nose[1] >= h / 20.0 and hip_y - sh_y >= h / 3.0)
 
 
