@@ -33,9 +33,11 @@ def _main_canvas(page):
     return best
 
 
-def _changes_when_toggled(page, canvas, label: str, out: Path, wait_s: float = 15.0) -> tuple[float, float]:
+def _changes_when_toggled(
+    page, canvas, label: str, out: Path, wait_s: float = 15.0, shots: list | None = None
+) -> tuple[float, float]:
     """Untick ``label``, then tick it again: the canvas changes both times (the mean absolute pixel
-    difference of each change, 0..255)."""
+    difference of each change, 0..255). ``shots`` receives the canvas without the layer, then with it."""
     import cv2
     import numpy as np
 
@@ -61,7 +63,36 @@ def _changes_when_toggled(page, canvas, label: str, out: Path, wait_s: float = 1
                 break
         cv2.imwrite(str(out / f"{label.split()[0].lower()}_{'on' if state else 'off'}.png"), now)
         diffs.append(changed)
+        if shots is not None:
+            shots.append(now)
     return diffs[0], diffs[1]
+
+
+def _share_on_the_held_object(dash, recording: Path, canvas: dict, off, on) -> float:
+    """The share of the canvas pixels the mask layer changes that lie on the held object: its labelled
+    box in the shown frame (the recording's ``NAME.gt/``), mapped to the canvas through the tab's camera
+    (as a click on the image maps back), grown by a tenth of its size for the outline's width."""
+    import numpy as np
+
+    from app.labels.geometry import world_to_screen
+
+    cs = next(iter(dash.app.client_states()))
+    boxes = np.loadtxt(recording.with_suffix(".gt") / "groundtruth.txt", delimiter=",", ndmin=2)
+    x, y, w, h = boxes[max(cs.shown_index, 0)]
+    cam = cs.client.camera
+    corners = np.array([[x - 0.1 * w, y - 0.1 * h], [x + 1.1 * w, y + 1.1 * h]], float)
+    world = cs.extras["view2d"].frame_pixel_to_world(corners)
+    screen = [
+        world_to_screen(p, position=cam.position, look_at=cam.look_at, up=cam.up_direction,
+                        fov_y_rad=cam.fov, aspect=cam.aspect)
+        for p in world
+    ]  # fmt: skip
+    (u0, v0), (u1, v1) = ((s[0] * canvas["width"], s[1] * canvas["height"]) for s in screen)
+    changed = np.abs(on - off) > 40
+    assert changed.sum() >= 20, "the mask layer changes almost nothing"
+    vs, us = np.nonzero(changed)
+    inside = (us >= min(u0, u1)) & (us <= max(u0, u1)) & (vs >= min(v0, v1)) & (vs <= max(v0, v1))
+    return float(inside.mean())
 
 
 def test_both_pipelines_show_every_layer(tmp_path: Path) -> None:
@@ -103,8 +134,14 @@ def test_both_pipelines_show_every_layer(tmp_path: Path) -> None:
             page.get_by_role("tab", name="View").click()
             canvas = _main_canvas(page)
             for label in ("Skeleton", "Object mask", "Kalman box ± 2σ"):
-                off, on = _changes_when_toggled(page, canvas, label, tmp_path)
+                shots: list = []
+                off, on = _changes_when_toggled(page, canvas, label, tmp_path, shots=shots)
                 assert off > 0.05 and on > 0.05, (label, off, on)
+                if label == "Object mask":
+                    share = _share_on_the_held_object(dash, root / SAMPLE, canvas.bounding_box(), *shots)
+                    assert share >= 0.7, (
+                        f"{share:.2f} of the mask layer lies on the held object; see {tmp_path}"
+                    )
             # 3D: the predicted robot beside the recorded one (the point cloud off: software WebGL is slow)
             page.get_by_label("View", exact=True).first.click()
             page.get_by_role("option", name="3D scene", exact=False).first.click()
