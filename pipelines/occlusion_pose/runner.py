@@ -111,6 +111,7 @@ class PoseConfig:
     object_detector: bool = True  # without a tracker box: YOLOX's box of a cup, bottle... by the hand
     object_min_score: float = 0.15  # ... of at least this score
     object_reach: float = 1.5  # ... centred within this many hand lengths of the grasp point
+    object_box_min_share: float = 0.5  # GrabCut keeps less of the box: box less hand and person is the mask
     defisheye: bool = True
     balance: float = 0.0  # de-fisheye balance (0: valid pixels only, 1: whole fisheye view)
     fov_scale: float = 0.6  # < 1 zooms in: the person, not the periphery, gets the pixels
@@ -409,7 +410,7 @@ class PosePipeline:
         if box is None and self.config.object_detector and pts is not None:
             box = self._detected_object(rect.rgb, hands, pts)
         cues = ObjectCues(hands=tuple(hands), person=person, box_xywh=box, depth_m=rect.depth_m)
-        return object_from_cues(rect.rgb, cues)
+        return object_from_cues(rect.rgb, cues, min_box_share=self.config.object_box_min_share)
 
     def _step(self, frame: Frame, object_box: np.ndarray | None = None) -> PoseResult:
         cfg = self.config
