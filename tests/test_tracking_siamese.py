@@ -182,6 +182,11 @@ def test_recent_appearances_follow_an_object_whose_look_changes() -> None:
         for a in (0.2, 0.4, 0.5):  # the Siamese box and the filter's agree on the object
             mem.verify(_changing_scene(a, False), on, on)
         assert len(mem.recent) == recent  # a FIFO of ``verify_recent``
+        if recent:
+            first = mem.recent[0]
+            # a box that overlaps the filter's but looks less like the object is not kept
+            d_pos, d_size = mem.verify(_changing_scene(0.5, False), on + [4, 3, 0, 0], on) or (0.0, 0.0)
+            assert d_pos + d_size < 0 and mem.recent[0] is first
         # the Siamese box jumped to the distractor, the filter's box stayed on the object
         margins[recent] = mem.verify(_changing_scene(0.6, True), off, on)
         assert len(mem.recent) == recent  # a box away from the filter's is not kept

@@ -77,9 +77,10 @@ class TrackerConfig:
     """``siamese_verify``: a Siamese box whose aspect differs from the filter's by more than this factor
     gets no trust for its size (``kalman.plausible_size_margin``)."""
     siamese_verify_recent: int = 0
-    """``siamese_verify``: also verify against the last this-many Siamese boxes that the filter's box
-    agreed with (IoU above ``thor_iou_threshold``; ``ThorMemory.verify``), the object's later look; 0:
-    the long-term templates alone."""
+    """``siamese_verify``: also verify against the last this-many verified Siamese boxes, those the
+    filter's box agreed with (IoU above ``thor_iou_threshold``) that looked at least as much like the
+    object as the filter's (``ThorMemory.verify``): the object's later look; 0: the long-term templates
+    alone."""
     siamese_verify_high: float = 4.0
     """``siamese_verify``: the largest factor on the Siamese's R (1: a box that looks less like the object
     than the filter's is not discounted beyond NanoTrack's own score; the smallest is 1/4)."""

@@ -167,10 +167,14 @@ class ThorMemory:
         wherever its box lands on real clips; this asks which box looks more like the object. None when
         the memory does not verify.
 
-        The recent appearances: a box that overlaps its hint by more than ``verify_agree_iou`` (the
-        Siamese search and the filter, flow-driven between Siamese results, agree on the object) is kept
-        as a reference (FIFO, ``verify_recent`` of them), so the verification follows an object whose
-        look changes (a clear cup lifted off the table) instead of the first frame's alone."""
+        The recent appearances: a verified box, one that overlaps its hint by more than
+        ``verify_agree_iou`` (the Siamese search and the filter, flow-driven between Siamese results,
+        agree on the object) and looks at least as much like the object as the hint (the margins' sum
+        is not negative), is kept as a reference (FIFO, ``verify_recent`` of them). The verification
+        then follows an object whose look changes (a clear cup lifted off the table) instead of the
+        first frame's alone, and a box that jumps off the object's recent look loses. A box judged
+        worse than the hint is not kept: kept, the Siamese's own bias (a box widened onto the fingers)
+        would be what its next boxes are compared with."""
         refs = [t.verify for t in self.ltm if t.verify is not None]
         if not self.verifies or not refs:
             return None
@@ -181,12 +185,17 @@ class ThorMemory:
 
         box, hint = np.asarray(box_xywh, np.float64), np.asarray(hint_xywh, np.float64)
         v_box = verification_vector(rgb, box, self.matcher)
+        v_hint = verification_vector(rgb, hint, self.matcher)
         margins = verification_margins(
             sim(v_box),
             sim(verification_vector(rgb, centred_like(box, hint), self.matcher)),
-            sim(verification_vector(rgb, hint, self.matcher)),
+            sim(v_hint),
         )
-        if self.recent.maxlen and float(iou(box, hint)) > self.verify_agree_iou:
+        if (
+            self.recent.maxlen
+            and float(iou(box, hint)) > self.verify_agree_iou
+            and margins[0] + margins[1] >= 0
+        ):
             self.recent.append(v_box)
         return margins
 
