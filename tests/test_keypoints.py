@@ -226,6 +226,8 @@ def test_mediapipe_crop_retry_finds_a_person_whose_head_is_cut_off(
         assert box[1] - 0.1 * box[3] <= p[1] <= box[1] + 1.1 * box[3], (name, p, box)
     mask = backend.last_person_mask
     assert mask is not None and mask.shape == rgb.shape[:2]
+    again = backend(frames[5])  # the landmark model on a region keeps nothing from the frames before
+    assert again is not None and np.nanmax(np.linalg.norm(again.xy - standing.xy, axis=1)) < 1.0
     ls, rs = kp.get("left_shoulder"), kp.get("right_shoulder")
     assert ls is not None and rs is not None
     chest = ((ls + rs) / 2 + [0, 0.5 * np.linalg.norm(ls - rs)]).astype(int)
