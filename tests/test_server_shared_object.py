@@ -27,7 +27,7 @@ class BoxConfig:
 
 @dataclass(frozen=True)
 class PoseStandInConfig:
-    pass
+    delay_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -64,6 +64,7 @@ class PoseStandIn:
         self.config = config
 
     def step(self, frame: Frame, object_box: Any = None) -> PoseStandInResult:
+        time.sleep(self.config.delay_s)
         box = None if object_box is None else tuple(float(v) for v in object_box)
         return PoseStandInResult(frame.index, box)
 
@@ -152,3 +153,48 @@ def test_a_tab_with_both_pipelines_on_gives_the_pose_worker_the_trackers_box(tmp
     finally:
         App.workers.stop_all()
         lib.release(rec)
+
+
+def test_playing_the_tracker_works_ahead_while_the_pose_pipeline_finishes_a_frame(tmp_path: Path) -> None:
+    """The pose pipeline needs the tracker's box of its frame, so the two cannot run on one frame at once;
+    while the pose pipeline finishes one, the tracker goes on to the next one asked, and complete frames
+    come at the slower pipeline's rate (0.2 s), not at the sum of the two (0.35 s)."""
+    from app.server.main import Dashboard
+    from app.server.panels.pipelines import set_pipeline
+    from app.server.state import ServerConfig
+    from tests.server_support import ViserTestClient
+
+    specs = {
+        "pose": PipelineSpec(
+            name="pose", title="pose", runner=f"{__name__}:PoseStandIn", config=f"{__name__}:PoseStandInConfig",
+            stateful=False, object_box_from="tracker",
+        ),
+        "tracker": SPECS["tracker"],
+    }  # fmt: skip
+    root = tmp_path / "recordings"
+    write_recording(root / "sample.mcap", frames=300, width=160, height=120, with_depth=False)
+    d = Dashboard(ServerConfig(recordings_dir=root, port=0), pipelines=specs).start()
+    c = ViserTestClient(d.port)
+    try:
+        c.wait_for(lambda: c.image_updates(), what="the first frame")
+        c.wait_for(lambda: d.app.workers.known("pose") and d.app.workers.known("tracker"), what="imports")
+        cs = next(iter(d.app.clients.values()))
+        cs.pipeline_params = {"pose": {"delay_s": 0.2}, "tracker": {"delay_s": 0.15}}
+        set_pipeline(d.app, cs, "tracker", True)
+        set_pipeline(d.app, cs, "pose", True)
+        ws = cs.extras["workers"]
+        assert ws["pose"].box_source is ws["tracker"]
+        c.wait_for(lambda: all(w.cached(0) is not None for w in ws.values()), what="frame 0 computed")
+        shown: list[int] = []
+        d.app.frame_listeners.append(lambda _cs, frame: shown.append(frame.index))
+        c.trigger("Play / pause")
+        time.sleep(6.0)
+        played = sorted(set(shown) - {0})
+        c.trigger("Play / pause")
+        for i in played:  # each shown pose result took the tracker's box of its own frame
+            assert _got(ws["pose"].cached(i)) == (2.0 * i, 10.0, 20.0, 30.0), i
+        # 6 s / 0.2 s = 30 frames at the pose pipeline's rate; one after the other (0.35 s) gives 17
+        assert len(played) >= 22, played
+    finally:
+        c.close()
+        d.stop()

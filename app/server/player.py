@@ -161,6 +161,7 @@ class Player:
             _, missing = results_for(cs, target)
         else:
             cs.extras.pop("pipelines_pending", None)
+            cs.extras.pop("pipelines_ahead", None)
             _, missing = results_for(cs, target)
             if missing:
                 request_results(cs, target)
@@ -200,6 +201,19 @@ class Player:
                 cs.dirty.wait(min(timeout, 0.25))
 
 
+def _ask_ahead(cs: ClientState, workers: dict[str, Any], pending: int, clock: int) -> None:
+    """The pose pipeline needs the tracker's box of its frame, so the two cannot work on one frame at once:
+    once the tracker is done with the frame the pose pipeline works on, it goes on to the clock's frame
+    (without stepping the frames in between, as while playing), which is the frame asked of both next."""
+    if clock <= pending or cs.extras.get("pipelines_ahead", -1) > pending:
+        return
+    for w in workers.values():
+        feeds = any(getattr(o, "box_source", None) is w for o in workers.values())
+        if feeds and w.done(pending):
+            cs.extras["pipelines_ahead"] = clock
+            w.request(cs.client_id, clock, catch_up=False)
+
+
 def on_result(app: AppState, worker: Any, index: int) -> None:
     """A worker finished ``index``: redraw the tabs that show it (or wait for it while playing)."""
     for cs in app.client_states():
@@ -211,15 +225,20 @@ def on_result(app: AppState, worker: Any, index: int) -> None:
             continue
         _, missing = results_for(cs, index)
         if missing:
+            if pb.playing and cs.extras.get("pipelines_pending") == index:
+                _ask_ahead(cs, workers, index, int(pb.index))
             continue
         if pb.playing:
             cs.extras["ready_index"] = index
             if len(workers) > 1 and cs.extras.get("pipelines_pending") == index:
-                # ask for the clock's frame now: the pipelines compute it while this one is drawn
-                nxt = int(pb.index)
+                # ask for the clock's frame now (or the one the tracker went ahead to): the pipelines
+                # compute it while this one is drawn
+                ahead = cs.extras.pop("pipelines_ahead", None)
+                nxt = int(ahead) if ahead is not None and ahead > index else int(pb.index)
                 if nxt > index and results_for(cs, nxt)[1]:
                     cs.extras["pipelines_pending"] = nxt
                     request_results(cs, nxt)
+                    _ask_ahead(cs, workers, nxt, int(pb.index))
             cs.request_render()
         elif index == pb.index:
             cs.request_render()

@@ -297,6 +297,7 @@ class PipelineWorker:
         self.on_result = on_result
         self.on_error = on_error
         self._pending: dict[int, int] = {}  # client id -> frame index (latest request wins)
+        self._skip_catch_up: set[int] = set()  # frames asked without stepping the ones in between
         self._order: deque[int] = deque()
         self._cond = threading.Condition()
         self._stop = False
@@ -343,14 +344,20 @@ class PipelineWorker:
         rkey = self._result_key(index)
         return rkey is not None and rkey in self.cache
 
-    def request(self, client_id: int, index: int) -> None:
-        """Ask for frame ``index`` for a tab; replaces that tab's previous, not yet started request."""
+    def request(self, client_id: int, index: int, *, catch_up: bool = True) -> None:
+        """Ask for frame ``index`` for a tab; replaces that tab's previous, not yet started request.
+        ``catch_up=False``: a stateful pipeline skips the frames in between, as while playing (a tracker
+        asked ahead of the frame the others still work on)."""
         if self.done(index):
             return
         with self._cond:
             prev = self._pending.get(client_id)
             if prev is not None and prev != index:
                 self.dropped += 1
+            if catch_up:
+                self._skip_catch_up.discard(int(index))
+            else:
+                self._skip_catch_up.add(int(index))
             self._pending[client_id] = int(index)
             if client_id not in self._order:
                 self._order.append(client_id)
@@ -470,7 +477,10 @@ class PipelineWorker:
                 # newer waits (paused, stepping +10), the skipped frames are stepped first, so the result
                 # is the one a sequential run (`track`) gives.
                 continues = self._last_index is not None and 0 < index - self._last_index <= MAX_GAP_FRAMES
-                if continues and self.spec.stateful and self.box_source is None:
+                with self._cond:
+                    skip = index in self._skip_catch_up
+                    self._skip_catch_up.discard(index)
+                if continues and self.spec.stateful and self.box_source is None and not skip:
                     self._catch_up(index)
                 t0 = time.perf_counter()
                 result = step_runner(
