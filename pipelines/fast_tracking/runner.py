@@ -577,15 +577,15 @@ class FastTracker:
 
     def _redetect_from_wrist(self, f: _FrameWork, kf: AdaptiveBoxKalman) -> None:
         """Started from the wrist, the box is the hand's: every ``redetect_every`` frames the
-        initialiser runs again, and the first detection near a hand (a wrist seen this frame, else the
-        box itself, which follows the hand) replaces the box, as it would have at the start."""
+        initialiser runs again, and the first detection (the handover-class object nearest the wrist)
+        replaces the box, as the detector's box would have at the start."""
         cfg = self.config
         if not self._from_wrist or cfg.redetect_every <= 0 or not cfg.detector or f.init_source:
             return
         if (f.k - kf.k0) % cfg.redetect_every:
             return
         t0 = time.perf_counter()
-        res = self.initialiser(f.frame, hand_xywh=f.box)  # the box follows the hand
+        res = self.initialiser(f.frame)
         f.lat["init"] = (time.perf_counter() - t0) * 1e3
         if res.source == "detector" and res.box_xywh is not None:
             self._from_wrist = False
