@@ -389,26 +389,44 @@ SHARED_MODELS = Path(__file__).resolve().parents[2].parent / "shared" / "models"
 def offline_pipelines(recording: Path, models_dir: Path | None, seconds: float) -> dict[str, Any]:
     """Both pipelines with their default parameters, built as the dashboard's workers build them, each in
     its own thread on the recording's frames in order (as the dashboard runs one worker per pipeline) for
-    ``seconds`` after its first result; results a second, per pipeline and for both (the slower one)."""
+    ``seconds`` after its first result; the pose pipeline takes the tracker's box of each frame, as the
+    dashboard gives it with both on (the tracker goes on feeding boxes until the pose pipeline is done).
+    Results a second, per pipeline and for both (the slower one)."""
     from app.recording import Recording
-    from app.server.workers import PIPELINES
+    from app.server.workers import PIPELINES, box_of
 
     out: dict[str, Any] = {}
-    stop = threading.Event()
     errors: list[BaseException] = []
+    boxes: dict[int, Any] = {}  # frame -> the tracker's box there
+    cond = threading.Condition()
+    done = {"pose": False, "tracker": False}
+
+    def box_at(i: int) -> Any:
+        with cond:
+            while i not in boxes and not done["tracker"]:
+                cond.wait(0.1)
+            return boxes.get(i)
 
     def run(name: str) -> None:
         try:
             t_make = time.perf_counter()
             runner = PIPELINES[name].create({}, models_dir)
             with Recording.open(recording) as rec:
-                times = []
+                times: list[float] = []
                 for i in range(len(rec)):
-                    if stop.is_set():
+                    if errors or (name == "tracker" and done["pose"]):
                         break
-                    runner.step(rec.frame(i))
-                    times.append(time.perf_counter())
-                    if times[-1] - times[0] >= seconds:
+                    frame = rec.frame(i)
+                    if name == "pose":
+                        runner.step(frame, object_box=box_at(i))
+                    else:
+                        result = runner.step(frame)
+                        with cond:
+                            boxes[i] = box_of(result)
+                            cond.notify_all()
+                    if not times or times[-1] - times[0] < seconds:
+                        times.append(time.perf_counter())
+                    elif name == "pose":
                         break
             n = len(times) - 1  # results after the first (which carries the model loading)
             out[name] = {
@@ -418,7 +436,10 @@ def offline_pipelines(recording: Path, models_dir: Path | None, seconds: float) 
             }
         except BaseException as e:  # reported by the caller
             errors.append(e)
-            stop.set()
+        finally:
+            with cond:
+                done[name] = True
+                cond.notify_all()
 
     threads = [threading.Thread(target=run, args=(name,), daemon=True) for name in ("pose", "tracker")]
     for th in threads:
