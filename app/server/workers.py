@@ -420,6 +420,7 @@ class PipelineWorker:
         if src is None:
             return True
         while not src.done(index):
+            self.status = f"waiting for the {src.spec.name}'s box"
             with self._cond:
                 if self._stop:
                     return False
@@ -459,18 +460,23 @@ class PipelineWorker:
             if item is None:
                 break
             client_id, index = item
-            if not self._await_box(client_id, index):
-                continue
-            _, object_box = self.object_box(index)
-            rkey = self.key.result_key(index, object_box)
-            if rkey in self.cache:
+            if self.key.result_key(index) in self.cache and self.box_source is None:
                 continue
             self.status = "running"
             try:
-                if self._runner is None:
+                if self._runner is None:  # loads while the box source works on the frame's box
                     self.status = "loading"
                     self._runner = self.spec.create(self.params, self.models_dir)
                     self.status = "running"
+                if not self._await_box(client_id, index):
+                    self.status = "idle"
+                    continue
+                _, object_box = self.object_box(index)
+                rkey = self.key.result_key(index, object_box)
+                if rkey in self.cache:
+                    self.status = "idle"
+                    continue
+                self.status = "running"
                 frame = self.recording.frame(index)
                 # Frames skipped while the pipeline is slower than playback are what a robot would skip
                 # too: keep the tracker's state across small forward gaps; reset on a seek. When nothing
