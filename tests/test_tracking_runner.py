@@ -403,7 +403,7 @@ def test_unknown_ablation_or_flow_measure_is_refused_by_name() -> None:
 
 @pytest.mark.slow
 def test_a_start_from_the_wrist_gives_way_to_the_detector(shared_dir: Path, models_dir: Path) -> None:
-    # the real CORSMAL cup hidden (painted over) in the first 12 frames: the tracker starts from the
+    # the real CORSMAL cup hidden (inpainted) in the first 12 frames: the tracker starts from the
     # wrist, on the hand; with redetect_every the detector runs again while the box is the wrist's, and
     # its cup box replaces it once the cup shows. Without it the box stays the wrist's.
     from app.eval.tracking_bench.data import load_recording
@@ -421,8 +421,10 @@ def test_a_start_from_the_wrist_gives_way_to_the_detector(shared_dir: Path, mode
             xy[BLAZEPOSE_33.index(name)] = p
             conf[BLAZEPOSE_33.index(name)] = 0.9
         color = fr.color.copy()
-        if i < 12:
-            color[y - 10 : y + h + 10, x - 10 : x + w + 10] = color[y + h + 20, x - 40]  # the table's colour
+        if i < 12:  # inpainted from around it: a flat patch in the hand is an object (a "book") up close
+            mask = np.zeros(color.shape[:2], np.uint8)
+            mask[y - 10 : y + h + 10, x - 10 : x + w + 10] = 255
+            color = cv2.inpaint(color, mask, 5, cv2.INPAINT_TELEA)
         frames.append(dataclasses.replace(fr, color=color, keypoints=Keypoints(BLAZEPOSE_33, xy, conf)))
     runs = {}
     for every in (0, 5):

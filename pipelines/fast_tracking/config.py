@@ -88,6 +88,9 @@ class TrackerConfig:
     """Object detector that starts the tracker and restarts it when lost (None: none)."""
     keypoints: str | None = "mediapipe"
     """Skeleton backend whose wrist box starts the tracker when no object is detected (None: none)."""
+    hands: str | None = "mediapipe"
+    """Hand model ("mediapipe": its palm detector and hand landmarks) that measures the hands a detection
+    must be near at the start and at each re-detection (None: the skeleton's wrists alone)."""
     reanchor_after: int = 1
     """Confident Siamese results disagreeing with the filter in a row before it moves there (0: never)."""
     reanchor_score: float = 0.9

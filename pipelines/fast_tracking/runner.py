@@ -152,7 +152,7 @@ class FastTracker:
         )
         self.worker = SiameseWorker(memory, mode=config.siamese_mode, period=config.siamese_period)
         self.initialiser = Initialiser(
-            detector=config.detector, keypoints=config.keypoints, models_dir=models_dir
+            detector=config.detector, keypoints=config.keypoints, hands=config.hands, models_dir=models_dir
         )
         self._pending_box: np.ndarray | None = None
         self._reset_state()
@@ -197,6 +197,7 @@ class FastTracker:
         with self._lock:
             self.worker.wait()
             self._reset_state()
+            self.initialiser.forget()  # the hand's last measured size is the last sequence's
             self._pending_box = None if init_box_xywh is None else np.asarray(init_box_xywh, float)
 
     def close(self) -> None:
@@ -577,15 +578,16 @@ class FastTracker:
 
     def _redetect_from_wrist(self, f: _FrameWork, kf: AdaptiveBoxKalman) -> None:
         """Started from the wrist, the box is the hand's: every ``redetect_every`` frames the
-        initialiser runs again, and the first detection (the handover-class object nearest the wrist)
-        replaces the box, as the detector's box would have at the start."""
+        initialiser runs again, and the first detection near a hand (one the hand model or the skeleton
+        sees this frame, else the box itself, which follows the hand, at the hand's last measured size)
+        replaces the box, as it would have at the start."""
         cfg = self.config
         if not self._from_wrist or cfg.redetect_every <= 0 or not cfg.detector or f.init_source:
             return
         if (f.k - kf.k0) % cfg.redetect_every:
             return
         t0 = time.perf_counter()
-        res = self.initialiser(f.frame)
+        res = self.initialiser(f.frame, hand_xywh=f.box)  # the box follows the hand
         f.lat["init"] = (time.perf_counter() - t0) * 1e3
         if res.source == "detector" and res.box_xywh is not None:
             self._from_wrist = False
