@@ -168,3 +168,41 @@ def test_the_real_benchmark_on_one_real_clip(
         loaded.split("Real sequences:")[1].split("bench-tracking took")[0]
         == table.split("bench-tracking took")[0]
     )
+
+
+def test_methods_limits_the_real_run_and_the_targets_are_not_judged(
+    shared_dir: Path, models_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--methods kcf`` runs KCF alone on the real clips; the table shows the others as not run and the
+    targets, which need every method, are not judged rather than failed."""
+    from app.eval.tracking_bench.real_run import REAL_METHODS, selected_real_methods
+
+    assert selected_real_methods(()) == REAL_METHODS
+    assert selected_real_methods(("default start",)) == ("ours default start",)
+    assert selected_real_methods(("ours",)) == ("ours", "ours default start")
+    out = tmp_path / "real.json"
+    rc = main(
+        [
+            "bench-tracking",
+            "--real",
+            str(shared_dir / "data"),
+            "--models-dir",
+            str(models_dir),
+            "--clips",
+            "handover_c2",
+            "--max-frames",
+            "6",
+            "--methods",
+            "kcf",
+            "--cache",
+            str(tmp_path),
+            "--json",
+            str(out),
+        ]
+    )
+    assert rc == 0
+    text = capsys.readouterr().out
+    (clip,) = json.loads(out.read_text())["real"]
+    assert set(clip["methods"]) == {"KCF"}
+    assert "not judged: the targets need every method, and ours, CSRT, NanoTrack, ours default start" in text
+    assert ": met" not in text and ": MISSED" not in text

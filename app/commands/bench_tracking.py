@@ -126,7 +126,11 @@ def register(sub: Any) -> None:
         help="score every method's boxes as the tracker gives them, ours' whole box too (the part hanging off "
         "the image included), as the earliest saved runs; default: each box's part inside the image",
     )
-    p.add_argument("--methods", default="", help="only these methods (comma-separated substrings)")
+    p.add_argument(
+        "--methods",
+        default="",
+        help="only these methods (comma-separated substrings; with --real, of ours, CSRT, KCF, NanoTrack, 'ours default start': the targets are then not judged)",
+    )
     add_set_option(
         p,
         "a field of our TrackerConfig for every one of ours' runs (repeatable; e.g. thor_iou_threshold=0.85, "

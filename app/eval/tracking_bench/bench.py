@@ -12,7 +12,7 @@ from app.eval.tracking_bench.methods import OURS, PEERS
 from app.eval.tracking_bench.options import BenchOptions
 from app.eval.tracking_bench.real_registry import find_real_clips, select_clips
 from app.eval.tracking_bench.real_report import print_real
-from app.eval.tracking_bench.real_run import run_real
+from app.eval.tracking_bench.real_run import run_real, selected_real_methods
 from app.eval.tracking_bench.runs import (
     at_period,
     load_runs,
@@ -75,6 +75,7 @@ def run_bench(opts: BenchOptions) -> int:
             max_frames=opts.max_frames,
             raw_boxes=opts.raw_boxes,
             engine=engine,
+            methods=selected_real_methods(opts.methods),
         )
     if runs or not real:
         report_generated(runs, methods, opts, baseline)

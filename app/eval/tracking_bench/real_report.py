@@ -44,8 +44,8 @@ def _best(scores: Scores, k: int) -> tuple[str, float]:
 
 
 def clip_verdict(scores: Scores) -> ClipVerdict:
-    """The two per-clip targets on one clip's scores (a NaN figure fails its target)."""
-    ours_mean, ours_min = scores[REAL_OURS]
+    """The two per-clip targets on one clip's scores (a NaN or missing figure fails its target)."""
+    ours_mean, ours_min = scores.get(REAL_OURS, (float("nan"), float("nan")))
     best_mean, best_min = _best(scores, 0), _best(scores, 1)
     vs_peers = ours_mean >= best_mean[1] and ours_min >= best_min[1] - MIN_MARGIN
     default = scores.get(REAL_DEFAULT_START, (float("nan"), float("nan")))[0]
@@ -153,5 +153,13 @@ def print_real(clips: list[dict[str, Any]]) -> None:
             f"{f'{best_min[1]:.3f} {best_min[0]}':>20}"
         )
     print("\nTargets (real sequences):")
+    missing = [
+        m for m in (REAL_OURS, *REAL_PEERS, REAL_DEFAULT_START) if not all(m in s for s in scored.values())
+    ]
+    if missing:
+        print(
+            f"  not judged: the targets need every method, and {', '.join(missing)} did not run (--methods)"
+        )
+        return
     for line, ok in overall_verdicts(scored):
         print(f"  {line}: {'met' if ok else 'MISSED'}")

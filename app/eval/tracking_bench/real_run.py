@@ -31,6 +31,17 @@ REAL_PEERS = ("CSRT", "KCF", "NanoTrack")
 REAL_METHODS = (REAL_OURS, *REAL_PEERS, REAL_DEFAULT_START)
 
 
+def selected_real_methods(wanted: tuple[str, ...]) -> tuple[str, ...]:
+    """The real benchmark's methods whose names contain one of ``wanted`` (case-insensitive; none: all).
+
+    ``ours`` is also in ``ours default start``: ``--methods ours`` runs both, ``--methods "default start"``
+    the default start alone."""
+    if not wanted:
+        return REAL_METHODS
+    keys = [k.lower() for k in wanted]
+    return tuple(m for m in REAL_METHODS if any(k in m.lower() for k in keys))
+
+
 def real_config(overrides: dict[str, Any], box_in_image: bool = True) -> TrackerConfig:
     """``TrackerConfig()``'s defaults with the Siamese in lockstep, ``box_in_image`` and ``overrides``."""
     from pipelines.fast_tracking.config import TrackerConfig
@@ -54,8 +65,10 @@ def run_clip(
     models_dir: Path | None,
     overrides: dict[str, Any],
     raw_boxes: bool = False,
+    methods: tuple[str, ...] = REAL_METHODS,
 ) -> dict[str, Any]:
-    """Every real method on ``seq``: one dict with the clip's frame counts and each method's metrics."""
+    """The real methods (all, or ``methods``) on ``seq``: one dict with the clip's frame counts and each
+    method's metrics."""
     from pipelines.common.boxes import clip_to_image
     from pipelines.metrics import tracking_metrics
 
@@ -84,7 +97,7 @@ def run_clip(
     }
     if overrides:
         out["config"] = {k: list(v) if isinstance(v, tuple) else v for k, v in overrides.items()}
-    for m in REAL_METHODS:
+    for m in methods:
         t0 = time.perf_counter()
         if m == REAL_OURS:
             boxes, ms = M.track(seq, cfg, models_dir)
@@ -114,10 +127,11 @@ def run_real(
     max_frames: int | None = None,
     raw_boxes: bool = False,
     engine: Any = None,
+    methods: tuple[str, ...] = REAL_METHODS,
 ) -> list[dict[str, Any]]:
     """:func:`run_clip` on each clip, in order: one clip decoded at a time, or, with an ``engine`` of more
     than one worker (``app.batch.engines``), each worker decoding its own."""
-    jobs = [(clip, cache, models_dir, overrides, max_frames, raw_boxes) for clip in clips]
+    jobs = [(clip, cache, models_dir, overrides, max_frames, raw_boxes, methods) for clip in clips]
     if engine is not None and getattr(engine, "workers", 1) > 1 and len(jobs) > 1:
         for clip in clips:  # imports into the cache first, once each, not by two workers at once
             if clip.kind != "videos":
@@ -126,7 +140,9 @@ def run_real(
     return [_clip_job(job) for job in jobs]
 
 
-def _clip_job(job: tuple[RealClip, Path, Path | None, dict[str, Any], int | None, bool]) -> dict[str, Any]:
-    clip, cache, models_dir, overrides, max_frames, raw_boxes = job
+def _clip_job(
+    job: tuple[RealClip, Path, Path | None, dict[str, Any], int | None, bool, tuple[str, ...]],
+) -> dict[str, Any]:
+    clip, cache, models_dir, overrides, max_frames, raw_boxes, methods = job
     seq = load_clip(clip, cache, max_frames)
-    return run_clip(clip, seq, models_dir, overrides, raw_boxes)
+    return run_clip(clip, seq, models_dir, overrides, raw_boxes, methods)
