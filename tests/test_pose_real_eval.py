@@ -31,8 +31,11 @@ def test_tables_count_and_total() -> None:
     r = ClipResult("a", frames=3, found=2, found_by_retry=1, in_hand=2, mask_found=2, mask_ok=1,
                    mean_iou=0.45, rows=rows)  # fmt: skip
     text = tables([r, r])
-    assert "| a | 3 | 2 | 66.7 | 1 |" in text
-    assert "| **all** | 6 | 4 | **66.7** | 2 |" in text
+    assert "| a | 3 | 2 | 66.7 | 1 | 0 |" in text
+    assert "| **all** | 6 | 4 | **66.7** | 2 | 0 |" in text
+    on_region = ClipResult("b", frames=3, found=2, found_by_retry=2, in_hand=2, mask_found=2, mask_ok=1,
+                           mean_iou=0.45, rows=rows, found_by_region=1)  # fmt: skip
+    assert "| **all** | 6 | 4 | **66.7** | 3 | 1 |" in tables([r, on_region])
     assert "| a | 2 | 2 | 1 | 50.0 | 0.450 |" in text
     assert "| **all** | 4 | 4 | 2 | **50.0** | 0.450 |" in text
 

@@ -6,8 +6,9 @@ prints two markdown tables per run (one row per clip, then all clips):
 - **keypoints**: frames whose upper body (shoulders and arms) is in view -- every frame of these clips,
   checked on contact sheets of every 10th frame; the head is often cut off by the top of the image --
   and in how many of them the pipeline finds the person (keypoints with both shoulders and at least
-  ``min_found`` of the 8 required keypoints: the frame is not filtered), and how many of those needed
-  mediapipe's crop retry (``PoseResult.extras["keypoint_retry"]``);
+  ``min_found`` of the 8 required keypoints: the frame is not filtered), how many of those needed one of
+  mediapipe's retries (``PoseResult.extras["keypoint_retry"]``) and, of those, how many the landmark model
+  found on a region (of a person box or of a face: ``roi*`` / ``face_roi*``) rather than a crop;
 - **object mask**: the in-hand frames (:data:`IN_HAND`) and in how many of them the mask's bounding box
   has IoU >= 0.5 with the labelled box of the cup (``recordings/labels/``, GOT-10k). The label is a
   box, so the mask is compared through its bounding box (``PoseResult.mask_box_xywh``, frame pixels).
@@ -79,6 +80,7 @@ class ClipResult:
     mean_iou: float
     rows: list[dict[str, Any]]
     tracker_ok: int = 0  # in-hand frames whose tracker box has IoU >= 0.5 (0 without the tracker)
+    found_by_region: int = 0  # found by the landmark model on a region (a retry named roi* / face_roi*)
     mask_ok_tracker_ok: int = 0  # ... and the mask too
 
 
@@ -148,6 +150,9 @@ def run_clip(
         frames=len(rows),
         found=sum(x["found"] for x in rows),
         found_by_retry=sum(1 for x in rows if x["found"] and x["retry"]),
+        found_by_region=sum(
+            1 for x in rows if x["found"] and str(x["retry"]).startswith(("roi", "face_roi"))
+        ),
         in_hand=len(held),
         mask_found=sum(1 for x in held if x["mask"]),
         mask_ok=sum(1 for x in held if x["iou"] >= IOU_THRESHOLD),
@@ -166,13 +171,18 @@ def pct(a: int, b: int) -> str:
 
 def tables(results: list[ClipResult]) -> str:
     out = [
-        "| clip | frames, upper body in view | person found | % | found by the crop retry |",
-        "|---|---|---|---|---|",
+        "| clip | frames, upper body in view | person found | % | found by a retry | of those, on a region |",
+        "|---|---|---|---|---|---|",
     ]
     for r in results:
-        out.append(f"| {r.name} | {r.frames} | {r.found} | {pct(r.found, r.frames)} | {r.found_by_retry} |")
-    n, f, b = (sum(getattr(r, k) for r in results) for k in ("frames", "found", "found_by_retry"))
-    out.append(f"| **all** | {n} | {f} | **{pct(f, n)}** | {b} |")
+        out.append(
+            f"| {r.name} | {r.frames} | {r.found} | {pct(r.found, r.frames)} | {r.found_by_retry} | "
+            f"{r.found_by_region} |"
+        )
+    n, f, b, g = (
+        sum(getattr(r, k) for r in results) for k in ("frames", "found", "found_by_retry", "found_by_region")
+    )
+    out.append(f"| **all** | {n} | {f} | **{pct(f, n)}** | {b} | {g} |")
     out += [
         "",
         "| clip | in-hand frames | mask found | mask box IoU >= 0.5 | % | mean IoU |",
