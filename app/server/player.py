@@ -41,9 +41,9 @@ def results_for(cs: ClientState, index: int) -> tuple[dict[str, Any], list[str]]
     return out, missing
 
 
-def request_results(cs: ClientState, index: int) -> None:
+def request_results(cs: ClientState, index: int, *, catch_up: bool = True) -> None:
     for w in pipelines_panel.active_workers(cs).values():
-        w.request(cs.client_id, index)
+        w.request(cs.client_id, index, catch_up=catch_up)
 
 
 def render(app: AppState, cs: ClientState, index: int) -> None:
@@ -157,7 +157,10 @@ class Player:
                 pending = target
             cs.extras["pipelines_pending"] = pending
             if results_for(cs, pending)[1]:
-                request_results(cs, pending)
+                # a tracker feeding the pose pipeline skips the frames in between, as while playing: the
+                # pose pipeline waits for its box
+                request_results(cs, pending, catch_up=not _box_sharing(workers))
+                _ask_ahead(cs, workers, pending, target)
             _, missing = results_for(cs, target)
         else:
             cs.extras.pop("pipelines_pending", None)
@@ -201,15 +204,21 @@ class Player:
                 cs.dirty.wait(min(timeout, 0.25))
 
 
+def _box_sharing(workers: dict[str, Any]) -> bool:
+    """Some active worker takes its object box from another (the pose pipeline from the tracker)."""
+    return any(getattr(w, "box_source", None) is not None for w in workers.values())
+
+
 def _ask_ahead(cs: ClientState, workers: dict[str, Any], pending: int, clock: int) -> None:
     """The pose pipeline needs the tracker's box of its frame, so the two cannot work on one frame at once:
     once the tracker is done with the frame the pose pipeline works on, it goes on to the clock's frame
     (without stepping the frames in between, as while playing), which is the frame asked of both next."""
-    if clock <= pending or cs.extras.get("pipelines_ahead", -1) > pending:
+    if clock <= pending or cs.extras.get("pipelines_ahead_of") == pending:
         return
     for w in workers.values():
         feeds = any(getattr(o, "box_source", None) is w for o in workers.values())
         if feeds and w.done(pending):
+            cs.extras["pipelines_ahead_of"] = pending  # once for each frame
             cs.extras["pipelines_ahead"] = clock
             w.request(cs.client_id, clock, catch_up=False)
 
@@ -234,10 +243,12 @@ def on_result(app: AppState, worker: Any, index: int) -> None:
                 # ask for the clock's frame now (or the one the tracker went ahead to): the pipelines
                 # compute it while this one is drawn
                 ahead = cs.extras.pop("pipelines_ahead", None)
+                if cs.extras.get("pipelines_ahead_of") != index:
+                    ahead = None  # asked ahead of another frame
                 nxt = int(ahead) if ahead is not None and ahead > index else int(pb.index)
                 if nxt > index and results_for(cs, nxt)[1]:
                     cs.extras["pipelines_pending"] = nxt
-                    request_results(cs, nxt)
+                    request_results(cs, nxt, catch_up=not _box_sharing(workers))
                     _ask_ahead(cs, workers, nxt, int(pb.index))
             cs.request_render()
         elif index == pb.index:

@@ -419,9 +419,9 @@ class PipelineWorker:
         src = self.box_source
         if src is None:
             return True
-        while not src.done(index):
-            self.status = f"waiting for the {src.spec.name}'s box"
-            with self._cond:
+        with self._cond:  # done() is checked under the lock the source's wake-up takes: none is lost
+            while not src.done(index):
+                self.status = f"waiting for the {src.spec.name}'s box"
                 if self._stop:
                     return False
                 if client_id in self._pending:
