@@ -21,7 +21,7 @@ SAMPLE_PARTICIPANT = 4  # seed 0's participant 4: 1.92 m, near the head camera, 
 # one variation per pose, each with an object the person holds by its sides (hands in view), at the
 # near depth: the robot's hands reach the object
 SAMPLE_VARIATIONS: tuple[tuple[str, str, str, str], ...] = (
-    ("sides", "box1", "low", "near"),
+    ("sides", "box1", "high", "near"),
     ("one_side", "cushion", "high", "near"),
     ("down", "basket", "low", "near"),
     ("one_side_mirrored", "box1", "high", "near"),
