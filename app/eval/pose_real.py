@@ -40,8 +40,9 @@ CLIPS: dict[str, tuple[str, str]] = {
     **{
         n: (f"corsmal_benchmark/{n}.mp4", f"corsmal_benchmark/{n}")
         for n in (
-            "cup1_left_cut", "cup1_middle_cut", "cup2_left_cut", "cup2_middle_cut", "cup2_right_cut",
-            "cup3_left_cut", "cup3_middle_cut", "cup4_left_cut", "cup4_middle_cut", "redcup_subject1_grasp1",
+            "cup1_left_cut", "cup1_middle_cut", "cup1_right_cut", "cup2_left_cut", "cup2_middle_cut",
+            "cup2_right_cut", "cup3_left_cut", "cup3_middle_cut", "cup3_right_cut", "cup4_left_cut",
+            "cup4_middle_cut", "cup4_right_cut", "redcup_subject1_grasp1", "redcup_subject1_grasp2",
         )
     },
 }  # fmt: skip
@@ -63,6 +64,11 @@ IN_HAND: dict[str, tuple[int, int]] = {
     "cup4_left_cut": (70, 209),
     "cup4_middle_cut": (80, 145),
     "redcup_subject1_grasp1": (65, 130),
+    # the four clips labelled last, read the same way (every 5th frame)
+    "cup1_right_cut": (70, 195),
+    "cup3_right_cut": (60, 125),
+    "cup4_right_cut": (95, 185),
+    "redcup_subject1_grasp2": (60, 130),
 }
 
 IOU_THRESHOLD = 0.5
