@@ -10,21 +10,10 @@ import pytest
 
 from app.server.main import Dashboard
 from app.server.state import ServerConfig
-from tests.browser import BrowserUnavailable, canvas_stats, chromium_page
+from tests.browser import BrowserUnavailable, canvas_stats, chromium_page, main_canvas
 from tests.server_support import write_recording
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
-
-
-def _main_canvas(page):
-    """The 3D viewport's canvas (the largest one on the page)."""
-    canvases = page.locator("canvas")
-    best, area = canvases.first, -1.0
-    for i in range(canvases.count()):
-        box = canvases.nth(i).bounding_box()
-        if box and box["width"] * box["height"] > area:
-            best, area = canvases.nth(i), box["width"] * box["height"]
-    return best
 
 
 def _frame_index(page) -> int:
@@ -52,7 +41,7 @@ def test_load_pick_play_step_screenshot(tmp_path: Path) -> None:
             page.get_by_role("option", name="sample.mcap", exact=False).first.click()
             page.get_by_text("Frame 0 / 89").first.wait_for(timeout=20_000)
             page.wait_for_timeout(800)
-            canvas = _main_canvas(page)
+            canvas = main_canvas(page)
             first = canvas.screenshot()
             (tmp_path / "first.png").write_bytes(first)
             stats = canvas_stats(first)

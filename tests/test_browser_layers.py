@@ -11,7 +11,7 @@ import pytest
 
 from app.server.main import Dashboard
 from app.server.state import ServerConfig
-from tests.browser import BrowserUnavailable, chromium_page
+from tests.browser import BrowserUnavailable, chromium_page, main_canvas
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -21,16 +21,6 @@ STATUS_JS = """() => {
   const t = document.body.innerText;
   return (t.match(/✓ frame 0\\b/g) || []).length;
 }"""
-
-
-def _main_canvas(page):
-    canvases = page.locator("canvas")
-    best, area = canvases.first, -1.0
-    for i in range(canvases.count()):
-        box = canvases.nth(i).bounding_box()
-        if box and box["width"] * box["height"] > area:
-            best, area = canvases.nth(i), box["width"] * box["height"]
-    return best
 
 
 def _changes_when_toggled(
@@ -132,7 +122,7 @@ def test_both_pipelines_show_every_layer(tmp_path: Path) -> None:
             assert "no person detected" not in page.inner_text("body")
             # 2D: each layer on the image
             page.get_by_role("tab", name="View").click()
-            canvas = _main_canvas(page)
+            canvas = main_canvas(page)
             for label in ("Skeleton", "Object mask", "Kalman box ± 2σ"):
                 shots: list = []
                 off, on = _changes_when_toggled(page, canvas, label, tmp_path, shots=shots)
