@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
-from typing import Any
 
 import cv2
 import numpy as np
 
-from pipelines.common.errors import HandoverStudioError, MissingDependencyError
+from pipelines.common.errors import HandoverStudioError
+from pipelines.common.mediapipe_solutions import solutions as mediapipe_solutions
 
 #: Landmark indices of mediapipe's hand model.
 WRIST, THUMB_TIP, INDEX_MCP, INDEX_TIP, MIDDLE_MCP, PINKY_MCP = 0, 4, 5, 8, 9, 17
@@ -56,14 +56,7 @@ class MediaPipeHands:
             raise HandoverStudioError(
                 f"mediapipe hands: model_complexity must be 0 or 1, got {model_complexity}"
             )
-        try:
-            import mediapipe as mp  # type: ignore[import-untyped]
-
-            solutions: Any = mp.solutions
-        except (ImportError, AttributeError) as e:
-            raise MissingDependencyError(
-                "mediapipe hands need mediapipe==0.10.21 (its wheel bundles the palm and hand models)"
-            ) from e
+        solutions = mediapipe_solutions("mediapipe hands")
         self._hands = solutions.hands.Hands(
             static_image_mode=True,
             max_num_hands=max_hands,

@@ -36,7 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from pipelines.common.errors import HandoverStudioError, MissingDependencyError
+from pipelines.common.errors import HandoverStudioError
+from pipelines.common.mediapipe_solutions import solutions as mediapipe_solutions
 from pipelines.common.types import BLAZEPOSE_33, Frame, Keypoints
 
 #: ``(name, grow, head_room)`` of each crop retry, in order: the person box grown by ``grow`` of its
@@ -126,15 +127,7 @@ class MediaPipePose:
                 f"mediapipe keypoints: model_complexity={model_complexity} would download weights; only 1 "
                 "ships inside mediapipe==0.10.21"
             )
-        try:
-            import mediapipe as mp  # type: ignore[import-untyped]
-
-            solutions: Any = mp.solutions
-        except (ImportError, AttributeError) as e:
-            raise MissingDependencyError(
-                "mediapipe keypoints need mediapipe==0.10.21 (the last with solutions.pose and bundled "
-                'weights): .venv/bin/pip install --no-deps mediapipe==0.10.21 absl-py attrs flatbuffers "protobuf<5"'
-            ) from e
+        solutions = mediapipe_solutions("mediapipe keypoints")
         self._pose = solutions.pose.Pose(
             static_image_mode=static_image_mode,
             model_complexity=1,

@@ -9,25 +9,18 @@ mask uses it for; on some scenes it also covers furniture next to the person (a 
 from __future__ import annotations
 
 import threading
-from typing import Any
 
 import numpy as np
 
-from pipelines.common.errors import HandoverStudioError, MissingDependencyError
+from pipelines.common.errors import HandoverStudioError
+from pipelines.common.mediapipe_solutions import solutions as mediapipe_solutions
 
 
 class SelfieSilhouette:
     def __init__(self, *, model_selection: int = 0) -> None:
         if model_selection not in (0, 1):
             raise HandoverStudioError(f"selfie segmentation model must be 0 or 1, got {model_selection}")
-        try:
-            import mediapipe as mp  # type: ignore[import-untyped]
-
-            solutions: Any = mp.solutions
-        except (ImportError, AttributeError) as e:
-            raise MissingDependencyError(
-                "the person silhouette needs mediapipe==0.10.21 (its wheel bundles selfie segmentation)"
-            ) from e
+        solutions = mediapipe_solutions("the person silhouette and its selfie segmentation")
         self._seg = solutions.selfie_segmentation.SelfieSegmentation(model_selection=model_selection)
         self._lock = threading.Lock()
 
