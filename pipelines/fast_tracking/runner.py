@@ -54,6 +54,8 @@ from pipelines.fast_tracking.kalman import (
     verification_noise_scale,
 )
 from pipelines.fast_tracking.siamese import MATCHERS, SiameseResult, SiameseWorker
+from pipelines.fast_tracking.siamese_quality import evidence
+from pipelines.fast_tracking.siamese_quality import load as load_quality
 from pipelines.fast_tracking.thor import ThorMemory
 
 SOURCES: tuple[str, ...] = ("detector", "skeleton", "flow", "depth", "siamese")
@@ -113,6 +115,7 @@ class _FrameWork:
     d_box: float | None = None  # the near depth in the predicted box's centre (box_distance)
     flow_measure: str = ""
     flow_check: float = 1.0
+    siamese_evidence: dict[str, Any] | None = None  # the fused Siamese result's (siamese_quality.evidence)
     box: np.ndarray = field(default_factory=lambda: np.zeros(4))  # the filter's box after the update
 
     @property
@@ -146,11 +149,12 @@ class FastTracker:
             iou_threshold=config.thor_iou_threshold,
             min_score=config.siamese_min_score,
             update_score=config.thor_update_score,
-            verify=config.siamese_verify > 0,
+            verify=config.siamese_verify > 0 or bool(config.siamese_quality),
             verify_recent=config.siamese_verify_recent,
             verify_agree_iou=config.thor_iou_threshold,
         )
         self.worker = SiameseWorker(memory, mode=config.siamese_mode, period=config.siamese_period)
+        self.quality = load_quality(config.siamese_quality) if config.siamese_quality else None
         self.initialiser = Initialiser(
             detector=config.detector, keypoints=config.keypoints, hands=config.hands, models_dir=models_dir
         )
@@ -303,6 +307,7 @@ class FastTracker:
             object_points_m=None if seg is None else seg.points_m,
             object_distance_m=None if seg is None else seg.distance_m,
             ee_distance_m=dist,
+            extras={} if f.siamese_evidence is None else {"siamese_evidence": f.siamese_evidence},
         )
 
     def _begin(self, frame: Frame) -> _FrameWork:
@@ -380,7 +385,13 @@ class FastTracker:
             if f.adapt(cfg):
                 R = R * siamese_noise_scale(kf.speed_px_s(), f.side, sres.score)
             factor = None
-            if cfg.siamese_verify > 0 and sres.verify is not None:
+            if sres.verify is not None and sres.hint_xywh is not None:
+                x = evidence(sres.box_xywh, sres.hint_xywh, sres.verify, sres.score, kf.speed_px_s())
+                f.siamese_evidence = {"step": sres.step, "box": sres.box_xywh, "hint": sres.hint_xywh, "x": x}
+            if self.quality is not None and f.siamese_evidence is not None:
+                g_pos, g_size, self._siamese_sizes = self.quality.factors(f.siamese_evidence["x"])
+                factor = np.array([g_pos, g_pos, g_size, g_size])
+            elif cfg.siamese_verify > 0 and sres.verify is not None:
                 # which box looks more like the object, the Siamese's or the filter's it searched from
                 d_pos, d_size = sres.verify
                 if sres.hint_xywh is not None:

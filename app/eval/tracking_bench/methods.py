@@ -15,8 +15,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from app.eval.tracking_bench.data import Sequence_
     from pipelines.fast_tracking.config import TrackerConfig
+    from pipelines.fast_tracking.runner import TrackResult
 
 OURS = {  # method name -> ablation; rows of the paper's Table 2
     "THOR-f (siamese only)": "siamese",
@@ -44,11 +47,13 @@ def track(
     *,
     given_box: bool = True,
     states: list[str] | None = None,
+    on_result: Callable[[int, TrackResult], None] | None = None,
 ) -> tuple[np.ndarray, list[float]]:
     """Ours with ``cfg`` over ``seq``: ``(boxes (N, 4) xywh, NaN where none; fused latency ms a frame)``.
 
     ``given_box``: started on the first truth box, from its frame; else from frame 0 by the tracker's
-    own start (the detector, then wrist keypoints). ``states`` collects the approach state a frame."""
+    own start (the detector, then wrist keypoints). ``states`` collects the approach state a frame;
+    ``on_result(frame index, result)`` sees every frame's result."""
     from pipelines.fast_tracking.runner import FastTracker
 
     tracker = FastTracker(cfg, models_dir=models_dir)
@@ -69,6 +74,8 @@ def track(
                 lat.append(r.latency_ms["fused"])
             if states is not None:
                 states.append(r.approach_state)
+            if on_result is not None:
+                on_result(i, r)
     finally:
         tracker.close()
     return out, lat
