@@ -39,9 +39,11 @@ def _clips(names: str | None) -> list[Any]:
     return select_clips(clips, tuple(n for n in (names or "").split(",") if n))
 
 
-def run_one(clip: Any, model: str | None, out: Path | None) -> dict[str, Any]:
-    """Ours on ``clip`` with the quality ``model`` (None: zeros): its mean / min IoU and, with ``out``,
-    its examples written there."""
+def run_one(
+    clip: Any, model: str | None, out: Path | None, overrides: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """Ours on ``clip`` with the quality ``model`` (None: zeros) and the ``TrackerConfig`` ``overrides``:
+    its mean / min IoU and, with ``out``, its examples written there."""
     import dataclasses
     import tempfile
 
@@ -59,7 +61,7 @@ def run_one(clip: Any, model: str | None, out: Path | None) -> dict[str, Any]:
         if model is None:
             model = str(Path(tmp) / "zero.json")
             QualityModel.zero().save(Path(model))
-        cfg = dataclasses.replace(real_config({}), siamese_quality=model)
+        cfg = dataclasses.replace(real_config(overrides or {}), siamese_quality=model)
         rows: list[tuple[np.ndarray, tuple[float, float], tuple[float, float], int]] = []
         step_frame: dict[int, int] = {}
 
@@ -97,11 +99,14 @@ def run_one(clip: Any, model: str | None, out: Path | None) -> dict[str, Any]:
     return result
 
 
-def _job(args: tuple[Any, str | None, Path | None]) -> dict[str, Any]:
+Job = tuple[Any, str | None, Path | None, dict[str, Any]]
+
+
+def _job(args: Job) -> dict[str, Any]:
     return run_one(*args)
 
 
-def _map(jobs: list[tuple[Any, str | None, Path | None]], n: int) -> list[dict[str, Any]]:
+def _map(jobs: list[Job], n: int) -> list[dict[str, Any]]:
     if n <= 1:
         return [_job(j) for j in jobs]
     with ProcessPoolExecutor(n) as ex:
@@ -128,6 +133,27 @@ def fit_without(examples: dict[str, Any], held_out: str | None, l2: float) -> An
     return fit_model(X, es, ef, l2=l2, trained_on=tuple(names))
 
 
+def _overrides(items: list[str]) -> dict[str, Any]:
+    """``NAME=VALUE`` items, each VALUE a Python literal, checked against ``TrackerConfig``'s fields."""
+    import ast
+    import dataclasses
+
+    from pipelines.common.errors import HandoverStudioError
+    from pipelines.fast_tracking.config import TrackerConfig
+
+    fields = {f.name for f in dataclasses.fields(TrackerConfig)}
+    out: dict[str, Any] = {}
+    for item in items:
+        name, eq, text = item.partition("=")
+        if not eq or name not in fields:
+            raise HandoverStudioError(f"--set {item!r}: not NAME=VALUE with NAME a TrackerConfig field")
+        try:
+            out[name] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            raise HandoverStudioError(f"--set {item!r}: {text!r} is not a Python literal") from None
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m app.eval.siamese_quality", description=__doc__.split("\n")[0]
@@ -148,12 +174,21 @@ def main(argv: list[str] | None = None) -> int:
     fi.add_argument("--examples", required=True)
     fi.add_argument("--out", type=Path, required=True)
     fi.add_argument("--l2", type=float, default=1.0)
+    for p in (c, lo):
+        p.add_argument(
+            "--set",
+            action="append",
+            default=[],
+            metavar="NAME=VALUE",
+            help='a TrackerConfig field, VALUE a Python literal (matcher_options=(("size_lr",0.37),))',
+        )
     a = ap.parse_args(argv)
     from pipelines.common.errors import HandoverStudioError
 
     try:
+        overrides = _overrides(getattr(a, "set", []))
         if a.cmd == "collect":
-            _map([(clip, a.model, a.out) for clip in _clips(a.clips)], a.jobs)
+            _map([(clip, a.model, a.out, overrides) for clip in _clips(a.clips)], a.jobs)
             return 0
         dirs = [Path(d) for d in a.examples.split(",")]
         examples = load_examples(dirs)
@@ -167,11 +202,11 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         clips = [c for c in _clips(a.clips) if c.name in examples]
         models_dir = (a.out or dirs[0]) / "loco_models"
-        jobs: list[tuple[Any, str | None, Path | None]] = []
+        jobs: list[Job] = []
         for clip in clips:
             path = models_dir / f"{clip.name}.json"
             fit_without(examples, clip.name, a.l2).save(path)
-            jobs.append((clip, str(path), a.out))
+            jobs.append((clip, str(path), a.out, overrides))
         held = _map(jobs, a.jobs)
         print("\n| clip | collecting run | held-out model | change |\n|---|---|---|---|")
         base_all, new_all = [], []
