@@ -1,6 +1,7 @@
 """The pose pipeline on the real labelled clips: is the person found, and is the object mask on the cup?
 
-``python -m app.eval.pose_real [--clips NAME,...] [--every N] [--jobs J] [--out DIR] [--set FIELD=VALUE ...]``
+``python -m app.eval.pose_real [--clips NAME,...] [--every N] [--jobs J] [--out DIR] [--set FIELD=VALUE ...]
+[--tracker [--tracker-set FIELD=VALUE ...]]``
 prints two markdown tables per run (one row per clip, then all clips):
 
 - **keypoints**: frames whose upper body (shoulders and arms) is in view -- every frame of these clips,
@@ -108,11 +109,16 @@ def load_boxes(folder: Path) -> np.ndarray:
 
 
 def run_clip(
-    name: str, every: int = 1, overrides: dict[str, Any] | None = None, tracker: bool = False
+    name: str,
+    every: int = 1,
+    overrides: dict[str, Any] | None = None,
+    tracker: bool = False,
+    tracker_overrides: dict[str, Any] | None = None,
 ) -> ClipResult:
     """Run a fresh pose pipeline over ``name``'s frames in order and score it. With ``tracker``, the
     fast tracker runs beside it (started from the first labelled box, as ``bench-tracking`` starts it;
-    every frame is tracked, also with ``every`` > 1) and its box is the pose pipeline's object box."""
+    every frame is tracked, also with ``every`` > 1; its defaults with ``tracker_overrides``) and its box
+    is the pose pipeline's object box."""
     from app.eval.pose_features import pose_steps
     from app.recording.sources import open_source
     from pipelines.occlusion_pose.runner import PoseConfig, PosePipeline
@@ -127,7 +133,8 @@ def run_clip(
         from pipelines.fast_tracking.runner import FastTracker
 
         # lockstep: the Siamese matcher in step with the frames, so the boxes do not hang on the load
-        track = FastTracker(TrackerConfig(siamese_mode="lockstep"), models_dir=pipe.models_dir)
+        cfg = TrackerConfig(**{"siamese_mode": "lockstep", **(tracker_overrides or {})})
+        track = FastTracker(cfg, models_dir=pipe.models_dir)
     x, y, w, h = (float(v) for v in gt[0])
     rows: list[dict[str, Any]] = []
     with open_source(SHARED_DATA / video) as rec:
@@ -225,6 +232,13 @@ def _parse_set(items: list[str]) -> dict[str, Any]:
     return dict(parse_overrides(PoseConfig, items))
 
 
+def _parse_tracker_set(items: list[str]) -> dict[str, Any]:
+    from app.commands._overrides import parse_overrides
+    from pipelines.fast_tracking.config import TrackerConfig
+
+    return dict(parse_overrides(TrackerConfig, items, reserved={"siamese_mode": "nothing: it is lockstep"}))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m app.eval.pose_real", description=__doc__.split("\n")[0])
     ap.add_argument("--clips", default=",".join(CLIPS), help="comma-separated clip names (default: all)")
@@ -234,6 +248,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE")
     ap.add_argument(
         "--tracker", action="store_true", help="run the fast tracker beside it; its box is the object box"
+    )
+    ap.add_argument(
+        "--tracker-set",
+        dest="tracker_overrides",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="a TrackerConfig field for --tracker (as bench-tracking's --set)",
     )
     args = ap.parse_args(argv)
     names = [c for c in args.clips.split(",") if c]
@@ -245,13 +267,21 @@ def main(argv: list[str] | None = None) -> int:
     if missing:
         print(f"{SHARED_DATA}: missing the video(s) of {', '.join(missing)}", file=sys.stderr)
         return 2
-    overrides = _parse_set(args.overrides)
+    from pipelines.common.errors import HandoverStudioError
+
+    try:
+        overrides = _parse_set(args.overrides)
+        tracker_overrides = _parse_tracker_set(args.tracker_overrides)
+    except HandoverStudioError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    k = len(names)
+    jobs = (names, [args.every] * k, [overrides] * k, [args.tracker] * k, [tracker_overrides] * k)
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as ex:
-            k = len(names)
-            results = list(ex.map(run_clip, names, [args.every] * k, [overrides] * k, [args.tracker] * k))
+            results = list(ex.map(run_clip, *jobs))
     else:
-        results = [run_clip(n, args.every, overrides, args.tracker) for n in names]
+        results = [run_clip(*job) for job in zip(*jobs, strict=True)]
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         for r in results:
