@@ -55,3 +55,17 @@ def test_labels_have_one_box_per_video_frame(shared_dir: Path) -> None:
         n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
         cap.release()
         assert len(load_boxes(LABELS / labels)) == n, name
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--tracker", "--tracker-set", "nope=1"], "TrackerConfig has no such field"),
+        (["--tracker", "--tracker-set", "siamese_mode=thread"], "siamese_mode: set by this command"),
+        (["--set", "nope=1"], "PoseConfig has no such field"),
+    ],
+)
+def test_a_bad_set_is_one_line(capsys: pytest.CaptureFixture[str], argv: list[str], needle: str) -> None:
+    assert main(["--clips", "handover_c1", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and needle in err

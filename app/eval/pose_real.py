@@ -263,10 +263,6 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         print(f"unknown clip(s) {', '.join(unknown)}; known: {', '.join(CLIPS)}", file=sys.stderr)
         return 2
-    missing = [c for c in names if not (SHARED_DATA / CLIPS[c][0]).is_file()]
-    if missing:
-        print(f"{SHARED_DATA}: missing the video(s) of {', '.join(missing)}", file=sys.stderr)
-        return 2
     from pipelines.common.errors import HandoverStudioError
 
     try:
@@ -274,6 +270,10 @@ def main(argv: list[str] | None = None) -> int:
         tracker_overrides = _parse_tracker_set(args.tracker_overrides)
     except HandoverStudioError as e:
         print(f"error: {e}", file=sys.stderr)
+        return 2
+    missing = [c for c in names if not (SHARED_DATA / CLIPS[c][0]).is_file()]
+    if missing:
+        print(f"{SHARED_DATA}: missing the video(s) of {', '.join(missing)}", file=sys.stderr)
         return 2
     k = len(names)
     jobs = (names, [args.every] * k, [overrides] * k, [args.tracker] * k, [tracker_overrides] * k)
