@@ -157,3 +157,43 @@ def test_the_tracker_with_a_zero_model_is_the_tracker_without_one(tmp_path: Path
     QualityModel(trust, trust).save(tmp_path / "trust.json")
     trusting, _ = _boxes(TrackerConfig(**base, siamese_quality=str(tmp_path / "trust.json")), seq)  # type: ignore[arg-type]
     assert not np.allclose(trusting, plain)
+
+
+def test_the_experiment_refuses_bad_input_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from app.eval.siamese_quality import main
+
+    assert main(["loco", "--examples", str(tmp_path)]) == 2
+    assert main(["collect", "--out", str(tmp_path), "--set", "nope=1"]) == 2
+    assert main(["collect", "--out", str(tmp_path), "--set", "siamese_period=three"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert (
+        len(err) == 3 and "no examples" in err[0] and "nope=1" in err[1] and "not a Python literal" in err[2]
+    )
+
+
+@pytest.mark.shared
+def test_collect_without_a_model_is_the_benchs_run_and_loco_holds_each_clip_out(
+    models_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from app.eval.siamese_quality import _clips, main
+    from app.eval.tracking_bench.real_registry import load_clip
+    from app.eval.tracking_bench.real_run import run_clip
+
+    r0 = tmp_path / "r0"
+    assert main(["collect", "--out", str(r0), "--clips", "handover_c1,handover_c2"]) == 0
+    clip = _clips("handover_c1")[0]
+    bench = run_clip(clip, load_clip(clip, tmp_path, None), models_dir, {}, methods=("ours",))
+    got = json.loads((r0 / "handover_c1.json").read_text())
+    assert got["iou_mean"] == pytest.approx(bench["methods"]["ours"]["iou_mean"], abs=1e-12)
+    z = np.load(r0 / "handover_c1.npz")
+    assert z["X"].shape == (got["examples"], len(FEATURES)) and got["examples"] >= 10
+    assert z["es"].shape == z["ef"].shape == (got["examples"], 2) and np.all(np.diff(z["frame"]) == 3)
+    capsys.readouterr()
+    assert main(["loco", "--examples", str(r0), "--clips", "handover_c1,handover_c2"]) == 0
+    out = capsys.readouterr().out
+    assert "| handover_c1 | " in out and "| **mean over 2** |" in out
+    assert load(r0 / "loco_models" / "handover_c1.json").trained_on == ("handover_c2",)
+    assert main(["fit", "--examples", str(r0), "--out", str(tmp_path / "m.json")]) == 0
+    assert load(tmp_path / "m.json").trained_on == ("handover_c1", "handover_c2")

@@ -26,10 +26,12 @@ from typing import Any
 
 import numpy as np
 
-REAL_CACHE = Path("recordings/bench_tracking/real")
+REPO = Path(__file__).resolve().parents[2]
+REAL_CACHE = REPO / "recordings" / "bench_tracking" / "real"
+"""Where the real sequences that need importing are imported (the bench's cache, shared with it)."""
 
 
-SHARED_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
+SHARED_DATA = REPO.parent / "shared" / "data"
 
 
 def _clips(names: str | None) -> list[Any]:
