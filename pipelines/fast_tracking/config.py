@@ -52,6 +52,10 @@ class TrackerConfig:
     """``thread`` (asynchronous worker, as on the robot) or ``lockstep`` (deterministic replay)."""
     siamese_period: int = 3
     """Lockstep: one Siamese frame every ``siamese_period`` frames, delivered that many frames late."""
+    siamese_phase: int = 0
+    """Lockstep: the Siamese's first frame after a start comes this many frames later than the period
+    says (which frames it sees; a real worker's timing shifts them). ``bench-tracking --real --phases``
+    averages over them."""
     stm_size: int = 2
     """THOR's short-term memory: templates kept (FIFO)."""
     ltm_size: int = 2
@@ -200,7 +204,8 @@ class TrackerConfig:
                 raise HandoverStudioError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
         # Lucas-Kanade's window and pyramid (OpenCV fails deep inside the flow stage otherwise), and the
         # flow's fewest features
-        for name, lowest in (("flow_window", 3), ("flow_levels", 0), ("flow_min_good", MIN_GOOD_FLOOR)):
+        lowest_values = (("flow_window", 3), ("flow_levels", 0), ("flow_min_good", MIN_GOOD_FLOOR), ("siamese_phase", 0))
+        for name, lowest in lowest_values:
             if getattr(self, name) < lowest:
                 raise HandoverStudioError(f"{name} {getattr(self, name)!r} is below {lowest}")
         if not 0.0 <= self.flow_check_rate <= 1.0:  # a running mean's rate

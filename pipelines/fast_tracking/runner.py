@@ -153,7 +153,9 @@ class FastTracker:
             verify_recent=config.siamese_verify_recent,
             verify_agree_iou=config.thor_iou_threshold,
         )
-        self.worker = SiameseWorker(memory, mode=config.siamese_mode, period=config.siamese_period)
+        self.worker = SiameseWorker(
+            memory, mode=config.siamese_mode, period=config.siamese_period, phase=config.siamese_phase
+        )
         self.quality = load_quality(config.siamese_quality) if config.siamese_quality else None
         self.initialiser = Initialiser(
             detector=config.detector, keypoints=config.keypoints, hands=config.hands, models_dir=models_dir

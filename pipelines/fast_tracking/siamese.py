@@ -170,10 +170,12 @@ class SiameseWorker:
     ``submit(step, rgb, hint)`` hands a frame over when the worker is idle (returns False when busy);
     ``poll(step)`` returns a finished result, or None. Lockstep computes at submit time, accepts one
     frame every ``period`` steps and releases the result ``period`` steps later; its compute time is
-    reported but is not part of the caller's latency budget.
+    reported but is not part of the caller's latency budget. ``phase`` delays the first frame after the
+    start frame by that many steps, once per start: which frames the Siamese sees, as a real worker's
+    timing shifts them (a replay's figures move with it, docs/experiments/real-clips.md).
     """
 
-    def __init__(self, memory: ThorMemory, *, mode: str = "thread", period: int = 3) -> None:
+    def __init__(self, memory: ThorMemory, *, mode: str = "thread", period: int = 3, phase: int = 0) -> None:
         if mode not in WORKER_MODES:
             raise HandoverStudioError(
                 f"unknown Siamese worker mode {mode!r}; valid: {', '.join(WORKER_MODES)}"
@@ -181,6 +183,8 @@ class SiameseWorker:
         self.memory = memory
         self.mode = mode
         self.period = max(1, int(period))
+        self.phase = max(0, int(phase))
+        self._delay = self.phase  # steps still to add to the wait for the first frame after a start
         self._lock = threading.Lock()
         self._busy = False
         self._result: SiameseResult | None = None
@@ -210,8 +214,10 @@ class SiameseWorker:
         with self._lock:
             if self._busy or self._result is not None:
                 return False
-            if self.mode == "lockstep" and step - self._last_submit < self.period:
+            if self.mode == "lockstep" and step - self._last_submit < self.period + self._delay:
                 return False
+            if self._last_submit > -(10**9):
+                self._delay = 0
             self._busy = True
             self._last_submit = step
         if self.mode == "lockstep":
@@ -251,4 +257,5 @@ class SiameseWorker:
             self._result = None
             self._busy = False
             self._last_submit = -(10**9)
+            self._delay = self.phase
         self.memory.reset(rgb, box_xywh, step)
