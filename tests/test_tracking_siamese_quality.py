@@ -145,8 +145,9 @@ def _boxes(cfg: TrackerConfig, seq) -> tuple[np.ndarray, list[dict]]:  # type: i
 def test_the_tracker_with_a_zero_model_is_the_tracker_without_one(tmp_path: Path) -> None:
     seq = make_sequence("occlusion", seed=2, n_frames=45)
     base = dict(matcher="ncc", siamese_mode="lockstep", detector=None, keypoints=None, hands=None)
-    plain, none = _boxes(TrackerConfig(**base), seq)  # type: ignore[arg-type]
+    plain, none = _boxes(TrackerConfig(**base, siamese_quality=""), seq)  # type: ignore[arg-type]
     assert none == []  # without a model or the verification, no evidence is computed
+    assert TrackerConfig().siamese_quality == "default"  # the shipped model is the default
     QualityModel.zero().save(tmp_path / "zero.json")
     zero, ev = _boxes(TrackerConfig(**base, siamese_quality=str(tmp_path / "zero.json")), seq)  # type: ignore[arg-type]
     np.testing.assert_array_equal(zero, plain)
@@ -174,7 +175,7 @@ def test_the_experiment_refuses_bad_input_in_one_line(
 
 
 @pytest.mark.shared
-def test_collect_without_a_model_is_the_benchs_run_and_loco_holds_each_clip_out(
+def test_collect_without_a_model_is_the_benchs_run_without_one_and_loco_holds_each_clip_out(
     models_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from app.eval.siamese_quality import _clips, main
@@ -184,7 +185,8 @@ def test_collect_without_a_model_is_the_benchs_run_and_loco_holds_each_clip_out(
     r0 = tmp_path / "r0"
     assert main(["collect", "--out", str(r0), "--clips", "handover_c1,handover_c2"]) == 0
     clip = _clips("handover_c1")[0]
-    bench = run_clip(clip, load_clip(clip, tmp_path, None), models_dir, {}, methods=("ours",))
+    seq = load_clip(clip, tmp_path, None)
+    bench = run_clip(clip, seq, models_dir, {"siamese_quality": ""}, methods=("ours",))  # the weighing off
     got = json.loads((r0 / "handover_c1.json").read_text())
     assert got["iou_mean"] == pytest.approx(bench["methods"]["ours"]["iou_mean"], abs=1e-12)
     z = np.load(r0 / "handover_c1.npz")

@@ -40,6 +40,7 @@ from app.eval.tracking_bench.options import (
     BenchOptions,
     names,
     parse_periods,
+    parse_phases,
     parse_seeds,
 )
 
@@ -119,6 +120,14 @@ def register(sub: Any) -> None:
         metavar="N[,N...]",
         help="our Siamese worker takes every Nth frame and delivers it N frames late (3 = the paper's 10 Hz at "
         "30 fps); several (e.g. 1,3,15) run ours at each and print the delay sweep, the tables at the first",
+    )
+    p.add_argument(
+        "--phases",
+        default="0",
+        metavar="K[,K...]",
+        help="real benchmark: ours (both starts) at each phase of its Siamese's schedule (its first frame after "
+        "the start K frames later; which frames it sees, as a real worker's timing shifts them), each clip's "
+        "figure the mean over them (e.g. 0,1,2; default 0)",
     )
     p.add_argument(
         "--raw-boxes",
@@ -207,6 +216,7 @@ def options(args: argparse.Namespace) -> BenchOptions:
         # so does a bad --set, by the fields each benchmark sets itself
         overrides={} if real_only else tracker_overrides(sets, BENCH_SETS_ITSELF),
         real_overrides={} if real is None else tracker_overrides(sets, REAL_SETS_ITSELF),
+        phases=parse_phases(args.phases),
         max_frames=args.max_frames,
         models_dir=models_dir(args.models_dir, real),
         synthetic=args.synthetic,

@@ -88,11 +88,12 @@ class TrackerConfig:
     siamese_verify_high: float = 4.0
     """``siamese_verify``: the largest factor on the Siamese's R (1: a box that looks less like the object
     than the filter's is not discounted beyond NanoTrack's own score; the smallest is 1/4)."""
-    siamese_quality: str = ""
-    """A learned weighing of each Siamese result (``siamese_quality``: a model's path, or "default", the
-    one fitted on the labelled real clips): its centre's and its size's R scale by ``exp(-log-odds)``
-    that the Siamese box is nearer the truth than the filter's, and the flow leaves the size to a result
-    whose size is likely the better; "": off. Replaces ``siamese_verify``'s hand-set rule when both are set."""
+    siamese_quality: str = "default"
+    """A learned weighing of each Siamese result (``siamese_quality.py``: "default", the model fitted on
+    the labelled real clips, or a model's path): its centre's and its size's R scale by
+    ``exp(-log-odds)`` that the Siamese box is nearer the truth than the filter's, and the flow leaves the
+    size to a result whose size is likely the better; "": off (NanoTrack's score alone). Replaces
+    ``siamese_verify``'s hand-set rule when both are set."""
     detector: str | None = "yolox"
     """Object detector that starts the tracker and restarts it when lost (None: none)."""
     keypoints: str | None = "mediapipe"

@@ -76,6 +76,7 @@ def run_bench(opts: BenchOptions) -> int:
             raw_boxes=opts.raw_boxes,
             engine=engine,
             methods=selected_real_methods(opts.methods),
+            phases=opts.phases,
         )
     if runs or not real:
         report_generated(runs, methods, opts, baseline)

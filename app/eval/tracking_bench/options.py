@@ -28,6 +28,7 @@ BENCH_SETS_ITSELF = {
 REAL_SETS_ITSELF = {
     "siamese_mode": "nothing: the real benchmark runs the Siamese in lockstep, so a run is deterministic",
     "box_in_image": "--raw-boxes",
+    "siamese_phase": "--phases",
 }
 """TrackerConfig fields the real benchmark sets itself (every other field keeps its default unless set)."""
 
@@ -49,6 +50,7 @@ class BenchOptions:
     methods: tuple[str, ...] = ()  # substrings of the method names; () = all
     overrides: dict[str, Any] = field(default_factory=dict)  # ours' --set fields on generated recordings
     real_overrides: dict[str, Any] = field(default_factory=dict)  # ours' --set fields on the real clips
+    phases: tuple[int, ...] = (0,)  # ours' Siamese schedule phases on the real clips (each clip: their mean)
     max_frames: int | None = None
     models_dir: Path | None = None
     synthetic: bool = False
@@ -78,6 +80,19 @@ def parse_periods(text: str) -> list[int]:
             f"--siamese-period {text!r}: give whole numbers of frames >= 1, comma-separated (e.g. 3 or 1,3,15)"
         )
     return list(dict.fromkeys(periods))
+
+
+def parse_phases(text: str) -> tuple[int, ...]:
+    """``--phases``: ``0`` or ``0,1,2`` -> (0,) / (0, 1, 2) (duplicates dropped, order kept)."""
+    try:
+        phases = [int(t) for t in str(text).split(",") if t.strip()]
+    except ValueError:
+        phases = []
+    if not phases or any(k < 0 for k in phases):
+        raise HandoverStudioError(
+            f"--phases {text!r}: give whole numbers of frames >= 0, comma-separated (e.g. 0,1,2)"
+        )
+    return tuple(dict.fromkeys(phases))
 
 
 def parse_seeds(text: str) -> list[int]:

@@ -122,6 +122,28 @@ def print_real(clips: list[dict[str, Any]]) -> None:
         f"({absent} in all); ours: TrackerConfig "
         f"{'defaults' if configs == {'defaults'} else 'defaults with ' + '; '.join(sorted(configs))}, Siamese in lockstep"
     )
+    phase_sets = {tuple(c.get("phases", [0])) for c in clips}
+    if phase_sets != {(0,)}:
+        ranges = {
+            c["clip"]: max(v) - min(v)
+            for c in clips
+            if (v := c["methods"].get("ours", {}).get("phase_iou_means"))
+        }
+        widest = max(ranges, key=ranges.__getitem__) if ranges else None
+        print(
+            f"  ours (both starts) at Siamese phases {' / '.join(','.join(map(str, p)) for p in sorted(phase_sets))}: "
+            "each clip's figure is the mean over them"
+            + (
+                f"; the widest range of a clip's mean IoU over them {ranges[widest]:.3f} ({widest})"
+                if widest
+                else ""
+            )
+        )
+    if any((c.get("config") or {}).get("siamese_quality", "default") == "default" for c in clips):
+        print(
+            "  ours' Siamese weighing (siamese_quality=default) was fitted on these clips' labels: with each "
+            "clip held out it is `python -m app.eval.siamese_quality loco`"
+        )
     if len({c.get("boxes", "in_image") for c in clips}) > 1:
         print("  (these clips' boxes are scored in two ways, in_image and raw: the table mixes them)")
     width = max([len("mean over 00 clips")] + [len(c["clip"]) for c in clips])

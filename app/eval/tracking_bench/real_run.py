@@ -66,9 +66,11 @@ def run_clip(
     overrides: dict[str, Any],
     raw_boxes: bool = False,
     methods: tuple[str, ...] = REAL_METHODS,
+    phases: tuple[int, ...] = (0,),
 ) -> dict[str, Any]:
     """The real methods (all, or ``methods``) on ``seq``: one dict with the clip's frame counts and each
-    method's metrics."""
+    method's metrics. Ours (both starts) runs at each of ``phases`` (``TrackerConfig.siamese_phase``);
+    its metrics are their means, and ``phase_iou_means`` keeps each phase's mean IoU."""
     from pipelines.common.boxes import clip_to_image
     from pipelines.metrics import tracking_metrics
 
@@ -97,22 +99,35 @@ def run_clip(
     }
     if overrides:
         out["config"] = {k: list(v) if isinstance(v, tuple) else v for k, v in overrides.items()}
+    if tuple(phases) != (0,):
+        out["phases"] = list(phases)
     for m in methods:
         t0 = time.perf_counter()
-        if m == REAL_OURS:
-            boxes, ms = M.track(seq, cfg, models_dir)
-        elif m == REAL_DEFAULT_START:
-            boxes, ms = M.track(seq, cfg, models_dir, given_box=False)
-        else:
-            boxes, ms = M.run_peer(seq, m, models_dir)
-        if not raw_boxes:
-            boxes = clip_to_image(boxes, w, h)
-        met = tracking_metrics(boxes, seq.gt, skip)
-        met["latency_ms_median"] = float(np.median(ms)) if ms else float("nan")
+        runs = []
+        for k in phases if m in (REAL_OURS, REAL_DEFAULT_START) else (0,):
+            if m == REAL_OURS:
+                boxes, ms = M.track(seq, dataclasses.replace(cfg, siamese_phase=k), models_dir)
+            elif m == REAL_DEFAULT_START:
+                boxes, ms = M.track(
+                    seq, dataclasses.replace(cfg, siamese_phase=k), models_dir, given_box=False
+                )
+            else:
+                boxes, ms = M.run_peer(seq, m, models_dir)
+            if not raw_boxes:
+                boxes = clip_to_image(boxes, w, h)
+            run = tracking_metrics(boxes, seq.gt, skip)
+            run["latency_ms_median"] = float(np.median(ms)) if ms else float("nan")
+            runs.append(run)
+        met: dict[str, Any] = dict(runs[0])
+        each = ""
+        if len(runs) > 1:
+            met = {k: float(np.mean([r[k] for r in runs])) for k in runs[0]}
+            met["phase_iou_means"] = per_phase = [float(r["iou_mean"]) for r in runs]
+            each = " (phases " + ", ".join(f"{v:.3f}" for v in per_phase) + ")"
         out["methods"][m] = met
         print(
-            f"  {m:<20} IoU {met['iou_mean']:.3f} worst frame {met['iou_min']:.3f} P {met['precision']:.3f} "
-            f"lost {int(met['n_lost'])}  ({time.perf_counter() - t0:.0f} s)",
+            f"  {m:<20} IoU {met['iou_mean']:.3f}{each} worst frame {met['iou_min']:.3f} P {met['precision']:.3f} "
+            f"lost {met['n_lost']:.0f}  ({time.perf_counter() - t0:.0f} s)",
             flush=True,
         )
     return out
@@ -128,10 +143,11 @@ def run_real(
     raw_boxes: bool = False,
     engine: Any = None,
     methods: tuple[str, ...] = REAL_METHODS,
+    phases: tuple[int, ...] = (0,),
 ) -> list[dict[str, Any]]:
     """:func:`run_clip` on each clip, in order: one clip decoded at a time, or, with an ``engine`` of more
     than one worker (``app.batch.engines``), each worker decoding its own."""
-    jobs = [(clip, cache, models_dir, overrides, max_frames, raw_boxes, methods) for clip in clips]
+    jobs = [(clip, cache, models_dir, overrides, max_frames, raw_boxes, methods, phases) for clip in clips]
     if engine is not None and getattr(engine, "workers", 1) > 1 and len(jobs) > 1:
         for clip in clips:  # imports into the cache first, once each, not by two workers at once
             if clip.kind != "videos":
@@ -141,8 +157,10 @@ def run_real(
 
 
 def _clip_job(
-    job: tuple[RealClip, Path, Path | None, dict[str, Any], int | None, bool, tuple[str, ...]],
+    job: tuple[
+        RealClip, Path, Path | None, dict[str, Any], int | None, bool, tuple[str, ...], tuple[int, ...]
+    ],
 ) -> dict[str, Any]:
-    clip, cache, models_dir, overrides, max_frames, raw_boxes, methods = job
+    clip, cache, models_dir, overrides, max_frames, raw_boxes, methods, phases = job
     seq = load_clip(clip, cache, max_frames)
-    return run_clip(clip, seq, models_dir, overrides, raw_boxes, methods)
+    return run_clip(clip, seq, models_dir, overrides, raw_boxes, methods, phases)
