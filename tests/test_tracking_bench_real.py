@@ -206,3 +206,51 @@ def test_methods_limits_the_real_run_and_the_targets_are_not_judged(
     assert set(clip["methods"]) == {"KCF"}
     assert "not judged: the targets need every method, and ours, CSRT, NanoTrack, ours default start" in text
     assert ": met" not in text and ": MISSED" not in text
+
+
+def test_phases_run_ours_at_each_and_a_clips_figure_is_their_mean(
+    shared_dir: Path, models_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--phases 0,1,2`` runs ours at each phase of its Siamese's schedule: the clip's figure is the mean
+    of the three runs, each the same as a run at that phase alone (``--set siamese_phase`` is refused:
+    the option sets it); the peers run once."""
+    common = [
+        "bench-tracking",
+        "--real",
+        str(shared_dir / "data"),
+        "--models-dir",
+        str(models_dir),
+        "--clips",
+        "handover_c1",
+        "--max-frames",
+        "30",
+        "--cache",
+        str(tmp_path),
+    ]
+    assert main([*common, "--set", "siamese_phase=1"]) == 2
+    assert "--set siamese_phase: set by this command; use --phases" in capsys.readouterr().err
+    assert main([*common, "--phases", "0,-1"]) == 2
+    assert "--phases '0,-1'" in capsys.readouterr().err
+    assert (
+        main([*common, "--methods", "ours,kcf", "--phases", "0,1,2", "--json", str(tmp_path / "p.json")]) == 0
+    )
+    text = capsys.readouterr().out
+    (clip,) = json.loads((tmp_path / "p.json").read_text())["real"]
+    ours = clip["methods"]["ours"]
+    per_phase = ours["phase_iou_means"]
+    assert (
+        clip["phases"] == [0, 1, 2]
+        and len(per_phase) == 3
+        and "phase_iou_means" not in clip["methods"]["KCF"]
+    )
+    assert ours["iou_mean"] == pytest.approx(sum(per_phase) / 3)
+    assert len(clip["methods"]["ours default start"]["phase_iou_means"]) == 3
+    assert "at Siamese phases 0,1,2: each clip's figure is the mean over them" in text
+    from app.eval.tracking_bench.real_registry import find_real_clips, load_clip, select_clips
+    from app.eval.tracking_bench.real_run import run_clip
+
+    (real,) = select_clips(find_real_clips(shared_dir / "data"), ("handover_c1",))
+    seq = load_clip(real, tmp_path, 30)
+    for k, v in enumerate(per_phase):
+        alone = run_clip(real, seq, models_dir, {"siamese_phase": k}, methods=("ours",))
+        assert alone["methods"]["ours"]["iou_mean"] == pytest.approx(v, abs=1e-12)

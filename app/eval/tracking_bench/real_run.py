@@ -66,11 +66,12 @@ def run_clip(
     overrides: dict[str, Any],
     raw_boxes: bool = False,
     methods: tuple[str, ...] = REAL_METHODS,
-    phases: tuple[int, ...] = (0,),
+    phases: tuple[int, ...] | None = None,
 ) -> dict[str, Any]:
     """The real methods (all, or ``methods``) on ``seq``: one dict with the clip's frame counts and each
-    method's metrics. Ours (both starts) runs at each of ``phases`` (``TrackerConfig.siamese_phase``);
-    its metrics are their means, and ``phase_iou_means`` keeps each phase's mean IoU."""
+    method's metrics. Ours (both starts) runs at each of ``phases`` (``TrackerConfig.siamese_phase``; None:
+    at ``overrides``' phase, else 0); its metrics are their means, and ``phase_iou_means`` keeps each
+    phase's mean IoU."""
     from pipelines.common.boxes import clip_to_image
     from pipelines.metrics import tracking_metrics
 
@@ -99,12 +100,13 @@ def run_clip(
     }
     if overrides:
         out["config"] = {k: list(v) if isinstance(v, tuple) else v for k, v in overrides.items()}
-    if tuple(phases) != (0,):
+    if phases is not None and tuple(phases) != (0,):
         out["phases"] = list(phases)
+    ours_phases = (cfg.siamese_phase,) if phases is None else tuple(phases)
     for m in methods:
         t0 = time.perf_counter()
         runs = []
-        for k in phases if m in (REAL_OURS, REAL_DEFAULT_START) else (0,):
+        for k in ours_phases if m in (REAL_OURS, REAL_DEFAULT_START) else (0,):
             if m == REAL_OURS:
                 boxes, ms = M.track(seq, dataclasses.replace(cfg, siamese_phase=k), models_dir)
             elif m == REAL_DEFAULT_START:
@@ -143,7 +145,7 @@ def run_real(
     raw_boxes: bool = False,
     engine: Any = None,
     methods: tuple[str, ...] = REAL_METHODS,
-    phases: tuple[int, ...] = (0,),
+    phases: tuple[int, ...] | None = None,
 ) -> list[dict[str, Any]]:
     """:func:`run_clip` on each clip, in order: one clip decoded at a time, or, with an ``engine`` of more
     than one worker (``app.batch.engines``), each worker decoding its own."""
@@ -158,7 +160,14 @@ def run_real(
 
 def _clip_job(
     job: tuple[
-        RealClip, Path, Path | None, dict[str, Any], int | None, bool, tuple[str, ...], tuple[int, ...]
+        RealClip,
+        Path,
+        Path | None,
+        dict[str, Any],
+        int | None,
+        bool,
+        tuple[str, ...],
+        tuple[int, ...] | None,
     ],
 ) -> dict[str, Any]:
     clip, cache, models_dir, overrides, max_frames, raw_boxes, methods, phases = job
