@@ -254,3 +254,16 @@ def test_phases_run_ours_at_each_and_a_clips_figure_is_their_mean(
     for k, v in enumerate(per_phase):
         alone = run_clip(real, seq, models_dir, {"siamese_phase": k}, methods=("ours",))
         assert alone["methods"]["ours"]["iou_mean"] == pytest.approx(v, abs=1e-12)
+
+
+def test_the_models_are_found_beside_the_default_data_root_without_real_clips(
+    shared_dir: Path, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """``--real none`` (generated recordings only) still finds ``../shared/models``; elsewhere, nothing."""
+    from app.commands.bench_tracking import models_dir
+
+    monkeypatch.delenv("HANDOVER_STUDIO_MODELS", raising=False)
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    assert models_dir(None, None) == Path("../shared/models")
+    monkeypatch.chdir(tmp_path)
+    assert models_dir(None, None) is None

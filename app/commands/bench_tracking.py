@@ -233,13 +233,16 @@ def options(args: argparse.Namespace) -> BenchOptions:
 
 def models_dir(given: str | None, real: Path | None) -> Path | None:
     """``--models-dir``, else ``$HANDOVER_STUDIO_MODELS``, else ``models/`` beside the real data root
-    (``../shared/models`` beside ``../shared/data``) when there is one; None: the tracker says what is missing."""
+    (``../shared/models`` beside ``../shared/data``; with ``--real none``, beside the default root) when
+    there is one; None: the tracker says what is missing."""
     from pipelines.common.detectors import models_dir_from
 
     if (d := models_dir_from(given)) is not None:
         return d
-    beside = None if real is None else real.parent / "models"
-    return beside if beside is not None and beside.is_dir() else None
+    for root in (real, Path(DEFAULT_REAL)):
+        if root is not None and (root.parent / "models").is_dir():
+            return root.parent / "models"
+    return None
 
 
 def run(args: argparse.Namespace) -> int:
