@@ -205,7 +205,12 @@ class TrackerConfig:
                 raise HandoverStudioError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
         # Lucas-Kanade's window and pyramid (OpenCV fails deep inside the flow stage otherwise), and the
         # flow's fewest features
-        lowest_values = (("flow_window", 3), ("flow_levels", 0), ("flow_min_good", MIN_GOOD_FLOOR), ("siamese_phase", 0))
+        lowest_values = (
+            ("flow_window", 3),
+            ("flow_levels", 0),
+            ("flow_min_good", MIN_GOOD_FLOOR),
+            ("siamese_phase", 0),
+        )
         for name, lowest in lowest_values:
             if getattr(self, name) < lowest:
                 raise HandoverStudioError(f"{name} {getattr(self, name)!r} is below {lowest}")
