@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +49,13 @@ def register(sub: Any) -> None:
         "results a second the page receives against the same pipelines run offline in the same run (target "
         ">= 0.8x), and the time to both first results after ticking the Run boxes",
     )
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=1,
+        help="--pipelines: measure this many times, offline then the page each time, and judge the median "
+        "ratio (the machine's load moves both; a pair measured together shares most of it)",
+    )
     p.add_argument("--models-dir", type=Path, default=None, help="model weights (default ../shared/models)")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     p.set_defaults(func=run)
@@ -58,8 +67,30 @@ def run(args: argparse.Namespace) -> int:
     if args.pipelines:
         given = args.recording if args.recording != DEFAULT_RECORDING else None
         play = args.play_s if args.play_s != 10.0 else 20.0
-        rp = bench.run_pipelines(given, play_s=play, port=args.port, models_dir=args.models_dir)
-        print(json.dumps(rp, indent=2) if args.json else bench.report_pipelines(rp))
+        if args.repeats < 1:
+            print(f"bench-dashboard: --repeats {args.repeats}: give 1 or more", file=sys.stderr)
+            return 2
+        runs = []
+        for k in range(args.repeats):
+            rp = bench.run_pipelines(given, play_s=play, port=args.port, models_dir=args.models_dir)
+            runs.append(rp)
+            if not args.json:
+                print(
+                    (f"run {k + 1} of {args.repeats}\n" if args.repeats > 1 else "")
+                    + bench.report_pipelines(rp)
+                )
+        if args.repeats > 1:
+            ratios = sorted(r["ratio"] for r in runs)
+            median = statistics.median(ratios)
+            summary = {"ratios": ratios, "median_ratio": median, "pass_median_ratio_0_8": median >= 0.8}
+            if not args.json:
+                print(
+                    f"ratio page / offline over {args.repeats} runs: "
+                    + ", ".join(f"{v:.2f}" for v in ratios)
+                    + f"; median {median:.2f}x   target >= 0.8"
+                )
+        if args.json:
+            print(json.dumps(runs[0] if args.repeats == 1 else {"runs": runs, **summary}, indent=2))
         return 0
 
     r = bench.run(

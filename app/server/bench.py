@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import random
 import signal
@@ -28,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from app.server.browser import chromium_page, decode_window
+from app.server.playback import SPEED_MAX
 
 DEFAULT_RECORDING = Path("/tmp/handover-studio-bench/bench_1gb.mcap")
 
@@ -452,8 +454,10 @@ def offline_pipelines(recording: Path, models_dir: Path | None, seconds: float) 
     return out
 
 
-def measure_pipelines(proc: subprocess.Popen[str], url: str, *, play_s: float) -> dict[str, Any]:
-    """Tick both pipelines' "Run" boxes in Chromium, wait for both first results, play at 1x for
+def measure_pipelines(
+    proc: subprocess.Popen[str], url: str, *, play_s: float, speed: float = 1.0
+) -> dict[str, Any]:
+    """Tick both pipelines' "Run" boxes in Chromium, wait for both first results, play at ``speed`` for
     ``play_s`` seconds and count the fresh frames the page receives (while pipelines run, a tab shows
     the newest frame whose results are all ready) and each pipeline's fresh status lines."""
     out: dict[str, Any] = {}
@@ -479,6 +483,17 @@ def measure_pipelines(proc: subprocess.Popen[str], url: str, *, play_s: float) -
             )
             out["both_first_results_s"] = time.perf_counter() - t_tick
             page.wait_for_timeout(500)
+            if speed != 1.0:
+                page.get_by_text("Speed · jump · loop").click()
+                # the slider's number box: its row is the one whose label is "Speed ×"
+                row = page.get_by_text("Speed ×", exact=True).locator(
+                    "xpath=ancestor::div[contains(@class, 'mantine-Flex-root')][1]"
+                )
+                field = row.locator("input[inputmode=decimal]").first
+                field.wait_for(timeout=10_000)
+                field.fill(f"{speed:g}")
+                field.press("Enter")
+                page.wait_for_timeout(300)
             seen_before = {i for _, i in log.snapshot()}
             page.get_by_role("button", name="Play").click()
             page.wait_for_timeout(1500)  # the first frames after the start carry the workers' warm-up
@@ -506,6 +521,16 @@ def measure_pipelines(proc: subprocess.Popen[str], url: str, *, play_s: float) -
     return out
 
 
+def recording_rate(recording: Path) -> float:
+    """The recording's frames a second (frames over its span)."""
+    from app.recording import Recording
+
+    with Recording.open(recording) as rec:
+        n = len(rec)
+        t0, t1 = rec.frame(0).t_ns, rec.frame(n - 1).t_ns
+    return (n - 1) / max((t1 - t0) * 1e-9, 1e-9) if n > 1 else 10.0
+
+
 def run_pipelines(
     recording: Path | None = None, *, play_s: float = 20.0, port: int = 8765, models_dir: Path | None = None
 ) -> dict[str, Any]:
@@ -523,8 +548,14 @@ def run_pipelines(
     recording = Path(recording)
     out: dict[str, Any] = {"recording": str(recording), "models_dir": str(models) if models else None}
     out["offline"] = offline_pipelines(recording, models, play_s)
+    # the page cannot show more fresh frames than the replay offers: play fast enough that the recording
+    # offers at least twice what the pipelines manage offline, so the ratio measures the live loop
+    out["recording_fps"] = fps = recording_rate(recording)
+    out["speed"] = speed = float(
+        min(SPEED_MAX, max(1.0, math.ceil(20 * out["offline"]["both_per_s"] / fps) / 10))
+    )
     proc, url = _start_server(recording.parent, recording.name, port, models_dir=models)
-    out.update(measure_pipelines(proc, url, play_s=play_s))
+    out.update(measure_pipelines(proc, url, play_s=play_s, speed=speed))
     out["ratio"] = out["page_fresh_per_s"] / max(out["offline"]["both_per_s"], 1e-9)
     out["pass_ratio_0_8"] = out["ratio"] >= 0.8
     out["pass_first_results_10s"] = out["both_first_results_s"] <= 10.0
@@ -541,7 +572,8 @@ def report_pipelines(r: dict[str, Any]) -> str:
             f"results/s; both: {off['both_per_s']:.2f} frames/s",
             f"dashboard: both first results {r['both_first_results_s']:.1f} s after ticking the two Run boxes "
             "(target <= 10)",
-            f"dashboard, playing at 1x with both pipelines on: {r['page_fresh_per_s']:.2f} fresh frames/s in "
+            f"dashboard, playing at {r.get('speed', 1.0):g}x ({r.get('speed', 1.0) * r.get('recording_fps', 10.0):.1f} "
+            f"frames/s offered) with both pipelines on: {r['page_fresh_per_s']:.2f} fresh frames/s in "
             f"the browser ({r['page_fresh_frames']} in {r['play_s']:.1f} s); status lines "
             + ", ".join(f"{v:.2f}" for v in r["page_status_fresh_per_s"])
             + " fresh results/s",

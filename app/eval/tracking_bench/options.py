@@ -69,30 +69,28 @@ class BenchOptions:
         return bool(self.scenarios and self.seeds) or bool(self.extras)
 
 
-def parse_periods(text: str) -> list[int]:
-    """``--siamese-period``: ``3`` or ``1,3,15`` -> [3] / [1, 3, 15] (duplicates dropped, order kept)."""
+def frame_counts(text: str, option: str, lowest: int, example: str) -> list[int]:
+    """``option``'s comma-separated whole numbers of frames, each at least ``lowest`` (duplicates dropped,
+    order kept); anything else is one error line naming the option and an ``example``."""
     try:
-        periods = [int(t) for t in str(text).split(",") if t.strip()]
+        values = [int(t) for t in str(text).split(",") if t.strip()]
     except ValueError:
-        periods = []
-    if not periods or any(p < 1 for p in periods):
+        values = []
+    if not values or any(v < lowest for v in values):
         raise HandoverStudioError(
-            f"--siamese-period {text!r}: give whole numbers of frames >= 1, comma-separated (e.g. 3 or 1,3,15)"
+            f"{option} {text!r}: give whole numbers of frames >= {lowest}, comma-separated (e.g. {example})"
         )
-    return list(dict.fromkeys(periods))
+    return list(dict.fromkeys(values))
+
+
+def parse_periods(text: str) -> list[int]:
+    """``--siamese-period``: ``3`` or ``1,3,15`` -> [3] / [1, 3, 15]."""
+    return frame_counts(text, "--siamese-period", 1, "3 or 1,3,15")
 
 
 def parse_phases(text: str) -> tuple[int, ...]:
-    """``--phases``: ``0`` or ``0,1,2`` -> (0,) / (0, 1, 2) (duplicates dropped, order kept)."""
-    try:
-        phases = [int(t) for t in str(text).split(",") if t.strip()]
-    except ValueError:
-        phases = []
-    if not phases or any(k < 0 for k in phases):
-        raise HandoverStudioError(
-            f"--phases {text!r}: give whole numbers of frames >= 0, comma-separated (e.g. 0,1,2)"
-        )
-    return tuple(dict.fromkeys(phases))
+    """``--phases``: ``0`` or ``0,1,2`` -> (0,) / (0, 1, 2)."""
+    return tuple(frame_counts(text, "--phases", 0, "0,1,2"))
 
 
 def parse_seeds(text: str) -> list[int]:
