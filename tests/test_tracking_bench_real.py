@@ -122,6 +122,23 @@ def test_the_targets_over_all_clips() -> None:
     assert [v[1] for v in overall_verdicts({})] == [False, False, False]  # nothing measured: nothing met
 
 
+def _real_args(shared_dir: Path, models_dir: Path, cache: Path, clip: str, frames: int) -> list[str]:
+    """``bench-tracking --real`` on one clip's first ``frames`` frames, the clips imported into ``cache``."""
+    return [
+        "bench-tracking",
+        "--real",
+        str(shared_dir / "data"),
+        "--models-dir",
+        str(models_dir),
+        "--clips",
+        clip,
+        "--max-frames",
+        str(frames),
+        "--cache",
+        str(cache),
+    ]
+
+
 def test_the_real_benchmark_on_one_real_clip(
     shared_dir: Path, models_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -134,19 +151,7 @@ def test_the_real_benchmark_on_one_real_clip(
         "--clips nope: no such real clip or set; there are: handover_c1, handover_c2"
         in capsys.readouterr().err
     )
-    rc = main(
-        [
-            *common,
-            "--clips",
-            "handover_c2",
-            "--max-frames",
-            "12",
-            "--cache",
-            str(tmp_path),
-            "--json",
-            str(out),
-        ]
-    )
+    rc = main([*_real_args(shared_dir, models_dir, tmp_path, "handover_c2", 12), "--json", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
     assert "Table 1" not in text  # no generated recording
@@ -181,25 +186,8 @@ def test_methods_limits_the_real_run_and_the_targets_are_not_judged(
     assert selected_real_methods(("default start",)) == ("ours default start",)
     assert selected_real_methods(("ours",)) == ("ours", "ours default start")
     out = tmp_path / "real.json"
-    rc = main(
-        [
-            "bench-tracking",
-            "--real",
-            str(shared_dir / "data"),
-            "--models-dir",
-            str(models_dir),
-            "--clips",
-            "handover_c2",
-            "--max-frames",
-            "6",
-            "--methods",
-            "kcf",
-            "--cache",
-            str(tmp_path),
-            "--json",
-            str(out),
-        ]
-    )
+    args = _real_args(shared_dir, models_dir, tmp_path, "handover_c2", 6)
+    rc = main([*args, "--methods", "kcf", "--json", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
     (clip,) = json.loads(out.read_text())["real"]
@@ -214,19 +202,7 @@ def test_phases_run_ours_at_each_and_a_clips_figure_is_their_mean(
     """``--phases 0,1,2`` runs ours at each phase of its Siamese's schedule: the clip's figure is the mean
     of the three runs, each the same as a run at that phase alone (``--set siamese_phase`` is refused:
     the option sets it); the peers run once."""
-    common = [
-        "bench-tracking",
-        "--real",
-        str(shared_dir / "data"),
-        "--models-dir",
-        str(models_dir),
-        "--clips",
-        "handover_c1",
-        "--max-frames",
-        "30",
-        "--cache",
-        str(tmp_path),
-    ]
+    common = _real_args(shared_dir, models_dir, tmp_path, "handover_c1", 30)
     assert main([*common, "--set", "siamese_phase=1"]) == 2
     assert "--set siamese_phase: set by this command; use --phases" in capsys.readouterr().err
     assert main([*common, "--phases", "0,-1"]) == 2
