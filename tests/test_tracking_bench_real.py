@@ -235,11 +235,16 @@ def test_phases_run_ours_at_each_and_a_clips_figure_is_their_mean(
 def test_the_models_are_found_beside_the_default_data_root_without_real_clips(
     shared_dir: Path, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
-    """``--real none`` (generated recordings only) still finds ``../shared/models``; elsewhere, nothing."""
+    """``--real none`` (generated recordings only) still finds ``../shared/models`` beside the repository,
+    from any folder; a real data root with ``models/`` beside it comes first, and the option before all."""
     from app.commands.bench_tracking import models_dir
+    from pipelines.common.detectors import SHARED_MODELS
 
     monkeypatch.delenv("HANDOVER_STUDIO_MODELS", raising=False)
-    monkeypatch.chdir(Path(__file__).resolve().parents[1])
-    assert models_dir(None, None) == Path("../shared/models")
     monkeypatch.chdir(tmp_path)
-    assert models_dir(None, None) is None
+    assert models_dir(None, None) == SHARED_MODELS
+    assert SHARED_MODELS.resolve() == (shared_dir / "models").resolve()
+    (tmp_path / "root" / "data").mkdir(parents=True)
+    (tmp_path / "root" / "models").mkdir()
+    assert models_dir(None, tmp_path / "root" / "data") == tmp_path / "root" / "models"
+    assert models_dir("given", tmp_path / "root" / "data") == Path("given")

@@ -26,6 +26,7 @@ have none, and count as ``raw``). The logic is in ``app/eval/tracking_bench/``.
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import Any
 
@@ -233,16 +234,15 @@ def options(args: argparse.Namespace) -> BenchOptions:
 
 def models_dir(given: str | None, real: Path | None) -> Path | None:
     """``--models-dir``, else ``$HANDOVER_STUDIO_MODELS``, else ``models/`` beside the real data root
-    (``../shared/models`` beside ``../shared/data``; with ``--real none``, beside the default root) when
-    there is one; None: the tracker says what is missing."""
-    from pipelines.common.detectors import models_dir_from
+    (``../shared/models`` beside ``../shared/data``) when there is one, else ``../shared/models`` beside the
+    repository (``models_dir_from``); None: the tracker says what is missing."""
+    from pipelines.common.detectors import ENV_MODELS_DIR, models_dir_from
 
-    if (d := models_dir_from(given)) is not None:
-        return d
-    for root in (real, Path(DEFAULT_REAL)):
-        if root is not None and (root.parent / "models").is_dir():
-            return root.parent / "models"
-    return None
+    if given is not None or os.environ.get(ENV_MODELS_DIR):
+        return models_dir_from(given)
+    if real is not None and (real.parent / "models").is_dir():
+        return real.parent / "models"
+    return models_dir_from(None)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -60,7 +60,9 @@ def register(sub: Any) -> None:
         "here (deterministic, as `track`)",
     )
     p.add_argument(
-        "--models-dir", default=None, help="model weights folder (default: $HANDOVER_STUDIO_MODELS)"
+        "--models-dir",
+        default=None,
+        help="model weights folder (default: $HANDOVER_STUDIO_MODELS, else ../shared/models beside the repository)",
     )
     add_pipeline_args(p)
     add_max_image_pixels(p)

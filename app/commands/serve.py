@@ -46,7 +46,10 @@ def register(sub: Any) -> None:
         "--open", dest="initial", default=None, metavar="NAME", help="recording opened in new tabs"
     )
     p.add_argument(
-        "--models-dir", type=Path, default=None, help="model weights (default: $HANDOVER_STUDIO_MODELS)"
+        "--models-dir",
+        type=Path,
+        default=None,
+        help="model weights (default: $HANDOVER_STUDIO_MODELS, else ../shared/models beside the repository)",
     )
     p.add_argument(
         "--result-cache-mb",
@@ -86,11 +89,9 @@ def run(args: argparse.Namespace) -> int:
     from app.server.state import ServerConfig
 
     folder = Path(args.recordings)
-    models_dir = args.models_dir
-    if models_dir is None and not os.environ.get("HANDOVER_STUDIO_MODELS"):
-        # the project's convention: ../shared/models beside the repository, when it is there
-        shared = Path(__file__).resolve().parents[2].parent / "shared" / "models"
-        models_dir = shared if shared.is_dir() else None
+    from pipelines.common.detectors import models_dir_from
+
+    models_dir = models_dir_from(args.models_dir)  # else $HANDOVER_STUDIO_MODELS, else ../shared/models
     if not folder.is_dir():
         raise DashboardError(f"{folder}: recordings folder not found")
     from app.labels.store import LabelStore, parse_db

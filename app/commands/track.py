@@ -59,7 +59,9 @@ def register(sub: Any) -> None:
         help="ground truth: a GOT-10k folder or groundtruth.txt (default: the recording's gt topic, else NAME.gt/)",
     )
     p.add_argument(
-        "--models-dir", default=None, help="model weights folder (default: $HANDOVER_STUDIO_MODELS)"
+        "--models-dir",
+        default=None,
+        help="model weights folder (default: $HANDOVER_STUDIO_MODELS, else ../shared/models beside the repository)",
     )
     p.add_argument(
         "--matcher",

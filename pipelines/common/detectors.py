@@ -45,12 +45,19 @@ HANDOVER_CLASSES: frozenset[str] = frozenset(
 )  # fmt: skip
 
 
+SHARED_MODELS = Path(__file__).resolve().parents[2].parent / "shared" / "models"
+"""The project's convention: ``../shared/models`` beside the repository (the weights are third-party)."""
+
+
 def models_dir_from(models_dir: str | Path | None = None) -> Path | None:
-    """``models_dir`` if given, else ``$HANDOVER_STUDIO_MODELS``, else None."""
+    """``models_dir`` if given, else ``$HANDOVER_STUDIO_MODELS``, else :data:`SHARED_MODELS` when it is
+    there, else None."""
     if models_dir is not None:
         return Path(models_dir)
     env = os.environ.get(ENV_MODELS_DIR)
-    return Path(env) if env else None
+    if env:
+        return Path(env)
+    return SHARED_MODELS if SHARED_MODELS.is_dir() else None
 
 
 def find_model(filename: str, models_dir: str | Path | None = None, *, what: str = "model") -> Path:
