@@ -7,7 +7,8 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, cast
 
@@ -267,3 +268,23 @@ def labels_tab_ready(dash: Any) -> Any:
         if len(tab.handles) == 5 and cs.shown_index >= 0:
             return cs, tab
     return None
+
+
+@contextmanager
+def dashboard_playing_pipelines(tmp_path: Path, specs: dict[str, Any]) -> Iterator[tuple[Any, Any, Any]]:
+    """A dashboard on a 300-frame recording with ``specs`` as its pipelines, one client connected, its
+    first frame shown and every pipeline imported: ``(dashboard, client, the client's state)``."""
+    from app.server.main import Dashboard
+    from app.server.state import ServerConfig
+
+    root = tmp_path / "recordings"
+    write_recording(root / "sample.mcap", frames=300, width=160, height=120, with_depth=False)
+    d = Dashboard(ServerConfig(recordings_dir=root, port=0), pipelines=specs).start()
+    c = ViserTestClient(d.port)
+    try:
+        c.wait_for(lambda: c.image_updates(), what="the first frame")
+        c.wait_for(lambda: all(d.app.workers.known(n) for n in specs), what="imports")
+        yield d, c, next(iter(d.app.clients.values()))
+    finally:
+        c.close()
+        d.stop()

@@ -159,10 +159,8 @@ def test_playing_the_tracker_works_ahead_while_the_pose_pipeline_finishes_a_fram
     """The pose pipeline needs the tracker's box of its frame, so the two cannot run on one frame at once;
     while the pose pipeline finishes one, the tracker goes on to the next one asked, and complete frames
     come at the slower pipeline's rate (0.2 s), not at the sum of the two (0.35 s)."""
-    from app.server.main import Dashboard
     from app.server.panels.pipelines import set_pipeline
-    from app.server.state import ServerConfig
-    from tests.server_support import ViserTestClient
+    from tests.server_support import dashboard_playing_pipelines
 
     specs = {
         "pose": PipelineSpec(
@@ -171,14 +169,7 @@ def test_playing_the_tracker_works_ahead_while_the_pose_pipeline_finishes_a_fram
         ),
         "tracker": SPECS["tracker"],
     }  # fmt: skip
-    root = tmp_path / "recordings"
-    write_recording(root / "sample.mcap", frames=300, width=160, height=120, with_depth=False)
-    d = Dashboard(ServerConfig(recordings_dir=root, port=0), pipelines=specs).start()
-    c = ViserTestClient(d.port)
-    try:
-        c.wait_for(lambda: c.image_updates(), what="the first frame")
-        c.wait_for(lambda: d.app.workers.known("pose") and d.app.workers.known("tracker"), what="imports")
-        cs = next(iter(d.app.clients.values()))
+    with dashboard_playing_pipelines(tmp_path, specs) as (d, c, cs):
         cs.pipeline_params = {"pose": {"delay_s": 0.2}, "tracker": {"delay_s": 0.15}}
         set_pipeline(d.app, cs, "tracker", True)
         set_pipeline(d.app, cs, "pose", True)
@@ -195,6 +186,3 @@ def test_playing_the_tracker_works_ahead_while_the_pose_pipeline_finishes_a_fram
             assert _got(ws["pose"].cached(i)) == (2.0 * i, 10.0, 20.0, 30.0), i
         # 6 s / 0.2 s = 30 frames at the pose pipeline's rate; one after the other (0.35 s) gives 17
         assert len(played) >= 22, played
-    finally:
-        c.close()
-        d.stop()

@@ -8,12 +8,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from app.server.main import Dashboard
 from app.server.panels.pipelines import set_pipeline
-from app.server.state import ServerConfig
 from app.server.workers import PipelineSpec
 from pipelines.common.types import Frame
-from tests.server_support import ViserTestClient, write_recording
+from tests.server_support import dashboard_playing_pipelines
 
 
 @dataclass(frozen=True)
@@ -55,14 +53,7 @@ SPECS = {  # as the real ones: the pose pipeline stateless, the tracker stateful
 
 
 def test_two_pipelines_finish_the_same_frames_while_playing(tmp_path: Path) -> None:
-    root = tmp_path / "recordings"
-    write_recording(root / "sample.mcap", frames=300, width=160, height=120, with_depth=False)
-    d = Dashboard(ServerConfig(recordings_dir=root, port=0), pipelines=SPECS).start()
-    c = ViserTestClient(d.port)
-    try:
-        c.wait_for(lambda: c.image_updates(), what="the first frame")
-        c.wait_for(lambda: d.app.workers.known("pose") and d.app.workers.known("tracker"), what="imports")
-        cs = next(iter(d.app.clients.values()))
+    with dashboard_playing_pipelines(tmp_path, SPECS) as (d, c, cs):
         set_pipeline(d.app, cs, "pose", True)
         set_pipeline(d.app, cs, "tracker", True)
         ws = cs.extras["workers"]
@@ -77,6 +68,3 @@ def test_two_pipelines_finish_the_same_frames_while_playing(tmp_path: Path) -> N
         # the slower pipeline alone would give 4 s / 0.2 s = 20 frames; at least half of that here (without
         # the lockstep, 2)
         assert len(played) >= 10, played
-    finally:
-        c.close()
-        d.stop()
