@@ -26,9 +26,12 @@ from typing import Any
 
 import numpy as np
 
+from app.eval.tracking_bench.bench import REAL_CACHE as BENCH_REAL_CACHE
+from app.eval.tracking_bench.options import BenchOptions
+
 REPO = Path(__file__).resolve().parents[2]
-REAL_CACHE = REPO / "recordings" / "bench_tracking" / "real"
-"""Where the real sequences that need importing are imported (the bench's cache, shared with it)."""
+REAL_CACHE = REPO / BenchOptions().cache / BENCH_REAL_CACHE
+"""Where the real sequences that need importing are imported: the bench's own cache folder."""
 
 
 SHARED_DATA = REPO.parent / "shared" / "data"
