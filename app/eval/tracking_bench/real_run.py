@@ -128,7 +128,7 @@ def run_clip(
             each = " (phases " + ", ".join(f"{v:.3f}" for v in per_phase) + ")"
         out["methods"][m] = met
         print(
-            f"  {m:<20} IoU {met['iou_mean']:.3f}{each} worst frame {met['iou_min']:.3f} P {met['precision']:.3f} "
+            f"  {clip.name:<23} {m:<18} IoU {met['iou_mean']:.3f}{each} worst frame {met['iou_min']:.3f} P {met['precision']:.3f} "
             f"lost {met['n_lost']:.0f}  ({time.perf_counter() - t0:.0f} s)",
             flush=True,
         )

@@ -124,7 +124,7 @@ def runs_of_sequence(opts: BenchOptions, methods: list[str], seq: Sequence_) -> 
         runs.append(run)
         label = m if period is None or len(periods) == 1 else f"{m} @{period}"
         print(
-            f"  {label:<30} IoU {met['iou_mean']:.3f} worst frame {met['iou_min']:.3f} P {met['precision']:.3f} "
+            f"  {seq.name:<32} {label:<18} IoU {met['iou_mean']:.3f} worst frame {met['iou_min']:.3f} P {met['precision']:.3f} "
             f"nCLE {met['ncle']:.3f} lost {int(met['n_lost'])}  {np.median(ms) if ms else float('nan'):.1f} ms/frame "
             f"({time.perf_counter() - t0:.0f} s)",
             flush=True,

@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from pipelines.common.errors import HandoverStudioError
+from pipelines.common.mediapipe_solutions import quiet_graph
 from pipelines.common.mediapipe_solutions import solutions as mediapipe_solutions
 
 #: Landmark indices of mediapipe's hand model.
@@ -57,11 +58,13 @@ class MediaPipeHands:
                 f"mediapipe hands: model_complexity must be 0 or 1, got {model_complexity}"
             )
         solutions = mediapipe_solutions("mediapipe hands")
-        self._hands = solutions.hands.Hands(
-            static_image_mode=True,
-            max_num_hands=max_hands,
-            model_complexity=model_complexity,
-            min_detection_confidence=min_detection_confidence,
+        self._hands = quiet_graph(
+            lambda: solutions.hands.Hands(
+                static_image_mode=True,
+                max_num_hands=max_hands,
+                model_complexity=model_complexity,
+                min_detection_confidence=min_detection_confidence,
+            )
         )
         self._lock = threading.Lock()
 

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from pipelines.common.errors import HandoverStudioError
+from pipelines.common.mediapipe_solutions import quiet_graph
 from pipelines.common.mediapipe_solutions import solutions as mediapipe_solutions
 from pipelines.common.types import BLAZEPOSE_33, Frame, Keypoints
 
@@ -128,28 +129,32 @@ class MediaPipePose:
                 "ships inside mediapipe==0.10.21"
             )
         solutions = mediapipe_solutions("mediapipe keypoints")
-        self._pose = solutions.pose.Pose(
-            static_image_mode=static_image_mode,
-            model_complexity=1,
-            enable_segmentation=enable_segmentation,
-            min_detection_confidence=min_detection_confidence,
-            min_tracking_confidence=min_tracking_confidence,
+        self._pose = quiet_graph(
+            lambda: solutions.pose.Pose(
+                static_image_mode=static_image_mode,
+                model_complexity=1,
+                enable_segmentation=enable_segmentation,
+                min_detection_confidence=min_detection_confidence,
+                min_tracking_confidence=min_tracking_confidence,
+            )
         )
         self.static_image_mode = static_image_mode
         self._by_roi: Any = None
         self._faces: Any = None
         if face_retry:
-            self._faces = solutions.face_detection.FaceDetection(
-                model_selection=1, min_detection_confidence=0.5
+            self._faces = quiet_graph(
+                lambda: solutions.face_detection.FaceDetection(model_selection=1, min_detection_confidence=0.5)
             )
         if person_boxes is not None or face_retry:
             from mediapipe.python.solution_base import PacketDataType, SolutionBase  # type: ignore[import-untyped]
 
-            self._by_roi = SolutionBase(
-                graph_config=_BY_ROI_GRAPH,
-                side_inputs={"model_complexity": 1, "enable_segmentation": enable_segmentation},
-                outputs=["landmarks", "aux_landmarks", "world_landmarks", "segmentation_mask"],
-                stream_type_hints={"roi": PacketDataType.PROTO},
+            self._by_roi = quiet_graph(
+                lambda: SolutionBase(
+                    graph_config=_BY_ROI_GRAPH,
+                    side_inputs={"model_complexity": 1, "enable_segmentation": enable_segmentation},
+                    outputs=["landmarks", "aux_landmarks", "world_landmarks", "segmentation_mask"],
+                    stream_type_hints={"roi": PacketDataType.PROTO},
+                )
             )
         self.person_boxes = person_boxes
         self.max_person_boxes = max_person_boxes

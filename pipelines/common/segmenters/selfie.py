@@ -13,6 +13,7 @@ import threading
 import numpy as np
 
 from pipelines.common.errors import HandoverStudioError
+from pipelines.common.mediapipe_solutions import quiet_graph
 from pipelines.common.mediapipe_solutions import solutions as mediapipe_solutions
 
 
@@ -21,7 +22,9 @@ class SelfieSilhouette:
         if model_selection not in (0, 1):
             raise HandoverStudioError(f"selfie segmentation model must be 0 or 1, got {model_selection}")
         solutions = mediapipe_solutions("the person silhouette and its selfie segmentation")
-        self._seg = solutions.selfie_segmentation.SelfieSegmentation(model_selection=model_selection)
+        self._seg = quiet_graph(
+            lambda: solutions.selfie_segmentation.SelfieSegmentation(model_selection=model_selection)
+        )
         self._lock = threading.Lock()
 
     def __call__(self, rgb: np.ndarray) -> np.ndarray:
