@@ -1,10 +1,10 @@
 """The Siamese quality model (``pipelines.fast_tracking.siamese_quality``) on the labelled real clips:
 collect its examples, score it clip by clip with each clip held out, and fit the shipped model.
 
-``python -m app.eval.siamese_quality collect --out DIR [--model PATH | --hands] [--clips A,B] [--jobs J]``
+``python -m app.eval.siamese_quality collect --out DIR [--model PATH] [--clips A,B] [--jobs J]``
     runs ours (``bench-tracking --real``'s configuration: the defaults, the Siamese in lockstep, from the
     first labelled box) on each real clip with ``--model`` (default: a model of zeros, which is the
-    tracker without one; ``--hands``: zeros with the hand features, so the hands are measured) and writes, per clip, ``DIR/<clip>.npz`` (each fused Siamese result's features
+    tracker without one) and writes, per clip, ``DIR/<clip>.npz`` (each fused Siamese result's features
     and the two boxes' errors against the truth of the result's own frame) and ``DIR/<clip>.json`` (the
     run's mean / min IoU, scored as the bench scores).
 ``python -m app.eval.siamese_quality loco --examples DIR [--out DIR2] [--clips A,B] [--jobs J]``
@@ -45,15 +45,10 @@ def _clips(names: str | None) -> list[Any]:
 
 
 def run_one(
-    clip: Any,
-    model: str | None,
-    out: Path | None,
-    overrides: dict[str, Any] | None = None,
-    hands: bool = False,
+    clip: Any, model: str | None, out: Path | None, overrides: dict[str, Any] | None = None
 ) -> dict[str, Any]:
-    """Ours on ``clip`` with the quality ``model`` (None: zeros, with the hand features when ``hands``)
-    and the ``TrackerConfig`` ``overrides``: its mean / min IoU and, with ``out``, its examples written
-    there."""
+    """Ours on ``clip`` with the quality ``model`` (None: zeros) and the ``TrackerConfig`` ``overrides``:
+    its mean / min IoU and, with ``out``, its examples written there."""
     import dataclasses
     import tempfile
 
@@ -61,7 +56,7 @@ def run_one(
     from app.eval.tracking_bench.real_registry import load_clip
     from app.eval.tracking_bench.real_run import real_config, scored_frames
     from pipelines.common.boxes import clip_to_image
-    from pipelines.fast_tracking.siamese_quality import FEATURES, HAND_FEATURES, QualityModel, box_errors
+    from pipelines.fast_tracking.siamese_quality import QualityModel, box_errors
     from pipelines.metrics import tracking_metrics
 
     seq = load_clip(clip, REAL_CACHE, None)
@@ -70,7 +65,7 @@ def run_one(
     with tempfile.TemporaryDirectory() as tmp:
         if model is None:
             model = str(Path(tmp) / "zero.json")
-            QualityModel.zero(FEATURES + HAND_FEATURES if hands else FEATURES).save(Path(model))
+            QualityModel.zero().save(Path(model))
         cfg = dataclasses.replace(real_config(overrides or {}), siamese_quality=model)
         rows: list[tuple[np.ndarray, tuple[float, float], tuple[float, float], int]] = []
         step_frame: dict[int, int] = {}
@@ -109,7 +104,7 @@ def run_one(
     return result
 
 
-Job = tuple[Any, str | None, Path | None, dict[str, Any], bool]
+Job = tuple[Any, str | None, Path | None, dict[str, Any]]
 
 
 def _job(args: Job) -> dict[str, Any]:
@@ -174,11 +169,6 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--model", default=None)
     c.add_argument("--clips", default=None)
     c.add_argument("--jobs", type=int, default=1)
-    c.add_argument(
-        "--hands",
-        action="store_true",
-        help="without --model: a model of zeros with the hand features (the tracker measures the hands)",
-    )
     lo = sub.add_parser("loco")
     lo.add_argument("--examples", required=True)
     lo.add_argument("--out", type=Path, default=None)
@@ -203,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         overrides = _overrides(getattr(a, "set", []))
         if a.cmd == "collect":
-            _map([(clip, a.model, a.out, overrides, a.hands) for clip in _clips(a.clips)], a.jobs)
+            _map([(clip, a.model, a.out, overrides) for clip in _clips(a.clips)], a.jobs)
             return 0
         dirs = [Path(d) for d in a.examples.split(",")]
         examples = load_examples(dirs)
@@ -221,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
         for clip in clips:
             path = models_dir / f"{clip.name}.json"
             fit_without(examples, clip.name, a.l2).save(path)
-            jobs.append((clip, str(path), a.out, overrides, False))
+            jobs.append((clip, str(path), a.out, overrides))
         held = _map(jobs, a.jobs)
         print("\n| clip | collecting run | held-out model | change |\n|---|---|---|---|")
         base_all, new_all = [], []

@@ -36,7 +36,6 @@ from pipelines.fast_tracking.depth_segmentation import (
 )
 from pipelines.fast_tracking.flow import FlowTracker
 from pipelines.fast_tracking.grasp import Cuboid, CuboidParticleFilter, Grasp, fit_cuboid, grasp_from_cuboid
-from pipelines.fast_tracking.hand_cover import HandCover
 from pipelines.fast_tracking.initialisation import Initialiser, InitResult
 from pipelines.fast_tracking.kalman import (
     AdaptiveBoxKalman,
@@ -154,14 +153,10 @@ class FastTracker:
             verify_recent=config.siamese_verify_recent,
             verify_agree_iou=config.thor_iou_threshold,
         )
-        self.quality = load_quality(config.siamese_quality) if config.siamese_quality else None
         self.worker = SiameseWorker(
-            memory,
-            mode=config.siamese_mode,
-            period=config.siamese_period,
-            phase=config.siamese_phase,
-            hand_cover=HandCover() if self.quality is not None and self.quality.uses_hands else None,
+            memory, mode=config.siamese_mode, period=config.siamese_period, phase=config.siamese_phase
         )
+        self.quality = load_quality(config.siamese_quality) if config.siamese_quality else None
         self.initialiser = Initialiser(
             detector=config.detector, keypoints=config.keypoints, hands=config.hands, models_dir=models_dir
         )
@@ -215,8 +210,6 @@ class FastTracker:
         with self._lock:
             self.worker.wait()
             self.initialiser.close()
-            if self.worker.hand_cover is not None:
-                self.worker.hand_cover.close()
 
     # --- one frame -------------------------------------------------------------------------------
     def _initialise(self, frame: Frame, rgb: np.ndarray, gray: np.ndarray) -> InitResult:
@@ -395,9 +388,7 @@ class FastTracker:
                 R = R * siamese_noise_scale(kf.speed_px_s(), f.side, sres.score)
             factor = None
             if sres.verify is not None and sres.hint_xywh is not None:
-                x = evidence(
-                    sres.box_xywh, sres.hint_xywh, sres.verify, sres.score, kf.speed_px_s(), sres.hands
-                )
+                x = evidence(sres.box_xywh, sres.hint_xywh, sres.verify, sres.score, kf.speed_px_s())
                 f.siamese_evidence = {"step": sres.step, "box": sres.box_xywh, "hint": sres.hint_xywh, "x": x}
             if self.quality is not None and f.siamese_evidence is not None:
                 g_pos, g_size, self._siamese_sizes = self.quality.factors(f.siamese_evidence["x"])

@@ -159,7 +159,6 @@ class SiameseResult:
     compute_ms: float
     hint_xywh: np.ndarray | None = None  # the caller's box for frame ``step`` (the search centre)
     verify: tuple[float, float] | None = None  # ThorMemory.verify: (position, size) margins over the hint
-    hands: tuple[float, float] | None = None  # hand_cover.HandCover: the hands' share of the box, of the hint
 
 
 WORKER_MODES: tuple[str, ...] = ("thread", "lockstep")
@@ -173,26 +172,15 @@ class SiameseWorker:
     frame every ``period`` steps and releases the result ``period`` steps later; its compute time is
     reported but is not part of the caller's latency budget. ``phase`` delays the first frame after the
     start frame by that many steps, once per start: which frames the Siamese sees, as a real worker's
-    timing shifts them (a replay's figures move with it, docs/experiments/real-clips.md). With a
-    ``hand_cover`` each result also carries the hands' share of its box and of the hint, measured on
-    the frame it searched (in thread mode that time is part of the Siamese's delay).
+    timing shifts them (a replay's figures move with it, docs/experiments/real-clips.md).
     """
 
-    def __init__(
-        self,
-        memory: ThorMemory,
-        *,
-        mode: str = "thread",
-        period: int = 3,
-        phase: int = 0,
-        hand_cover: Any = None,
-    ) -> None:
+    def __init__(self, memory: ThorMemory, *, mode: str = "thread", period: int = 3, phase: int = 0) -> None:
         if mode not in WORKER_MODES:
             raise HandoverStudioError(
                 f"unknown Siamese worker mode {mode!r}; valid: {', '.join(WORKER_MODES)}"
             )
         self.memory = memory
-        self.hand_cover = hand_cover  # (rgb, box, hint) -> the hands' shares, measured with each result
         self.mode = mode
         self.period = max(1, int(period))
         self.phase = max(0, int(phase))
@@ -208,9 +196,6 @@ class SiameseWorker:
         t0 = time.perf_counter()
         box, score, which = self.memory.track(rgb, hint, step)
         margins = None if box is None or hint is None else self.memory.verify(rgb, box, np.asarray(hint))
-        hands = None
-        if self.hand_cover is not None and box is not None and hint is not None:
-            hands = self.hand_cover(rgb, box, np.asarray(hint))
         return SiameseResult(
             step,
             box,
@@ -219,7 +204,6 @@ class SiameseWorker:
             (time.perf_counter() - t0) * 1e3,
             None if hint is None else np.asarray(hint),
             margins,
-            hands,
         )
 
     def busy(self) -> bool:

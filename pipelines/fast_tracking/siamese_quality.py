@@ -41,14 +41,6 @@ FEATURES: tuple[str, ...] = (
     "speed",  # the filter's speed, box sides a second
     "score_gap",  # -log10(1 - NanoTrack score), clipped to [0, 6]
 )
-HAND_FEATURES: tuple[str, ...] = (
-    "hand_siamese",  # hand_cover.HandCover: the hands' share of the Siamese box
-    "hand_filter",  # ... of the filter's box
-    "hand_gain",  # the first less the second
-)
-"""Features a model may add (``FEATURES + HAND_FEATURES``); a model with them makes the tracker
-measure the hands with each Siamese result."""
-FEATURE_SETS: tuple[tuple[str, ...], ...] = (FEATURES, FEATURES + HAND_FEATURES)
 VERSION = 1
 SIZE_TRUST_LOGIT = 0.4
 """A result whose size log-odds reach this hands the size to the Siamese (the flow measures velocity
@@ -66,10 +58,8 @@ def evidence(
     margins: tuple[float, float],
     score: float,
     speed_px_s: float,
-    hands: tuple[float, float] | None = None,
 ) -> np.ndarray:
-    """One Siamese result's features (``FEATURES``): its box and the filter's box it searched from;
-    with ``hands`` (the hands' share of each box) ``FEATURES + HAND_FEATURES``."""
+    """One Siamese result's features (``FEATURES``): its box and the filter's box it searched from."""
     b, h = np.asarray(box_xywh, np.float64), np.asarray(hint_xywh, np.float64)
     side = _side(h)
     shift = float(np.hypot(b[0] + b[2] / 2 - h[0] - h[2] / 2, b[1] + b[3] / 2 - h[1] - h[3] / 2)) / side
@@ -89,7 +79,6 @@ def evidence(
             speed_px_s / side,
             gap,
         ]
-        + ([] if hands is None else [hands[0], hands[1], hands[0] - hands[1]])
     )
 
 
@@ -135,11 +124,6 @@ class QualityModel:
     position: Logistic
     size: Logistic
     trained_on: tuple[str, ...] = ()
-    features: tuple[str, ...] = FEATURES
-
-    @property
-    def uses_hands(self) -> bool:
-        return self.features == FEATURES + HAND_FEATURES
 
     def factors(self, x: np.ndarray) -> tuple[float, float, bool]:
         """``(factor on the centre's R, factor on the size's R, size handed to the Siamese)``."""
@@ -150,7 +134,7 @@ class QualityModel:
     def save(self, path: Path) -> None:
         data = {
             "version": VERSION,
-            "features": list(self.features),
+            "features": list(FEATURES),
             "position": self.position.as_dict(),
             "size": self.size.as_dict(),
             "trained_on": list(self.trained_on),
@@ -161,9 +145,8 @@ class QualityModel:
         tmp.replace(path)
 
     @staticmethod
-    def zero(features: tuple[str, ...] = FEATURES) -> QualityModel:
-        n = len(features)
-        return QualityModel(Logistic.zero(n), Logistic.zero(n), features=features)
+    def zero() -> QualityModel:
+        return QualityModel(Logistic.zero(), Logistic.zero())
 
 
 def load(path: str | Path) -> QualityModel:
@@ -175,13 +158,9 @@ def load(path: str | Path) -> QualityModel:
         raise HandoverStudioError(f"Siamese quality model {p}: cannot read it ({e.strerror})") from None
     except json.JSONDecodeError as e:
         raise HandoverStudioError(f"Siamese quality model {p}: not JSON ({e.msg}, line {e.lineno})") from None
-    sets = {tuple(f): f for f in FEATURE_SETS}
-    listed = data.get("features") if isinstance(data, dict) else None
-    features = sets.get(tuple(listed)) if isinstance(listed, list) else None
-    if features is None:
+    if not isinstance(data, dict) or data.get("features") != list(FEATURES):
         raise HandoverStudioError(
-            f"Siamese quality model {p}: its features are not this tracker's {FEATURES} (optionally "
-            f"followed by {HAND_FEATURES})"
+            f"Siamese quality model {p}: its features are not this tracker's {FEATURES}"
         )
 
     def part(name: str) -> Logistic:
@@ -191,7 +170,7 @@ def load(path: str | Path) -> QualityModel:
             b = float(d["bias"])  # type: ignore[index]
         except (KeyError, TypeError, ValueError):
             raise HandoverStudioError(f"Siamese quality model {p}: its {name!r} model is malformed") from None
-        n = len(features)
+        n = len(FEATURES)
         if (
             w.shape != (n,)
             or m.shape != (n,)
@@ -202,7 +181,7 @@ def load(path: str | Path) -> QualityModel:
         return Logistic(w, b, m, s)
 
     trained = data.get("trained_on", [])
-    return QualityModel(part("position"), part("size"), tuple(str(t) for t in trained), features)
+    return QualityModel(part("position"), part("size"), tuple(str(t) for t in trained))
 
 
 def fit(X: np.ndarray, y: np.ndarray, w: np.ndarray | None = None, *, l2: float = 1.0) -> Logistic:
@@ -242,18 +221,11 @@ def fit_model(
     trained_on: tuple[str, ...] = (),
 ) -> QualityModel:
     """Both models from examples ``X`` and each box's ``(centre, size)`` errors (n, 2) against the truth:
-    the label is "the Siamese's error is the smaller", the weight the two errors' difference. ``X``'s
-    width says the features (``FEATURES``, or with ``HAND_FEATURES``)."""
-    width = np.asarray(X).shape[1] if np.asarray(X).ndim == 2 else -1
-    features = next((f for f in FEATURE_SETS if len(f) == width), None)
-    if features is None:
-        raise HandoverStudioError(
-            f"Siamese quality examples have {width} features, not {' or '.join(str(len(f)) for f in FEATURE_SETS)}"
-        )
+    the label is "the Siamese's error is the smaller", the weight the two errors' difference."""
     es, ef = np.asarray(errors_siamese, np.float64), np.asarray(errors_filter, np.float64)
     parts = []
     for j in range(2):
         diff = ef[:, j] - es[:, j]
         # a choice between two boxes that are both far off matters no more than one at a side's error
         parts.append(fit(X, (diff > 0).astype(float), np.clip(np.abs(diff), 1e-3, 1.0), l2=l2))
-    return QualityModel(parts[0], parts[1], tuple(trained_on), features)
+    return QualityModel(parts[0], parts[1], tuple(trained_on))
