@@ -10,7 +10,7 @@ import pytest
 
 from app.cli import main
 from app.eval.tracking_bench.real_registry import LABELS_ROOT, REAL_SETS, find_real_clips, select_clips
-from app.eval.tracking_bench.real_report import clip_verdict, mean_scores, overall_verdicts
+from app.eval.tracking_bench.real_report import clip_verdict, lead_on_best, mean_scores, overall_verdicts
 from pipelines.common.errors import HandoverStudioError
 
 NAN = float("nan")
@@ -120,6 +120,19 @@ def test_the_targets_over_all_clips() -> None:
     assert not ok and "1 of 2 clips (not on b)" in per_clip
     assert not ok_mean
     assert [v[1] for v in overall_verdicts({})] == [False, False, False]  # nothing measured: nothing met
+
+
+def test_ours_lead_on_the_best_peer_is_paired_by_clip() -> None:
+    clips = {
+        n: {"ours": (o, 0.0), "CSRT": (c, 0.0), "NanoTrack": (k, 0.0)}
+        for n, o, c, k in (("a", 0.9, 0.8, 0.7), ("b", 0.6, 0.7, 0.5), ("c", 0.8, 0.75, 0.6))
+    }
+    best, lead = lead_on_best(clips)
+    assert best == "CSRT"  # the highest mean over the clips, 0.75
+    assert lead.mean == pytest.approx(0.05 / 3) and lead.n == 3 and lead.wins == 2
+    assert lead.lo < 0 < lead.hi  # one clip lost by 0.1: three clips do not resolve the lead
+    same = {n: {**s, "ours": (s["CSRT"][0] + 0.05, 0.0)} for n, s in clips.items()}
+    assert lead_on_best(same)[1].lo == pytest.approx(0.05) == lead_on_best(same)[1].hi
 
 
 def _real_args(shared_dir: Path, models_dir: Path, cache: Path, clip: str, frames: int) -> list[str]:

@@ -9,7 +9,9 @@ the best peer, and two verdicts:
   from the given box (one-sided: a better default start passes).
 
 Over all clips: *vs peers* on every clip; ours' mean IoU over the clips >= the best peer's + 0.03 (the
-peer with the highest mean over the clips); *default start* on every clip.
+peer with the highest mean over the clips); *default start* on every clip. After the verdicts, ours'
+lead on that peer paired by clip, with its 95 % bootstrap interval over the clips (:func:`lead_on_best`):
+how far 18 clips can resolve the +0.03.
 """
 
 from __future__ import annotations
@@ -91,6 +93,18 @@ def overall_verdicts(clips: dict[str, Scores]) -> list[tuple[str, bool]]:
             n > 0 and not late,
         ),
     ]
+
+
+def lead_on_best(clips: dict[str, Scores]) -> tuple[str, Any]:
+    """The peer with the highest mean over the clips, and ours' mean IoU less its, paired by clip
+    (``pipelines.metrics.paired_difference``: the mean, its 95 % bootstrap interval, clips won)."""
+    from pipelines.metrics import paired_difference
+
+    best = _best(mean_scores(list(clips.values())), 0)[0]
+    names = [n for n, s in clips.items() if REAL_OURS in s and best in s]
+    return best, paired_difference(
+        [clips[n][best][0] for n in names], [clips[n][REAL_OURS][0] for n in names]
+    )
 
 
 def scores_of(clip: dict[str, Any]) -> Scores:
@@ -185,3 +199,9 @@ def print_real(clips: list[dict[str, Any]]) -> None:
         return
     for line, ok in overall_verdicts(scored):
         print(f"  {line}: {'met' if ok else 'MISSED'}")
+    best, lead = lead_on_best(scored)
+    if lead.n > 1:
+        print(
+            f"  ours - {best}, paired by clip: {lead.mean:+.3f} (95 % bootstrap interval over the {lead.n} "
+            f"clips {lead.lo:+.3f} to {lead.hi:+.3f}; ours higher on {lead.wins} of {lead.n})"
+        )
