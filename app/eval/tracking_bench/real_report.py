@@ -199,9 +199,9 @@ def print_real(clips: list[dict[str, Any]]) -> None:
         return
     for line, ok in overall_verdicts(scored):
         print(f"  {line}: {'met' if ok else 'MISSED'}")
-    best, lead = lead_on_best(scored)
+    peer, lead = lead_on_best(scored)
     if lead.n > 1:
         print(
-            f"  ours - {best}, paired by clip: {lead.mean:+.3f} (95 % bootstrap interval over the {lead.n} "
+            f"  ours - {peer}, paired by clip: {lead.mean:+.3f} (95 % bootstrap interval over the {lead.n} "
             f"clips {lead.lo:+.3f} to {lead.hi:+.3f}; ours higher on {lead.wins} of {lead.n})"
         )
