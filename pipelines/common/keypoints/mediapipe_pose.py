@@ -143,7 +143,9 @@ class MediaPipePose:
         self._faces: Any = None
         if face_retry:
             self._faces = quiet_graph(
-                lambda: solutions.face_detection.FaceDetection(model_selection=1, min_detection_confidence=0.5)
+                lambda: solutions.face_detection.FaceDetection(
+                    model_selection=1, min_detection_confidence=0.5
+                )
             )
         if person_boxes is not None or face_retry:
             from mediapipe.python.solution_base import PacketDataType, SolutionBase  # type: ignore[import-untyped]
