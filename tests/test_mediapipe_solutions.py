@@ -4,6 +4,7 @@ reaches standard error unchanged."""
 from __future__ import annotations
 
 import os
+import time
 
 import numpy as np
 import pytest
@@ -47,6 +48,8 @@ def test_a_real_hands_graph_opens_quietly(capfd: pytest.CaptureFixture[str]) -> 
     capfd.readouterr()
     hands = MediaPipeHands()  # built and called with its start-up lines held (one set per graph)
     try:
+        time.sleep(0.5)  # its calculators open on the graph's threads after it is built
+        assert "inference_feedback_manager" not in capfd.readouterr().err
         assert hands(np.zeros((240, 320, 3), np.uint8)) == []
         assert hands(np.zeros((240, 320, 3), np.uint8)) == []
     finally:

@@ -99,7 +99,7 @@ if any, are then written as they come)."""
 class _QuietFirstProcess:
     """A mediapipe graph whose calls run in :func:`held_startup_lines` until one of them finds something.
 
-    A graph opens its models when it starts (TFLite's delegate line comes while it is built) and
+    A graph opens its models when it starts (on its own threads: :func:`quiet_graph` waits for them) and
     lazily: the hand landmark model (and with it "NORM_RECT") runs the first time the palm detector
     finds a palm, not on the first call."""
 
@@ -128,4 +128,9 @@ def quiet_graph(build: Callable[[], Any]) -> Any:
     its start-up lines held back."""
     with held_startup_lines():
         graph = build()
+        # the calculators open on the graph's own threads after it is built, logging as they do (the
+        # lines came seconds later, at whatever the caller did next): wait for them here
+        wait = getattr(getattr(graph, "_graph", None), "wait_until_idle", None)
+        if callable(wait):
+            wait()
     return _QuietFirstProcess(graph)
