@@ -359,7 +359,7 @@ def test_bench_tracking_takes_the_labelled_real_clips(
     assert (
         "handover_c1 (corsmal, 20 frames, 1280x720;" in text and "handover_c2 (corsmal, 20 frames, " in text
     )
-    row = next(line for line in text.splitlines() if line.strip().startswith("ours "))
+    row = next(line for line in text.splitlines() if line.split()[:2] == ["handover_c1", "ours"])
     assert float(row.split("IoU ")[1].split()[0]) > 0.7  # scored against the project's labels
     # any other labelled recording or video joins with --extra, its labels by path
     video = real / "handover_c1.mp4"
