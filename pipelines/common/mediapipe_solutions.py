@@ -4,12 +4,12 @@ Only ``mediapipe==0.10.21`` has them with their models inside the wheel (nothing
 backend that uses one calls :func:`solutions` with what it needs them for, and a missing or newer
 mediapipe is one :class:`MissingDependencyError` line that says how to install the right one.
 
-Each graph's first ``process`` opens its C++ calculators, which log start-up lines straight to the
-process's standard error (TFLite's XNNPACK delegate, "Feedback manager requires a model with a single
-signature inference", "Using NORM_RECT without IMAGE_DIMENSIONS"): two to four per graph, in every
-worker of a benchmark. Neither ``GLOG_minloglevel`` nor ``TF_CPP_MIN_LOG_LEVEL`` reaches them.
-:func:`quiet_graph` builds a graph and wraps it so that its calls hold those lines back until it has
-found something (its models are then open); building it holds them too, and pass every other line written meanwhile on unchanged.
+Each graph logs start-up lines from C++ straight to the process's standard error (TFLite's XNNPACK
+delegate, "Feedback manager requires a model with a single signature inference", "Using NORM_RECT
+without IMAGE_DIMENSIONS"): two to four per graph, in every worker of a benchmark. Neither
+``GLOG_minloglevel`` nor ``TF_CPP_MIN_LOG_LEVEL`` reaches them. :func:`quiet_graph` builds a graph with
+those lines held back, and holds them on its calls until one finds something (its models are then
+open); every other line written meanwhile is passed on unchanged.
 """
 
 from __future__ import annotations
@@ -96,7 +96,7 @@ MAX_HELD_CALLS = 50
 if any, are then written as they come)."""
 
 
-class _QuietFirstProcess:
+class _QuietGraph:
     """A mediapipe graph whose calls run in :func:`held_startup_lines` until one of them finds something.
 
     A graph opens its models when it starts (on its own threads: :func:`quiet_graph` waits for them) and
@@ -112,9 +112,8 @@ class _QuietFirstProcess:
             return self._graph.process(*args, **kwargs)
         with held_startup_lines():
             out = self._graph.process(*args, **kwargs)
-        fields = getattr(
-            out, "_fields", None
-        )  # solutions' outputs: a namedtuple's fields, None when not found
+        # solutions' outputs are namedtuples whose fields are None where nothing was found
+        fields = getattr(out, "_fields", None)
         found = any(getattr(out, f) is not None for f in fields) if fields else out is not None
         self._held_calls = MAX_HELD_CALLS if found else self._held_calls + 1
         return out
@@ -133,4 +132,4 @@ def quiet_graph(build: Callable[[], Any]) -> Any:
         wait = getattr(getattr(graph, "_graph", None), "wait_until_idle", None)
         if callable(wait):
             wait()
-    return _QuietFirstProcess(graph)
+    return _QuietGraph(graph)
